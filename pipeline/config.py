@@ -1,0 +1,74 @@
+"""Config loading and validation (Hydra compose + typed sections).
+
+Every config section is a dataclass owned by the module that uses it; `section()` turns the
+composed OmegaConf node into that dataclass, rejecting unknown keys and wrong types (OmegaConf)
+and out-of-range values (the dataclass's `__post_init__`), always naming the offending key.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, TypeVar
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config value is missing, unknown, of the wrong type or out of range."""
+
+
+def check_range(key: str, value, lo=None, hi=None, choices=None) -> None:
+    """Fail naming `key` and the allowed values when `value` is outside them."""
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{key}: got {value!r}; allowed: {list(choices)}")
+    if lo is not None and value < lo:
+        raise ConfigError(f"{key}: got {value!r}; must be >= {lo}" + (f" and <= {hi}" if hi is not None else ""))
+    if hi is not None and value > hi:
+        raise ConfigError(f"{key}: got {value!r}; must be <= {hi}" + (f" and >= {lo}" if lo is not None else ""))
+
+
+def section(cfg: DictConfig, key: str, cls: type[T]) -> T:
+    """Validate `cfg[key]` against dataclass `cls` and return an instance."""
+    if key not in cfg:
+        raise ConfigError(f"missing config section {key!r}")
+    node = cfg[key]
+    try:
+        schema = OmegaConf.structured(cls)
+        merged = OmegaConf.merge(schema, node)
+        obj = OmegaConf.to_object(merged)
+    except ConfigError:
+        raise
+    except OmegaConfBaseException as e:
+        full_key = f"{key}.{e.full_key}" if getattr(e, "full_key", None) else key
+        msg = str(e).splitlines()[0]
+        fields = [f.name for f in dataclasses.fields(cls)]
+        raise ConfigError(f"{full_key}: {msg} (allowed keys in {key!r}: {fields})") from None
+    return obj
+
+
+def compose(overrides: list[str] | None = None, config_name: str = "config") -> DictConfig:
+    """Compose the Hydra config (configs/config.yaml) with command-line style overrides."""
+    from hydra import compose as hydra_compose, initialize_config_dir
+    from hydra.errors import HydraException
+
+    try:
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []))
+    except HydraException as e:
+        raise ConfigError(str(e)) from None
+    except OmegaConfBaseException as e:
+        raise ConfigError(str(e)) from None
+    return cfg
+
+
+def to_container(node: Any) -> Any:
+    """Plain python containers (for hashing / manifests)."""
+    if isinstance(node, DictConfig) or OmegaConf.is_config(node):
+        return OmegaConf.to_container(node, resolve=True)
+    if dataclasses.is_dataclass(node):
+        return dataclasses.asdict(node)
+    return node

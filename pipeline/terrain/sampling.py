@@ -1,0 +1,129 @@
+"""Terrain sampling (thesis ch. 7.1; REFERENCE.md, Terrains) and the patch table layout."""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.config import ConfigError, check_range
+from pipeline.terrain.geometry import Patch, Terrain, make_patch
+
+FAMILIES = ("flat", "moderate", "large")
+STEP_AXES = ("X+", "X-", "Y+", "Y-")
+
+
+@dataclass
+class TerrainConfig:
+    """Config group `terrain/`: the generator's parameters (angles in degrees)."""
+
+    families: tuple = ("moderate",)
+    n_terrains: int = 10  # per family
+    n_steps: int = 12  # K stepping patches per terrain
+    patch_length: float = 0.575  # projected, forward (x)
+    patch_width: float = 1.0  # projected, lateral (y)
+    init_x_min: float = -0.2
+    init_x_max: float = 0.2
+    moderate_min_deg: float = 5.0
+    moderate_max_deg: float = 12.0
+    large_min_deg: float = 17.0
+    large_max_deg: float = 26.0
+    large_first_step: int = 2  # the large slope lands somewhere in [large_first_step, n_steps)
+    test_fraction: float = 0.2
+
+    def __post_init__(self):
+        fams = tuple(self.families)
+        for f in fams:
+            if f not in FAMILIES:
+                raise ConfigError(f"terrain.families: unknown family {f!r}; allowed: {list(FAMILIES)}")
+        if not fams:
+            raise ConfigError(f"terrain.families: must name at least one of {list(FAMILIES)}")
+        check_range("terrain.n_terrains", self.n_terrains, lo=0)
+        check_range("terrain.n_steps", self.n_steps, lo=1)
+        check_range("terrain.patch_length", self.patch_length, lo=0.05)
+        check_range("terrain.patch_width", self.patch_width, lo=0.05)
+        check_range("terrain.test_fraction", self.test_fraction, lo=0.0, hi=1.0)
+        for name in ("moderate", "large"):
+            lo, hi = getattr(self, f"{name}_min_deg"), getattr(self, f"{name}_max_deg")
+            check_range(f"terrain.{name}_min_deg", lo, lo=0.0, hi=60.0)
+            check_range(f"terrain.{name}_max_deg", hi, lo=0.0, hi=60.0)
+            if lo > hi:
+                raise ConfigError(f"terrain.{name}_min_deg ({lo}) must be <= terrain.{name}_max_deg ({hi})")
+        if self.init_x_min >= self.init_x_max:
+            raise ConfigError("terrain.init_x_min must be < terrain.init_x_max")
+        if "large" in fams:
+            check_range("terrain.large_first_step", self.large_first_step, lo=0, hi=self.n_steps - 1)
+
+
+def split_of(terrain_id: str, test_fraction: float) -> str:
+    """Train/test split by terrain id: stable whatever the number of terrains sampled."""
+    h = int.from_bytes(hashlib.sha256(terrain_id.encode()).digest()[:8], "big") / 2**64
+    return "test" if h < test_fraction else "train"
+
+
+def sample_terrain(cfg: TerrainConfig, family: str, terrain_id: str, rng: np.random.Generator) -> Terrain:
+    """Sample one terrain of `family` (flat / moderate / large)."""
+    if family not in FAMILIES:
+        raise ConfigError(f"terrain family {family!r} unknown; allowed: {list(FAMILIES)}")
+    w, L = cfg.patch_width, cfg.patch_length
+    patches = [
+        make_patch((cfg.init_x_min, cfg.init_x_max), (0.0, w), "flat", 0.0, "L", 0),
+        make_patch((cfg.init_x_min, cfg.init_x_max), (-w, 0.0), "flat", 0.0, "R", 1),
+    ]
+    large_step = None
+    if family == "large":
+        large_step = int(rng.integers(cfg.large_first_step, cfg.n_steps))
+    for k in range(cfg.n_steps):
+        side = "L" if k % 2 == 0 else "R"
+        # each column advances by one patch length per step on that side (side-by-side pairs)
+        x0 = cfg.init_x_max + (k // 2) * L
+        y_range = (0.0, w) if side == "L" else (-w, 0.0)
+        if family == "flat":
+            axis, angle = "flat", 0.0
+        else:
+            axis = STEP_AXES[int(rng.integers(len(STEP_AXES)))]
+            if k == large_step:
+                angle = np.deg2rad(rng.uniform(cfg.large_min_deg, cfg.large_max_deg))
+            else:
+                angle = np.deg2rad(rng.uniform(cfg.moderate_min_deg, cfg.moderate_max_deg))
+        patches.append(make_patch((x0, x0 + L), y_range, axis, angle, side, 2 + k))
+    return Terrain(terrain_id=terrain_id, family=family, patches=tuple(patches),
+                   split=split_of(terrain_id, cfg.test_fraction))
+
+
+# --- table layout: one row per patch ---------------------------------------------------------
+PATCH_SCHEMA = pa.schema([
+    ("terrain_id", pa.string()),
+    ("family", pa.string()),
+    ("split", pa.string()),
+    ("patch_index", pa.int32()),
+    ("role", pa.string()),  # "initial" or "step"
+    ("side", pa.string()),
+    ("tilt_axis", pa.string()),
+    ("tilt_angle", pa.float64()),  # rad
+    ("vertices", pa.list_(pa.float64(), 12)),  # 4 x 3, row-major
+    ("normal", pa.list_(pa.float64(), 3)),
+])
+
+
+def terrain_rows(t: Terrain) -> list[dict]:
+    return [{
+        "terrain_id": t.terrain_id, "family": t.family, "split": t.split,
+        "patch_index": p.index, "role": "initial" if p.index < 2 else "step", "side": p.side,
+        "tilt_axis": p.tilt_axis, "tilt_angle": p.tilt_angle,
+        "vertices": p.vertices.reshape(-1).tolist(), "normal": p.normal.tolist(),
+    } for p in t.patches]
+
+
+def terrains_from_table(df) -> list[Terrain]:
+    """Rebuild Terrain objects from the `patches` table (a pandas DataFrame)."""
+    out = []
+    for tid, g in df.sort_values(["terrain_id", "patch_index"]).groupby("terrain_id", sort=True):
+        patches = tuple(
+            Patch(vertices=np.asarray(r.vertices, dtype=float).reshape(4, 3), tilt_axis=r.tilt_axis,
+                  tilt_angle=float(r.tilt_angle), side=r.side, index=int(r.patch_index))
+            for r in g.itertuples())
+        first = g.iloc[0]
+        out.append(Terrain(terrain_id=tid, family=first.family, patches=patches, split=first.split))
+    return out
