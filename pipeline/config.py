@@ -59,10 +59,27 @@ def compose(overrides: list[str] | None = None, config_name: str = "config") -> 
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = hydra_compose(config_name=config_name, overrides=list(overrides or []))
     except HydraException as e:
-        raise ConfigError(str(e)) from None
+        msg = str(e)
+        if msg.startswith("Could not override"):
+            key = msg.split("'")[1]
+            msg = f"{key}: unknown config key. " + _allowed_near(key, config_name)
+        raise ConfigError(msg) from None
     except OmegaConfBaseException as e:
         raise ConfigError(str(e)) from None
     return cfg
+
+
+def _allowed_near(key: str, config_name: str) -> str:
+    """'allowed keys under X: [...]' for the deepest existing parent of a dotted key."""
+    base = compose([], config_name)
+    parts = key.split(".")
+    node, parent = base, ""
+    for p in parts[:-1]:
+        if not OmegaConf.is_dict(node) or p not in node:
+            break
+        node, parent = node[p], f"{parent}.{p}" if parent else p
+    keys = sorted(node.keys()) if OmegaConf.is_dict(node) else []
+    return f"Allowed keys under {parent or 'the root'!r}: {keys}"
 
 
 def to_container(node: Any) -> Any:

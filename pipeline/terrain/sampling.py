@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
@@ -18,8 +18,7 @@ STEP_AXES = ("X+", "X-", "Y+", "Y-")
 class TerrainConfig:
     """Config group `terrain/`: the generator's parameters (angles in degrees)."""
 
-    families: tuple = ("moderate",)
-    n_terrains: int = 10  # per family
+    counts: dict[str, int] = field(default_factory=lambda: {"moderate": 10})  # terrains per family
     n_steps: int = 12  # K stepping patches per terrain
     patch_length: float = 0.575  # projected, forward (x)
     patch_width: float = 1.0  # projected, lateral (y)
@@ -33,13 +32,13 @@ class TerrainConfig:
     test_fraction: float = 0.2
 
     def __post_init__(self):
-        fams = tuple(self.families)
+        fams = tuple(self.counts)
         for f in fams:
             if f not in FAMILIES:
-                raise ConfigError(f"terrain.families: unknown family {f!r}; allowed: {list(FAMILIES)}")
+                raise ConfigError(f"terrain.counts: unknown terrain family {f!r}; allowed: {list(FAMILIES)}")
+            check_range(f"terrain.counts.{f}", self.counts[f], lo=0)
         if not fams:
-            raise ConfigError(f"terrain.families: must name at least one of {list(FAMILIES)}")
-        check_range("terrain.n_terrains", self.n_terrains, lo=0)
+            raise ConfigError(f"terrain.counts: must name at least one of {list(FAMILIES)}")
         check_range("terrain.n_steps", self.n_steps, lo=1)
         check_range("terrain.patch_length", self.patch_length, lo=0.05)
         check_range("terrain.patch_width", self.patch_width, lo=0.05)
@@ -52,7 +51,7 @@ class TerrainConfig:
                 raise ConfigError(f"terrain.{name}_min_deg ({lo}) must be <= terrain.{name}_max_deg ({hi})")
         if self.init_x_min >= self.init_x_max:
             raise ConfigError("terrain.init_x_min must be < terrain.init_x_max")
-        if "large" in fams:
+        if "large" in fams and self.counts["large"] > 0:
             check_range("terrain.large_first_step", self.large_first_step, lo=0, hi=self.n_steps - 1)
 
 

@@ -1,0 +1,46 @@
+# Learning to plan multi-contact locomotion online: one target per pipeline stage.
+# Hydra overrides pass through ARGS, e.g. `make terrains ARGS="experiment=smoke terrain.n_steps=8"`.
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.setup-stamp
+ARGS   ?=
+PYTEST_ARGS ?=
+
+RUN    := $(PY) -m pipeline run
+
+.PHONY: help setup all test verify show bench clean-artifacts terrains gait-tasks
+.DEFAULT_GOAL := help
+
+help: ## list the targets (stage targets take ARGS="key=value ...")
+	@awk 'BEGIN{FS=":.*## "} /^[a-zA-Z_-]+:.*## /{printf "  %-16s %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+setup: $(STAMP) ## create .venv and install the project (idempotent; seconds when nothing changed)
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $(STAMP)
+
+all: setup ## run every stage in dependency order on the default config (experiment=demo)
+	$(PY) -m pipeline all $(ARGS)
+
+test: setup ## run the test suite (small configs, real solvers)
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+verify: setup ## re-hash every artifact; fails naming each corrupted or missing file
+	$(PY) -m pipeline verify $(ARGS)
+
+show: setup ## list published artifact versions per stage
+	$(PY) -m pipeline show $(ARGS)
+
+# --- stages (each runs `python -m pipeline run <stage>`; missing inputs are produced first) ---
+terrains: setup ## stage: sample terrains (patches.parquet, terrains.png)
+	$(RUN) $@ $(ARGS)
+
+gait-tasks: setup ## stage: gait-search task set, v x T x slope x objective (tasks.parquet)
+	$(RUN) $@ $(ARGS)
+
+clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
+	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +

@@ -1,0 +1,13 @@
+# Half-cheetah task grid (thesis Fig. 40-43): v 0.1-2.3 m/s, T 0.4-1.6 s, flat and 20 deg, J1 and J2.
+models: [half_cheetah]
+objectives: [J1, J2]
+slopes_deg: [0.0, 20.0]
+sampling: grid
+n_speeds: 12
+n_durations: 7
+n_samples: 100
+speed_min: 0.1
+speed_max: 2.3
+duration_min: 0.4
+duration_max: 1.6
+test_fraction: 0.2

@@ -1,0 +1,14 @@
+# As moderate, plus one patch tilted 17-26 deg (thesis CS2).
+counts:
+  large: 10
+n_steps: 30
+patch_length: 0.575
+patch_width: 1.0
+init_x_min: -0.2
+init_x_max: 0.2
+moderate_min_deg: 5.0
+moderate_max_deg: 12.0
+large_min_deg: 17.0
+large_max_deg: 26.0
+large_first_step: 2
+test_fraction: 0.2

@@ -1,0 +1,94 @@
+"""Gait-search task set (thesis ch. 9.3.3): speed v, cycle duration T, slope, objective."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.config import ConfigError, check_range
+
+MODELS = ("half_cheetah", "anymal")
+OBJECTIVES = ("J1", "J2", "J3")  # eq. 36, 37, 38
+SAMPLINGS = ("grid", "uniform")
+
+GAIT_TASK_SCHEMA = pa.schema([
+    ("task_id", pa.string()),
+    ("model", pa.string()),
+    ("objective", pa.string()),
+    ("slope_deg", pa.float64()),
+    ("v", pa.float64()),  # forward speed along the slope [m/s]
+    ("T", pa.float64()),  # cycle duration [s]
+    ("split", pa.string()),
+])
+
+
+@dataclass
+class GaitTasksConfig:
+    """Config group `gait_tasks/` (half-cheetah defaults from the thesis figures)."""
+
+    models: list[str] = field(default_factory=lambda: ["half_cheetah"])
+    objectives: list[str] = field(default_factory=lambda: ["J1", "J2"])
+    slopes_deg: list[float] = field(default_factory=lambda: [0.0, 20.0])
+    sampling: str = "grid"
+    n_speeds: int = 12  # grid
+    n_durations: int = 7  # grid
+    n_samples: int = 100  # uniform
+    speed_min: float = 0.1
+    speed_max: float = 2.3
+    duration_min: float = 0.4
+    duration_max: float = 1.6
+    test_fraction: float = 0.2  # held out for the gait-map classifier
+
+    def __post_init__(self):
+        if not self.models:
+            raise ConfigError(f"gait_tasks.models: name at least one of {list(MODELS)}")
+        for m in self.models:
+            check_range("gait_tasks.models", m, choices=MODELS)
+        if not self.objectives:
+            raise ConfigError(f"gait_tasks.objectives: name at least one of {list(OBJECTIVES)}")
+        for o in self.objectives:
+            check_range("gait_tasks.objectives", o, choices=OBJECTIVES)
+        if not self.slopes_deg:
+            raise ConfigError("gait_tasks.slopes_deg: give at least one slope angle")
+        for s in self.slopes_deg:
+            check_range("gait_tasks.slopes_deg", s, lo=-45.0, hi=45.0)
+        check_range("gait_tasks.sampling", self.sampling, choices=SAMPLINGS)
+        check_range("gait_tasks.n_speeds", self.n_speeds, lo=1)
+        check_range("gait_tasks.n_durations", self.n_durations, lo=1)
+        check_range("gait_tasks.n_samples", self.n_samples, lo=1)
+        check_range("gait_tasks.speed_min", self.speed_min, lo=0.0)
+        check_range("gait_tasks.duration_min", self.duration_min, lo=0.05)
+        check_range("gait_tasks.test_fraction", self.test_fraction, lo=0.0, hi=1.0)
+        if self.speed_min > self.speed_max:
+            raise ConfigError(f"gait_tasks.speed_min ({self.speed_min}) must be <= gait_tasks.speed_max ({self.speed_max})")
+        if self.duration_min > self.duration_max:
+            raise ConfigError(f"gait_tasks.duration_min ({self.duration_min}) must be <= "
+                              f"gait_tasks.duration_max ({self.duration_max})")
+
+
+def task_descriptors(cfg: GaitTasksConfig, rng: np.random.Generator) -> np.ndarray:
+    """(v, T) pairs: a full grid, or uniform samples of the task-descriptor box."""
+    if cfg.sampling == "grid":
+        vs = np.linspace(cfg.speed_min, cfg.speed_max, cfg.n_speeds)
+        Ts = np.linspace(cfg.duration_min, cfg.duration_max, cfg.n_durations)
+        return np.array([(v, T) for v in vs for T in Ts])
+    return np.column_stack([rng.uniform(cfg.speed_min, cfg.speed_max, cfg.n_samples),
+                            rng.uniform(cfg.duration_min, cfg.duration_max, cfg.n_samples)])
+
+
+def gait_task_rows(cfg: GaitTasksConfig, rng: np.random.Generator) -> list[dict]:
+    """One row per (model, slope, objective, v, T); the same (v, T) set for every case."""
+    vt = task_descriptors(cfg, rng)
+    split = np.where(rng.uniform(size=len(vt)) < cfg.test_fraction, "test", "train")
+    rows = []
+    for model in cfg.models:
+        for slope in cfg.slopes_deg:
+            for obj in cfg.objectives:
+                for (v, T), sp in zip(vt, split):
+                    rows.append({
+                        "task_id": f"{model}-{obj}-slope{slope:g}-v{v:.4f}-T{T:.4f}",
+                        "model": model, "objective": obj, "slope_deg": float(slope),
+                        "v": float(v), "T": float(T), "split": str(sp),
+                    })
+    return rows

@@ -1,0 +1,365 @@
+"""Stage runner: resolve inputs, version, cache, stage, compute, publish.
+
+A stage module in ``stages/`` declares ``STAGE = Stage(...)`` (name, inputs, the config
+sections it reads with their dataclasses, its outputs) and a ``compute(ctx) -> metrics``
+function; its ``run(cfg)`` is ``execute(STAGE, compute, cfg)``.
+
+The version id is a hash of the stage name, the stage's resolved config sections, the root seed
+and the version ids of its inputs, each input's id computed the same way from the same config.
+So ``experiment=smoke`` and ``experiment=demo`` never mix, and an input is found without any
+pointer; a missing input is produced first (like ``make``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import hashlib
+import importlib
+import json
+import os
+import pkgutil
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from omegaconf import DictConfig
+
+from pipeline.artifacts.store import Artifact, ArtifactError, ArtifactStore, atomic_write_text
+from pipeline.config import ConfigError, check_range, section, to_container
+from pipeline.parallel import (MapResult, Task, TaskFn, collect_table, failures_table, map_shards)
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+TRACKED_PACKAGES = ("casadi", "numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "torch", "joblib",
+                    "hydra-core", "pybullet", "pin", "example-robot-data", "matplotlib", "tqdm")
+BASE_KEYS = {"seed", "force", "paths", "parallel", "progress"}
+
+
+@dataclass
+class ParallelConfig:
+    n_jobs: int = -1  # joblib convention: -1 = all cores
+    max_failure_fraction: float = 0.0  # the stage fails at the end if more tasks than this fail
+
+    def __post_init__(self):
+        if self.n_jobs == 0 or self.n_jobs < -1:
+            raise ConfigError(f"parallel.n_jobs: got {self.n_jobs}; allowed: a positive worker count or -1 (all cores)")
+        check_range("parallel.max_failure_fraction", self.max_failure_fraction, lo=0.0, hi=1.0)
+
+
+@dataclass
+class PathsConfig:
+    artifacts: str = "artifacts"  # relative paths are relative to the repository root
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    inputs: tuple[str, ...] = ()
+    config: dict[str, type] = field(default_factory=dict)  # section name -> dataclass
+    outputs: tuple[str, ...] = ()  # files it publishes (documentation + check)
+    description: str = ""
+
+    @property
+    def module_name(self) -> str:
+        return self.name.replace("-", "_")
+
+
+@dataclass
+class StageContext:
+    """What `compute` gets: typed config, verified inputs, the output folder, seeds, workers."""
+
+    stage: Stage
+    cfg: DictConfig
+    store: ArtifactStore
+    version: str
+    inputs: dict[str, Artifact]
+    out_dir: Path
+    shard_root: Path
+    root_seed: int
+    parallel: ParallelConfig
+    progress: bool = True
+    config: dict[str, Any] = field(default_factory=dict)
+    task_stats: dict[str, dict] = field(default_factory=dict)
+    _maps: list[MapResult] = field(default_factory=list)
+
+    def rng(self, purpose: str = "") -> np.random.Generator:
+        """A generator for work done in the parent process (not per task)."""
+        from pipeline.parallel import task_seed
+
+        return np.random.default_rng(task_seed(self.root_seed, self.stage.name, f"parent:{purpose}"))
+
+    def map_tasks(self, fn: TaskFn, tasks: Iterable[Task], schemas: dict[str, pa.Schema],
+                  name: str = "tasks", write: bool = True) -> dict[str, pa.Table]:
+        """Run tasks in parallel (resumably) and return the collected tables.
+
+        With `write`, each table is also written to ``<name_of_table>.parquet`` in the
+        artifact, plus ``failures.parquet`` (every failed task: id, exception, message)."""
+        tasks = list(tasks)
+        res = map_shards(fn, tasks, self.shard_root / name, schemas, root_seed=self.root_seed,
+                         stage=f"{self.stage.name}:{name}", n_jobs=self.parallel.n_jobs,
+                         max_failure_fraction=self.parallel.max_failure_fraction,
+                         desc=f"{self.stage.name}:{name}", progress=self.progress)
+        self._maps.append(res)
+        self.task_stats[name] = {"tasks": res.n_tasks, "reused": res.n_reused, "ran": res.n_ran,
+                                 "failed": res.n_failed}
+        ids = [t.task_id for t in tasks]
+        tables = {t: collect_table(self.shard_root / name, t, s, ids) for t, s in schemas.items()}
+        if write:
+            for t, table in tables.items():
+                self.write_table(t, table)
+            fail_name = "failures.parquet" if name == "tasks" else f"failures_{name}.parquet"
+            pq.write_table(failures_table(res), self.out_dir / fail_name)
+        return tables
+
+    def write_table(self, name: str, table) -> Path:
+        """Write a pyarrow Table or pandas DataFrame as ``<name>.parquet``."""
+        if not isinstance(table, pa.Table):
+            table = pa.Table.from_pandas(table, preserve_index=False)
+        path = self.out_dir / f"{name}.parquet"
+        pq.write_table(table, path)
+        return path
+
+    def write_json(self, name: str, obj) -> Path:
+        path = self.out_dir / name
+        path.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default))
+        return path
+
+    def savefig(self, fig, name: str, dpi: int = 120) -> Path:
+        import matplotlib.pyplot as plt
+
+        path = self.out_dir / name
+        fig.savefig(path, dpi=dpi, bbox_inches="tight", metadata={"Software": None})
+        plt.close(fig)
+        return path
+
+
+def _json_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if dataclasses.is_dataclass(o):
+        return dataclasses.asdict(o)
+    return str(o)
+
+
+# --- registry ----------------------------------------------------------------------------------
+def registry() -> dict[str, Any]:
+    """Every module in ``stages/`` that declares STAGE, keyed by stage name."""
+    import stages
+
+    mods = {}
+    for info in pkgutil.iter_modules(stages.__path__):
+        mod = importlib.import_module(f"stages.{info.name}")
+        if hasattr(mod, "STAGE"):
+            mods[mod.STAGE.name] = mod
+    return mods
+
+
+def topological_order(mods: dict[str, Any], names: Iterable[str] | None = None) -> list[str]:
+    """`names` (default: every stage) and all their upstream stages, in dependency order."""
+    order: list[str] = []
+
+    def visit(name, path=()):
+        if name in path:
+            raise ConfigError(f"stage dependency cycle: {' -> '.join(path + (name,))}")
+        if name in order:
+            return
+        if name not in mods:
+            raise ConfigError(f"unknown stage {name!r}; stages: {sorted(mods)}")
+        for dep in mods[name].STAGE.inputs:
+            visit(dep, path + (name,))
+        order.append(name)
+
+    for n in (sorted(mods) if names is None else names):
+        visit(n)
+    return order
+
+
+# --- config ------------------------------------------------------------------------------------
+def validate(cfg: DictConfig, stages: Iterable[Stage], mods: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Check the whole config before any work: top-level keys, then each section used."""
+    mods = mods if mods is not None else registry()
+    stages = list(stages)
+    known = set(BASE_KEYS)
+    for st in [m.STAGE for m in mods.values()] + stages:
+        known |= set(st.config)
+    for key in cfg:
+        if key not in known:
+            raise ConfigError(f"unknown config key {key!r}; allowed top-level keys: {sorted(known)}")
+    if not isinstance(cfg.get("seed"), int) or cfg.seed < 0:
+        raise ConfigError(f"seed: got {cfg.get('seed')!r}; must be a non-negative integer")
+    typed = {"parallel": section(cfg, "parallel", ParallelConfig), "paths": section(cfg, "paths", PathsConfig)}
+    for st in stages:
+        for key, cls in st.config.items():
+            if key not in typed:
+                typed[key] = section(cfg, key, cls)
+    return typed
+
+
+def store_of(cfg: DictConfig) -> ArtifactStore:
+    root = Path(str(cfg.paths.artifacts))
+    return ArtifactStore(root if root.is_absolute() else REPO_ROOT / root)
+
+
+def version_of(stage: Stage | str, cfg: DictConfig, mods: dict[str, Any]) -> str:
+    """Hash of stage name, its config sections, the root seed and its inputs' version ids."""
+    st = mods[stage].STAGE if isinstance(stage, str) else stage
+    key = {
+        "stage": st.name,
+        "seed": int(cfg.seed),
+        "config": {k: to_container(cfg[k]) for k in sorted(st.config)},
+        "inputs": {dep: version_of(dep, cfg, mods) for dep in st.inputs},
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _git_info() -> dict:
+    def git(*args):
+        try:
+            return subprocess.run(["git", "-C", str(REPO_ROOT), *args], capture_output=True, text=True,
+                                  timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    commit = git("rev-parse", "HEAD")
+    return {"commit": commit or None, "dirty": bool(git("status", "--porcelain")) if commit else None}
+
+
+def _package_versions() -> dict:
+    out = {"python": sys.version.split()[0]}
+    for p in TRACKED_PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = None
+    return out
+
+
+def _row_counts(out_dir: Path) -> dict:
+    return {str(f.relative_to(out_dir)): pq.ParquetFile(f).metadata.num_rows
+            for f in sorted(out_dir.rglob("*.parquet"))}
+
+
+def say(msg: str) -> None:
+    print(f"[pipeline] {msg}", file=sys.stderr, flush=True)
+
+
+# --- execution ---------------------------------------------------------------------------------
+def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConfig, *,
+            force: bool | None = None, _mods: dict | None = None, _validated: bool = False) -> Artifact:
+    """Run one stage (and any missing input first); return the published artifact."""
+    mods = _mods if _mods is not None else registry()
+    upstream = [mods[n].STAGE for n in topological_order(mods, stage.inputs)] + [stage]
+    typed = validate(cfg, upstream, mods)
+    force = bool(cfg.get("force", False)) if force is None else force
+    store = store_of(cfg)
+    version = version_of(stage, cfg, mods)
+
+    if store.exists(stage.name, version) and not force:
+        say(f"{stage.name}: cache hit {version} ({store.path(stage.name, version)})")
+        return store.load(stage.name, version)
+
+    inputs = {}
+    for dep in stage.inputs:
+        dep_version = version_of(dep, cfg, mods)
+        if not store.exists(dep, dep_version):
+            say(f"{stage.name}: input {dep} {dep_version} missing, producing it first")
+            dep_mod = mods[dep]
+            execute(dep_mod.STAGE, dep_mod.compute, cfg, force=False, _mods=mods)
+        try:
+            inputs[dep] = store.load(dep, dep_version, verify=True)
+        except ArtifactError as e:
+            raise ArtifactError(f"{stage.name}: refusing input {dep}/{dep_version}: {e}. "
+                                f"Re-run `make {dep} ARGS=force=true` to rebuild it.") from None
+
+    staging = store.staging(stage.name, version)
+    staging.mkdir(parents=True, exist_ok=True)
+    lock = open(staging / ".lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise ArtifactError(f"{stage.name} {version} is being produced by another process "
+                            f"(lock {staging / '.lock'})") from None
+    try:
+        out_dir = staging / "out"
+        if out_dir.exists():  # outputs are rebuilt from the shards, which are kept
+            shutil.rmtree(out_dir)
+        out_dir.mkdir()
+        shard_root = staging / "shards"
+        resumed = shard_root.exists() and any(shard_root.iterdir())
+        say(f"{stage.name}: computing {version}" + (" (resuming from finished shards)" if resumed else ""))
+        ctx = StageContext(stage=stage, cfg=cfg, store=store, version=version, inputs=inputs,
+                           out_dir=out_dir, shard_root=shard_root, root_seed=int(cfg.seed),
+                           parallel=typed["parallel"], progress=bool(cfg.get("progress", True)),
+                           config={k: typed[k] for k in stage.config})
+        t0 = time.perf_counter()
+        metrics = compute(ctx) or {}
+        wall = time.perf_counter() - t0
+        missing = [o for o in stage.outputs if not (out_dir / o).exists()]
+        if missing:
+            raise ArtifactError(f"stage {stage.name} did not write its declared outputs {missing}")
+        manifest = {
+            "stage": stage.name,
+            "version": version,
+            "created_at": datetime.now(timezone.utc).isoformat(),
+            "config": {k: to_container(cfg[k]) for k in sorted(stage.config)},
+            "root_seed": int(cfg.seed),
+            "inputs": {k: a.version for k, a in inputs.items()},
+            "git": _git_info(),
+            "packages": _package_versions(),
+            "row_counts": _row_counts(out_dir),
+            "tasks": ctx.task_stats,
+            "wall_s": round(wall, 3),
+            "metrics": json.loads(json.dumps(metrics, default=_json_default)),
+        }
+        art = store.publish(stage.name, version, out_dir, manifest)
+    finally:
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        lock.close()
+    shutil.rmtree(staging, ignore_errors=True)
+    _prune_staging(store, stage.name)
+    say(f"{stage.name}: published {version} in {wall:.1f} s -> {art.path}")
+    return art
+
+
+def _prune_staging(store: ArtifactStore, stage: str) -> None:
+    d = store.stage_dir(stage) / ".staging"
+    if d.is_dir() and not any(d.iterdir()):
+        d.rmdir()
+
+
+def run_by_name(name: str, cfg: DictConfig) -> Artifact:
+    mods = registry()
+    if name not in mods:
+        raise ConfigError(f"unknown stage {name!r}; stages: {sorted(mods)}")
+    return mods[name].run(cfg)
+
+
+def run_all(cfg: DictConfig, names: list[str] | None = None) -> list[Artifact]:
+    mods = registry()
+    order = topological_order(mods, names)
+    validate(cfg, [mods[n].STAGE for n in order], mods)  # fail before any work
+    return [mods[n].run(cfg) for n in order]
+
+
+def verify_store(store: ArtifactStore) -> list[str]:
+    """Problems across every published artifact (empty = all good)."""
+    problems = []
+    for st in store.stages():
+        for art in store.versions(st):
+            problems += store.verify(art)
+        latest = store.latest(st)
+        if latest and not store.exists(st, latest):
+            problems.append(f"{st}/LATEST points to {latest}, which is not a complete artifact")
+    return problems

@@ -1,0 +1,46 @@
+"""Bad configs fail before any work, naming the key and what is allowed."""
+import pytest
+
+from pipeline import stage as st
+from pipeline.__main__ import main as cli
+from pipeline.config import ConfigError
+
+
+@pytest.mark.parametrize("override, key, allowed", [
+    ("terrain.n_steps=-1", "terrain.n_steps", ">= 1"),
+    ("terrain.counts.moderate=-3", "terrain.counts.moderate", ">= 0"),
+    ("+terrain.counts.rocky=3", "terrain.counts", "'moderate'"),
+    ("terrain.moderate_min_deg=15", "terrain.moderate_min_deg", "<= terrain.moderate_max_deg"),
+    ("parallel.n_jobs=0", "parallel.n_jobs", "-1 (all cores)"),
+    ("gait_tasks.models=[dog]", "gait_tasks.models", "half_cheetah"),
+    ("gait_tasks.speed_min=3.0", "gait_tasks.speed_min", "gait_tasks.speed_max"),
+    ("terrain.n_steps=many", "terrain.n_steps", "Integer"),
+])
+def test_invalid_values_name_the_key(make_cfg, override, key, allowed):
+    cfg = make_cfg(override)
+    with pytest.raises(ConfigError) as e:
+        st.run_all(cfg)
+    assert key in str(e.value) and allowed in str(e.value)
+    assert st.store_of(cfg).stages() == []  # nothing ran
+
+
+def test_unknown_keys_are_rejected(make_cfg):
+    with pytest.raises(ConfigError, match=r"terrain.colour: unknown config key.*'n_steps'"):
+        make_cfg("terrain.colour=red")
+    with pytest.raises(ConfigError, match=r"unknown config key 'typo'"):
+        st.run_all(make_cfg("+typo=1"))
+
+
+def test_cli_reports_config_errors(tmp_path, capsys):
+    assert cli(["run", "terrains", "terrain.n_steps=0", f"paths.artifacts={tmp_path}"]) == 2
+    assert "terrain.n_steps" in capsys.readouterr().err
+    assert cli(["run", "no-such-stage", f"paths.artifacts={tmp_path}"]) == 2
+    assert "unknown stage 'no-such-stage'" in capsys.readouterr().err
+
+
+def test_gait_tasks_grid(make_cfg):
+    art = st.run_by_name("gait-tasks", make_cfg())
+    df = art.read_table("tasks")
+    assert len(df) == 3 * 2  # smoke: 3 speeds x 2 durations, one slope, one objective
+    assert df.v.between(0.1, 2.3).all() and df["T"].between(0.4, 1.6).all()
+    assert df.task_id.is_unique and set(df.objective) == {"J1"}

@@ -1,0 +1,87 @@
+"""Shard helper: stable seeds, recorded failures, resume after kill -9."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import stage as st
+from pipeline.parallel import StageFailure, Task, map_shards, task_seed
+from tests.toy_stages import DRAW_SCHEMA, counting_stage, draw_task, run_counting
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_task_seed_depends_on_id_not_order():
+    a = np.random.default_rng(task_seed(0, "s", "t1")).uniform()
+    b = np.random.default_rng(task_seed(0, "s", "t1")).uniform()
+    c = np.random.default_rng(task_seed(0, "s", "t2")).uniform()
+    d = np.random.default_rng(task_seed(1, "s", "t1")).uniform()
+    assert a == b and len({a, c, d}) == 3
+
+
+def test_failures_are_recorded_and_others_go_on(tmp_path):
+    tasks = [Task(f"t{i}", {"i": i, "sleep": 0.0, "fail": i == 2}) for i in range(5)]
+    res = map_shards(draw_task, tasks, tmp_path, {"draws": DRAW_SCHEMA}, root_seed=0, stage="x",
+                     n_jobs=1, max_failure_fraction=0.5, progress=False)
+    assert res.n_ran == 4 and res.n_failed == 1
+    assert res.failures[0]["task_id"] == "t2" and res.failures[0]["exception"] == "RuntimeError"
+    with pytest.raises(StageFailure, match="1/5 tasks failed"):
+        map_shards(draw_task, tasks, tmp_path / "b", {"draws": DRAW_SCHEMA}, root_seed=0, stage="x",
+                   n_jobs=1, max_failure_fraction=0.0, progress=False)
+
+
+def test_failure_table_is_published(make_cfg):
+    art = run_counting(make_cfg("parallel.max_failure_fraction=0.5"), n=4, fail=(1,))
+    fails = art.read_table("failures")
+    assert list(fails.task_id) == ["t001"]
+    assert "asked to fail" in fails.message.iloc[0]
+    assert len(art.read_table("draws")) == 3
+
+
+def test_parallel_equals_serial(make_cfg, tmp_path):
+    serial = run_counting(make_cfg(store=tmp_path / "a"), n=6).read_table("draws")
+    par = run_counting(make_cfg("parallel.n_jobs=2", store=tmp_path / "b"), n=6).read_table("draws")
+    pd.testing.assert_frame_equal(serial.drop(columns="pid"), par.drop(columns="pid"))
+    assert par.pid.nunique() >= 1
+
+
+KILL_SCRIPT = """
+import sys
+from pipeline.config import compose
+from tests.toy_stages import run_counting
+cfg = compose(["experiment=smoke", "paths.artifacts=" + sys.argv[1], "progress=false", "parallel.n_jobs=1"])
+run_counting(cfg, n=12, sleep=0.15)
+"""
+
+
+def test_killed_stage_resumes_and_only_runs_missing_tasks(make_cfg, tmp_path):
+    store_dir = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(store_dir)], cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    cfg = make_cfg(store=store_dir)
+    stage, _ = counting_stage(n=12, sleep=0.15)
+    version = st.version_of(stage, cfg, st.registry())
+    done_dir = st.store_of(cfg).staging("toy-draws", version) / "shards" / "tasks" / "_done"
+    deadline = time.time() + 60
+    while time.time() < deadline and len(list(done_dir.glob("*.json"))) < 4:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_done = len(list(done_dir.glob("*.json")))
+    assert 4 <= n_done < 12, n_done
+    assert not st.store_of(cfg).exists("toy-draws", version)  # nothing half-published
+
+    resumed = run_counting(cfg, n=12, sleep=0.15)
+    stats = resumed.manifest["tasks"]["tasks"]
+    assert stats["reused"] == n_done and stats["ran"] == 12 - n_done and stats["failed"] == 0
+
+    fresh = run_counting(make_cfg(store=tmp_path / "fresh"), n=12, sleep=0.0)
+    a, b = resumed.read_table("draws"), fresh.read_table("draws")
+    pd.testing.assert_frame_equal(a.drop(columns="pid"), b.drop(columns="pid"))
+    assert a.i.tolist() == list(range(12))
