@@ -1,0 +1,11 @@
+"""Receding-horizon planning: the loop, per-cycle records, the shard worker and its schemas.
+
+Horizon convention: the execution horizon is one step; `prediction_steps` more steps follow, so
+"baseline with 1 prediction step" is a 2-step NLP and the execution horizon alone is
+prediction_steps = 0 (a 1-step NLP)."""
+from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, get_nlp, run_episode
+from pipeline.rhp.rollout import (CYCLE_SCHEMA, EPISODE_SCHEMA, SCHEMAS, TRAJECTORY_SCHEMA,
+                                  rollout_episode_task, terrain_from_rows)
+
+__all__ = ["RHPConfig", "clear_nlp_cache", "get_nlp", "run_episode", "CYCLE_SCHEMA", "EPISODE_SCHEMA",
+           "SCHEMAS", "TRAJECTORY_SCHEMA", "rollout_episode_task", "terrain_from_rows"]

@@ -1,0 +1,107 @@
+"""Shard worker: one RHP episode per task, with the output-table schemas.
+
+`rollout_episode_task(task, seed)` is a module-level function (picklable) for the stage runner's
+shard helper. `task` holds plain values only:
+    terrain_id, family, split           str
+    patches                             list of PATCH_SCHEMA rows of that terrain
+    method, prediction_steps            str, int (see RHPConfig)
+    rhp, formulation, solver            dicts of RHPConfig / FormulationConfig / SolverConfig fields
+                                        (optional; defaults otherwise; `method` and
+                                        `prediction_steps` override rhp's)
+    polytopes                           dict of arrays (KinematicPolytopes.to_arrays(), lists ok)
+                                        or None for `default_polytopes()`
+    robot                               dict of RobotModel fields, or None for talos_robot_model()
+It returns {"cycles": [...], "episodes": [one row], "trajectories": [...]} matching CYCLE_SCHEMA,
+EPISODE_SCHEMA and TRAJECTORY_SCHEMA. The NLPs are cached per process (pipeline.rhp.loop), so a
+worker that runs several episodes builds each horizon shape once. The seed is unused (the planner
+is deterministic) but accepted for the runner's signature.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.kinematics.polytopes import KinematicPolytopes, default_polytopes
+from pipeline.rhp.loop import RHPConfig, run_episode
+from pipeline.robots.talos import RobotModel, talos_robot_model
+from pipeline.solvers.nlp import SolverConfig
+from pipeline.terrain.geometry import Patch, Terrain
+
+F64 = pa.float64()
+LF = pa.list_(pa.float64())
+
+CYCLE_SCHEMA = pa.schema([
+    ("terrain_id", pa.string()), ("family", pa.string()), ("split", pa.string()),
+    ("method", pa.string()), ("prediction_steps", pa.int32()), ("cycle", pa.int32()),
+    ("swing_side", pa.string()), ("status", pa.string()), ("solver_success", pa.bool_()),
+    ("verified", pa.bool_()), ("success", pa.bool_()), ("verification", pa.string()),
+    ("max_dynamics_residual", F64), ("iterations", pa.int32()), ("solve_time", F64),
+    ("warm_start", pa.bool_()), ("retried_cold", pa.bool_()), ("time_budget", F64),
+    ("online", pa.bool_()), ("cost", F64),
+    ("x_init", pa.list_(F64, 9)), ("stance_foot", pa.list_(F64, 3)), ("swing_foot", pa.list_(F64, 3)),
+    ("stance_patch_vertices", pa.list_(F64, 12)), ("swing_patch_vertices", pa.list_(F64, 12)),
+    ("left_patch_vertices", pa.list_(F64, 12)), ("right_patch_vertices", pa.list_(F64, 12)),
+    ("landing_patch_index", pa.int32()), ("preview_patch_vertices", pa.list_(F64, 48)),
+    ("footstep", pa.list_(F64, 3)), ("phase_durations", pa.list_(F64, 3)),
+    ("x_terminal", pa.list_(F64, 9)), ("execution_duration", F64),
+    ("horizon_footsteps", LF), ("horizon_phase_durations", LF),
+])
+
+EPISODE_SCHEMA = pa.schema([
+    ("terrain_id", pa.string()), ("family", pa.string()), ("split", pa.string()),
+    ("method", pa.string()), ("prediction_steps", pa.int32()), ("cycles_planned", pa.int32()),
+    ("cycles_run", pa.int32()), ("cycles_succeeded", pa.int32()), ("success", pa.bool_()),
+    ("online_success", pa.bool_()), ("cycles_online", pa.int32()), ("failure_cycle", pa.int32()),
+    ("failure_reason", pa.string()), ("total_solve_time", F64), ("median_solve_time", F64),
+    ("distance", F64),
+])
+
+TRAJECTORY_SCHEMA = pa.schema([
+    ("terrain_id", pa.string()), ("method", pa.string()), ("prediction_steps", pa.int32()),
+    ("cycle", pa.int32()), ("swing_side", pa.string()),
+    ("time", LF),  # K+1 knot times of the execution horizon
+    ("com", LF), ("com_vel", LF), ("L", LF),  # (K+1, 3) row-major
+    ("forces_patch", LF),  # (K, 8, 3): contact slots L0..L3, R0..R3, patch frame
+    ("active", pa.list_(pa.bool_())),  # (K, 8)
+    ("footstep", pa.list_(F64, 3)),
+])
+
+SCHEMAS = {"cycles": CYCLE_SCHEMA, "episodes": EPISODE_SCHEMA, "trajectories": TRAJECTORY_SCHEMA}
+
+
+def terrain_from_rows(rows: list[dict]) -> Terrain:
+    rows = sorted(rows, key=lambda r: int(r["patch_index"]))
+    patches = tuple(Patch(vertices=np.asarray(r["vertices"], float).reshape(4, 3), tilt_axis=r["tilt_axis"],
+                          tilt_angle=float(r["tilt_angle"]), side=r["side"], index=int(r["patch_index"]))
+                    for r in rows)
+    r0 = rows[0]
+    return Terrain(terrain_id=r0["terrain_id"], family=r0["family"], patches=patches,
+                   split=r0.get("split", "train"))
+
+
+def _polytopes(v) -> KinematicPolytopes:
+    if v is None:
+        return default_polytopes()
+    if isinstance(v, KinematicPolytopes):
+        return v
+    if isinstance(v, list):
+        return KinematicPolytopes.from_rows(v)
+    return KinematicPolytopes.from_arrays({k: np.asarray(a, float) for k, a in v.items()})
+
+
+def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
+    """Stage worker: roll out one episode (see module docstring)."""
+    terrain = terrain_from_rows(task["patches"])
+    rdict = dict(task.get("rhp") or {})
+    if "method" in task:
+        rdict["method"] = task["method"]
+    if "prediction_steps" in task:
+        rdict["prediction_steps"] = int(task["prediction_steps"])
+    rcfg = RHPConfig(**rdict)
+    fcfg = FormulationConfig(**(task.get("formulation") or {}))
+    scfg = SolverConfig(**(task.get("solver") or {}))
+    robot = RobotModel(**task["robot"]) if task.get("robot") else talos_robot_model()
+    poly = _polytopes(task.get("polytopes"))
+    cycles, episode, trajs = run_episode(terrain, rcfg, fcfg, scfg, robot, poly)
+    return {"cycles": cycles, "episodes": [episode], "trajectories": trajs}

@@ -1,0 +1,122 @@
+"""IPOPT (MUMPS) / fatrop option sets, warm starts, and a failure-tolerant `solve`.
+
+REFERENCE.md, Solver facts: `expand=True` (SX) is 2.5-3.5x faster; warm start with the shifted
+previous solution, `warm_start_init_point` and `mu_init` 1e-4; `mumps_pivot_order`.
+A solver failure (or an exception inside CasADi) is a recorded outcome, never an exception.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from pipeline.config import check_range
+
+SOLVERS = ("ipopt", "fatrop")
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Succeeded")
+
+
+@dataclass
+class SolverConfig:
+    """Config group `solver/`."""
+
+    name: str = "ipopt"
+    max_iter: int = 500
+    tol: float = 1e-6
+    constr_viol_tol: float = 1e-6
+    acceptable: bool = False  # accept "Solved_To_Acceptable_Level" as success
+    warm_start: bool = True  # shifted previous solution as x0
+    warm_start_duals: bool = True  # also pass lam_g0 / lam_x0 (same-layout previous solve)
+    warm_mu_init: float = 1e-3  # measured on moderate terrains, N_k 8: 1e-3 with push 1e-4 best
+    warm_bound_push: float = 1e-4  # IPOPT warm_start_{bound,mult_bound,slack_bound}_push
+    mumps_pivot_order: int = 0  # 0 (AMD) measured ~15 % faster than the default here; -1: IPOPT default
+    max_wall_time: float = 60.0  # s per solve (IPOPT max_wall_time); 0 = none
+    print_level: int = 0
+    extra: dict = field(default_factory=dict)  # further solver options, e.g. {"mu_strategy": "adaptive"}
+
+    def __post_init__(self):
+        check_range("solver.name", self.name, choices=SOLVERS)
+        check_range("solver.max_iter", self.max_iter, lo=1)
+        check_range("solver.tol", self.tol, lo=1e-12, hi=1.0)
+        check_range("solver.constr_viol_tol", self.constr_viol_tol, lo=1e-12, hi=1.0)
+        check_range("solver.warm_mu_init", self.warm_mu_init, lo=1e-12, hi=10.0)
+        check_range("solver.warm_bound_push", self.warm_bound_push, lo=1e-12, hi=0.5)
+        check_range("solver.mumps_pivot_order", self.mumps_pivot_order, lo=-1, hi=7)
+        check_range("solver.max_wall_time", self.max_wall_time, lo=0.0)
+        check_range("solver.print_level", self.print_level, lo=0, hi=12)
+
+
+@dataclass
+class SolveResult:
+    status: str
+    success: bool
+    iterations: int
+    wall_time: float
+    x: np.ndarray | None
+    f: float
+    lam_g: np.ndarray | None
+    lam_x: np.ndarray | None
+    warm: bool
+    error: str = ""
+
+
+def _options(cfg: SolverConfig, warm: bool) -> dict:
+    if cfg.name == "ipopt":
+        ip = {"max_iter": cfg.max_iter, "tol": cfg.tol, "constr_viol_tol": cfg.constr_viol_tol,
+              "print_level": cfg.print_level, "linear_solver": "mumps", "sb": "yes"}
+        if cfg.mumps_pivot_order >= 0:
+            ip["mumps_pivot_order"] = cfg.mumps_pivot_order
+        if cfg.max_wall_time > 0:
+            ip["max_wall_time"] = cfg.max_wall_time
+        if warm:
+            ip["warm_start_init_point"] = "yes"
+            ip["mu_init"] = cfg.warm_mu_init
+            ip["warm_start_bound_push"] = cfg.warm_bound_push
+            ip["warm_start_mult_bound_push"] = cfg.warm_bound_push
+            ip["warm_start_slack_bound_push"] = cfg.warm_bound_push
+        ip.update(cfg.extra)
+        return {"expand": True, "print_time": False, "ipopt": ip, "error_on_fail": False}
+    # fatrop: structure detection from the NLP's variable / constraint order
+    return {"expand": True, "print_time": False, "error_on_fail": False,
+            "structure_detection": "auto", "fatrop": {"max_iter": cfg.max_iter, "tol": cfg.tol,
+                                                      "print_level": cfg.print_level, **cfg.extra}}
+
+
+def get_solver(built, cfg: SolverConfig, warm: bool):
+    """casadi nlpsol for `built` (a BuiltNLP), cached on it per (solver, warm, options)."""
+    key = (cfg.name, warm, repr(sorted(_options(cfg, warm).items(), key=lambda t: t[0])))
+    if key not in built.solvers:
+        built.solvers[key] = ca.nlpsol(f"rhp_{cfg.name}", cfg.name, built.nlp, _options(cfg, warm))
+    return built.solvers[key]
+
+
+def solve(built, cfg: SolverConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, lam_x0=None,
+          warm: bool = False) -> SolveResult:
+    """Solve once. Never raises for solver trouble: the status string says what happened."""
+    warm = bool(warm and cfg.name == "ipopt")
+    try:
+        S = get_solver(built, cfg, warm)
+    except Exception as e:  # noqa: BLE001 - recorded outcome
+        return SolveResult("build_error", False, 0, 0.0, None, np.nan, None, None, warm, repr(e))
+    args = dict(x0=x0, p=p, lbx=built.lbx, ubx=built.ubx, lbg=built.lbg, ubg=built.ubg)
+    if warm and cfg.warm_start_duals and lam_g0 is not None and lam_x0 is not None:
+        args["lam_g0"], args["lam_x0"] = lam_g0, lam_x0
+    t0 = time.perf_counter()
+    try:
+        out = S(**args)
+        wall = time.perf_counter() - t0
+        st = S.stats()
+    except Exception as e:  # noqa: BLE001
+        return SolveResult("exception", False, 0, time.perf_counter() - t0, None, np.nan, None, None,
+                           warm, repr(e))
+    status = str(st.get("return_status", "unknown"))
+    ok = bool(st.get("success", False))
+    if status == "Solved_To_Acceptable_Level":
+        ok = cfg.acceptable
+    x = np.asarray(out["x"]).reshape(-1)
+    if not np.all(np.isfinite(x)):
+        ok = False
+    return SolveResult(status, ok, int(st.get("iter_count", -1)), wall, x, float(out["f"]),
+                       np.asarray(out["lam_g"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1), warm)

@@ -1,0 +1,98 @@
+"""Centroidal TO (eq. 11-18) and the multi-fidelity candidates (eq. 19-21): build and solve."""
+import numpy as np
+import pytest
+
+from pipeline.config import ConfigError
+from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, HorizonShape, build_nlp,
+                                              initial_guess, pack_parameters, unpack)
+from pipeline.kinematics import default_polytopes
+from pipeline.robots import talos_robot_model
+from pipeline.solvers import SolverConfig, solve
+from pipeline.terrain import TerrainConfig, sample_terrain
+from pipeline.verification import verify_solution
+
+NK = 4
+
+
+def _problem(terr, n):
+    feet = {"L": np.array([0, 0.1, 0.0]), "R": np.array([0, -0.1, 0.0])}
+    fp = {"L": terr.patches[0], "R": terr.patches[1]}
+    landing = [terr.step_patch(j) for j in range(n)]
+    x0 = np.r_[0, 0, 0.75, np.zeros(6)]
+    return feet, fp, landing, x0
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return sample_terrain(TerrainConfig(counts={"flat": 1}), "flat", "flat-t", np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("method", ["baseline", "mf1", "mf2", "mf3"])
+def test_each_method_builds_and_solves_one_cycle(method, flat):
+    robot, poly = talos_robot_model(), default_polytopes()
+    cfg = FormulationConfig(knots_per_phase=NK)
+    sh = HorizonShape(method, 1, NK, "L")
+    b = build_nlp(sh, cfg, robot, poly)
+    feet, fp, landing, x0 = _problem(flat, sh.n_steps)
+    prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+    r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+    assert r.success, r.status
+    sol = unpack(b, r.x, x0, r.f)
+    rep = verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0)
+    assert rep.passed, rep.summary()
+    # the robot walks forward, the first footstep swings the left foot onto its patch
+    assert sol.footsteps[0][0] > 0.25 and sol.footsteps[0][1] > 0
+    assert sol.footsteps[1][1] < 0
+    assert sol.execution_terminal_state[0] > 0.05
+    # phase durations in their bounds; fixed in the mf prediction horizon
+    assert 0.7 - 1e-6 <= sol.phase_durations[0, 1] <= 1.2 + 1e-6
+    if method != "baseline":
+        np.testing.assert_allclose(sol.phase_durations[1], cfg.prediction_phase_durations)
+        assert np.all(np.isnan(sol.states[-1, 6:]))  # no L in the prediction horizon
+    else:
+        assert np.all(np.isfinite(sol.states[:, 6:]))
+    # body weight is carried (mean vertical force ~ m g over the horizon)
+    fz = sol.forces_patch[:, :, 2].sum(1)
+    assert 0.7 * robot.weight < fz.mean() < 1.3 * robot.weight
+
+
+def test_model_sizes_follow_table1(flat):
+    robot, poly = talos_robot_model(), default_polytopes()
+    cfg = FormulationConfig(knots_per_phase=NK)
+    n = {m: build_nlp(HorizonShape(m, 1, NK, "L"), cfg, robot, poly).n_x for m in ("baseline", "mf1", "mf2", "mf3")}
+    assert n["mf1"] < n["baseline"] < n["mf2"]  # mf2: auxiliary variables of eq. 20-21
+    assert n["mf3"] < n["mf2"]  # point feet reduce the relaxation
+
+
+def test_parameters_change_the_solution_without_rebuild(flat):
+    """The terrain enters as parameters: the same NLP solves a tilted patch."""
+    from pipeline.terrain import make_patch
+    from pipeline.terrain.geometry import Terrain
+    robot, poly = talos_robot_model(), default_polytopes()
+    cfg = FormulationConfig(knots_per_phase=NK)
+    sh = HorizonShape("baseline", 0, NK, "L")
+    b = build_nlp(sh, cfg, robot, poly)
+    tilted = make_patch((0.2, 0.775), (0.0, 1.0), "Y+", np.deg2rad(10), "L", 2)
+    terr = Terrain("tilt", "moderate", flat.patches[:2] + (tilted,) + flat.patches[3:])
+    sols = []
+    for t in (flat, terr):
+        feet, fp, landing, x0 = _problem(t, 1)
+        prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+        r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+        assert r.success
+        sol = unpack(b, r.x, x0, r.f)
+        assert verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0).passed
+        sols.append(sol)
+    assert abs(sols[0].footsteps[0][2]) < 1e-6 and abs(sols[1].footsteps[0][2]) > 1e-3
+    assert tilted.contains(sols[1].footsteps[0], tol=1e-6)
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ConfigError, match="formulation.knots_per_phase"):
+        FormulationConfig(knots_per_phase=0)
+    with pytest.raises(ConfigError, match="formulation.single_support"):
+        FormulationConfig(single_support=(1.0, 0.5))
+    with pytest.raises(ConfigError, match="rhp.method"):
+        HorizonShape("nope", 1, 4, "L")
+    with pytest.raises(ConfigError, match="solver.name"):
+        SolverConfig(name="knitro")

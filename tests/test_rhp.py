@@ -1,0 +1,89 @@
+"""RHP loop (thesis ch. 7.1): rollouts verify, failures are recorded, the worker matches its schemas."""
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.kinematics import default_polytopes
+from pipeline.rhp.loop import RHPConfig, run_episode
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.robots import talos_robot_model
+from pipeline.solvers import SolverConfig
+from pipeline.terrain import TerrainConfig, make_patch, sample_terrain, terrain_rows
+from pipeline.terrain.geometry import Terrain
+
+NK = 4
+FCFG = FormulationConfig(knots_per_phase=NK)
+
+
+def _run(terrain, method="baseline", ps=1, cycles=5, **solver):
+    return run_episode(terrain, RHPConfig(method=method, prediction_steps=ps, max_cycles=cycles), FCFG,
+                       SolverConfig(**solver), talos_robot_model(), default_polytopes())
+
+
+def _check_episode(cyc, ep, trajs, n):
+    assert ep["success"], ep["failure_reason"]
+    assert ep["cycles_succeeded"] == n == len(cyc) == len(trajs)
+    assert all(r["verified"] and r["status"] == "Solve_Succeeded" for r in cyc)
+    assert [r["swing_side"] for r in cyc] == ["L", "R", "L", "R", "L"][:n]
+    # cycle i starts where cycle i-1's execution horizon ended
+    for a, b in zip(cyc, cyc[1:]):
+        np.testing.assert_allclose(b["x_init"], a["x_terminal"])
+        assert b["time_budget"] == pytest.approx(a["execution_duration"])
+        assert b["online"] == (b["solve_time"] < b["time_budget"])
+    assert np.isnan(cyc[0]["time_budget"]) and cyc[0]["online"] is None
+    # it walks forward
+    xs = [r["footstep"][0] for r in cyc]
+    assert all(np.diff(xs) > 0)
+
+
+def test_flat_ground_five_cycles():
+    terr = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=6), "flat", "flat-r", np.random.default_rng(0))
+    cyc, ep, trajs = _run(terr, cycles=5)
+    _check_episode(cyc, ep, trajs, 5)
+    assert cyc[-1]["x_terminal"][0] > 1.0
+
+
+def test_moderate_slope_terrain():
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=5), "moderate", "mod-r",
+                          np.random.default_rng(7))
+    cyc, ep, trajs = _run(terr, cycles=4)
+    _check_episode(cyc, ep, trajs, 4)
+    for r in cyc:  # footsteps lie on their (tilted) patches
+        assert terr.patches[r["landing_patch_index"]].contains(np.array(r["footstep"]), tol=1e-5)
+
+
+def test_large_slope_two_prediction_steps():
+    flat = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=5), "flat", "lg", np.random.default_rng(0))
+    p = flat.patches
+    steep = make_patch((p[3].vertices[:, 0].min(), p[3].vertices[:, 0].max()), (-1.0, 0.0), "Y-",
+                       np.deg2rad(20.0), "R", 3)  # step 1 (right foot) on a 20 deg slope
+    terr = Terrain("large-r", "large", p[:3] + (steep,) + p[4:])
+    cyc, ep, trajs = _run(terr, ps=2, cycles=3)
+    _check_episode(cyc, ep, trajs, 3)
+    assert steep.contains(np.array(cyc[1]["footstep"]), tol=1e-5)
+
+
+def test_unreachable_patch_is_a_recorded_failure():
+    flat = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=4), "flat", "far", np.random.default_rng(0))
+    p = flat.patches
+    far = make_patch((3.0, 3.575), (0.0, 1.0), "flat", 0.0, "L", 2)  # 3 m ahead: out of reach
+    terr = Terrain("far", "flat", p[:2] + (far,) + p[3:])
+    cyc, ep, trajs = _run(terr, ps=1, cycles=3, max_iter=150)
+    assert not ep["success"] and ep["failure_cycle"] == 0 and ep["failure_reason"]
+    assert len(cyc) == 1 and not cyc[0]["success"] and trajs == []
+
+
+def test_worker_rows_match_schemas():
+    terr = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=3), "flat", "flat-w", np.random.default_rng(0))
+    task = {"terrain_id": terr.terrain_id, "family": terr.family, "patches": terrain_rows(terr),
+            "method": "baseline", "prediction_steps": 1, "rhp": {"max_cycles": 2},
+            "formulation": {"knots_per_phase": NK}, "solver": {}, "polytopes": default_polytopes().to_arrays()}
+    out = rollout_episode_task(task, np.random.SeedSequence(0))
+    assert set(out) == set(SCHEMAS)
+    for name, rows in out.items():
+        tab = pa.Table.from_pylist(rows, schema=SCHEMAS[name])
+        assert tab.num_rows == len(rows)
+    assert out["episodes"][0]["success"] and len(out["cycles"]) == 2
+    K = 3 * NK
+    assert len(out["trajectories"][0]["com"]) == 3 * (K + 1)
