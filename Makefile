@@ -9,7 +9,7 @@ PYTEST_ARGS ?=
 
 RUN    := $(PY) -m pipeline run
 
-.PHONY: help setup all test verify show bench clean-artifacts terrains gait-tasks
+.PHONY: help setup all test verify show bench bench-rhp clean-artifacts terrains gait-tasks kinematics rollouts rhp-report
 .DEFAULT_GOAL := help
 
 help: ## list the targets (stage targets take ARGS="key=value ...")
@@ -40,6 +40,15 @@ terrains: setup ## stage: sample terrains (patches.parquet, terrains.png)
 	$(RUN) $@ $(ARGS)
 
 gait-tasks: setup ## stage: gait-search task set, v x T x slope x objective (tasks.parquet)
+	$(RUN) $@ $(ARGS)
+
+kinematics: setup ## stage: Talos kinematic polytopes from sampled URDF configurations (eq. 15-16)
+	$(RUN) $@ $(ARGS)
+
+rollouts: setup ## stage: RHP episodes, baseline and multi-fidelity x prediction steps (cycles/episodes/trajectories)
+	$(RUN) $@ $(ARGS)
+
+rhp-report: setup ## stage: thesis Tables 2/5 and 3 + figures from the rollouts
 	$(RUN) $@ $(ARGS)
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)

@@ -4,6 +4,9 @@ defaults:
   - _self_
   - terrain: mixed
   - gait_tasks: half_cheetah
+  - robot: talos
+  - formulation: centroidal
+  - solver: ipopt
   - experiment: demo
 
 seed: 0            # root seed; every task's seed is spawned from it (SeedSequence)
@@ -14,3 +17,28 @@ paths:
 parallel:
   n_jobs: -1                 # joblib workers; -1 = all cores
   max_failure_fraction: 0.0  # a stage fails at the end if more tasks than this fraction raise
+
+kinematics:                  # reachability polytopes from sampled Talos configurations
+  n_samples: 18000
+  min_lateral: 0.18
+  max_forward: 0.35
+  min_com_height: 0.3
+  max_facets_com: 24
+  max_facets_foot: 16
+  max_tries_factor: 50
+rhp:                         # the receding-horizon loop (thesis ch. 7.1)
+  max_cycles: 28
+  initial_com: [0.0, 0.0, 0.75]
+  initial_foot_y: 0.1
+  retry_cold: true
+  warm_start_source: same_side
+  verify_steps: all
+rollouts:                    # which RHP variants run on which terrains
+  split: all
+  max_terrains_per_family: -1
+  runs:
+    - {method: baseline, prediction_steps: 1, families: [moderate]}
+    - {method: baseline, prediction_steps: 2, families: [large]}
+    - {method: mf1, prediction_steps: 1, families: [moderate]}
+    - {method: mf2, prediction_steps: 1, families: [moderate]}
+    - {method: mf3, prediction_steps: 1, families: [moderate]}

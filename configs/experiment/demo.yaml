@@ -1,10 +1,19 @@
 # @package _global_
 # The default of `make all`: a small real experiment that finishes in minutes on 2 cores.
 terrain:
-  counts: {moderate: 6, large: 6}
+  counts: {moderate: 3, large: 3}
   n_steps: 30
 gait_tasks:
   objectives: [J1]
   slopes_deg: [0.0]
   n_speeds: 8
   n_durations: 5
+kinematics:
+  n_samples: 4000
+  max_facets_com: 16
+formulation:
+  knots_per_phase: 6
+rhp:
+  max_cycles: 10
+solver:
+  max_iter: 300

@@ -10,3 +10,17 @@ gait_tasks:
   n_durations: 2
 parallel:
   n_jobs: 2
+kinematics:
+  n_samples: 1500
+  max_facets_com: 16
+formulation:
+  knots_per_phase: 4
+rhp:
+  max_cycles: 3
+solver:
+  max_iter: 200
+rollouts:
+  max_terrains_per_family: 1
+  runs:
+    - {method: baseline, prediction_steps: 1, families: [moderate]}
+    - {method: mf2, prediction_steps: 1, families: [moderate]}

@@ -5,7 +5,7 @@ Horizon convention: the execution horizon is one step; `prediction_steps` more s
 prediction_steps = 0 (a 1-step NLP)."""
 from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, get_nlp, run_episode
 from pipeline.rhp.rollout import (CYCLE_SCHEMA, EPISODE_SCHEMA, SCHEMAS, TRAJECTORY_SCHEMA,
-                                  rollout_episode_task, terrain_from_rows)
+                                  rollout_episode_task)
 
 __all__ = ["RHPConfig", "clear_nlp_cache", "get_nlp", "run_episode", "CYCLE_SCHEMA", "EPISODE_SCHEMA",
-           "SCHEMAS", "TRAJECTORY_SCHEMA", "rollout_episode_task", "terrain_from_rows"]
+           "SCHEMAS", "TRAJECTORY_SCHEMA", "rollout_episode_task"]

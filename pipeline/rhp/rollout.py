@@ -26,7 +26,7 @@ from pipeline.kinematics.polytopes import KinematicPolytopes, default_polytopes
 from pipeline.rhp.loop import RHPConfig, run_episode
 from pipeline.robots.talos import RobotModel, talos_robot_model
 from pipeline.solvers.nlp import SolverConfig
-from pipeline.terrain.geometry import Patch, Terrain
+from pipeline.terrain import terrain_from_rows
 
 F64 = pa.float64()
 LF = pa.list_(pa.float64())
@@ -68,16 +68,6 @@ TRAJECTORY_SCHEMA = pa.schema([
 ])
 
 SCHEMAS = {"cycles": CYCLE_SCHEMA, "episodes": EPISODE_SCHEMA, "trajectories": TRAJECTORY_SCHEMA}
-
-
-def terrain_from_rows(rows: list[dict]) -> Terrain:
-    rows = sorted(rows, key=lambda r: int(r["patch_index"]))
-    patches = tuple(Patch(vertices=np.asarray(r["vertices"], float).reshape(4, 3), tilt_axis=r["tilt_axis"],
-                          tilt_angle=float(r["tilt_angle"]), side=r["side"], index=int(r["patch_index"]))
-                    for r in rows)
-    r0 = rows[0]
-    return Terrain(terrain_id=r0["terrain_id"], family=r0["family"], patches=patches,
-                   split=r0.get("split", "train"))
 
 
 def _polytopes(v) -> KinematicPolytopes:

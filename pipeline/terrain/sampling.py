@@ -115,14 +115,18 @@ def terrain_rows(t: Terrain) -> list[dict]:
     } for p in t.patches]
 
 
+def terrain_from_rows(rows: list[dict]) -> Terrain:
+    """Rebuild one Terrain from its PATCH_SCHEMA rows (dicts), e.g. inside a shard worker."""
+    rows = sorted(rows, key=lambda r: int(r["patch_index"]))
+    patches = tuple(Patch(vertices=np.asarray(r["vertices"], dtype=float).reshape(4, 3), tilt_axis=r["tilt_axis"],
+                          tilt_angle=float(r["tilt_angle"]), side=r["side"], index=int(r["patch_index"]))
+                    for r in rows)
+    r0 = rows[0]
+    return Terrain(terrain_id=r0["terrain_id"], family=r0["family"], patches=patches,
+                   split=r0.get("split", "train"))
+
+
 def terrains_from_table(df) -> list[Terrain]:
-    """Rebuild Terrain objects from the `patches` table (a pandas DataFrame)."""
-    out = []
-    for tid, g in df.sort_values(["terrain_id", "patch_index"]).groupby("terrain_id", sort=True):
-        patches = tuple(
-            Patch(vertices=np.asarray(r.vertices, dtype=float).reshape(4, 3), tilt_axis=r.tilt_axis,
-                  tilt_angle=float(r.tilt_angle), side=r.side, index=int(r.patch_index))
-            for r in g.itertuples())
-        first = g.iloc[0]
-        out.append(Terrain(terrain_id=tid, family=first.family, patches=patches, split=first.split))
-    return out
+    """Rebuild Terrain objects from the `patches` table (a pandas DataFrame), sorted by id."""
+    return [terrain_from_rows(g.to_dict("records"))
+            for _, g in df.groupby("terrain_id", sort=True)]

@@ -1,0 +1,17 @@
+# Centroidal TO of thesis ch. 4.4 (eq. 11-18) and the multi-fidelity prediction horizon (ch. 5).
+knots_per_phase: 8            # N_k
+mu: 0.3                       # linearised friction pyramid (eq. 18)
+force_max: 400.0              # N per component
+L_max: 5.0                    # |L| per component
+com_vel_x: [0.0, 1.5]
+com_vel_yz: 1.5
+double_support: [0.05, 0.5]   # phase-duration bounds [s]
+single_support: [0.7, 1.2]
+goal: [30.0, 0.0, 0.75]       # x_g of the terminal cost (eq. 13)
+terminal_weights: [10.0, 10.0, 0.0]
+foot_inside_patch: true
+prediction_phase_durations: [0.2, 0.5, 0.2]   # mf1-3: fixed in the prediction horizon
+mf_com_height: [0.5, 0.9]
+psi_max: 0.55                 # trust region of eq. 21b-c
+lever_scale: 1.5
+force_scale: 400.0

@@ -1,0 +1,157 @@
+"""RHP evaluation tables (thesis Tables 2/5 and 3) and figures (CoM path, solve time vs budget).
+
+Definitions (thesis ch. 7.3): an episode succeeds offline if every cycle converged and passed
+verification; online if, in addition, every cycle solved within its time budget (the duration of
+the motion being executed, i.e. the previous cycle's execution horizon). The first cycle has no
+budget (nothing is being executed yet) and is left out of the online counts.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+KEYS = ["family", "method", "prediction_steps"]
+
+
+def _pct(x) -> float:
+    return float(100.0 * np.mean(x)) if len(x) else float("nan")
+
+
+def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
+    """Thesis Table 2 (moderate) / Table 5 (large): episodic and cycle-wise rates in %."""
+    rows = []
+    for key, ep in episodes.groupby(KEYS, sort=True):
+        cy = cycles.merge(ep[["terrain_id", "method", "prediction_steps"]], on=["terrain_id", "method", "prediction_steps"])
+        timed = cy[cy.online.notna()]
+        online = timed.online.astype(bool)
+        rows.append({
+            **dict(zip(KEYS, key)),
+            "episodes": len(ep),
+            "ep_success_offline": _pct(ep.success),
+            "ep_success_online": _pct(ep.online_success),
+            "ep_time_out": _pct(ep.success & ~ep.online_success),
+            "ep_fail_to_converge": _pct(~ep.success),
+            "cycles": len(cy),
+            "cy_success_offline": _pct(cy.success),
+            "cy_success_online": _pct(timed.success & online),
+            "cy_time_out": _pct(timed.success & ~online),
+            "cy_fail_to_converge": _pct(~cy.success),
+            "cy_solver_ok_but_unverified": int((cy.solver_success & ~cy.verified).sum()),
+        })
+    return pd.DataFrame(rows)
+
+
+def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
+    """Thesis Table 3: mean +- std solve time and time budget of the converged, budgeted cycles."""
+    rows = []
+    for key, cy in cycles.groupby(KEYS, sort=True):
+        ok = cy[cy.success & cy.time_budget.notna()]
+        rows.append({**dict(zip(KEYS, key)), "cycles": len(ok),
+                     "solve_time_mean": ok.solve_time.mean(), "solve_time_std": ok.solve_time.std(ddof=0),
+                     "solve_time_median": ok.solve_time.median(),
+                     "time_budget_mean": ok.time_budget.mean(), "time_budget_std": ok.time_budget.std(ddof=0)})
+    return pd.DataFrame(rows)
+
+
+def to_markdown(success: pd.DataFrame, timing: pd.DataFrame) -> str:
+    def f(x):
+        return "-" if pd.isna(x) else f"{x:.2f}%"
+
+    out = ["# RHP computation performance", "",
+           "Episodic and cycle-wise success (thesis Table 2: moderate slopes, Table 5: large slopes). "
+           "Offline: every cycle converged and verified. Online: also solved within the time budget "
+           "(the first cycle has no budget and is not counted online).", ""]
+    for fam, tab in success.groupby("family", sort=True):
+        out += [f"## {fam} terrains", "",
+                "| method | PH steps | episodes | ep. success offline | ep. success online | ep. time out | "
+                "ep. fail to converge | cycles | cycle success offline | cycle success online | cycle time out | "
+                "cycle fail to converge |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in tab.itertuples():
+            out.append(f"| {r.method} | {r.prediction_steps} | {r.episodes} | {f(r.ep_success_offline)} | "
+                       f"{f(r.ep_success_online)} | {f(r.ep_time_out)} | {f(r.ep_fail_to_converge)} | {r.cycles} | "
+                       f"{f(r.cy_success_offline)} | {f(r.cy_success_online)} | {f(r.cy_time_out)} | "
+                       f"{f(r.cy_fail_to_converge)} |")
+        out.append("")
+    out += ["## Computation time vs time budget (thesis Table 3)", "",
+            "| terrain | method | PH steps | cycles | solve time [s] | median [s] | time budget [s] |",
+            "|---|---|---|---|---|---|---|"]
+    for r in timing.itertuples():
+        out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.cycles} | "
+                   f"{r.solve_time_mean:.3f} +/- {r.solve_time_std:.3f} | {r.solve_time_median:.3f} | "
+                   f"{r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+def plot_episode(terrain, trajectories: pd.DataFrame, cycles: pd.DataFrame, title: str = ""):
+    """Top view and side view of one episode: patches, executed CoM path, planned footsteps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    tr = trajectories.sort_values("cycle")
+    com = np.vstack([np.asarray(c).reshape(-1, 3) for c in tr.com])
+    steps = np.array([np.asarray(f) for f in cycles.sort_values("cycle").footstep])
+    sides = cycles.sort_values("cycle").swing_side.tolist()
+    fig, (top, side) = plt.subplots(2, 1, figsize=(10, 7), layout="constrained", height_ratios=[2, 1])
+    tilt = [np.rad2deg(p.tilt_angle) for p in terrain.patches]
+    top.add_collection(PolyCollection([p.vertices[:, :2] for p in terrain.patches], array=np.asarray(tilt),
+                                      cmap="Greys", edgecolors="k", linewidths=0.4, alpha=0.6))
+    top.plot(com[:, 0], com[:, 1], "-", color="tab:green", lw=2, label="CoM (executed)")
+    for s, col in (("L", "tab:blue"), ("R", "tab:red")):
+        m = np.array([x == s for x in sides])
+        if m.any():
+            top.plot(steps[m, 0], steps[m, 1], "s", color=col, ms=7, label=f"footstep {s}")
+    xmax = max(com[:, 0].max(), steps[:, 0].max() if len(steps) else 0) + 0.4
+    top.set_xlim(-0.3, xmax)
+    top.set_ylim(-1.0, 1.0)
+    top.set_aspect("equal")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.legend(loc="upper right", fontsize=8)
+    top.set_title(title)
+    side.plot(com[:, 0], com[:, 2], "-", color="tab:green", lw=2, label="CoM height")
+    if len(steps):
+        side.plot(steps[:, 0], steps[:, 2], "s", color="k", ms=5, label="footstep z")
+    side.set_xlim(-0.3, xmax)
+    side.set_xlabel("x [m]")
+    side.set_ylabel("z [m]")
+    side.legend(fontsize=8)
+    return fig
+
+
+def plot_solve_time_vs_budget(cycles: pd.DataFrame):
+    """Like thesis Fig. 24: per-cycle solve time against the time budget, one panel per variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups = list(cycles.groupby(KEYS, sort=True))
+    n = max(len(groups), 1)
+    fig, axes = plt.subplots(n, 2, figsize=(12, 2.6 * n), squeeze=False, layout="constrained",
+                             width_ratios=[2, 1])
+    for i, (key, cy) in enumerate(groups):
+        label = f"{key[1]} PH={key[2]} ({key[0]})"
+        ep_id = cy.terrain_id.iloc[0]
+        one = cy[cy.terrain_id == ep_id].sort_values("cycle")
+        ax = axes[i, 0]
+        ax.bar(one.cycle - 0.2, one.time_budget.fillna(0), width=0.4, color="tab:orange", label="time budget")
+        ax.bar(one.cycle + 0.2, one.solve_time, width=0.4,
+               color=np.where(one.success, "tab:green", "tab:red"), label="solve time (red: failed)")
+        ax.set_xlabel("cycle")
+        ax.set_ylabel("s")
+        ax.set_title(f"{label}: episode {ep_id}", fontsize=9)
+        ax.legend(fontsize=7)
+        ax = axes[i, 1]
+        b = cy[cy.time_budget.notna()]
+        ax.scatter(b.time_budget, b.solve_time, s=8, c=np.where(b.success, "tab:green", "tab:red"))
+        lim = max(float(b.time_budget.max()) if len(b) else 1.0, float(b.solve_time.max()) if len(b) else 1.0) * 1.05
+        ax.plot([0, lim], [0, lim], "k--", lw=1, label="online limit")
+        ax.set_xlabel("time budget [s]")
+        ax.set_ylabel("solve time [s]")
+        ax.set_title(f"{label}: all cycles", fontsize=9)
+        ax.legend(fontsize=7)
+    return fig

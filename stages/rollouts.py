@@ -1,0 +1,95 @@
+"""Stage `rollouts`: traditional / multi-fidelity RHP episodes over the terrains, in parallel."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pipeline.config import ConfigError, check_range, to_container
+from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.kinematics.polytopes import KinematicPolytopes
+from pipeline.parallel import Task
+from pipeline.formulations.centroidal import METHODS
+from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.solvers.nlp import SolverConfig
+from pipeline.terrain import FAMILIES
+from pipeline.stage import Stage, StageContext, execute
+
+
+@dataclass
+class RunSpec:
+    """One RHP variant: method (baseline, mf1, mf2, mf3) x prediction steps, on some families."""
+
+    method: str = "baseline"
+    prediction_steps: int = 1
+    families: list[str] = field(default_factory=lambda: ["moderate", "large"])
+
+
+@dataclass
+class RolloutsConfig:
+    runs: list[RunSpec] = field(default_factory=lambda: [RunSpec()])
+    split: str = "all"  # terrain split rolled out: train, test or all
+    max_terrains_per_family: int = -1  # -1: every terrain of the split
+
+    def __post_init__(self):
+        if not self.runs:
+            raise ConfigError("rollouts.runs: give at least one {method, prediction_steps, families}")
+        for i, r in enumerate(self.runs):
+            check_range(f"rollouts.runs[{i}].method", r.method, choices=METHODS)
+            check_range(f"rollouts.runs[{i}].prediction_steps", r.prediction_steps, lo=0, hi=5)
+            for f in r.families:
+                check_range(f"rollouts.runs[{i}].families", f, choices=FAMILIES)
+        check_range("rollouts.split", self.split, choices=("train", "test", "all"))
+        if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
+            raise ConfigError(f"rollouts.max_terrains_per_family: got {self.max_terrains_per_family}; "
+                              "allowed: a positive count or -1 (all)")
+
+
+STAGE = Stage(
+    name="rollouts",
+    inputs=("terrains", "kinematics"),
+    config={"rollouts": RolloutsConfig, "rhp": RHPConfig, "formulation": FormulationConfig,
+            "solver": SolverConfig},
+    outputs=("cycles.parquet", "episodes.parquet", "trajectories.parquet", "failures.parquet"),
+    description="RHP episodes (baseline / mf1-3 x prediction steps): per-cycle, per-episode, trajectories",
+)
+
+
+def compute(ctx: StageContext) -> dict:
+    rcfg: RolloutsConfig = ctx.config["rollouts"]
+    patches = ctx.inputs["terrains"].read_table("patches")
+    if rcfg.split != "all":
+        patches = patches[patches.split == rcfg.split]
+    polytopes = KinematicPolytopes.from_rows(ctx.inputs["kinematics"].read_table("polytopes").to_dict("records"))
+    poly_arrays = {k: v.tolist() for k, v in polytopes.to_arrays().items()}
+    robot = ctx.inputs["kinematics"].read_json("robot.json")
+    shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
+              "solver": to_container(ctx.config["solver"]), "polytopes": poly_arrays, "robot": robot}
+    by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
+    tasks = []
+    for run in rcfg.runs:
+        for fam in run.families:
+            ids = [t for t, rows in by_terrain.items() if rows[0]["family"] == fam]
+            if rcfg.max_terrains_per_family > 0:
+                ids = ids[:rcfg.max_terrains_per_family]
+            for tid in ids:
+                params = dict(shared, patches=by_terrain[tid], method=run.method,
+                              prediction_steps=run.prediction_steps)
+                tasks.append(Task(f"{run.method}-ps{run.prediction_steps}-{tid}", params))
+    if not tasks:
+        raise ConfigError("rollouts: no terrain matches rollouts.runs[*].families and rollouts.split")
+    tables = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS)
+    ep = tables["episodes"].to_pandas()
+    cy = tables["cycles"].to_pandas()
+    summary = {}
+    for (m, ps), g in ep.groupby(["method", "prediction_steps"]):
+        c = cy[(cy.method == m) & (cy.prediction_steps == ps)]
+        summary[f"{m}-ps{ps}"] = {"episodes": int(len(g)), "episode_success": float(g.success.mean()),
+                                  "cycles": int(len(c)), "cycle_success": float(c.success.mean()) if len(c) else None,
+                                  "median_solve_time": float(c.solve_time.median()) if len(c) else None}
+    unverified = int((cy.solver_success & ~cy.verified).sum())
+    return {"runs": summary, "n_episodes": int(len(ep)), "n_cycles": int(len(cy)),
+            "solver_success_but_unverified": unverified}
+
+
+def run(cfg):
+    return execute(STAGE, compute, cfg)
