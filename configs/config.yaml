@@ -17,6 +17,7 @@ paths:
 parallel:
   n_jobs: -1                 # joblib workers; -1 = all cores
   max_failure_fraction: 0.0  # a stage fails at the end if more tasks than this fraction raise
+  partition: ""              # "i/n": cluster array job i of n runs its slice of tasks, publishes nothing
 
 kinematics:                  # reachability polytopes from sampled Talos configurations
   n_samples: 18000

@@ -41,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
             if len(names) != 1:
                 raise ConfigError("usage: python -m pipeline run STAGE [key=value ...]")
             art = st.run_by_name(names[0], cfg)
-            print(art.path)
+            if art is not None:
+                print(art.path)
         elif cmd == "all":
             for art in st.run_all(cfg):
                 print(art.path)

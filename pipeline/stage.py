@@ -47,11 +47,31 @@ BASE_KEYS = {"seed", "force", "paths", "parallel", "progress"}
 class ParallelConfig:
     n_jobs: int = -1  # joblib convention: -1 = all cores
     max_failure_fraction: float = 0.0  # the stage fails at the end if more tasks than this fail
+    # "i/n" (cluster array jobs): run only every n-th task from the i-th of the stage's first
+    # task map into the shared staging folder and stop; a final run without it publishes.
+    partition: str = ""
 
     def __post_init__(self):
         if self.n_jobs == 0 or self.n_jobs < -1:
             raise ConfigError(f"parallel.n_jobs: got {self.n_jobs}; allowed: a positive worker count or -1 (all cores)")
         check_range("parallel.max_failure_fraction", self.max_failure_fraction, lo=0.0, hi=1.0)
+        self.partition_index  # validates
+
+    @property
+    def partition_index(self) -> tuple[int, int] | None:
+        if not self.partition:
+            return None
+        try:
+            i, n = (int(x) for x in str(self.partition).split("/"))
+        except ValueError:
+            i, n = -1, 0
+        if not (n >= 1 and 0 <= i < n):
+            raise ConfigError(f"parallel.partition: got {self.partition!r}; allowed: 'i/n' with 0 <= i < n, or ''")
+        return i, n
+
+
+class PartitionDone(Exception):
+    """Raised by map_tasks in partition mode once this partition's tasks are done."""
 
 
 @dataclass
@@ -103,6 +123,15 @@ class StageContext:
         With `write`, each table is also written to ``<name_of_table>.parquet`` in the
         artifact, plus ``failures.parquet`` (every failed task: id, exception, message)."""
         tasks = list(tasks)
+        part = self.parallel.partition_index
+        if part is not None:
+            i, n = part
+            res = map_shards(fn, tasks[i::n], self.shard_root / name, schemas, root_seed=self.root_seed,
+                             stage=f"{self.stage.name}:{name}", n_jobs=self.parallel.n_jobs,
+                             max_failure_fraction=self.parallel.max_failure_fraction,
+                             desc=f"{self.stage.name}:{name} [{i}/{n}]", progress=self.progress)
+            raise PartitionDone(f"{res.n_ran} ran, {res.n_reused} already done, {res.n_failed} failed "
+                                f"of the {res.n_tasks} tasks of partition {i}/{n}")
         res = map_shards(fn, tasks, self.shard_root / name, schemas, root_seed=self.root_seed,
                          stage=f"{self.stage.name}:{name}", n_jobs=self.parallel.n_jobs,
                          max_failure_fraction=self.parallel.max_failure_fraction,
@@ -257,8 +286,11 @@ def say(msg: str) -> None:
 
 # --- execution ---------------------------------------------------------------------------------
 def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConfig, *,
-            force: bool | None = None, _mods: dict | None = None, _validated: bool = False) -> Artifact:
-    """Run one stage (and any missing input first); return the published artifact."""
+            force: bool | None = None, _mods: dict | None = None) -> Artifact | None:
+    """Run one stage (and any missing input first); return the published artifact.
+
+    With ``parallel.partition=i/n`` only that slice of the tasks runs and nothing is published
+    (returns None)."""
     mods = _mods if _mods is not None else registry()
     upstream = [mods[n].STAGE for n in topological_order(mods, stage.inputs)] + [stage]
     typed = validate(cfg, upstream, mods)
@@ -274,6 +306,9 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
     for dep in stage.inputs:
         dep_version = version_of(dep, cfg, mods)
         if not store.exists(dep, dep_version):
+            if typed["parallel"].partition_index is not None:
+                raise ArtifactError(f"{stage.name}: input {dep} {dep_version} is not published; a partitioned "
+                                    f"run needs its inputs first: run `make {dep}` with the same config")
             say(f"{stage.name}: input {dep} {dep_version} missing, producing it first")
             dep_mod = mods[dep]
             execute(dep_mod.STAGE, dep_mod.compute, cfg, force=False, _mods=mods)
@@ -285,14 +320,16 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
 
     staging = store.staging(stage.name, version)
     staging.mkdir(parents=True, exist_ok=True)
-    lock = open(staging / ".lock", "w")
+    part = typed["parallel"].partition_index
+    suffix = "" if part is None else f"-part{part[0]}of{part[1]}"
+    lock = open(staging / f".lock{suffix}", "w")
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         raise ArtifactError(f"{stage.name} {version} is being produced by another process "
-                            f"(lock {staging / '.lock'})") from None
+                            f"(lock {lock.name})") from None
     try:
-        out_dir = staging / "out"
+        out_dir = staging / f"out{suffix}"
         if out_dir.exists():  # outputs are rebuilt from the shards, which are kept
             shutil.rmtree(out_dir)
         out_dir.mkdir()
@@ -304,7 +341,12 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
                            parallel=typed["parallel"], progress=bool(cfg.get("progress", True)),
                            config={k: typed[k] for k in stage.config})
         t0 = time.perf_counter()
-        metrics = compute(ctx) or {}
+        try:
+            metrics = compute(ctx) or {}
+        except PartitionDone as done:
+            shutil.rmtree(out_dir, ignore_errors=True)
+            say(f"{stage.name} {version}: {done}; run without parallel.partition to collect and publish")
+            return None
         wall = time.perf_counter() - t0
         missing = [o for o in stage.outputs if not (out_dir / o).exists()]
         if missing:

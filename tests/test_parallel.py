@@ -85,3 +85,25 @@ def test_killed_stage_resumes_and_only_runs_missing_tasks(make_cfg, tmp_path):
     a, b = resumed.read_table("draws"), fresh.read_table("draws")
     pd.testing.assert_frame_equal(a.drop(columns="pid"), b.drop(columns="pid"))
     assert a.i.tolist() == list(range(12))
+
+
+def test_partitioned_runs_then_final_publish(make_cfg, tmp_path):
+    """Cluster mode: array jobs i/n fill the shared staging folder, a final run publishes."""
+    cfg0 = make_cfg(store=tmp_path / "p")
+    st.run_by_name("terrains", cfg0)  # inputs are published first
+    for i in range(3):
+        assert run_counting(make_cfg(f"parallel.partition={i}/3", store=tmp_path / "p"), n=7) is None
+    stage, _ = counting_stage(n=7)
+    assert not st.store_of(cfg0).exists("toy-draws", st.version_of(stage, cfg0, st.registry()))
+    art = run_counting(cfg0, n=7)
+    assert art.manifest["tasks"]["tasks"] == {"tasks": 7, "reused": 7, "ran": 0, "failed": 0}
+    fresh = run_counting(make_cfg(store=tmp_path / "q"), n=7)
+    pd.testing.assert_frame_equal(art.read_table("draws").drop(columns="pid"),
+                                  fresh.read_table("draws").drop(columns="pid"))
+
+
+def test_partition_value_is_checked(make_cfg):
+    from pipeline.config import ConfigError
+
+    with pytest.raises(ConfigError, match="parallel.partition"):
+        run_counting(make_cfg("parallel.partition=3/3"), n=2)
