@@ -9,7 +9,7 @@ PYTEST_ARGS ?=
 
 RUN    := $(PY) -m pipeline run
 
-.PHONY: help setup all test verify show bench bench-rhp clean-artifacts terrains gait-tasks kinematics rollouts rhp-report
+.PHONY: help setup all test verify show bench bench-rhp clean-artifacts terrains gait-tasks kinematics rollouts rhp-report gait-search gait-map bench-gait
 .DEFAULT_GOAL := help
 
 help: ## list the targets (stage targets take ARGS="key=value ...")
@@ -50,6 +50,17 @@ rollouts: setup ## stage: RHP episodes, baseline and multi-fidelity x prediction
 
 rhp-report: setup ## stage: thesis Tables 2/5 and 3 + figures from the rollouts
 	$(RUN) $@ $(ARGS)
+
+gait-search: setup ## stage: MINLP gait search per gait task (Bonmin restarts or exhaustive IPOPT)
+	$(RUN) $@ $(ARGS)
+
+gait-map: setup ## stage: gait-map classifiers (numpy-loadable), per-gait warm starts, map figures
+	$(RUN) $@ $(ARGS)
+
+# --- benchmarks (JSON under artifacts/bench/; BENCH_ARGS pass through) ---
+BENCH_ARGS ?=
+bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, random vs warm start)
+	$(PY) -m pipeline.gait.bench artifacts/bench/gait.json $(BENCH_ARGS)
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +

@@ -7,6 +7,7 @@ defaults:
   - robot: talos
   - formulation: centroidal
   - solver: ipopt
+  - solver@gait_search: bonmin
   - experiment: demo
 
 seed: 0            # root seed; every task's seed is spawned from it (SeedSequence)
@@ -43,3 +44,10 @@ rollouts:                    # which RHP variants run on which terrains
     - {method: mf1, prediction_steps: 1, families: [moderate]}
     - {method: mf2, prediction_steps: 1, families: [moderate]}
     - {method: mf3, prediction_steps: 1, families: [moderate]}
+gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden layers, 230 neurons)
+  hidden_layers: [80, 80, 70]
+  activation: relu
+  alpha: 1.0e-4
+  max_iter: 2000
+  test_fraction: 0.2
+  seed: 0

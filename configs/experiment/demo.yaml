@@ -17,3 +17,5 @@ rhp:
   max_cycles: 10
 solver:
   max_iter: 300
+gait_search:
+  method: exhaustive   # 2-D: every pruned contact pattern as an NLP; agrees with Bonmin, ~6x faster

@@ -9,3 +9,6 @@ gait_tasks:
   slopes_deg: [0.0, 20.0]
   n_speeds: 23
   n_durations: 13
+gait_search:
+  method: bonmin
+  n_restarts: 50

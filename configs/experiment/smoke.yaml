@@ -24,3 +24,7 @@ rollouts:
   runs:
     - {method: baseline, prediction_steps: 1, families: [moderate]}
     - {method: mf2, prediction_steps: 1, families: [moderate]}
+gait_search:
+  method: exhaustive
+  n_phases: 3
+  knots_per_phase: 4

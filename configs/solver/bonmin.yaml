@@ -1,0 +1,14 @@
+# Gait-pattern search (thesis ch. 9.3.2; pipeline.gait.search.GaitSearchConfig).
+# Load into the `gait_search` section:  defaults: [..., {solver@gait_search: bonmin}]
+# (or on the command line: +solver@gait_search=bonmin). Paper scale: n_restarts 50.
+n_restarts: 4            # Bonmin (B-BB) restarts per gait task (thesis: 50)
+method: bonmin           # bonmin | exhaustive (2-D: every pruned contact pattern, IPOPT)
+knots_per_phase: 10
+n_phases: 4
+time_limit: 600.0        # s per Bonmin restart
+node_limit: 100000
+allowable_fraction_gap: 0.01
+prune: true              # symmetry / infeasibility cuts on the gait-pattern binaries
+exhaustive_workers: 1
+exhaustive_inits: 1
+verify_tol: 1.0e-4

@@ -1,0 +1,1 @@
+"""Automatic gait-pattern selection (thesis ch. 9): MINLP search, gait maps, warm-started TO."""

@@ -1,0 +1,251 @@
+"""Benchmark of thesis Table 7 (2-D) and Table 8 (3-D): MINLP vs fixed-gait TO (random init) vs
+fixed-gait TO (gait + mean-trajectory warm start).
+
+Per case: a small training grid is solved for the optimal gait (2-D: exhaustive enumeration of
+the pruned contact patterns with IPOPT, i.e. the MINLP's global answer by enumeration; 3-D: see
+below), a gait-map classifier and per-region mean trajectories are fitted on it, then n random
+tasks are solved by
+  * the MINLP reference (the same search as the training grid; its time is reported),
+  * Bonmin (B-BB, one restart) on the first `n_bonmin` tasks (time and agreement),
+  * TO with the gait predicted by the map, random initialisation (uniform within bounds),
+  * TO with the predicted gait and the region's mean trajectory as the initial guess.
+Consistency: same gait class as the reference and cost within `cost_rtol`.
+3-D (ANYmal, J3, flat): the full 4-phase MINLP takes long (see report); the reference here is a
+restricted enumeration over the thesis's seven discovered gaits (Fig. 47) and their rotations,
+or the published `gait-search` solutions when a path is given.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
+from pipeline.gait.patterns import canonical, gait_name, pattern_key
+from pipeline.gait.search import (GaitSearchConfig, _model, exhaustive_search,
+                                  gait_search_task)
+from pipeline.gait.verify import verify_gait_trajectory
+from pipeline.gait.warmstart import fixed_gait_to, mean_trajectories
+
+CASES_2D = {"J1_flat": ("J1", 0.0), "J2_flat": ("J2", 0.0), "J2_20deg": ("J2", 20.0)}
+
+# thesis Fig. 47 (rows LF, LH, RF, RH after re-ordering the figure's LH, LF, RF, RH rows)
+THESIS_3D_GAITS = {
+    "gait1": [[1, 1, 0], [1, 0, 1], [1, 0, 1], [0, 1, 1]],
+    "gait2": [[0, 1, 1], [1, 1, 0], [1, 1, 0], [0, 1, 1]],
+    "gait3": [[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]],
+    "gait4": [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 0]],
+    "gait5": [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 0, 1]],
+    "gait6": [[1, 0, 0], [0, 0, 1], [0, 0, 1], [1, 0, 0]],
+    "gait7": [[0, 0, 1], [0, 0, 1], [1, 0, 0], [1, 0, 0]],
+}
+
+
+def _to4(G3):
+    """A 3-phase gait as 4-phase patterns (one phase repeated), all distinct rotations."""
+    G3 = np.asarray(G3, int)
+    out, seen = [], set()
+    for rep in range(G3.shape[1]):
+        cols = []
+        for q in range(G3.shape[1]):
+            cols.append(G3[:, q])
+            if q == rep:
+                cols.append(G3[:, q])
+        G4 = np.stack(cols, axis=1)
+        C = canonical(G4, mirror=True)
+        k = tuple(C.ravel())
+        if k not in seen:
+            seen.add(k)
+            out.append(C)
+    return out
+
+
+def reference_search(model_name, objective, v, T, slope_rad, cfg, seed, patterns=None):
+    res, wall = exhaustive_search(model_name, objective, v, T, slope_rad, cfg, seed=seed,
+                                  patterns=patterns)
+    ok = [(G, r) for G, r in res if r.success]
+    if not ok:
+        return None, wall, len(res)
+    G, best = min(ok, key=lambda gr: gr[1].cost)
+    return best, wall, len(res)
+
+
+def _summary(times, success, consistent, n):
+    t = np.asarray([x for x in times if x is not None], float)
+    return {"time_mean_s": float(t.mean()) if t.size else None,
+            "time_std_s": float(t.std()) if t.size else None,
+            "time_median_s": float(np.median(t)) if t.size else None,
+            "successful_convergence": f"{int(sum(success))}/{n}",
+            "consistency": None if consistent is None else f"{int(sum(consistent))}/{n}",
+            "n_success": int(sum(success)), "n": int(n),
+            "n_consistent": None if consistent is None else int(sum(consistent))}
+
+
+def run_case(model_name, objective, slope_deg, n_tasks, train_v, train_T, v_range, T_range,
+             cfg: GaitSearchConfig, seed=0, n_bonmin=0, cost_rtol=1e-2, patterns=None, log=print):
+    model = _model(model_name)
+    slope = np.deg2rad(slope_deg)
+    mirror = model.n_legs == 4
+    fcfg = cfg.formulation()
+    rng = np.random.default_rng(seed)
+    # 1) training grid and the benchmark tasks' references (leave-one-out training data)
+    def ref_of(v, T, sd):
+        best, wall, n_nlp = reference_search(model_name, objective, v, T, slope, cfg, seed=sd,
+                                             patterns=patterns)
+        return best, wall, n_nlp
+
+    t0 = time.perf_counter()
+    train = []
+    for i, v in enumerate(train_v):
+        for j, T in enumerate(train_T):
+            best, _, _ = ref_of(v, T, 1000 + 31 * i + j)
+            if best is not None:
+                train.append((v, T, best))
+    train_time = time.perf_counter() - t0
+    tasks = [(float(rng.uniform(*v_range)), float(rng.uniform(*T_range))) for _ in range(n_tasks)]
+    refs = [ref_of(v, T, 5000 + t) for t, (v, T) in enumerate(tasks)]
+    log(f"[{model_name} {objective} {slope_deg}] training grid {len(train)} tasks ({train_time:.0f} s), "
+        f"gaits {sorted({pattern_key(b.gait_pattern, mirror) for _, _, b in train})}")
+    rows = []
+    for t, ((v, T), (ref, ref_wall, n_nlp)) in enumerate(zip(tasks, refs)):
+        row = {"v": v, "T": T, "minlp_time_s": ref_wall, "minlp_success": ref is not None,
+               "minlp_n_nlp": n_nlp}
+        if ref is None:
+            rows.append(row)
+            continue
+        ref_key = pattern_key(ref.gait_pattern, mirror)
+        row.update(minlp_cost=ref.cost, minlp_gait=ref_key,
+                   minlp_gait_name=gait_name(ref.gait_pattern, model_name))
+        # the gait map and mean trajectories without this task (leave-one-out)
+        data = train + [(tasks[u][0], tasks[u][1], refs[u][0]) for u in range(n_tasks)
+                        if u != t and refs[u][0] is not None]
+        X = [[a, b] for a, b, _ in data]
+        y = [pattern_key(r.gait_pattern, mirror) for _, _, r in data]
+        clf = GaitMapClassifier(GaitMapConfig()).fit(X, y)
+        means = mean_trajectories([{"traj": r.trajectory, "v": a, "T": b, "slope_rad": slope}
+                                   for a, b, r in data], model, cfg.knots_per_phase)
+        if t < n_bonmin:
+            task = dict(task_id=f"b{t}", model=model_name, v=v, T=T, slope_deg=slope_deg,
+                        objective=objective, search=dict(n_restarts=1, knots_per_phase=cfg.knots_per_phase,
+                                                         n_phases=cfg.n_phases, time_limit=cfg.time_limit))
+            out = gait_search_task(task, np.random.SeedSequence(seed + t))
+            sol, rr = out["solutions"][0], out["restarts"][0]
+            row.update(bonmin_time_s=rr["wall_time"], bonmin_success=bool(sol["found"]),
+                       bonmin_gait=sol["gait_key"], bonmin_cost=sol["cost"],
+                       bonmin_agrees=bool(sol["found"] and sol["gait_key"] == ref_key))
+        pred = clf.predict([[v, T]])[0]
+        row["predicted_gait"] = pred
+        row["prediction_correct"] = pred == ref_key
+        mean = means.get(pred)
+        G = mean["gait_pattern"] if mean is not None else canonical(ref.gait_pattern)
+        for init in ("random", "mean"):
+            if init == "mean" and mean is None:
+                row.update(mean_success=False, mean_time_s=None, mean_consistent=False)
+                continue
+            r = fixed_gait_to(model, objective, v, T, slope, G, init, mean=mean,
+                              rng=np.random.default_rng(seed * 7 + t), cfg=fcfg)
+            ok = r.success and verify_gait_trajectory(r.trajectory, model, v, T, slope,
+                                                      cfg.knots_per_phase)["ok"]
+            cons = bool(ok and pattern_key(G, mirror) == ref_key
+                        and r.cost <= ref.cost * (1 + cost_rtol))
+            row.update({f"{init}_success": bool(ok), f"{init}_time_s": r.wall_time,
+                        f"{init}_iterations": r.iterations, f"{init}_cost": float(r.cost),
+                        f"{init}_consistent": cons})
+        log(f"  task {t}: v={v:.2f} T={T:.2f} ref {row.get('minlp_gait_name')} "
+            f"pred_ok={row['prediction_correct']} random {row.get('random_time_s', 0):.3f}s "
+            f"warm {row.get('mean_time_s') or float('nan'):.3f}s cons={row.get('mean_consistent')}")
+        rows.append(row)
+    X = [[a, b] for a, b, _ in train]
+    y = [pattern_key(r.gait_pattern, mirror) for _, _, r in train]
+    n = len(rows)
+    summ = {
+        "MINLP": _summary([r["minlp_time_s"] for r in rows], [r["minlp_success"] for r in rows], None, n),
+        "TO (gait pattern only)": _summary([r.get("random_time_s") for r in rows],
+                                           [r.get("random_success", False) for r in rows],
+                                           [r.get("random_consistent", False) for r in rows], n),
+        "TO (gait pattern & warm-start)": _summary([r.get("mean_time_s") for r in rows],
+                                                   [r.get("mean_success", False) for r in rows],
+                                                   [r.get("mean_consistent", False) for r in rows], n),
+    }
+    bon = [r for r in rows if "bonmin_time_s" in r]
+    if bon:
+        summ["MINLP (Bonmin B-BB, 1 restart)"] = _summary(
+            [r["bonmin_time_s"] for r in bon], [r["bonmin_success"] for r in bon],
+            [r["bonmin_agrees"] for r in bon], len(bon))
+    return {"rows": rows, "summary": summ, "training_tasks": len(X), "training_time_s": train_time,
+            "training_gaits": sorted(set(y))}
+
+
+def _pool(rows_by_case, key_sets):
+    rows = [r for c in rows_by_case for r in c["rows"]]
+    n = len(rows)
+    out = {}
+    for label, prefix in key_sets:
+        if prefix == "minlp":
+            out[label] = _summary([r["minlp_time_s"] for r in rows], [r["minlp_success"] for r in rows], None, n)
+        else:
+            out[label] = _summary([r.get(f"{prefix}_time_s") for r in rows],
+                                  [r.get(f"{prefix}_success", False) for r in rows],
+                                  [r.get(f"{prefix}_consistent", False) for r in rows], n)
+    t_r = [r.get("random_time_s") for r in rows if r.get("random_time_s") is not None]
+    t_w = [r.get("mean_time_s") for r in rows if r.get("mean_time_s") is not None]
+    if t_r and t_w:
+        out["speedup_median_random_over_warm"] = float(np.median(t_r) / np.median(t_w))
+        out["speedup_mean_random_over_warm"] = float(np.mean(t_r) / np.mean(t_w))
+    return out
+
+
+KEYS = [("MINLP", "minlp"), ("TO (gait pattern only)", "random"), ("TO (gait pattern & warm-start)", "mean")]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="thesis Table 7/8 benchmark (gait selection)")
+    ap.add_argument("out", nargs="?", default="artifacts/bench/gait.json")
+    ap.add_argument("--n-tasks", type=int, default=4, help="per 2-D case (thesis: 10)")
+    ap.add_argument("--n-tasks-3d", type=int, default=4, help="thesis: 10")
+    ap.add_argument("--n-bonmin", type=int, default=1, help="tasks per 2-D case also solved by Bonmin")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--skip-3d", action="store_true")
+    ap.add_argument("--cases", default=",".join(CASES_2D))
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    cfg = GaitSearchConfig(method="exhaustive", exhaustive_workers=a.workers, time_limit=300)
+    result = {"machine": platform.processor() or platform.machine(), "table7": {}, "table8": None,
+              "settings": {"n_phases": cfg.n_phases, "knots_per_phase": cfg.knots_per_phase,
+                           "reference": "exhaustive IPOPT enumeration of pruned patterns (2-D)",
+                           "random_init": "uniform within variable bounds",
+                           "warm_start": "mean trajectory of the predicted gait region"}}
+    cases = []
+    for name in a.cases.split(","):
+        obj, slope = CASES_2D[name]
+        c = run_case("half_cheetah", obj, slope, a.n_tasks, train_v=[0.4, 1.2, 2.0],
+                     train_T=[0.5, 1.0], v_range=(0.3, 2.1), T_range=(0.5, 1.1), cfg=cfg,
+                     seed=a.seed + len(cases), n_bonmin=a.n_bonmin)
+        result["table7"][name] = c
+        cases.append(c)
+    result["table7_pooled"] = _pool(cases, KEYS)
+    if not a.skip_3d:
+        pats = [G for g in THESIS_3D_GAITS.values() for G in _to4(g)]
+        c3 = run_case("anymal", "J3", 0.0, a.n_tasks_3d, train_v=[0.3, 0.7],
+                      train_T=[0.6, 0.9], v_range=(0.2, 0.8), T_range=(0.6, 0.9), cfg=cfg,
+                      seed=a.seed + 10, n_bonmin=0, patterns=pats)
+        c3["reference_note"] = ("restricted enumeration over the thesis's 7 gaits (Fig. 47), "
+                                f"{len(pats)} 4-phase patterns; not the full MINLP")
+        result["table8"] = c3
+        result["table8_pooled"] = _pool([c3], KEYS)
+    result["wall_time_s"] = time.perf_counter() - t0
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1, default=float))
+    print(json.dumps({"table7_pooled": result["table7_pooled"],
+                      "table8_pooled": result.get("table8_pooled")}, indent=1, default=float))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,133 @@
+"""Gait map (thesis ch. 9.3.3, eq. 29): MLP classifier from task descriptor (v, T) to gait class.
+
+scikit-learn `MLPClassifier`, 3 hidden layers with 230 neurons in total (default 80-80-70).
+Exported without pickle (pipeline.gait.export: JSON + npz) and re-loaded with numpy only.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import ConfigError, check_range
+from pipeline.gait.export import FORMAT, NumpyGaitMap
+
+
+@dataclass
+class GaitMapConfig:
+    """Config section `gait_map`."""
+
+    hidden_layers: tuple = (80, 80, 70)  # 230 neurons in total (thesis)
+    activation: str = "relu"
+    alpha: float = 1e-4
+    max_iter: int = 2000
+    test_fraction: float = 0.2
+    seed: int = 0
+
+    def __post_init__(self):
+        hl = tuple(int(h) for h in self.hidden_layers)
+        if len(hl) != 3 or min(hl) < 1:
+            raise ConfigError(f"gait_map.hidden_layers: got {list(hl)}; need 3 positive sizes")
+        self.hidden_layers = hl
+        check_range("gait_map.activation", self.activation, choices=("relu", "tanh", "logistic"))
+        check_range("gait_map.alpha", self.alpha, lo=0.0)
+        check_range("gait_map.max_iter", self.max_iter, lo=10)
+        check_range("gait_map.test_fraction", self.test_fraction, lo=0.0, hi=0.9)
+
+
+class GaitMapClassifier:
+    """fit / predict / export. Classes are gait keys (pipeline.gait.patterns.pattern_key)."""
+
+    def __init__(self, cfg: GaitMapConfig | None = None):
+        self.cfg = cfg or GaitMapConfig()
+        self.clf = None
+        self.mean = None
+        self.scale = None
+        self.single_class = None
+
+    def fit(self, X, y):
+        from sklearn.neural_network import MLPClassifier
+
+        X = np.asarray(X, float)
+        y = np.asarray(y)
+        self.mean = X.mean(axis=0)
+        self.scale = np.where(X.std(axis=0) > 1e-12, X.std(axis=0), 1.0)
+        self.classes_ = sorted(set(y.tolist()))
+        if len(self.classes_) == 1:
+            self.single_class = self.classes_[0]
+            return self
+        self.clf = MLPClassifier(hidden_layer_sizes=self.cfg.hidden_layers,
+                                 activation=self.cfg.activation, alpha=self.cfg.alpha,
+                                 max_iter=self.cfg.max_iter, random_state=self.cfg.seed,
+                                 solver="lbfgs" if len(X) < 2000 else "adam")
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):  # tiny matrices: BLAS threads only oversubscribe
+            self.clf.fit((X - self.mean) / self.scale, y)
+        return self
+
+    def predict(self, X) -> list:
+        X = np.asarray(X, float)
+        if self.single_class is not None:
+            return [self.single_class] * len(X)
+        return list(self.clf.predict((X - self.mean) / self.scale))
+
+    def score(self, X, y) -> float:
+        return float(np.mean(np.asarray(self.predict(X)) == np.asarray(y)))
+
+    # ---- published form (no pickle)
+    def export_arrays(self) -> tuple[dict, dict]:
+        if self.single_class is not None:  # a constant map: zero weights, one class
+            meta = {"format": FORMAT, "n_layers": 1, "classes": [self.single_class, self.single_class],
+                    "activation": "relu", "out_activation": "softmax",
+                    "input_mean": self.mean.tolist(), "input_scale": self.scale.tolist()}
+            return meta, {"coefs_0": np.zeros((len(self.mean), 2)), "intercepts_0": np.array([1.0, 0.0])}
+        c = self.clf
+        meta = {"format": FORMAT, "n_layers": len(c.coefs_), "classes": [str(k) for k in c.classes_],
+                "activation": c.activation, "out_activation": c.out_activation_,
+                "hidden_layers": list(self.cfg.hidden_layers),
+                "input_mean": self.mean.tolist(), "input_scale": self.scale.tolist(),
+                "inputs": ["v", "T"]}
+        w = {}
+        for i, (W, b) in enumerate(zip(c.coefs_, c.intercepts_)):
+            w[f"coefs_{i}"] = np.asarray(W)
+            w[f"intercepts_{i}"] = np.asarray(b)
+        return meta, w
+
+    def export(self, directory, extra_meta: dict | None = None) -> Path:
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        meta, w = self.export_arrays()
+        meta.update(extra_meta or {})
+        (d / "gait_map.json").write_text(json.dumps(meta, indent=1))
+        np.savez(d / "gait_map_weights.npz", **w)
+        return d
+
+    def to_numpy(self) -> NumpyGaitMap:
+        meta, w = self.export_arrays()
+        return NumpyGaitMap(meta, w)
+
+
+def split_indices(n: int, test_fraction: float, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    idx = rng.permutation(n)
+    n_test = int(round(test_fraction * n))
+    return np.sort(idx[n_test:]), np.sort(idx[:n_test])
+
+
+def fit_gait_map(X, y, cfg: GaitMapConfig | None = None) -> tuple[GaitMapClassifier, dict]:
+    """Fit on a random split; report held-out accuracy; refit on all data for publication."""
+    cfg = cfg or GaitMapConfig()
+    X, y = np.asarray(X, float), np.asarray(y)
+    tr, te = split_indices(len(X), cfg.test_fraction, cfg.seed)
+    report = {"n": int(len(X)), "n_train": int(len(tr)), "n_test": int(len(te)),
+              "classes": sorted(set(y.tolist()))}
+    if len(te) > 0 and len(tr) > 0:
+        m = GaitMapClassifier(cfg).fit(X[tr], y[tr])
+        report["train_accuracy"] = m.score(X[tr], y[tr])
+        report["test_accuracy"] = m.score(X[te], y[te])
+    final = GaitMapClassifier(cfg).fit(X, y)
+    report["full_fit_accuracy"] = final.score(X, y)
+    return final, report

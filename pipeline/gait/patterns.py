@@ -1,0 +1,207 @@
+"""Gait patterns (eq. 28): canonical forms up to cyclic phase shift, naming, and pruning.
+
+A gait pattern is an (n_legs x N_ph) 0/1 matrix (1 = contact). With periodic task constraints
+(eq. 31, with periodic velocities) and free phase durations, a cyclic shift of the phases is the
+same periodic motion started at another instant, so patterns are compared up to cyclic shift;
+for the symmetric quadruped, also up to the left-right mirror.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+# 2-D half-cheetah (rows F, H), thesis Fig. 41
+HALF_CHEETAH_GAITS = {
+    "walk": [[0, 1, 1, 1], [1, 1, 0, 1]],
+    "gallop": [[0, 1, 1, 0], [1, 1, 0, 0]],
+    "bound": [[0, 0, 0, 1], [0, 1, 0, 0]],
+    "pronk": [[0, 1], [0, 1]],
+    "gallop-walk": [[0, 1, 1], [1, 1, 0]],
+    "gallop-pronk": [[0, 1, 1, 0], [1, 1, 0, 0, ]],  # placeholder replaced below
+    "gallop-bound": [[0, 1, 0], [1, 0, 0]],
+}
+# gallop-pronk (Fig. 41f): gallop with the front-support phase removed: H, F+H, flight
+HALF_CHEETAH_GAITS["gallop-pronk"] = [[0, 1, 0], [1, 1, 0]]
+
+
+def as_matrix(pattern) -> np.ndarray:
+    return np.asarray(pattern, dtype=int)
+
+
+def collapse(pattern) -> np.ndarray:
+    """Merge cyclically consecutive identical phases (a 4-phase pattern with a repeated column is
+    a 3-phase gait)."""
+    P = as_matrix(pattern)
+    cols = [P[:, q] for q in range(P.shape[1])]
+    out = []
+    for c in cols:
+        if not out or not np.array_equal(out[-1], c):
+            out.append(c)
+    while len(out) > 1 and np.array_equal(out[0], out[-1]):
+        out.pop()
+    return np.stack(out, axis=1)
+
+
+def rotations(pattern):
+    P = as_matrix(pattern)
+    return [np.roll(P, -s, axis=1) for s in range(P.shape[1])]
+
+
+def mirror_quadruped(P: np.ndarray) -> np.ndarray:
+    """Swap left and right legs (row order LF, LH, RF, RH)."""
+    return P[[2, 3, 0, 1], :]
+
+
+def canonical(pattern, mirror: bool = False, merge: bool = False) -> np.ndarray:
+    """The lexicographically smallest rotation (and mirror) of the pattern."""
+    P = collapse(pattern) if merge else as_matrix(pattern)
+    cands = rotations(P)
+    if mirror:
+        cands += rotations(mirror_quadruped(P))
+    keys = [tuple(c.T.ravel()) for c in cands]
+    return cands[int(np.argmin([k for k in keys]) if False else min(range(len(keys)), key=keys.__getitem__))]
+
+
+def pattern_key(pattern, mirror: bool = False) -> str:
+    """Stable string key of a gait class: the collapsed canonical pattern, rows separated by '|'."""
+    C = canonical(pattern, mirror=mirror, merge=True)
+    return "|".join("".join(str(int(v)) for v in row) for row in C)
+
+
+def key_to_matrix(key: str) -> np.ndarray:
+    return np.array([[int(ch) for ch in row] for row in key.split("|")], dtype=int)
+
+
+def same_gait(a, b, mirror: bool = False) -> bool:
+    return pattern_key(a, mirror) == pattern_key(b, mirror)
+
+
+def gait_name(pattern, model_name: str = "half_cheetah") -> str:
+    """Name a contact matrix up to cyclic phase shift (thesis Fig. 41 / 47 vocabulary)."""
+    P = as_matrix(pattern)
+    C = key_to_matrix(pattern_key(P, mirror=model_name != "half_cheetah"))
+    n = C.shape[1]
+    if n % 2 == 0 and n > 1 and np.array_equal(C[:, : n // 2], C[:, n // 2:]):
+        return "double-" + gait_name(C[:, : n // 2], model_name)  # two strides per cycle
+    if model_name == "half_cheetah":
+        key = pattern_key(P)
+        for name, ref in HALF_CHEETAH_GAITS.items():
+            if pattern_key(ref) == key:
+                return name
+        C = key_to_matrix(key)
+        if C.shape[1] == 1:
+            return "stand" if C.sum() == C.size else ("hop-" + ("front" if C[0, 0] else "hind"))
+        return _generic_name(C, ("F", "H"))
+    return quadruped_gait_name(P)
+
+
+def _generic_name(C, legs):
+    cols = ["".join(l for l, v in zip(legs, C[:, q]) if v) or "fly" for q in range(C.shape[1])]
+    return "-".join(cols)
+
+
+def quadruped_gait_name(P) -> str:
+    """Heuristic names for quadruped patterns (rows LF, LH, RF, RH)."""
+    C = key_to_matrix(pattern_key(P, mirror=True))
+    LF, LH, RF, RH = (C[i] for i in range(4))
+    ncol = C.shape[1]
+    fly = any(C[:, q].sum() == 0 for q in range(ncol))
+    diag1, diag2 = LF & RH, RF & LH
+    lat1, lat2 = LF & LH, RF & RH
+    trot = np.array_equal(LF, RH) and np.array_equal(RF, LH) and not np.array_equal(LF, RF)
+    pace = np.array_equal(LF, LH) and np.array_equal(RF, RH) and not np.array_equal(LF, RF)
+    bound = np.array_equal(LF, RF) and np.array_equal(LH, RH) and not np.array_equal(LF, LH)
+    if C.sum() == C.size:
+        return "stand"
+    if ncol == 1 or (np.array_equal(LF, LH) and np.array_equal(LF, RF) and np.array_equal(LF, RH)):
+        return "pronk"
+    if trot:
+        return "running-trot" if fly else "walking-trot"
+    if pace:
+        return "running-pace" if fly else "pace"
+    if bound:
+        return "bound" if fly else "walking-bound"
+    min_support = min(C[:, q].sum() for q in range(ncol))
+    if min_support >= 3:
+        return "walk"
+    if min_support >= 2 and not fly:
+        return "walk-" + str(ncol)
+    if fly:
+        return "gallop"
+    return _generic_name(C, ("LF", "LH", "RF", "RH"))
+
+
+# --------------------------------------------------------------------------------------------
+# enumeration and pruning (thesis ch. 10.2.2: filter out patterns before branching)
+
+
+def all_patterns(n_legs: int, n_phases: int):
+    for bits in itertools.product((0, 1), repeat=n_legs * n_phases):
+        yield np.array(bits, dtype=int).reshape(n_legs, n_phases)
+
+
+def prune_reasons(P, v: float, T: float, box_length: float, mirror: bool = False) -> list:
+    """Why a pattern can be skipped without solving (empty: keep it).
+
+    - 'no-contact': no foot ever touches the ground: gravity cannot be balanced over a period.
+    - 'stance-always': a foot in stance during the whole cycle cannot move, but the periodic
+      task (eq. 31c, feet advance by v*T with the base) needs it to advance whenever v*T > 0.
+    - 'duplicate': not the canonical representative of its cyclic-shift (/mirror) class.
+    """
+    P = as_matrix(P)
+    out = []
+    if P.sum() == 0:
+        out.append("no-contact")
+    if v * T > 1e-9 and np.any(P.sum(axis=1) == P.shape[1]):
+        out.append("stance-always")
+    if not np.array_equal(canonical(P, mirror=mirror), P):
+        out.append("duplicate")
+    return out
+
+
+def candidate_patterns(n_legs: int, n_phases: int, v: float, T: float, box_length: float,
+                       mirror: bool = False, dedupe: bool = True) -> list:
+    keep = []
+    for P in all_patterns(n_legs, n_phases):
+        r = prune_reasons(P, v, T, box_length, mirror)
+        if not dedupe:
+            r = [x for x in r if x != "duplicate"]
+        if not r:
+            keep.append(P)
+    return keep
+
+
+def minlp_pattern_cuts(n_legs: int, n_phases: int, v: float | None = None, T: float | None = None,
+                       box_length: float | None = None, mirror: bool = False) -> list:
+    """Linear rows on Lambda for the MINLP that remove symmetric duplicates and infeasible patterns
+    before branching: (coeffs (n_legs, N_ph), lb, ub).
+
+    * at least one contact in the cycle (no-contact);
+    * cyclic symmetry breaking: phase 1 has the most feet down (every cyclic class has such a
+      rotation): sum_l Lambda_l^1 >= sum_l Lambda_l^q;
+    * mirror symmetry breaking (quadruped): Lambda_LF^1 >= Lambda_RF^1... only valid together with
+      the rotation cut when applied to the same phase; we use sum_q Lambda_LF^q >= sum_q Lambda_RF^q
+      (the mirror swaps the two sums);
+    * stance-always (task dependent, v*T > 0): every foot swings at least once,
+      sum_q Lambda_l^q <= N_ph - 1.
+    """
+    cuts = []
+    ones = np.ones((n_legs, n_phases))
+    cuts.append((ones, 1.0, np.inf))
+    for q in range(1, n_phases):
+        c = np.zeros((n_legs, n_phases))
+        c[:, 0] = 1.0
+        c[:, q] = -1.0
+        cuts.append((c, 0.0, np.inf))
+    if mirror and n_legs == 4:
+        c = np.zeros((n_legs, n_phases))
+        c[0, :] = 1.0  # LF
+        c[2, :] = -1.0  # RF
+        cuts.append((c, 0.0, np.inf))
+    if v is not None and T is not None and v * T > 1e-9:
+        for l in range(n_legs):
+            c = np.zeros((n_legs, n_phases))
+            c[l, :] = 1.0
+            cuts.append((c, -np.inf, n_phases - 1.0))
+    return cuts

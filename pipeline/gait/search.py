@@ -1,0 +1,320 @@
+"""Gait-pattern search (thesis ch. 9.3.2-9.3.3): Bonmin (B-BB) restarts and exhaustive IPOPT search.
+
+Stage worker: `gait_search_task(task, seed)` solves one gait task (one row of `gait-tasks`,
+optionally restricted to a subset of restarts) and returns rows for two tables:
+  * "restarts"  (RESTART_SCHEMA): one row per restart, the raw outcome;
+  * "solutions" (SOLUTION_SCHEMA): the best restart of this call (gait pattern, cost, phase
+    durations, trajectories). When restarts of a task are split over several calls, the parent
+    keeps the lowest-cost row per task_id (`select_best`).
+The built MINLP/NLP is cached per process (pipeline.formulations.gait_minlp.cached_problem), so
+restarts only re-solve with a new x0 and new (v, T, gamma) parameters.
+"""
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.config import ConfigError, check_range
+from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_problem,
+                                              random_initial_guess, solve)
+from pipeline.gait.patterns import (all_patterns, candidate_patterns, gait_name,
+                                    minlp_pattern_cuts, pattern_key)
+from pipeline.gait.verify import verify_gait_trajectory
+
+MODELS = ("half_cheetah", "anymal")
+METHODS = ("bonmin", "exhaustive")
+TRAJ_FIELDS = ("c", "c_dot", "Theta", "Theta_dot", "p", "p_dot", "f")
+
+
+@dataclass
+class GaitSearchConfig:
+    """Config section `gait_search` (thesis: 50 restarts per task; REFERENCE.md Bonmin facts)."""
+
+    n_restarts: int = 50
+    method: str = "bonmin"  # or "exhaustive" (2-D: every contact pattern as an NLP, IPOPT)
+    knots_per_phase: int = 10
+    n_phases: int = 4
+    time_limit: float = 600.0  # Bonmin time limit per restart (s)
+    allowable_fraction_gap: float = 0.01  # Bonmin B&B relative gap
+    node_limit: int = 100000
+    prune: bool = True  # symmetry/feasibility cuts on the binaries (MINLP) / pattern filter
+    exhaustive_workers: int = 1  # processes for the exhaustive search (thesis: "in parallel")
+    exhaustive_inits: int = 1  # random initial guesses per pattern
+    verify_tol: float = 1e-4
+
+    def __post_init__(self):
+        check_range("gait_search.n_restarts", self.n_restarts, lo=1)
+        check_range("gait_search.method", self.method, choices=METHODS)
+        check_range("gait_search.knots_per_phase", self.knots_per_phase, lo=2, hi=50)
+        check_range("gait_search.n_phases", self.n_phases, lo=2, hi=8)
+        check_range("gait_search.time_limit", self.time_limit, lo=1.0)
+        check_range("gait_search.node_limit", self.node_limit, lo=1)
+        check_range("gait_search.allowable_fraction_gap", self.allowable_fraction_gap, lo=0.0, hi=1.0)
+        check_range("gait_search.exhaustive_workers", self.exhaustive_workers, lo=1, hi=64)
+        check_range("gait_search.exhaustive_inits", self.exhaustive_inits, lo=1)
+
+    def formulation(self) -> GaitFormulationConfig:
+        return GaitFormulationConfig(n_phases=self.n_phases, knots_per_phase=self.knots_per_phase,
+                                     prune=self.prune)
+
+
+RESTART_SCHEMA = pa.schema([
+    ("task_id", pa.string()),
+    ("restart", pa.int32()),
+    ("method", pa.string()),
+    ("status", pa.string()),
+    ("success", pa.bool_()),
+    ("verified", pa.bool_()),
+    ("cost", pa.float64()),
+    ("gait_pattern", pa.list_(pa.int8())),  # n_legs x n_phases, row-major
+    ("gait_key", pa.string()),
+    ("gait_name", pa.string()),
+    ("phase_durations", pa.list_(pa.float64())),
+    ("wall_time", pa.float64()),
+    ("iterations", pa.int64()),
+    ("n_nlp", pa.int64()),  # NLPs solved (exhaustive: patterns tried)
+])
+
+SOLUTION_SCHEMA = pa.schema([
+    ("task_id", pa.string()),
+    ("model", pa.string()),
+    ("objective", pa.string()),
+    ("v", pa.float64()),
+    ("T", pa.float64()),
+    ("slope_deg", pa.float64()),
+    ("method", pa.string()),
+    ("found", pa.bool_()),
+    ("cost", pa.float64()),
+    ("gait_pattern", pa.list_(pa.int8())),
+    ("n_legs", pa.int32()),
+    ("n_phases", pa.int32()),
+    ("knots_per_phase", pa.int32()),
+    ("gait_key", pa.string()),
+    ("gait_name", pa.string()),
+    ("phase_durations", pa.list_(pa.float64())),
+    ("best_restart", pa.int32()),
+    ("n_restarts", pa.int32()),
+    ("n_success", pa.int32()),
+    ("wall_time_total", pa.float64()),
+] + [(k, pa.list_(pa.float64())) for k in TRAJ_FIELDS])
+
+SCHEMAS = {"restarts": RESTART_SCHEMA, "solutions": SOLUTION_SCHEMA}
+
+
+def robot_model(name: str):
+    if name == "half_cheetah":
+        from pipeline.robots.half_cheetah import half_cheetah
+        return half_cheetah()
+    if name == "anymal":
+        from pipeline.robots.quadruped import anymal
+        return anymal()
+    raise ConfigError(f"gait task model: got {name!r}; allowed: {list(MODELS)}")
+
+
+_MODELS: dict = {}
+
+
+def _model(name):
+    if name not in _MODELS:
+        _MODELS[name] = robot_model(name)
+    return _MODELS[name]
+
+
+def _cfg_from_task(task: dict) -> GaitSearchConfig:
+    base = task.get("search") or {}
+    if isinstance(base, GaitSearchConfig):
+        return base
+    kw = {k: task[k] for k in ("n_restarts", "method", "knots_per_phase", "time_limit")
+          if k in task and task[k] is not None}
+    merged = {**dict(base), **kw}
+    return GaitSearchConfig(**merged)
+
+
+def bonmin_problem(model, objective: str, cfg: GaitSearchConfig, v: float, T: float):
+    """The cached MINLP; the task-dependent 'stance-too-long' cut gives a second cached variant."""
+    mirror = model.n_legs == 4
+    box_len = 2 * float(model.box_half[0])
+    long_stride = v * T > 1e-9  # the task-dependent 'stance-always' cuts apply
+    cuts = minlp_pattern_cuts(model.n_legs, cfg.n_phases, v, T, box_len, mirror) if cfg.prune else None
+    opts = {"bonmin": {"time_limit": float(cfg.time_limit), "node_limit": int(cfg.node_limit),
+                       "allowable_fraction_gap": float(cfg.allowable_fraction_gap)}}
+    return cached_problem(model, objective, "minlp", cfg.formulation(), opts, cuts,
+                          cut_key=("prune", cfg.prune, long_stride))
+
+
+def _restart_row(task_id, restart, method, res, model, verified, n_nlp):
+    found = res.success and res.gait_pattern is not None
+    G = np.asarray(res.gait_pattern).astype(int) if found else None
+    return {
+        "task_id": task_id, "restart": int(restart), "method": method, "status": res.status,
+        "success": bool(res.success), "verified": bool(verified),
+        "cost": float(res.cost) if found else float("inf"),
+        "gait_pattern": G.ravel().tolist() if found else [],
+        "gait_key": pattern_key(G, mirror=model.n_legs == 4) if found else "",
+        "gait_name": gait_name(G, model.name) if found else "",
+        "phase_durations": np.asarray(res.phase_durations).tolist() if found else [],
+        "wall_time": float(res.wall_time), "iterations": int(res.iterations), "n_nlp": int(n_nlp),
+    }
+
+
+def _solution_row(task, method, best, best_restart, model, cfg, n_restarts, n_success, wall):
+    found = best is not None
+    row = {
+        "task_id": str(task["task_id"]), "model": model.name, "objective": task["objective"],
+        "v": float(task["v"]), "T": float(task["T"]), "slope_deg": float(task.get("slope_deg", 0.0)),
+        "method": method, "found": found, "cost": float(best.cost) if found else float("inf"),
+        "gait_pattern": np.asarray(best.gait_pattern).astype(int).ravel().tolist() if found else [],
+        "n_legs": model.n_legs, "n_phases": cfg.n_phases, "knots_per_phase": cfg.knots_per_phase,
+        "gait_key": pattern_key(best.gait_pattern, mirror=model.n_legs == 4) if found else "",
+        "gait_name": gait_name(best.gait_pattern, model.name) if found else "",
+        "phase_durations": np.asarray(best.phase_durations).tolist() if found else [],
+        "best_restart": int(best_restart), "n_restarts": int(n_restarts),
+        "n_success": int(n_success), "wall_time_total": float(wall),
+    }
+    for k in TRAJ_FIELDS:
+        row[k] = np.asarray(best.trajectory[k]).ravel().tolist() if found else []
+    return row
+
+
+def trajectory_from_row(row: dict, model) -> dict:
+    """Rebuild the trajectory dict (arrays) from a SOLUTION_SCHEMA row."""
+    Nph, Nk = int(row["n_phases"]), int(row["knots_per_phase"])
+    N, d, L, nr = Nph * Nk, model.dim, model.n_legs, model.n_rot
+    shapes = {"c": (N + 1, d), "c_dot": (N + 1, d), "Theta": (N + 1, nr), "Theta_dot": (N + 1, nr),
+              "p": (N + 1, L, d), "p_dot": (N, L, d), "f": (N, L, d)}
+    tr = {k: np.asarray(row[k], float).reshape(s) for k, s in shapes.items()}
+    tr["gait_pattern"] = np.asarray(row["gait_pattern"], int).reshape(L, Nph)
+    tr["phase_durations"] = np.asarray(row["phase_durations"], float)
+    tr["phase_fractions"] = tr["phase_durations"] / float(row["T"])
+    return tr
+
+
+def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.random.SeedSequence):
+    """Bonmin (B-BB) from random initial points; returns (restart rows, best result, best index)."""
+    model = _model(task["model"])
+    v, T = float(task["v"]), float(task["T"])
+    slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
+    prob = bonmin_problem(model, task["objective"], cfg, v, T)
+    rows, best, best_i = [], None, -1
+    children = seed.spawn(max(restarts) + 1)
+    for r in restarts:
+        rng = np.random.default_rng(children[r])
+        x0 = random_initial_guess(prob, v, T, slope, rng)
+        res = solve(prob, v, T, slope, x0)
+        verified = False
+        if res.gait_pattern is not None and res.trajectory:
+            chk = verify_gait_trajectory(res.trajectory, model, v, T, slope, cfg.knots_per_phase,
+                                         tol=cfg.verify_tol, min_phase_fraction=prob.cfg.min_phase_fraction)
+            verified = chk["ok"]
+            # a time/node limit returns Bonmin's incumbent: keep it when it passes the check
+            if not res.success and "LIMIT" in res.status and verified:
+                res.success = True
+        if not res.success:
+            res.cost = float("inf")
+        rows.append(_restart_row(str(task["task_id"]), r, "bonmin", res, model, verified, 0))
+        # only an independently verified solution may become the task's answer
+        if res.success and verified and (best is None or res.cost < best.cost):
+            best, best_i = res, r
+    return rows, best, best_i
+
+
+# ------------------------------------------------------------------------------------------
+# exhaustive search: every (pruned) contact pattern as a fixed-gait NLP (IPOPT)
+
+
+def _solve_patterns(args):
+    model_name, objective, fcfg, v, T, slope, patterns, seed_entropy, n_inits = args
+    model = _model(model_name)
+    prob = cached_problem(model, objective, "fixed", fcfg)
+    out = []
+    for i, G in enumerate(patterns):
+        rng = np.random.default_rng([seed_entropy, i])
+        best = None
+        for _ in range(n_inits):
+            x0 = random_initial_guess(prob, v, T, slope, rng)
+            res = solve(prob, v, T, slope, x0, gait_pattern=G)
+            if not res.success:
+                res.cost = float("inf")
+            if res.success and (best is None or res.cost < best.cost):
+                best = res
+            if best is None:
+                best = res
+        out.append((np.asarray(G).tolist(), best))
+    return out
+
+
+def exhaustive_search(model_name: str, objective: str, v: float, T: float, slope_rad: float,
+                      cfg: GaitSearchConfig, seed: int = 0, patterns=None):
+    """Solve every candidate pattern; returns (list of (pattern, result), wall time)."""
+    model = _model(model_name)
+    if patterns is None:
+        patterns = candidate_patterns(model.n_legs, cfg.n_phases, v, T, 2 * float(model.box_half[0]),
+                                      mirror=model.n_legs == 4, dedupe=cfg.prune) if cfg.prune else \
+            list(all_patterns(model.n_legs, cfg.n_phases))
+    fcfg = cfg.formulation()
+    t0 = time.perf_counter()
+    nw = max(1, min(cfg.exhaustive_workers, len(patterns)))
+    chunks = [patterns[i::nw] for i in range(nw)]
+    args = [(model_name, objective, fcfg, v, T, slope_rad, ch, seed + 7919 * i, cfg.exhaustive_inits)
+            for i, ch in enumerate(chunks)]
+    if nw == 1:
+        results = _solve_patterns(args[0])
+    else:
+        with ProcessPoolExecutor(nw) as ex:
+            results = [r for part in ex.map(_solve_patterns, args) for r in part]
+    return results, time.perf_counter() - t0
+
+
+def run_exhaustive(task: dict, cfg: GaitSearchConfig, seed: np.random.SeedSequence):
+    model = _model(task["model"])
+    v, T = float(task["v"]), float(task["T"])
+    slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
+    results, wall = exhaustive_search(task["model"], task["objective"], v, T, slope, cfg,
+                                      seed=int(seed.generate_state(1)[0]))
+    best = None  # the cheapest pattern whose solution passes the independent numpy check
+    for _, r in sorted(((G, r) for G, r in results if r.success), key=lambda gr: gr[1].cost):
+        if verify_gait_trajectory(r.trajectory, model, v, T, slope, cfg.knots_per_phase,
+                                  tol=cfg.verify_tol)["ok"]:
+            best = r
+            break
+    res_like = best if best is not None else results[0][1]
+    row = _restart_row(str(task["task_id"]), 0, "exhaustive", res_like, model, best is not None, len(results))
+    row["wall_time"] = float(wall)
+    row["iterations"] = int(sum(r.iterations for _, r in results))
+    return [row], best, 0, results
+
+
+def gait_search_task(task: dict, seed: np.random.SeedSequence) -> dict[str, list[dict]]:
+    """Stage worker for `gait-search`: one gait task (x restarts).
+
+    task: task_id, model ('half_cheetah'|'anymal'), v, T, slope_deg, objective ('J1'|'J2'|'J3');
+    optional: restarts (list of restart indices; default range(n_restarts)), n_restarts, method,
+    knots_per_phase, time_limit, search (dict of GaitSearchConfig fields).
+    """
+    cfg = _cfg_from_task(task)
+    t0 = time.perf_counter()
+    if cfg.method == "exhaustive":
+        rows, best, best_i, _ = run_exhaustive(task, cfg, seed)
+        n_restarts = 1
+    else:
+        restarts = list(task.get("restarts") or range(cfg.n_restarts))
+        rows, best, best_i = run_bonmin_restarts(task, restarts, cfg, seed)
+        n_restarts = len(restarts)
+    n_success = sum(r["success"] for r in rows)
+    sol = _solution_row(task, cfg.method, best, best_i, _model(task["model"]), cfg, n_restarts,
+                        n_success, time.perf_counter() - t0)
+    return {"restarts": rows, "solutions": [sol]}
+
+
+def select_best(solution_rows: list[dict]) -> list[dict]:
+    """Parent side: keep the lowest-cost solution row per task_id (restarts split over calls)."""
+    best: dict = {}
+    for r in solution_rows:
+        k = r["task_id"]
+        if k not in best or (r["found"] and (not best[k]["found"] or r["cost"] < best[k]["cost"])):
+            best[k] = r
+    return list(best.values())

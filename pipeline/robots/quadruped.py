@@ -1,0 +1,89 @@
+"""3-D quadruped single-rigid-body model with ANYmal's mass, inertia and nominal feet (ch. 9.4.4).
+
+Mass, composite inertia about the CoM and the nominal foot positions (relative to the CoM, base
+frame) come from the `anymal_b_simple` URDF of example-robot-data via pinocchio, evaluated in the
+SRDF "standing" posture. Leg order (rows of the gait pattern matrix): LF, LH, RF, RH.
+"""
+from __future__ import annotations
+
+import functools
+import site
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import check_range
+from pipeline.robots.half_cheetah import SingleRigidBodyModel
+
+LEGS = ("LF", "LH", "RF", "RH")
+FEET = tuple(f"{l}_FOOT" for l in LEGS)
+# SRDF group_state "standing" of anymal_b_simple (HAA, HFE, KFE per leg)
+STANDING = {"LF": (-0.1, 0.7, -1.0), "RF": (0.1, 0.7, -1.0),
+            "LH": (-0.1, -0.7, 1.0), "RH": (0.1, -0.7, 1.0)}
+
+
+def share_dir() -> Path:
+    for sp in site.getsitepackages() + [site.getusersitepackages()]:
+        p = Path(sp) / "cmeel.prefix" / "share"
+        if (p / "example-robot-data").exists():
+            return p
+    raise FileNotFoundError("example-robot-data not found under any site-packages/cmeel.prefix/share")
+
+
+def anymal_urdf() -> Path:
+    return share_dir() / "example-robot-data/robots/anymal_b_simple_description/robots/anymal.urdf"
+
+
+@functools.lru_cache(maxsize=1)
+def anymal_urdf_properties() -> dict:
+    """Mass, centroidal inertia (base frame) and foot positions relative to the CoM (base frame)."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(str(anymal_urdf()), pin.JointModelFreeFlyer())
+    data = model.createData()
+    q = pin.neutral(model)
+    for leg, (haa, hfe, kfe) in STANDING.items():
+        for jn, val in zip(("HAA", "HFE", "KFE"), (haa, hfe, kfe)):
+            jid = model.getJointId(f"{leg}_{jn}")
+            q[model.joints[jid].idx_q] = val
+    pin.forwardKinematics(model, data, q)
+    pin.updateFramePlacements(model, data)
+    com = pin.centerOfMass(model, data, q)
+    pin.ccrba(model, data, q, np.zeros(model.nv))
+    inertia = np.array(data.Ig.inertia)  # about the CoM, world axes = base axes (identity base)
+    feet = np.array([data.oMf[model.getFrameId(f)].translation - com for f in FEET])
+    return {"mass": float(sum(i.mass for i in model.inertias)), "inertia": inertia,
+            "nominal_feet": feet, "com": np.array(com)}
+
+
+@dataclass
+class AnymalConfig:
+    """Config group `robot/anymal` (REFERENCE.md: box 0.5 x 0.2 x 0.14 m, mu 0.6, 500 N, 2.5 m/s)."""
+
+    box_x: float = 0.5
+    box_y: float = 0.2
+    box_z: float = 0.14
+    mu: float = 0.6
+    f_max: float = 500.0
+    foot_speed_max: float = 2.5
+    use_urdf_inertia: bool = True  # False: the thesis's diag(1.06933, 2.12851, 2.17389)
+
+    def __post_init__(self):
+        for k in ("box_x", "box_y", "box_z", "f_max", "foot_speed_max"):
+            check_range(f"robot.{k}", getattr(self, k), lo=1e-6)
+        check_range("robot.mu", self.mu, lo=0.0, hi=2.0)
+
+
+def anymal(cfg: AnymalConfig | None = None) -> SingleRigidBodyModel:
+    c = cfg or AnymalConfig()
+    props = anymal_urdf_properties()
+    inertia = props["inertia"] if c.use_urdf_inertia else np.diag([1.06933, 2.12851, 2.17389])
+    h = float(-props["nominal_feet"][:, 2].mean())
+    return SingleRigidBodyModel(
+        name="anymal", dim=3, mass=props["mass"], inertia=inertia, legs=LEGS,
+        nominal_feet=props["nominal_feet"], box_half=np.array([c.box_x, c.box_y, c.box_z]) / 2,
+        body_size=np.array([0.63, 0.235, 0.24]), mu=c.mu, f_max=c.f_max,
+        foot_speed_max=c.foot_speed_max, com_height_bounds=(h - 0.2, h + 0.2),
+        clearance_max=0.5, pitch_bound=np.pi / 6,
+    ).check()

@@ -1,0 +1,123 @@
+"""Gait-pattern MINLP (thesis ch. 9.3.2): Bonmin, exhaustive search, numpy verifier, warm start."""
+import numpy as np
+import pytest
+
+from pipeline.config import ConfigError
+from pipeline.formulations.gait_minlp import GaitFormulationConfig, build_gait_problem
+from pipeline.gait.patterns import (HALF_CHEETAH_GAITS, candidate_patterns, gait_name,
+                                    minlp_pattern_cuts, pattern_key, prune_reasons)
+from pipeline.gait.search import (SCHEMAS, GaitSearchConfig, gait_search_task,
+                                  trajectory_from_row)
+from pipeline.gait.verify import verify_gait_trajectory
+from pipeline.gait.warmstart import fixed_gait_to, mean_trajectories, shift_trajectory
+from pipeline.robots.half_cheetah import half_cheetah
+
+# a tiny instance: 3 phases x 4 knots (64 patterns), one Bonmin restart (~5 s)
+TINY = dict(task_id="tiny", model="half_cheetah", v=1.0, T=0.5, slope_deg=0.0, objective="J1",
+            search=dict(n_restarts=1, n_phases=3, knots_per_phase=4))
+
+
+@pytest.fixture(scope="module")
+def bonmin_tiny():
+    return gait_search_task(dict(TINY), np.random.SeedSequence(0))
+
+
+@pytest.fixture(scope="module")
+def exhaustive_tiny():
+    task = dict(TINY, search=dict(TINY["search"], method="exhaustive"))
+    return gait_search_task(task, np.random.SeedSequence(0))
+
+
+def test_minlp_finds_periodic_gait_that_passes_numpy_check(bonmin_tiny):
+    sol = bonmin_tiny["solutions"][0]
+    assert sol["found"], bonmin_tiny["restarts"]
+    assert bonmin_tiny["restarts"][0]["verified"]
+    model = half_cheetah()
+    tr = trajectory_from_row(sol, model)
+    chk = verify_gait_trajectory(tr, model, sol["v"], sol["T"], 0.0, sol["knots_per_phase"], tol=1e-5)
+    assert chk["ok"], chk
+    # periodic and moving forward: c_T = c_0 + v T (eq. 31a)
+    assert tr["c"][-1, 0] - tr["c"][0, 0] == pytest.approx(sol["v"] * sol["T"], abs=1e-6)
+    assert tr["phase_durations"].sum() == pytest.approx(sol["T"], abs=1e-6)
+    assert tr["phase_durations"].min() >= 0.1 * sol["T"] - 1e-6
+    # the verifier is not vacuous: corrupt the solution and it must fail the right checks
+    G = tr["gait_pattern"]
+    l, q = np.argwhere(G == 0)[0]
+    bad = {k: np.array(v, copy=True) for k, v in tr.items()}
+    bad["f"][q * 4, l, 1] = 50.0  # a force on a swinging foot
+    assert "swing_force" in verify_gait_trajectory(bad, model, sol["v"], sol["T"], 0.0, 4)["failed"]
+    l, q = np.argwhere(G == 1)[0]
+    bad = {k: np.array(v, copy=True) for k, v in tr.items()}
+    bad["p"][q * 4 + 1, l, 0] += 0.05  # a stance foot slides
+    failed = verify_gait_trajectory(bad, model, sol["v"], sol["T"], 0.0, 4)["failed"]
+    assert "stance_motion" in failed and "dynamics_linear" in failed
+    bad = {k: np.array(v, copy=True) for k, v in tr.items()}
+    bad["c_dot"][3, 1] += 0.1  # breaks Newton's law (eq. 32a)
+    assert "dynamics_linear" in verify_gait_trajectory(bad, model, sol["v"], sol["T"], 0.0, 4)["failed"]
+
+
+def test_exhaustive_and_bonmin_agree(bonmin_tiny, exhaustive_tiny):
+    b, e = bonmin_tiny["solutions"][0], exhaustive_tiny["solutions"][0]
+    assert e["found"] and b["found"]
+    assert exhaustive_tiny["restarts"][0]["n_nlp"] > 10
+    assert b["gait_key"] == e["gait_key"]
+    assert b["cost"] == pytest.approx(e["cost"], rel=2e-3)
+
+
+def test_rows_match_schemas(bonmin_tiny):
+    import pyarrow as pa
+    for name, rows in bonmin_tiny.items():
+        pa.Table.from_pylist(rows, schema=SCHEMAS[name])  # raises on a mismatch
+
+
+def test_gait_names_and_pruning():
+    walk = np.array(HALF_CHEETAH_GAITS["walk"])
+    assert gait_name(np.roll(walk, 1, axis=1)) == "walk"
+    assert gait_name(np.array(HALF_CHEETAH_GAITS["gallop"])[::1]) == "gallop"
+    assert gait_name([[0, 0, 0, 1], [0, 1, 0, 0]]) == "bound"
+    assert gait_name([[0, 1, 1, 0], [0, 1, 1, 0]]) == "pronk"
+    assert gait_name([[0, 1, 0, 1], [0, 1, 0, 1]]) == "double-pronk"
+    assert gait_name([[1, 1, 0, 0], [0, 0, 1, 1], [0, 0, 1, 1], [1, 1, 0, 0]], "anymal") == "walking-trot"
+    assert pattern_key(walk) == pattern_key(np.roll(walk, 2, axis=1))
+    assert prune_reasons(np.zeros((2, 4), int), 0.5, 0.5, 0.4) == ["no-contact"]
+    assert "stance-always" in prune_reasons(np.array([[1, 1, 1, 1], [0, 1, 1, 1]]), 0.2, 0.8, 0.4)
+    assert prune_reasons(np.array([[1, 1, 1, 1], [0, 1, 1, 1]]), 0.0, 0.8, 0.4) == []
+    # 70 cyclic classes of 2 x 4 patterns; minus all-zero and the 11 with an always-down foot
+    assert len(candidate_patterns(2, 4, 0.0, 0.5, 0.4)) == 69
+    assert len(candidate_patterns(2, 4, 0.1, 0.5, 0.4)) == 58
+    cuts = minlp_pattern_cuts(2, 4, 1.0, 0.8, 0.4)
+    assert len(cuts) == 1 + 3 + 2
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ConfigError, match="gait_search.method"):
+        GaitSearchConfig(method="knitro")
+    with pytest.raises(ConfigError, match="gait.formulation.min_phase_fraction"):
+        GaitFormulationConfig(n_phases=4, min_phase_fraction=0.3)
+    with pytest.raises(ConfigError, match="gait.objective"):
+        build_gait_problem(half_cheetah(), "J9", "fixed")
+
+
+def test_warm_start_reduces_iterations():
+    model = half_cheetah()
+    cfg = GaitFormulationConfig(knots_per_phase=6)
+    G = np.array(HALF_CHEETAH_GAITS["gallop"])
+    rng = np.random.default_rng(3)
+    samples = []
+    for v, T in ((1.2, 0.6), (1.4, 0.7)):
+        r = fixed_gait_to(model, "J1", v, T, 0.0, G, "random", rng=rng, cfg=cfg)
+        assert r.success
+        tr = shift_trajectory(r.trajectory, 1, 6, v, T, 0.0) if v > 1.3 else r.trajectory
+        assert verify_gait_trajectory(tr, model, v, T, 0.0, 6)["ok"]
+        samples.append({"traj": tr, "v": v, "T": T, "slope_rad": 0.0})
+    means = mean_trajectories(samples, model, 6)
+    assert len(means) == 1 and list(means.values())[0]["n"] == 2  # shifted copy re-aligned
+    mean = list(means.values())[0]
+    v, T = 1.3, 0.65
+    warm = fixed_gait_to(model, "J1", v, T, 0.0, None, "mean", mean=mean, cfg=cfg)
+    rand = [fixed_gait_to(model, "J1", v, T, 0.0, G, "random", rng=np.random.default_rng(s), cfg=cfg)
+            for s in range(3)]
+    assert warm.success
+    assert warm.iterations < np.median([r.iterations for r in rand])
+    best = min(r.cost for r in rand if r.success)
+    assert warm.cost <= best * (1 + 1e-3)
