@@ -59,6 +59,11 @@ gait-map: setup ## stage: gait-map classifiers (numpy-loadable), per-gait warm s
 
 # --- benchmarks (JSON under artifacts/bench/; BENCH_ARGS pass through) ---
 BENCH_ARGS ?=
+bench: bench-rhp bench-gait ## run every benchmark
+
+bench-rhp: setup ## benchmark: RHP solve time / iterations / success per method and horizon (BENCH_ARGS=--quick)
+	$(PY) -m pipeline.rhp.bench --out artifacts/bench/rhp.json $(BENCH_ARGS)
+
 bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, random vs warm start)
 	$(PY) -m pipeline.gait.bench artifacts/bench/gait.json $(BENCH_ARGS)
 

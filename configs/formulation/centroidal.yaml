@@ -15,3 +15,6 @@ mf_com_height: [0.5, 0.9]
 psi_max: 0.55                 # trust region of eq. 21b-c
 lever_scale: 1.5
 force_scale: 400.0
+psi_weight: 1000.0            # mf2/mf3: weight of the psi+/psi- cost (keeps eq. 21b-c tight)
+mf_relaxed_L: true            # mf2/mf3: integrate the relaxed torque (eq. 21a) into a bounded L
+mf_junction_L: zero           # mf1: execution step ends with L = 0 (zero | cost | none)

@@ -10,6 +10,11 @@ Horizon vocabulary (our reading of the issue / thesis):
     horizon with linear CoM dynamics only, eq. 17a-b + 19), "mf2" (linear CoM dynamics plus the
     convex relaxation of the angular dynamics eq. 20-21, rectangular feet), "mf3" (as mf2 with point
     feet). In mf1-3 the prediction-horizon phase durations are fixed constants.
+  * execution -> prediction junction: in mf2/mf3 the relaxed torque (eq. 21a) drives a bounded,
+    penalised angular momentum that starts from the execution horizon's terminal L
+    (`_relaxed_angular_momentum`); before a step without any L model (mf1) the execution horizon
+    ends with L = 0 (`_junction_angular_momentum`). Without either, the terminal L of the execution
+    horizon was free and the next cycle started from a state it could not recover from.
 
 Each step = 3 phases: pre-swing double support, swing (single support), post-landing double
 support (Fig. 12). A phase has N_k Euler intervals of length tau = duration / N_k (eq. 17). The
@@ -61,6 +66,11 @@ class FormulationConfig:
     prediction_phase_durations: tuple = (0.2, 0.5, 0.2)  # mf1-3 prediction horizon, fixed
     mf_com_height: tuple = (0.5, 0.9)  # mf prediction: CoM height in the stance-foot frame (REFERENCE: 0.65-0.75 was infeasible on slopes)
     psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
+    psi_weight: float = 1000.0  # weight of the eq. 20-21 cost tau * sum psi^2: it keeps psi+- on the lower bounds of
+    #   eq. 21b-c, so psi+ - psi- ~ a*b (eq. 21a) is tight; with 1 the relaxation is loose (mf2 fails like mf1)
+    mf_relaxed_L: bool = True  # mf2/mf3: integrate the relaxed torque (eq. 21a) into a bounded, penalised L
+    mf_junction_L: str = "zero"  # L at the end of the execution horizon when the next step has no L:
+    #   "zero" (constraint L_T = 0), "cost" (held-L cost T_pred |L_T|^2), "none" (unconstrained)
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
     force_scale: float = 400.0  # normalises forces in eq. 20-21
 
@@ -70,6 +80,7 @@ class FormulationConfig:
         check_range("formulation.force_max", self.force_max, lo=1.0)
         check_range("formulation.L_max", self.L_max, lo=0.0)
         check_range("formulation.psi_max", self.psi_max, lo=0.0)
+        check_range("formulation.psi_weight", self.psi_weight, lo=0.0)
         for key in ("double_support", "single_support", "com_vel_x", "mf_com_height"):
             v = tuple(getattr(self, key))
             if len(v) != 2 or v[0] > v[1]:
@@ -78,6 +89,7 @@ class FormulationConfig:
             raise ConfigError("formulation.double_support: lower bound must be > 0")
         if len(tuple(self.prediction_phase_durations)) != 3 or min(self.prediction_phase_durations) <= 0:
             raise ConfigError("formulation.prediction_phase_durations: three positive durations")
+        check_range("formulation.mf_junction_L", self.mf_junction_L, choices=("zero", "cost", "none"))
         if len(tuple(self.goal)) != 3 or len(tuple(self.terminal_weights)) != 3:
             raise ConfigError("formulation.goal / formulation.terminal_weights: three numbers each")
 
@@ -306,6 +318,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
     # feet: side -> (position expr, rotation expr)
     feet = {s: (par[f"foot_pos_{s}"], _rot(par[f"foot_rot_{s}"])) for s in SIDES}
     x_prev = par["x_init"]  # eq. 11b: x_0 = x_init
+    L_rel = x_prev[6:9]  # angular momentum carried into a relaxed prediction step (mf2/mf3)
     for j in range(shape.n_steps):
         model = shape.step_model(j)
         swing = shape.swing_side(j)
@@ -348,11 +361,21 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 if model != "centroidal":
                     _mf_com_height(C, cfg, X[:3], geo[stance], tag)
                 # running cost (eq. 12 / 19) and the relaxation (eq. 20-21)
-                cost = cost + _running_cost(model, tau, acc, x_prev, nx)
+                cost = cost + _running_cost(model, tau, acc, X, nx)  # eq. 12 sums knots k = 1..N_k
                 if model in ("mf2", "mf3"):
-                    cost = cost + _angular_relaxation(V, C, cfg, x_prev[:3], world, tau, tag,
-                                                      force_scale=cfg.force_scale * (4 if point_feet else 1))
+                    fs = cfg.force_scale * (4 if point_feet else 1)
+                    J_psi, torque_n = _angular_relaxation(V, C, cfg, x_prev[:3], world, tau, tag, force_scale=fs)
+                    cost = cost + J_psi
+                    if cfg.mf_relaxed_L:
+                        L_rel, J_L = _relaxed_angular_momentum(V, C, cfg, L_rel, torque_n, tau, tag,
+                                                               cfg.lever_scale * fs)
+                        cost = cost + J_L
                 x_prev = X
+                if model == "centroidal":
+                    L_rel = X[6:9]
+        if (model == "centroidal" and j + 1 < shape.n_steps and shape.step_model(j + 1) != "centroidal"
+                and not (cfg.mf_relaxed_L and shape.step_model(j + 1) in ("mf2", "mf3"))):
+            cost = cost + _junction_angular_momentum(C, cfg, x_prev, shape.n_steps - 1 - j, j)
         feet[swing] = (p_land, R_land)
         info["x_end"], info["g_end"] = V.n, sum(n for _, n in C.tags)
         step_info.append(info)
@@ -467,6 +490,31 @@ def _mf_com_height(C, cfg, c, stance_geo, tag):
     C.add((R.T @ (c - p))[2], cfg.mf_com_height[0], cfg.mf_com_height[1], f"mfz_{tag}")
 
 
+def _relaxed_angular_momentum(V, C, cfg, L_prev, torque_n, tau, tag, scale):
+    """Relaxed angular dynamics of mf2/mf3: L_{k+1} = L_k + tau * (sum of eq. 21a terms) * scale
+    (lever_scale * force_scale undoes the normalisation), |L| <= L_max, cost tau |L_{k+1}|^2 as in
+    eq. 12. Convex (linear) in the variables; L starts from the execution horizon's terminal L, so
+    the junction is continuous. Kept in its own variables `lrel_*` (the step's state stays (c, c_dot))."""
+    L = V.add(f"lrel_{tag}", 3, -cfg.L_max, cfg.L_max)
+    C.add(L - (L_prev + tau * scale * torque_n), 0.0, 0.0, f"dynrel_{tag}")
+    return L, tau * ca.dot(L, L)
+
+
+def _junction_angular_momentum(C, cfg, x_T, n_pred_steps, j):
+    """Execution -> relaxed prediction junction: the prediction models (ch. 5.2) carry no L, so
+    the L reached at the end of the execution horizon would be free in the cost (eq. 12 only sees
+    it with the weight tau of the last, possibly 0.05 s, knot) and the next cycle would start from
+    an angular momentum it cannot absorb. "zero": L_T = 0 (a conservative end); "cost": the eq. 12
+    term of L held constant over the prediction horizon, T_pred |L_T|^2."""
+    L = x_T[6:9]
+    if cfg.mf_junction_L == "zero":
+        C.add(L, 0.0, 0.0, f"junctionL_{j}")
+        return 0
+    if cfg.mf_junction_L == "cost":
+        return n_pred_steps * float(sum(cfg.prediction_phase_durations)) * ca.dot(L, L)
+    return 0
+
+
 def _running_cost(model, tau, acc, x, nx):
     """eq. 12: tau (c_ddot^T c_ddot + L^T L); eq. 19 for the linear model."""
     J = ca.dot(acc, acc)
@@ -480,7 +528,10 @@ def _angular_relaxation(V, C, cfg, c, world, tau, tag, force_scale):
     """eq. 20-21: every bilinear term a*b of (p_c - c) x f is written psi+ - psi- with
     psi+ >= (a+b)^2/4, psi- >= (a-b)^2/4, psi in [0, psi_max] (trust region at psi = 0); lever arms
     normalised by lever_scale and forces by force_scale (x4 for a point foot, which carries the
-    force of 4 corners). The cost adds tau * sum psi^2."""
+    force of 4 corners). The cost adds psi_weight * tau * sum psi^2: the relaxation only holds
+    psi+ - psi- = a*b when psi+- sit on their lower bounds, which this cost enforces (with weight
+    1 the terminal cost dominates and psi+ - psi- becomes a free torque, i.e. mf2 ~ mf1). Returns
+    (cost, normalised relaxed torque sum_c (l x f) from eq. 21a) for `_relaxed_angular_momentum`."""
     pairs = ((1, 2), (2, 1), (2, 0), (0, 2), (0, 1), (1, 0))  # (lever idx, force idx) of l x f
     terms_a, terms_b = [], []
     for s, lst in world.items():
@@ -495,7 +546,11 @@ def _angular_relaxation(V, C, cfg, c, world, tau, tag, force_scale):
     a, b = ca.vertcat(*terms_a), ca.vertcat(*terms_b)
     C.add(psi[:, 0] - 0.25 * (a + b) ** 2, 0.0, np.inf, f"psip_{tag}")  # eq. 21b
     C.add(psi[:, 1] - 0.25 * (a - b) ** 2, 0.0, np.inf, f"psim_{tag}")  # eq. 21c
-    return tau * ca.sumsqr(psi)
+    ab = psi[:, 0] - psi[:, 1]  # eq. 21a: a*b ~ psi+ - psi-
+    # (l x f)_x = l_y f_z - l_z f_y, ... : pairs 6i+0/6i+1 -> x, 6i+2/6i+3 -> y, 6i+4/6i+5 -> z
+    torque = ca.vertcat(*[sum(ab[6 * i + 2 * ax] - ab[6 * i + 2 * ax + 1] for i in range(n // 6))
+                          for ax in range(3)])
+    return cfg.psi_weight * tau * ca.sumsqr(psi), torque
 
 
 # ------------------------------------------------------------------------------------------------

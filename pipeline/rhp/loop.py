@@ -88,8 +88,11 @@ def _vertices(p) -> list:
 
 
 def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg: SolverConfig,
-                robot: RobotModel, polytopes: KinematicPolytopes) -> tuple[list, dict, list]:
-    """Roll out one episode. Returns (cycle rows, episode row, trajectory rows)."""
+                robot: RobotModel, polytopes: KinematicPolytopes, on_cycle=None) -> tuple[list, dict, list]:
+    """Roll out one episode. Returns (cycle rows, episode row, trajectory rows).
+
+    on_cycle: optional callable(built, problem, parameters, solve_result, solution or None), called
+    after every verified cycle (benchmarks re-solve the same NLP from it)."""
     n = 1 + rcfg.prediction_steps
     available = terrain.n_steps - n + 1  # cycles for which the horizon fits on the terrain
     n_cycles = max(0, min(rcfg.max_cycles, available))
@@ -176,6 +179,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             if res.error:
                 failure += f" ({res.error[:200]})"
             break
+        if on_cycle is not None:
+            on_cycle(built, prob, P, res, sol)
         # execution-horizon knots
         ex = sol.execution_states
         t = sol.time_grid()[: ex.shape[0]]

@@ -88,7 +88,10 @@ def get_solver(built, cfg: SolverConfig, warm: bool):
     """casadi nlpsol for `built` (a BuiltNLP), cached on it per (solver, warm, options)."""
     key = (cfg.name, warm, repr(sorted(_options(cfg, warm).items(), key=lambda t: t[0])))
     if key not in built.solvers:
-        built.solvers[key] = ca.nlpsol(f"rhp_{cfg.name}", cfg.name, built.nlp, _options(cfg, warm))
+        opts = _options(cfg, warm)
+        if cfg.name == "fatrop":  # structure detection needs the equality rows of g
+            opts["equality"] = [bool(e) for e in np.asarray(built.lbg) == np.asarray(built.ubg)]
+        built.solvers[key] = ca.nlpsol(f"rhp_{cfg.name}", cfg.name, built.nlp, opts)
     return built.solvers[key]
 
 
