@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -203,6 +202,8 @@ KEYS = [("MINLP", "minlp"), ("TO (gait pattern only)", "random"), ("TO (gait pat
 
 
 def main(argv=None):
+    from pipeline.bench import write_bench
+
     ap = argparse.ArgumentParser(description="thesis Table 7/8 benchmark (gait selection)")
     ap.add_argument("out", nargs="?", default="artifacts/bench/gait.json")
     ap.add_argument("--n-tasks", type=int, default=4, help="per 2-D case (thesis: 10)")
@@ -215,7 +216,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     cfg = GaitSearchConfig(method="exhaustive", exhaustive_workers=a.workers, time_limit=300)
-    result = {"machine": platform.processor() or platform.machine(), "table7": {}, "table8": None,
+    result = {"table7": {}, "table8": None,
               "settings": {"n_phases": cfg.n_phases, "knots_per_phase": cfg.knots_per_phase,
                            "reference": "exhaustive IPOPT enumeration of pruned patterns (2-D)",
                            "random_init": "uniform within variable bounds",
@@ -240,8 +241,7 @@ def main(argv=None):
         result["table8_pooled"] = _pool([c3], KEYS)
     result["wall_time_s"] = time.perf_counter() - t0
     out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=1, default=float))
+    write_bench(out.stem, json.loads(json.dumps(result, default=float)), out.parent)
     print(json.dumps({"table7_pooled": result["table7_pooled"],
                       "table8_pooled": result.get("table8_pooled")}, indent=1, default=float))
     return result
