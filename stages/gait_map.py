@@ -13,7 +13,7 @@ import numpy as np
 
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
 from pipeline.gait.plots import plot_gait_map
-from pipeline.gait.search import _model, trajectory_from_row
+from pipeline.gait.search import gait_model, trajectory_from_row
 from pipeline.gait.warmstart import export_mean_trajectories, mean_trajectories
 from pipeline.stage import Stage, StageContext, execute
 
@@ -38,7 +38,7 @@ def compute(ctx: StageContext) -> dict:
         name = f"{model_name}_{obj}_{slope:g}deg"
         gdir = ctx.out_dir / name
         gdir.mkdir(parents=True, exist_ok=True)
-        model = _model(model_name)
+        model = gait_model(model_name)
         found = [r for r in rows if r["found"]]
         X = np.array([[r["v"], r["T"]] for r in found], float).reshape(-1, 2)
         y = np.array([r["gait_key"] for r in found])

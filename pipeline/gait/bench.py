@@ -25,7 +25,7 @@ import numpy as np
 
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
 from pipeline.gait.patterns import canonical, gait_name, pattern_key
-from pipeline.gait.search import (GaitSearchConfig, _model, exhaustive_search,
+from pipeline.gait.search import (GaitSearchConfig, gait_model, exhaustive_search,
                                   gait_search_task)
 from pipeline.gait.verify import verify_gait_trajectory
 from pipeline.gait.warmstart import fixed_gait_to, mean_trajectories
@@ -86,7 +86,7 @@ def _summary(times, success, consistent, n):
 
 def run_case(model_name, objective, slope_deg, n_tasks, train_v, train_T, v_range, T_range,
              cfg: GaitSearchConfig, seed=0, n_bonmin=0, cost_rtol=1e-2, patterns=None, log=print):
-    model = _model(model_name)
+    model = gait_model(model_name)
     slope = np.deg2rad(slope_deg)
     mirror = model.n_legs == 4
     fcfg = cfg.formulation()

@@ -118,7 +118,8 @@ def robot_model(name: str):
 _MODELS: dict = {}
 
 
-def _model(name):
+def gait_model(name):
+    """The (cached, per process) single-rigid-body model named `name`."""
     if name not in _MODELS:
         _MODELS[name] = robot_model(name)
     return _MODELS[name]
@@ -195,7 +196,7 @@ def trajectory_from_row(row: dict, model) -> dict:
 
 def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.random.SeedSequence):
     """Bonmin (B-BB) from random initial points; returns (restart rows, best result, best index)."""
-    model = _model(task["model"])
+    model = gait_model(task["model"])
     v, T = float(task["v"]), float(task["T"])
     slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
     prob = bonmin_problem(model, task["objective"], cfg, v, T)
@@ -228,7 +229,7 @@ def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.ra
 
 def _solve_patterns(args):
     model_name, objective, fcfg, v, T, slope, patterns, seed_entropy, n_inits = args
-    model = _model(model_name)
+    model = gait_model(model_name)
     prob = cached_problem(model, objective, "fixed", fcfg)
     out = []
     for i, G in enumerate(patterns):
@@ -250,7 +251,7 @@ def _solve_patterns(args):
 def exhaustive_search(model_name: str, objective: str, v: float, T: float, slope_rad: float,
                       cfg: GaitSearchConfig, seed: int = 0, patterns=None):
     """Solve every candidate pattern; returns (list of (pattern, result), wall time)."""
-    model = _model(model_name)
+    model = gait_model(model_name)
     if patterns is None:
         patterns = candidate_patterns(model.n_legs, cfg.n_phases, v, T, 2 * float(model.box_half[0]),
                                       mirror=model.n_legs == 4, dedupe=cfg.prune) if cfg.prune else \
@@ -270,7 +271,7 @@ def exhaustive_search(model_name: str, objective: str, v: float, T: float, slope
 
 
 def run_exhaustive(task: dict, cfg: GaitSearchConfig, seed: np.random.SeedSequence):
-    model = _model(task["model"])
+    model = gait_model(task["model"])
     v, T = float(task["v"]), float(task["T"])
     slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
     results, wall = exhaustive_search(task["model"], task["objective"], v, T, slope, cfg,
@@ -305,7 +306,7 @@ def gait_search_task(task: dict, seed: np.random.SeedSequence) -> dict[str, list
         rows, best, best_i = run_bonmin_restarts(task, restarts, cfg, seed)
         n_restarts = len(restarts)
     n_success = sum(r["success"] for r in rows)
-    sol = _solution_row(task, cfg.method, best, best_i, _model(task["model"]), cfg, n_restarts,
+    sol = _solution_row(task, cfg.method, best, best_i, gait_model(task["model"]), cfg, n_restarts,
                         n_success, time.perf_counter() - t0)
     return {"restarts": rows, "solutions": [sol]}
 
