@@ -16,7 +16,6 @@ import fcntl
 import hashlib
 import importlib
 import json
-import os
 import pkgutil
 import shutil
 import subprocess
@@ -33,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from omegaconf import DictConfig
 
-from pipeline.artifacts.store import Artifact, ArtifactError, ArtifactStore, atomic_write_text
+from pipeline.artifacts.store import Artifact, ArtifactError, ArtifactStore
 from pipeline.config import ConfigError, check_range, section, to_container
 from pipeline.parallel import (MapResult, Task, TaskFn, collect_table, failures_table, map_shards)
 

@@ -5,7 +5,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from pipeline.gait.export import load_gait_map
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig, fit_gait_map

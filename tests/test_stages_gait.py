@@ -1,7 +1,6 @@
 """gait-tasks -> gait-search -> gait-map on the smoke config (exhaustive 2-D search)."""
 import json
 
-import numpy as np
 
 from pipeline import stage as st
 from pipeline.gait.export import load_gait_map

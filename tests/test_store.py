@@ -1,5 +1,4 @@
 """Artifact store and stage runner: atomic publish, cache hits, versions, integrity."""
-import json
 
 import pytest
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import pyarrow as pa
@@ -38,8 +37,3 @@ def counting_stage(n: int = 8, sleep: float = 0.0, fail: tuple = ()) -> tuple[St
 def run_counting(cfg, **kw):
     stage, compute = counting_stage(**kw)
     return execute(stage, compute, cfg)
-
-
-@dataclass
-class _Nothing:
-    pass

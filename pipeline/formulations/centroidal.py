@@ -30,7 +30,6 @@ the linearised friction cone (eq. 18) and unilaterality are linear in the variab
 """
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 

@@ -6,7 +6,7 @@ Exported without pickle (pipeline.gait.export: JSON + npz) and re-loaded with nu
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np

@@ -107,8 +107,6 @@ def quadruped_gait_name(P) -> str:
     LF, LH, RF, RH = (C[i] for i in range(4))
     ncol = C.shape[1]
     fly = any(C[:, q].sum() == 0 for q in range(ncol))
-    diag1, diag2 = LF & RH, RF & LH
-    lat1, lat2 = LF & LH, RF & RH
     trot = np.array_equal(LF, RH) and np.array_equal(RF, LH) and not np.array_equal(LF, RF)
     pace = np.array_equal(LF, LH) and np.array_equal(RF, RH) and not np.array_equal(LF, RF)
     bound = np.array_equal(LF, RF) and np.array_equal(LH, RH) and not np.array_equal(LF, LH)

@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 from scipy.spatial import ConvexHull
 
-from pipeline.config import ConfigError, check_range
+from pipeline.config import check_range
 
 POLYTOPE_NAMES = ("com_in_left", "com_in_right", "right_in_left", "left_in_right")
 
@@ -205,7 +205,7 @@ def hull_polytope(points: np.ndarray, max_facets: int, name: str = "") -> Polyto
     """Convex hull of `points` as A x <= b, reduced to <= max_facets rows (outer approximation
     containing every point; see module docstring)."""
     hull = ConvexHull(points)
-    normals, offsets = hull.equations[:, :3], -hull.equations[:, 3]
+    normals = hull.equations[:, :3]  # offsets are recomputed from the samples below
     # facet areas, to weight the choice of normals
     tri = points[hull.simplices]
     areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)

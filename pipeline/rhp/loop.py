@@ -14,7 +14,7 @@ The first cycle has no previous motion: its budget is NaN and its online flag is
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

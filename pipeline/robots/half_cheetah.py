@@ -5,7 +5,7 @@ Sagittal plane (x forward, z up); the pitch angle theta is counter-clockwise in 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
