@@ -96,3 +96,38 @@ def test_config_errors_name_the_key():
         HorizonShape("nope", 1, 4, "L")
     with pytest.raises(ConfigError, match="solver.name"):
         SolverConfig(name="knitro")
+
+
+def test_generator_weights_reproduce_forces_in_the_pyramid():
+    from pipeline.formulations.centroidal import friction_generators, generator_weights
+    rng = np.random.default_rng(0)
+    mu = 0.3
+    fn = rng.uniform(0, 400, 50)
+    f = np.c_[rng.uniform(-1, 1, 50) * mu * fn, rng.uniform(-1, 1, 50) * mu * fn, fn]
+    w = generator_weights(f, mu)
+    assert np.all(w >= 0)
+    np.testing.assert_allclose(w @ friction_generators(mu).T, f, atol=1e-9)
+    # outside the pyramid: projected onto its boundary, never negative weights
+    w_out = generator_weights(np.array([[200.0, 0.0, 100.0], [0.0, 0.0, -5.0]]), mu)
+    assert np.all(w_out >= 0)
+    np.testing.assert_allclose((w_out @ friction_generators(mu).T)[0], [30.0, 0.0, 100.0], atol=1e-9)
+
+
+def test_friction_generators_and_rows_give_the_same_optimum(flat):
+    """eq. 18 as pyramid-edge weights (bounds) or as 4 rows per contact point: same feasible set,
+    so the same optimal cost; the generator NLP has ~1/4 of the friction rows."""
+    robot, poly = talos_robot_model(), default_polytopes()
+    sh = HorizonShape("baseline", 1, NK, "L")
+    feet, fp, landing, x0 = _problem(flat, sh.n_steps)
+    costs, rows = {}, {}
+    for cone in ("generators", "rows"):
+        cfg = FormulationConfig(knots_per_phase=NK, friction_cone=cone)
+        b = build_nlp(sh, cfg, robot, poly)
+        prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+        r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+        assert r.success, (cone, r.status)
+        sol = unpack(b, r.x, x0, r.f)
+        assert verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0).passed
+        costs[cone], rows[cone] = r.f, b.n_g
+    assert costs["generators"] == pytest.approx(costs["rows"], rel=1e-4)
+    assert rows["generators"] < rows["rows"]

@@ -2,6 +2,7 @@
 knots_per_phase: 8            # N_k
 mu: 0.3                       # linearised friction pyramid (eq. 18)
 force_max: 400.0              # N per component
+friction_cone: generators     # eq. 18 as pyramid-edge weights >= 0 (bounds); "rows": 4 inequality rows per point
 L_max: 5.0                    # |L| per component
 com_vel_x: [0.0, 1.5]
 com_vel_yz: 1.5

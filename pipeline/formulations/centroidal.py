@@ -54,6 +54,8 @@ class FormulationConfig:
     knots_per_phase: int = 8  # N_k
     mu: float = 0.3  # eq. 18
     force_max: float = 400.0  # |f_hat| per component, N
+    force_unit: float = 1.0  # generator weights are in units of force_unit N (variable scaling)
+    friction_cone: str = "generators"  # eq. 18 as pyramid-edge weights (bounds) or "rows" (4 rows per point)
     L_max: float = 5.0  # |L| per component
     com_vel_x: tuple = (0.0, 1.5)
     com_vel_yz: float = 1.5
@@ -89,6 +91,7 @@ class FormulationConfig:
         if len(tuple(self.prediction_phase_durations)) != 3 or min(self.prediction_phase_durations) <= 0:
             raise ConfigError("formulation.prediction_phase_durations: three positive durations")
         check_range("formulation.mf_junction_L", self.mf_junction_L, choices=("zero", "cost", "none"))
+        check_range("formulation.friction_cone", self.friction_cone, choices=("generators", "rows"))
         if len(tuple(self.goal)) != 3 or len(tuple(self.terminal_weights)) != 3:
             raise ConfigError("formulation.goal / formulation.terminal_weights: three numbers each")
 
@@ -283,6 +286,18 @@ class BuiltNLP:
             return None
         return lg, lx
 
+    def get_forces(self, x: np.ndarray, tag: str, side: str) -> np.ndarray:
+        """Patch-frame forces (n_pts, 3) of foot `side` at knot `tag` from the primal vector."""
+        if f"w_{tag}_{side}" in self.var_index:
+            return self.get(x, f"w_{tag}_{side}") @ (friction_generators(self.cfg.mu).T * self.cfg.force_unit)
+        return self.get(x, f"f_{tag}_{side}")
+
+    def put_forces(self, x: np.ndarray, tag: str, side: str, f_hat: np.ndarray) -> None:
+        if f"w_{tag}_{side}" in self.var_index:
+            self.put(x, f"w_{tag}_{side}", generator_weights(f_hat, self.cfg.mu) / self.cfg.force_unit)
+        else:
+            self.put(x, f"f_{tag}_{side}", f_hat)
+
     def get(self, x: np.ndarray, name: str) -> np.ndarray:
         o, r, c = self.var_index[name]
         v = np.asarray(x[o:o + r * c]).reshape(-1)
@@ -344,15 +359,10 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
             for k in range(Nk):
                 tag = f"{j}_{q}_{k}"
                 X = V.add(f"x_{tag}", nx, *_state_bounds(cfg, nx))
-                F = {}
                 fmax = cfg.force_max * (4 if point_feet else 1)  # a point foot carries 4 corners
-                for s in contacts:
-                    lb_f = np.tile([-fmax, -fmax, 0.0], n_pts)
-                    ub_f = np.full(3 * n_pts, fmax)
-                    F[s] = V.add(f"f_{tag}_{s}", (n_pts, 3), lb_f, ub_f)  # patch-frame forces
+                F = _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag)  # eq. 18 + force bounds
                 # positions / rotations of feet in contact in this phase
                 geo = {s: (p_land, R_land) if (s == swing and q == 2) else feet[s] for s in contacts}
-                _friction_cone(C, cfg, F, tag)
                 x_next, acc, world = _dynamics(model, x_prev, F, geo, tau, m, grav, offsets, point_feet)
                 C.add(X - x_next, 0.0, 0.0, f"dyn_{tag}")  # eq. 17 (and 17a-b only for mf)
                 # CoM polytopes of every foot in contact (eq. 16), on the new knot
@@ -434,15 +444,54 @@ def _relative_footstep(C, polytopes, swing, p, stance_geo, j):
     C.add(ca.DM(poly.A) @ (Rs.T @ (p - ps)) - ca.DM(poly.b), -np.inf, 0.0, f"relfoot_{j}")
 
 
-def _friction_cone(C, cfg, F, tag):
-    """eq. 18 in each patch frame: |f_t1|, |f_t2| <= mu f_n (f_n >= 0 is a bound)."""
-    mu = cfg.mu
-    rows = []
-    for s, f in F.items():
+def friction_generators(mu: float) -> np.ndarray:
+    """(3, 4) edges (+-mu, +-mu, 1) of the linearised friction pyramid (eq. 18) in the patch frame.
+    Their non-negative combinations are exactly {|f_t1| <= mu f_n, |f_t2| <= mu f_n, f_n >= 0}."""
+    return np.array([[mu, mu, -mu, -mu], [mu, -mu, mu, -mu], [1.0, 1.0, 1.0, 1.0]])
+
+
+def generator_weights(f_hat: np.ndarray, mu: float) -> np.ndarray:
+    """(n, 4) weights w >= 0 with G w = f_hat for patch-frame forces (n, 3) inside the pyramid
+    (projected onto it first): the product of the two 1-D splits f_t = mu f_n (w+ - w-)."""
+    f = np.atleast_2d(np.asarray(f_hat, float)).copy()
+    fn = np.maximum(f[:, 2], 0.0)
+    safe = np.where(fn > 0, fn, 1.0)
+    a = np.clip(f[:, 0] / (mu * safe), -1, 1)
+    b = np.clip(f[:, 1] / (mu * safe), -1, 1)
+    pa, pb = np.stack([(1 + a) / 2, (1 - a) / 2], 1), np.stack([(1 + b) / 2, (1 - b) / 2], 1)
+    # column order of friction_generators: (+,+), (+,-), (-,+), (-,-)
+    w = np.stack([pa[:, 0] * pb[:, 0], pa[:, 0] * pb[:, 1], pa[:, 1] * pb[:, 0], pa[:, 1] * pb[:, 1]], 1)
+    return w * fn[:, None]
+
+
+def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> dict:
+    """Patch-frame contact forces f_hat (n_pts, 3) per foot in contact.
+
+    cfg.friction_cone == "generators": f_hat = G w with w >= 0 on the pyramid's 4 edges, so the
+    friction cone and unilaterality (eq. 18) are variable bounds, and only the normal force bound
+    f_n = sum w <= force_max stays a row (|f_t| <= mu f_n <= force_max follows for mu <= 1).
+    "rows": f_hat are the variables, f_n >= 0 and |f| <= force_max bounds, eq. 18 as 4 rows each.
+    Both describe the same set; generators cut the inequality rows ~4x (IPOPT adds a slack and a
+    multiplier per row)."""
+    F = {}
+    if cfg.friction_cone == "generators":
+        G = ca.DM(friction_generators(cfg.mu) * cfg.force_unit)
+        for s in contacts:
+            W = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax / cfg.force_unit)
+            F[s] = (G @ W.T).T  # (n_pts, 3)
+            C.add(ca.sum2(W), -np.inf, fmax / cfg.force_unit, f"fmax_{tag}_{s}")
+        return F
+    for s in contacts:
+        lb_f = np.tile([-fmax, -fmax, 0.0], n_pts)
+        ub_f = np.full(3 * n_pts, fmax)
+        F[s] = V.add(f"f_{tag}_{s}", (n_pts, 3), lb_f, ub_f)
+    mu, rows = cfg.mu, []
+    for f in F.values():
         for r in range(f.shape[0]):
             fx, fy, fz = f[r, 0], f[r, 1], f[r, 2]
             rows += [fx - mu * fz, -fx - mu * fz, fy - mu * fz, -fy - mu * fz]
     C.add(ca.vertcat(*rows), -np.inf, 0.0, f"fric_{tag}")
+    return F
 
 
 def _contact_points(p, R, offsets, point_feet):
@@ -578,6 +627,7 @@ class CentroidalSolution:
     lam_g: np.ndarray | None = None
     lam_x: np.ndarray | None = None
     initial_feet: dict | None = None  # side -> foot centre before the execution step
+    contact_rotations: np.ndarray | None = None  # (K, 2, 3, 3) patch rotation under L / R per interval
 
     @property
     def n_steps(self) -> int:
@@ -606,7 +656,8 @@ class CentroidalSolution:
 
 
 def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
-           lam_g=None, lam_x=None, initial_feet: dict | None = None) -> CentroidalSolution:
+           lam_g=None, lam_x=None, initial_feet: dict | None = None,
+           problem: CycleProblem | None = None) -> CentroidalSolution:
     sh, cfg = built.shape, built.cfg
     Nk = cfg.knots_per_phase
     n = sh.n_steps
@@ -619,6 +670,10 @@ def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
     psi = []
     T = np.zeros((n, 3))
     steps = np.zeros((n, 3))
+    rots = None
+    if problem is not None:  # rotation of the patch under each foot, per interval (warm starts)
+        rots = np.zeros((K, 2, 3, 3))
+        foot_rot = dict(problem.foot_rot)
     i = 0
     for j, info in enumerate(built.step_info):
         steps[j] = built.get(x, f"p_{j}")
@@ -633,12 +688,18 @@ def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
                 states[i + 1, :len(xs)] = xs
                 point[i] = info["n_pts"] == 1
                 for s in ph["contacts"]:
-                    f = built.get(x, f"f_{tag}_{s}").reshape(info["n_pts"], 3)
+                    f = built.get_forces(x, tag, s).reshape(info["n_pts"], 3)
                     base = 0 if s == "L" else 4
                     Fp[i, base:base + info["n_pts"]] = f
                     active[i, base:base + info["n_pts"]] = True
                 psi.append(built.get(x, f"psi_{tag}") if f"psi_{tag}" in built.var_index else None)
+                if rots is not None:
+                    for si, side in enumerate(SIDES):
+                        landed = side == info["swing"] and q == 2
+                        rots[i, si] = problem.landing_rot[j] if landed else foot_rot[side]
                 i += 1
+        if rots is not None:
+            foot_rot[info["swing"]] = problem.landing_rot[j]
     return CentroidalSolution(method=sh.method, swing_sides=[sh.swing_side(j) for j in range(n)],
                               step_models=[sh.step_model(j) for j in range(n)], phase_durations=T,
                               footsteps=steps, knots_per_phase=Nk, states=states, forces_patch=Fp,
@@ -647,7 +708,8 @@ def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
                               lam_g=None if lam_g is None else np.asarray(lam_g, float).copy(),
                               lam_x=None if lam_x is None else np.asarray(lam_x, float).copy(),
                               initial_feet=None if initial_feet is None else
-                              {k: np.asarray(v, float).copy() for k, v in initial_feet.items()})
+                              {k: np.asarray(v, float).copy() for k, v in initial_feet.items()},
+                              contact_rotations=rots)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -697,6 +759,41 @@ def _rollout_knot(x, target, t_to_go, tau, pts_rot, robot, cfg):
     acc = ftot / m + np.array([0, 0, -g])
     xn = np.r_[c + tau * cd, cd + tau * acc, L + tau * torque]  # eq. 17a-c
     return xn, fhat
+
+
+def _match_momentum_rates(f_hat: dict, geo: dict, x: np.ndarray, x_next: np.ndarray, tau: float,
+                          robot, cfg) -> dict:
+    """Copied contact forces moved (least change, world frame) so that the knot's force and torque
+    reproduce the copied momentum rates (eq. 17b-c): a copied step's forces act at other contact
+    points relative to the CoM, which alone leaves ~10 in the angular-momentum rows of the guess.
+    Then projected back into the friction pyramid and force bound."""
+    pts, Rs, fw = [], [], []
+    for s, f in f_hat.items():
+        p, R = geo[s]
+        offs = [np.zeros(3)] if f.shape[0] == 1 else robot.contact_offsets
+        for o, fr in zip(offs, f):
+            pts.append(p + R @ o), Rs.append(R), fw.append(R @ fr)
+    c = x[:3]
+    A = np.zeros((6, 3 * len(pts)))
+    for i, pc in enumerate(pts):
+        A[:3, 3 * i:3 * i + 3] = np.eye(3)
+        A[3:, 3 * i:3 * i + 3] = _skew(pc - c)
+    m = robot.mass
+    b = np.r_[m * ((x_next[3:6] - x[3:6]) / tau + np.array([0, 0, robot.gravity])),
+              (x_next[6:9] - x[6:9]) / tau]
+    fv = np.concatenate(fw)
+    fv = fv - A.T @ np.linalg.solve(A @ A.T + 1e-9 * np.eye(6), A @ fv - b)
+    out, i = {}, 0
+    for s, f in f_hat.items():
+        rows = []
+        for _ in range(f.shape[0]):
+            fh = Rs[i].T @ fv[3 * i:3 * i + 3]
+            fh[2] = np.clip(fh[2], 0.0, cfg.force_max * (4 if f.shape[0] == 1 else 1))
+            fh[:2] = np.clip(fh[:2], -cfg.mu * fh[2], cfg.mu * fh[2])
+            rows.append(fh)
+            i += 1
+        out[s] = np.array(rows)
+    return out
 
 
 def _source_steps(previous, n_new: int, initial_feet: dict | None):
@@ -788,7 +885,7 @@ def initial_guess(built: BuiltNLP, prob: CycleProblem, previous: CentroidalSolut
                     x_state, fh = _rollout_knot(x_state, targets[q], (Nk - k) * tau, tau, pts_rot, robot, cfg)
                     built.put(x0, f"x_{tag}", x_state[:info["nx"]])
                     for ci, s_ in enumerate(contacts):
-                        built.put(x0, f"f_{tag}_{s_}", np.array(fh[ci * n_pts:(ci + 1) * n_pts]))
+                        built.put_forces(x0, tag, s_, np.array(fh[ci * n_pts:(ci + 1) * n_pts]))
                     i += 1
                     continue
                 if src[j] is not None:
@@ -803,18 +900,29 @@ def initial_guess(built: BuiltNLP, prob: CycleProblem, previous: CentroidalSolut
                     v = (targets[q] - c0) / (Nk * tau)
                     xs = np.r_[c, np.clip(v, [cfg.com_vel_x[0], -1, -1], [cfg.com_vel_x[1], 1, 1]), 0, 0, 0]
                 built.put(x0, f"x_{tag}", xs[:info["nx"]])
+                fk = {}
                 for s in contacts:
                     f = np.zeros((n_pts, 3))
                     f[:, 2] = robot.weight / nc
                     if src[j] is not None:
                         base = 0 if s == "L" else 4
                         pf = previous.forces_patch[row, base:base + 4]
+                        if previous.contact_rotations is not None:
+                            # keep the world force, not the patch-frame one: the same patch-frame
+                            # force on a differently tilted patch tilts the world force and adds
+                            # ~100 Nm of torque (eq. 17c residuals ~20 in the guess)
+                            R_old = previous.contact_rotations[row, SIDES.index(s)]
+                            pf = pf @ R_old.T @ geo[s][1]
                         if previous.point_feet[row]:
                             pf = np.repeat(pf[:1] / 4, 4, axis=0)
                         cand = pf.sum(0, keepdims=True) if n_pts == 1 else pf.copy()
                         if np.any(cand[:, 2] > 0):
                             f = cand
-                    built.put(x0, f"f_{tag}_{s}", f)
+                    fk[s] = f
+                if src[j] is not None and info["model"] == "centroidal":
+                    fk = _match_momentum_rates(fk, geo, x_state, xs, tau, robot, cfg)
+                for s in contacts:
+                    built.put_forces(x0, tag, s, fk[s])
                 if f"psi_{tag}" in built.var_index and src[j] is not None:
                     ps = previous.psi[js * K + i]
                     if ps is not None and ps.shape == built.get(x0, f"psi_{tag}").shape:

@@ -136,7 +136,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             res = res2 if res2.success or res2.x is not None else res
         sol, rep = None, None
         if res.x is not None:
-            sol = unpack(built, res.x, x, res.f, res.lam_g, res.lam_x, initial_feet=foot_pos)
+            sol = unpack(built, res.x, x, res.f, res.lam_g, res.lam_x, initial_feet=foot_pos, problem=prob)
             steps = None if rcfg.verify_steps == "all" else 1
             rep = verify_solution(sol, landing, foot_pos, foot_patch, robot, polytopes, fcfg,
                                   x_init=x, steps=steps)
