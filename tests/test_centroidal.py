@@ -131,3 +131,40 @@ def test_friction_generators_and_rows_give_the_same_optimum(flat):
         costs[cone], rows[cone] = r.f, b.n_g
     assert costs["generators"] == pytest.approx(costs["rows"], rel=1e-4)
     assert rows["generators"] < rows["rows"]
+
+
+def test_locally_guided_one_step_nlp_tracks_its_local_objective(flat):
+    """eq. 25-26: the 1-step NLP with a ground-truth local objective (the execution horizon of a
+    2-step solve) reaches its footstep and terminal state, inside the eq. 26 duration bounds."""
+    from pipeline.formulations.centroidal import LocalObjective
+    robot, poly = talos_robot_model(), default_polytopes()
+    cfg = FormulationConfig(knots_per_phase=NK)
+    sh = HorizonShape("baseline", 1, NK, "L")
+    b = build_nlp(sh, cfg, robot, poly)
+    feet, fp, landing, x0 = _problem(flat, 2)
+    prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+    r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+    assert r.success
+    truth = unpack(b, r.x, x0, r.f)
+    lo = LocalObjective.from_solution(truth, duration_slack=0.15)
+    gs = HorizonShape("baseline", 0, NK, "L", terminal="local_objective")
+    g = build_nlp(gs, cfg, robot, poly)
+    gp = CycleProblem.from_patches(x0, feet, fp, landing[:1], cfg.goal, local_objective=lo)
+    rg = solve(g, SolverConfig(), pack_parameters(gs, gp), initial_guess(g, gp))
+    assert rg.success, rg.status
+    sol = unpack(g, rg.x, x0, rg.f)
+    rep = verify_solution(sol, landing[:1], feet, fp, robot, poly, cfg, x_init=x0, local_objective=lo)
+    assert rep.passed, rep.summary()
+    assert np.linalg.norm(sol.footsteps[0] - lo.footstep) < 0.02
+    assert np.linalg.norm(sol.execution_terminal_state[:3] - lo.x_terminal[:3]) < 0.02
+    # eq. 26 is checked by the verifier: a tighter slack than the solution's own durations fails
+    tight = LocalObjective(lo.x_terminal, lo.footstep, sol.phase_durations[0] * 1.5, 0.01)
+    bad = verify_solution(sol, landing[:1], feet, fp, robot, poly, cfg, x_init=x0, local_objective=tight)
+    assert not bad.passed
+
+
+def test_local_objective_terminal_needs_the_execution_horizon_only():
+    with pytest.raises(ConfigError, match="prediction_steps"):
+        HorizonShape("baseline", 1, NK, "L", terminal="local_objective")
+    with pytest.raises(ConfigError, match="terminal"):
+        HorizonShape("baseline", 0, NK, "L", terminal="nearby")

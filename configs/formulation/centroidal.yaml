@@ -10,6 +10,7 @@ double_support: [0.05, 0.5]   # phase-duration bounds [s]
 single_support: [0.7, 1.2]
 goal: [30.0, 0.0, 0.75]       # x_g of the terminal cost (eq. 13)
 terminal_weights: [10.0, 10.0, 0.0]
+local_objective_weight: 1.0e4 # eq. 25 of the locally-guided 1-step NLP (terminal="local_objective")
 foot_inside_patch: true
 prediction_phase_durations: [0.2, 0.5, 0.2]   # mf1-3: fixed in the prediction horizon
 mf_com_height: [0.5, 0.9]

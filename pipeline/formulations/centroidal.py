@@ -41,6 +41,7 @@ from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.robots.talos import RobotModel
 
 METHODS = ("baseline", "mf1", "mf2", "mf3")
+TERMINALS = ("goal", "local_objective")
 STEP_MODELS = ("centroidal", "mf1", "mf2", "mf3")
 SIDES = ("L", "R")
 N_PHASES = 3  # per step
@@ -54,7 +55,7 @@ class FormulationConfig:
     knots_per_phase: int = 8  # N_k
     mu: float = 0.3  # eq. 18
     force_max: float = 400.0  # |f_hat| per component, N
-    force_unit: float = 1.0  # generator weights are in units of force_unit N (variable scaling)
+    local_objective_weight: float = 1.0e4  # eq. 25 (REFERENCE: 1e4)
     friction_cone: str = "generators"  # eq. 18 as pyramid-edge weights (bounds) or "rows" (4 rows per point)
     L_max: float = 5.0  # |L| per component
     com_vel_x: tuple = (0.0, 1.5)
@@ -82,6 +83,7 @@ class FormulationConfig:
         check_range("formulation.L_max", self.L_max, lo=0.0)
         check_range("formulation.psi_max", self.psi_max, lo=0.0)
         check_range("formulation.psi_weight", self.psi_weight, lo=0.0)
+        check_range("formulation.local_objective_weight", self.local_objective_weight, lo=0.0)
         for key in ("double_support", "single_support", "com_vel_x", "mf_com_height"):
             v = tuple(getattr(self, key))
             if len(v) != 2 or v[0] > v[1]:
@@ -107,11 +109,16 @@ class HorizonShape:
     prediction_steps: int  # n - 1
     knots_per_phase: int
     first_swing: str  # "L" or "R": swing foot of the execution step
+    terminal: str = "goal"  # "goal": eq. 13 towards the far goal; "local_objective": eq. 25-26 (ch. 6.2.3)
 
     def __post_init__(self):
         check_range("rhp.method", self.method, choices=METHODS)
         check_range("rhp.prediction_steps", self.prediction_steps, lo=0, hi=5)
         check_range("rhp.first_swing", self.first_swing, choices=SIDES)
+        check_range("terminal", self.terminal, choices=TERMINALS)
+        if self.terminal == "local_objective" and self.prediction_steps != 0:
+            raise ConfigError("terminal=local_objective: the locally-guided RHP plans the execution "
+                              f"horizon only (prediction_steps 0), got prediction_steps={self.prediction_steps}")
 
     @property
     def n_steps(self) -> int:
@@ -143,9 +150,11 @@ class CycleProblem:
     landing_b: list  # per step (4,)
     landing_d: list  # per step, plane offset n.p = d
     goal: np.ndarray  # (3,)
+    local_objective: "LocalObjective | None" = None  # eq. 25-26 targets (terminal="local_objective")
 
     @staticmethod
-    def from_patches(x_init, foot_pos, foot_patch, landing_patches, goal) -> "CycleProblem":
+    def from_patches(x_init, foot_pos, foot_patch, landing_patches, goal,
+                     local_objective: "LocalObjective | None" = None) -> "CycleProblem":
         """foot_patch: side -> Patch under that foot; landing_patches: list of Patch per step."""
         A, b, d, R = [], [], [], []
         for p in landing_patches:
@@ -156,10 +165,27 @@ class CycleProblem:
                             foot_pos={s: np.asarray(v, float) for s, v in foot_pos.items()},
                             foot_rot={s: foot_patch[s].rotation for s in SIDES},
                             landing_rot=R, landing_A=A, landing_b=b, landing_d=d,
-                            goal=np.asarray(goal, float))
+                            goal=np.asarray(goal, float), local_objective=local_objective)
 
 
-def _param_layout(n_steps: int):
+@dataclass
+class LocalObjective:
+    """What the oracle predicts for one cycle (eq. 22): the execution horizon's terminal state x*,
+    its footstep p* and phase durations t~, plus the slack epsilon of eq. 26."""
+
+    x_terminal: np.ndarray  # (9,) x*
+    footstep: np.ndarray  # (3,) p*
+    phase_durations: np.ndarray  # (3,) t~
+    duration_slack: float = 0.15  # epsilon (REFERENCE: 0.15 large slopes, thesis 0.6 moderate)
+
+    @staticmethod
+    def from_solution(sol: "CentroidalSolution", duration_slack: float = 0.15) -> "LocalObjective":
+        """The ground truth's targets: execution horizon of a multi-step solve."""
+        return LocalObjective(sol.execution_terminal_state.copy(), sol.footsteps[0].copy(),
+                              sol.phase_durations[0].copy(), duration_slack)
+
+
+def _param_layout(n_steps: int, terminal: str = "goal"):
     """name -> (offset, size) of the parameter vector."""
     lay, off = {}, 0
     def add(name, size):
@@ -176,11 +202,16 @@ def _param_layout(n_steps: int):
         add(f"b_{j}", 4)
         add(f"d_{j}", 1)
     add("goal", 3)
+    if terminal == "local_objective":
+        add("x_star", 9)
+        add("p_star", 3)
+        add("t_tilde", 3)
+        add("epsilon", 1)
     return lay, off
 
 
 def pack_parameters(shape: HorizonShape, prob: CycleProblem) -> np.ndarray:
-    lay, n = _param_layout(shape.n_steps)
+    lay, n = _param_layout(shape.n_steps, shape.terminal)
     P = np.zeros(n)
     def put(name, val):
         o, s = lay[name]
@@ -195,6 +226,14 @@ def pack_parameters(shape: HorizonShape, prob: CycleProblem) -> np.ndarray:
         put(f"b_{j}", prob.landing_b[j])
         put(f"d_{j}", [prob.landing_d[j]])
     put("goal", prob.goal)
+    if shape.terminal == "local_objective":
+        lo = prob.local_objective
+        if lo is None:
+            raise ValueError("terminal=local_objective needs CycleProblem.local_objective")
+        put("x_star", lo.x_terminal)
+        put("p_star", lo.footstep)
+        put("t_tilde", lo.phase_durations)
+        put("epsilon", [lo.duration_slack])
     return P
 
 
@@ -210,13 +249,14 @@ class _Vars:
         return np.full(size, v[0]) if v.size == 1 else np.tile(v, size // v.size)
 
     def __init__(self):
-        self.syms, self.lb, self.ub, self.index = [], [], [], {}
+        self.syms, self.lb, self.ub, self.index, self.names = [], [], [], {}, []
         self.n = 0
 
     def add(self, name, shape, lb=-np.inf, ub=np.inf):
         rows, cols = (shape, 1) if isinstance(shape, int) else shape
         x = ca.SX.sym(name, rows * cols)
         self.syms.append(x)
+        self.names.append(name)
         size = rows * cols
         self.lb.append(self._expand(lb, size))
         self.ub.append(self._expand(ub, size))
@@ -289,12 +329,12 @@ class BuiltNLP:
     def get_forces(self, x: np.ndarray, tag: str, side: str) -> np.ndarray:
         """Patch-frame forces (n_pts, 3) of foot `side` at knot `tag` from the primal vector."""
         if f"w_{tag}_{side}" in self.var_index:
-            return self.get(x, f"w_{tag}_{side}") @ (friction_generators(self.cfg.mu).T * self.cfg.force_unit)
+            return self.get(x, f"w_{tag}_{side}") @ friction_generators(self.cfg.mu).T
         return self.get(x, f"f_{tag}_{side}")
 
     def put_forces(self, x: np.ndarray, tag: str, side: str, f_hat: np.ndarray) -> None:
         if f"w_{tag}_{side}" in self.var_index:
-            self.put(x, f"w_{tag}_{side}", generator_weights(f_hat, self.cfg.mu) / self.cfg.force_unit)
+            self.put(x, f"w_{tag}_{side}", generator_weights(f_hat, self.cfg.mu))
         else:
             self.put(x, f"f_{tag}_{side}", f_hat)
 
@@ -318,7 +358,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
               polytopes: KinematicPolytopes) -> BuiltNLP:
     """Assemble the NLP (eq. 11) for one horizon shape. Polytopes are constants of the NLP."""
     t0 = time.perf_counter()
-    lay, n_p = _param_layout(shape.n_steps)
+    lay, n_p = _param_layout(shape.n_steps, shape.terminal)
     P = ca.SX.sym("p", n_p)
     par = {k: P[o:o + s] for k, (o, s) in lay.items()}
     V, C = _Vars(), _Cons()
@@ -388,10 +428,12 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
         feet[swing] = (p_land, R_land)
         info["x_end"], info["g_end"] = V.n, sum(n for _, n in C.tags)
         step_info.append(info)
-    # terminal cost (eq. 13)
-    w = ca.DM(cfg.terminal_weights)
-    e = x_prev[:3] - par["goal"]
-    cost = cost + ca.dot(w, e * e)
+    if shape.terminal == "local_objective":
+        cost = cost + _local_objective(C, V, cfg, x_prev, par)
+    else:  # terminal cost (eq. 13)
+        w = ca.DM(cfg.terminal_weights)
+        e = x_prev[:3] - par["goal"]
+        cost = cost + ca.dot(w, e * e)
 
     x_all = ca.vertcat(*V.syms)
     g_all = ca.vertcat(*C.g)
@@ -475,11 +517,11 @@ def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> dict:
     multiplier per row)."""
     F = {}
     if cfg.friction_cone == "generators":
-        G = ca.DM(friction_generators(cfg.mu) * cfg.force_unit)
+        G = ca.DM(friction_generators(cfg.mu))
         for s in contacts:
-            W = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax / cfg.force_unit)
+            W = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax)
             F[s] = (G @ W.T).T  # (n_pts, 3)
-            C.add(ca.sum2(W), -np.inf, fmax / cfg.force_unit, f"fmax_{tag}_{s}")
+            C.add(ca.sum2(W), -np.inf, fmax, f"fmax_{tag}_{s}")
         return F
     for s in contacts:
         lb_f = np.tile([-fmax, -fmax, 0.0], n_pts)
@@ -561,6 +603,19 @@ def _junction_angular_momentum(C, cfg, x_T, n_pred_steps, j):
     if cfg.mf_junction_L == "cost":
         return n_pred_steps * float(sum(cfg.prediction_phase_durations)) * ca.dot(L, L)
     return 0
+
+
+def _local_objective(C, V, cfg, x_T, par):
+    """Locally-guided RHP (ch. 6.2.3): eq. 25 terminal cost w (|x_T - x*|^2 + |p^1 - p*|^2)
+    towards the oracle's targets, and eq. 26 (1 - eps) t~ <= t <= (1 + eps) t~ on the execution
+    step's phase durations (rows: t~ and eps are parameters)."""
+    p1 = V.syms[V.names.index("p_0")]
+    e_x, e_p = x_T - par["x_star"], p1 - par["p_star"]
+    T = V.syms[V.names.index("T_0")]
+    t_tilde, eps = par["t_tilde"], par["epsilon"]
+    C.add(T - (1 - eps) * t_tilde, 0.0, np.inf, "eq26_lo")
+    C.add(T - (1 + eps) * t_tilde, -np.inf, 0.0, "eq26_hi")
+    return cfg.local_objective_weight * (ca.dot(e_x, e_x) + ca.dot(e_p, e_p))
 
 
 def _running_cost(model, tau, acc, x, nx):

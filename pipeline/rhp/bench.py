@@ -22,19 +22,23 @@ import argparse
 import os
 import time
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 
 from pipeline.bench import stats, write_bench
-from pipeline.formulations.centroidal import FormulationConfig, HorizonShape, initial_guess, pack_parameters
+from pipeline.formulations.centroidal import (FormulationConfig, HorizonShape, LocalObjective, initial_guess, other,
+                                              pack_parameters, unpack)
 from pipeline.kinematics import default_polytopes
 from pipeline.rhp.loop import RHPConfig, get_nlp, run_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig, solve
 from pipeline.terrain import TerrainConfig, sample_terrain
+from pipeline.verification import verify_solution
 
 MODERATE_SEEDS = (11, 12, 13)
 LARGE_SEEDS = (21, 22, 23)
+GUIDED_WARM_MU_INIT, GUIDED_WARM_BOUND_PUSH = 1e-5, 1e-6
 CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1), ("baseline", 3))
 
 
@@ -63,34 +67,82 @@ def _summary(cycles: list, episodes: list, planned: int) -> dict:
 
 class _PS0Probe:
     """on_cycle hook for the baseline PS=1 episodes: every verified cycle's execution step alone
-    (the 1-step NLP, PS=0) is solved cold, then re-solved warm (primal + multipliers of that
-    solution) after moving the initial CoM position / velocity by up to `perturb` (m, m/s)."""
+    (the 1-step NLP, PS=0) is solved
 
-    def __init__(self, fcfg, scfg, robot, poly, perturb: float = 0.01):
+    * `ps0_cold`: towards the far goal (eq. 13) from the cold guess, then `ps0_warm_resolve`:
+      re-solved warm (primal + multipliers of that solution) after moving the initial CoM
+      position / velocity by up to `perturb` (m, m/s);
+    * `guided_ps0`: the locally-guided 1-step NLP (eq. 25-26) that the learned planner solves, with
+      the PS=1 solution's execution horizon as a perfect oracle's local objective, warm-started as
+      in the RHP loop (the guided solve of the same swing foot two cycles back, translated, with
+      its multipliers); `guided_ps0_cold` the same from the cold guess. Both are verified."""
+
+    def __init__(self, fcfg, scfg, robot, poly, perturb: float = 0.01, duration_slack: float = 0.15,
+                 guided_scfg=None):
         self.fcfg, self.scfg, self.robot, self.poly, self.perturb = fcfg, scfg, robot, poly, perturb
+        self.guided_scfg = guided_scfg or scfg
+        self.duration_slack = duration_slack
         self.rng = np.random.default_rng(0)
-        self.cold, self.warm = [], []  # (time, iterations, success)
+        self.rows = {k: [] for k in ("ps0_cold", "ps0_warm_resolve", "guided_ps0", "guided_ps0_cold")}
+        self.start_episode()
 
-    def __call__(self, built, prob, P, res, sol):
-        shape = HorizonShape("baseline", 0, self.fcfg.knots_per_phase, built.shape.first_swing)
+    def start_episode(self):
+        self.same_side = {}
+
+    def _record(self, key, r, verified=None):
+        self.rows[key].append((r.wall_time, r.iterations, bool(r.success and (verified is None or verified))))
+
+    def __call__(self, built, prob, P, res, sol, landing, foot_patch):
+        self.landing, self.foot_patch = landing, foot_patch
+        swing = built.shape.first_swing
+        shape = HorizonShape("baseline", 0, self.fcfg.knots_per_phase, swing)
         b0 = get_nlp(shape, self.fcfg, self.robot, self.poly)
         p0 = replace(prob, landing_rot=prob.landing_rot[:1], landing_A=prob.landing_A[:1],
                      landing_b=prob.landing_b[:1], landing_d=prob.landing_d[:1])
         r = solve(b0, self.scfg, pack_parameters(shape, p0), initial_guess(b0, p0, None), warm=False)
-        self.cold.append((r.wall_time, r.iterations, r.success))
-        if not r.success:
-            return
-        p1 = replace(p0, x_init=p0.x_init + np.r_[self.rng.uniform(-self.perturb, self.perturb, 6), np.zeros(3)])
-        r2 = solve(b0, self.scfg, pack_parameters(shape, p1), r.x, r.lam_g, r.lam_x, warm=True)
-        self.warm.append((r2.wall_time, r2.iterations, r2.success))
+        self._record("ps0_cold", r)
+        if r.success:
+            p1 = replace(p0, x_init=p0.x_init + np.r_[self.rng.uniform(-self.perturb, self.perturb, 6), np.zeros(3)])
+            r2 = solve(b0, self.scfg, pack_parameters(shape, p1), r.x, r.lam_g, r.lam_x, warm=True)
+            self._record("ps0_warm_resolve", r2)
+        # locally-guided 1-step NLP with the ground truth's local objective
+        gshape = HorizonShape("baseline", 0, self.fcfg.knots_per_phase, swing, terminal="local_objective")
+        bg = get_nlp(gshape, self.fcfg, self.robot, self.poly)
+        lo = LocalObjective.from_solution(sol, self.duration_slack)
+        pg = replace(p0, local_objective=lo)
+        Pg = pack_parameters(gshape, pg)
+        x_cold = initial_guess(bg, pg, None)
+        rc = solve(bg, self.guided_scfg, Pg, x_cold, warm=False)
+        self._record("guided_ps0_cold", rc, self._verified(bg, rc, pg, lo))
+        if swing in self.same_side:
+            old = self.same_side[swing]
+            stance = other(swing)
+            delta = pg.foot_pos[stance] - old.initial_feet[stance]
+            x0 = initial_guess(bg, pg, old, translate=delta)
+            rw = solve(bg, self.guided_scfg, Pg, x0, old.lam_g, old.lam_x, warm=True)
+            self._record("guided_ps0", rw, self._verified(bg, rw, pg, lo))
+            best = rw if rw.success else rc
+        else:
+            best = rc
+        if best.success:
+            self.same_side[swing] = unpack(bg, best.x, pg.x_init, best.f, best.lam_g, best.lam_x,
+                                           initial_feet=pg.foot_pos, problem=pg)
+
+    def _verified(self, bg, r, pg, lo) -> bool:
+        if r.x is None:
+            return False
+        s = unpack(bg, r.x, pg.x_init, r.f, initial_feet=pg.foot_pos, problem=pg)
+        patches = [self.landing[0]]
+        return verify_solution(s, patches, pg.foot_pos, self.foot_patch, self.robot, self.poly, self.fcfg,
+                               x_init=pg.x_init, local_objective=lo).passed
 
     def results(self) -> dict:
-        def mk(rows):
+        def mk(rows, key):
             t, it, ok = (list(c) for c in zip(*rows)) if rows else ([], [], [])
-            return {"method": "baseline", "prediction_steps": 0, "solve_time": stats(t),
-                    "iterations_median": float(np.median(it)) if it else None, "solves": len(t),
-                    "solve_success": float(np.mean(ok)) if ok else None}
-        return {"ps0_cold": mk(self.cold), "ps0_warm_resolve": mk(self.warm)}
+            return {"method": "baseline", "prediction_steps": 0, "terminal": "local_objective" if key.startswith("guided") else "goal",
+                    "solve_time": stats(t), "iterations_median": float(np.median(it)) if it else None,
+                    "solves": len(t), "solve_success": float(np.mean(ok)) if ok else None}
+        return {k: mk(v, k) for k, v in self.rows.items()}
 
 
 def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CASES,
@@ -108,10 +160,15 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     robot, poly = talos_robot_model(), default_polytopes()
     results = {"config": {"quick": quick, "cycles": cycles, "knots_per_phase": knots,
                           "terrains": [t.terrain_id for t in terrains], "formulation": asdict(fcfg),
-                          "solver": asdict(scfg), "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
+                          "solver": asdict(scfg), "guided_solver_warm": {"warm_mu_init": GUIDED_WARM_MU_INIT,
+                                                                         "warm_bound_push": GUIDED_WARM_BOUND_PUSH},
+                          "polytopes": "default_polytopes(): 3000 samples, kinematics defaults", "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
                "cases": {}}
     t_all = time.perf_counter()
-    probe = _PS0Probe(fcfg, scfg, robot, poly)
+    # the guided 1-step NLP starts close to its optimum: a small barrier and bound push (measured
+    # 12 vs 17.5 iterations at N_k 8; the same setting costs iterations in the multi-step RHP)
+    guided_scfg = replace(scfg, warm_mu_init=GUIDED_WARM_MU_INIT, warm_bound_push=GUIDED_WARM_BOUND_PUSH)
+    probe = _PS0Probe(fcfg, scfg, robot, poly, guided_scfg=guided_scfg)
     for method, ps in cases:
         t0 = time.perf_counter()
         n_cyc = min(cycles, 2) if (quick and ps >= 3) else cycles
@@ -119,6 +176,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
         cyc_all, eps = [], []
         hook = probe if (method, ps) == ("baseline", 1) else None
         for t in terrains:
+            probe.start_episode()
             cyc, ep, _ = run_episode(t, rc, fcfg, scfg, robot, poly, on_cycle=hook)
             cyc_all += cyc
             eps.append(ep)
@@ -143,16 +201,62 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     return results
 
 
+def throughput(jobs=(1, 2), experiment: str = "demo", log=print) -> dict:
+    """Wall time of the `rollouts` stage of `experiment` with 1 and 2 workers (same tasks, fresh
+    temporary artifact store; terrains and kinematics are produced first and not timed), and the
+    per-cycle solve-time median of each run (it rises when both cores solve at once)."""
+    import shutil
+    import tempfile
+
+    import pandas as pd
+
+    from pipeline.config import compose
+    from pipeline.stage import run_by_name
+
+    root = Path(tempfile.mkdtemp(prefix="bench-throughput-"))
+    out = {"experiment": experiment, "runs": {}}
+    try:
+        for n in jobs:
+            cfg = compose([f"experiment={experiment}", f"paths.artifacts={root}", "progress=false",
+                           f"parallel.n_jobs={n}"])
+            run_by_name("terrains", cfg), run_by_name("kinematics", cfg)
+            shutil.rmtree(root / "rollouts", ignore_errors=True)
+            t0 = time.perf_counter()
+            art = run_by_name("rollouts", cfg)
+            wall = time.perf_counter() - t0
+            cyc = pd.read_parquet(art.file("cycles.parquet"))
+            out["runs"][str(n)] = {"n_jobs": n, "wall_s": wall, "cycles": int(len(cyc)),
+                                   "solve_time_median": float(cyc["solve_time"].median()),
+                                   "solve_time_sum": float(cyc["solve_time"].sum())}
+            log(f"rollouts ({experiment}) with {n} worker(s): {wall:.1f} s, {len(cyc)} cycles, "
+                f"median solve {cyc['solve_time'].median():.3f} s")
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    r = out["runs"]
+    if "1" in r and "2" in r:
+        out["speedup_2_vs_1"] = r["1"]["wall_s"] / r["2"]["wall_s"]
+        out["solve_median_ratio_2_vs_1"] = r["2"]["solve_time_median"] / r["1"]["solve_time_median"]
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.rhp.bench", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=None, help="output JSON path (default artifacts/bench/rhp.json)")
     ap.add_argument("--quick", action="store_true", help="1 moderate + 1 large terrain, 3 cycles (~1 min)")
     ap.add_argument("--cycles", type=int, default=None)
-    ap.add_argument("--nk", type=int, default=8, help="knots per phase (N_k)")
+    ap.add_argument("--nk", type=int, nargs="+", default=[8, 6],
+                    help="knots per phase N_k; several run the whole case set for each (default 8 = REFERENCE, 6 = demo)")
+    ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
     args = ap.parse_args(argv)
-    res = run(quick=args.quick, cycles=args.cycles, knots=args.nk)
+    res = {"by_knots": {}}
+    t0 = time.perf_counter()
+    for nk in args.nk:
+        print(f"--- N_k = {nk}")
+        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk)
+    if not args.no_throughput:
+        res["throughput"] = throughput(experiment="smoke" if args.quick else "demo")
+    res["total_wall_s"] = time.perf_counter() - t0
     if args.out:
-        from pathlib import Path
         out = Path(args.out)
         path = write_bench(out.stem, res, out.parent)
     else:

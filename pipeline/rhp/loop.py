@@ -91,7 +91,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
                 robot: RobotModel, polytopes: KinematicPolytopes, on_cycle=None) -> tuple[list, dict, list]:
     """Roll out one episode. Returns (cycle rows, episode row, trajectory rows).
 
-    on_cycle: optional callable(built, problem, parameters, solve_result, solution or None), called
+    on_cycle: optional callable(built, problem, parameters, solve_result, solution, landing patches,
+    foot patches (side -> Patch)), called
     after every verified cycle (benchmarks re-solve the same NLP from it)."""
     n = 1 + rcfg.prediction_steps
     available = terrain.n_steps - n + 1  # cycles for which the horizon fits on the terrain
@@ -180,7 +181,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
                 failure += f" ({res.error[:200]})"
             break
         if on_cycle is not None:
-            on_cycle(built, prob, P, res, sol)
+            on_cycle(built, prob, P, res, sol, landing, foot_patch)
         # execution-horizon knots
         ex = sol.execution_states
         t = sol.time_grid()[: ex.shape[0]]

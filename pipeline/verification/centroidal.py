@@ -49,12 +49,13 @@ def _contact_points(p, R, offsets, point):
 
 
 def verify_solution(sol, patches_by_step, foot_pos, foot_patch, robot, polytopes, cfg,
-                    x_init=None, tolerances=None, steps=None) -> VerificationReport:
+                    x_init=None, tolerances=None, steps=None, local_objective=None) -> VerificationReport:
     """Check `sol` (a CentroidalSolution).
 
     patches_by_step: landing Patch per step of the horizon; foot_pos / foot_patch: side -> initial
     foot centre / Patch before the execution step; cfg: the FormulationConfig (bounds); steps: how
-    many steps to check (default all; the execution horizon is steps=1)."""
+    many steps to check (default all; the execution horizon is steps=1); local_objective: the
+    LocalObjective of a locally-guided solve, whose eq. 26 duration bounds are checked too."""
     tol = dict(DEFAULT_TOLERANCES)
     tol.update(tolerances or {})
     n = sol.n_steps if steps is None else min(steps, sol.n_steps)
@@ -97,6 +98,9 @@ def verify_solution(sol, patches_by_step, foot_pos, foot_patch, robot, polytopes
                 upd("phase_durations", max(lo - T[q], T[q] - hi))
         else:
             upd("phase_durations", np.abs(T - np.asarray(cfg.prediction_phase_durations)))
+        if j == 0 and local_objective is not None:  # eq. 26
+            tt, eps = np.asarray(local_objective.phase_durations), local_objective.duration_slack
+            upd("phase_durations", np.max(np.r_[(1 - eps) * tt - T, T - (1 + eps) * tt]))
         for q in range(3):
             contacts = [stance] if q == 1 else ["L", "R"]
             geo = {s: ((p, R_land) if (s == swing and q == 2) else feet[s]) for s in contacts}
