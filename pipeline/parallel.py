@@ -54,6 +54,8 @@ def task_seed(root_seed: int, stage: str, task_id: str) -> np.random.SeedSequenc
 class Task:
     task_id: str
     params: dict
+    cost: float = 1.0  # relative run-time hint: the longest tasks are dispatched first (LPT), so
+    #   the last worker does not finish alone on a long task; it never changes results or ids
 
     @classmethod
     def of(cls, params: dict, task_id: str | None = None, prefix: str = "") -> "Task":
@@ -136,7 +138,7 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
     shard_dir = Path(shard_dir)
     shard_dir.mkdir(parents=True, exist_ok=True)
     finished = done_ids(shard_dir) & set(ids)
-    todo = [t for t in tasks if t.task_id not in finished]
+    todo = sorted((t for t in tasks if t.task_id not in finished), key=lambda t: -t.cost)  # stable
     result = MapResult(n_tasks=len(tasks), n_reused=len(finished), n_ran=0)
     bar = tqdm(total=len(tasks), initial=len(finished), desc=desc or stage, unit="task",
                disable=not progress, dynamic_ncols=True)
@@ -144,7 +146,7 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
         if todo:
             jobs = (delayed(_run_one)(fn, t, task_seed(root_seed, stage, t.task_id), str(shard_dir), schemas)
                     for t in todo)
-            runner = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered")
+            runner = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered", batch_size=1)
             for status in runner(jobs):
                 if status["ok"]:
                     result.n_ran += 1

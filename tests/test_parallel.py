@@ -107,3 +107,13 @@ def test_partition_value_is_checked(make_cfg):
 
     with pytest.raises(ConfigError, match="parallel.partition"):
         run_counting(make_cfg("parallel.partition=3/3"), n=2)
+
+
+def test_longest_tasks_are_dispatched_first_and_tables_keep_task_order(tmp_path):
+    tasks = [Task(f"t{i}", {"i": i, "sleep": 0.0, "fail": False}, cost=c) for i, c in enumerate([1.0, 3.0, 2.0, 3.0])]
+    res = map_shards(draw_task, tasks, tmp_path, {"draws": DRAW_SCHEMA}, root_seed=0, stage="x",
+                     n_jobs=1, progress=False)
+    assert res.ran_ids == ["t1", "t3", "t2", "t0"]  # by cost, ties in task order
+    from pipeline.parallel import collect_table
+    table = collect_table(tmp_path, "draws", DRAW_SCHEMA, [t.task_id for t in tasks]).to_pandas()
+    assert list(dict.fromkeys(table.task_id)) == ["t0", "t1", "t2", "t3"]

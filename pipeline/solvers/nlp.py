@@ -84,11 +84,31 @@ def _options(cfg: SolverConfig, warm: bool) -> dict:
                                                       "print_level": cfg.print_level, **cfg.extra}}
 
 
+def derivative_functions(built) -> dict:
+    """grad_f, jac_g and the (upper-triangular) Lagrangian Hessian of `built`'s SX NLP, generated
+    once and handed to every IPOPT instance of it (cold, warm, other options): generating them is
+    ~90 % of an nlpsol construction (0.9 s of 1.0 s at PS1, N_k 8), which every worker process
+    otherwise repeats per instance."""
+    if "derivatives" not in built.solvers:
+        nlp = built.nlp
+        x, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
+        hess = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])
+        built.solvers["derivatives"] = {
+            "grad_f": ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)], ["x", "p"], ["f", "grad_f_x"]),
+            "jac_g": ca.Function("nlp_jac_g", [x, p], [g, ca.jacobian(g, x)], ["x", "p"], ["g", "jac_g_x"]),
+            "hess_lag": ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],
+                                    ["triu_hess_gamma_x_x"])}
+    return built.solvers["derivatives"]
+
+
 def get_solver(built, cfg: SolverConfig, warm: bool):
     """casadi nlpsol for `built` (a BuiltNLP), cached on it per (solver, warm, options)."""
     key = (cfg.name, warm, repr(sorted(_options(cfg, warm).items(), key=lambda t: t[0])))
     if key not in built.solvers:
         opts = _options(cfg, warm)
+        if cfg.name == "ipopt" and isinstance(built.nlp["x"], ca.SX):
+            opts.update(derivative_functions(built))
         if cfg.name == "fatrop":  # structure detection needs the equality rows of g
             opts["equality"] = [bool(e) for e in np.asarray(built.lbg) == np.asarray(built.ubg)]
         built.solvers[key] = ca.nlpsol(f"rhp_{cfg.name}", cfg.name, built.nlp, opts)
