@@ -239,6 +239,39 @@ def throughput(jobs=(1, 2), experiment: str = "demo", log=print) -> dict:
     return out
 
 
+LABELS = {"baseline_ps1": "baseline, 1 prediction step", "baseline_ps2": "baseline, 2 prediction steps",
+          "baseline_ps3": "baseline, 3 prediction steps (ground truth)", "mf1_ps1": "mf1 (linear CoM)",
+          "mf2_ps1": "mf2 (convex, rectangle feet)", "mf3_ps1": "mf3 (convex, point feet)",
+          "ps0_cold": "execution horizon, far goal, cold", "ps0_warm_resolve": "execution horizon, far goal, warm re-solve",
+          "guided_ps0": "locally-guided execution horizon (eq. 25-26), warm", "guided_ps0_cold": "locally-guided execution horizon, cold"}
+
+
+def summary_markdown(res: dict) -> str:
+    """The benchmark as Markdown tables (one per N_k), for the README and the closing notes."""
+    out = []
+    for nk, r in res.get("by_knots", {}).items():
+        out += [f"N_k = {nk}:", "", "| case | success | median / p90 solve [s] | iterations | median vs baseline PS1 |",
+                "|---|---|---|---|---|"]
+        order = [k for k in LABELS if k in r["cases"]] + [k for k in r["cases"] if k not in LABELS]
+        for key in order:
+            c = r["cases"][key]
+            if "episodes" in c:
+                ok = f"{c['episodes_succeeded']}/{c['episodes']} episodes, {c['cycles_succeeded']}/{c['cycles_planned']} cycles"
+            else:
+                ok = f"{round(c['solve_success'] * c['solves'])}/{c['solves']} solves verified"
+            st = c["solve_time"]
+            out.append(f"| {LABELS.get(key, key)} | {ok} | {st['median']:.3f} / {st['p90']:.3f} | "
+                       f"{c['iterations_median']:.0f} | {c['median_ratio_to_baseline_ps1']:.2f} |")
+        out.append("")
+    tp = res.get("throughput")
+    if tp and "speedup_2_vs_1" in tp:
+        r1, r2 = tp["runs"]["1"], tp["runs"]["2"]
+        out.append(f"Rollouts stage ({tp['experiment']}, {r1['cycles']} cycles): 1 worker {r1['wall_s']:.1f} s, "
+                   f"2 workers {r2['wall_s']:.1f} s: {tp['speedup_2_vs_1']:.2f}x; per-cycle solve median "
+                   f"{r1['solve_time_median']:.3f} -> {r2['solve_time_median']:.3f} s.")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.rhp.bench", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=None, help="output JSON path (default artifacts/bench/rhp.json)")
@@ -247,10 +280,12 @@ def main(argv=None) -> int:
     ap.add_argument("--nk", type=int, nargs="+", default=[8, 6],
                     help="knots per phase N_k; several run the whole case set for each (default 8 = REFERENCE, 6 = demo)")
     ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
+    ap.add_argument("--throughput-only", action="store_true",
+                    help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
     args = ap.parse_args(argv)
     res = {"by_knots": {}}
     t0 = time.perf_counter()
-    for nk in args.nk:
+    for nk in ([] if args.throughput_only else args.nk):
         print(f"--- N_k = {nk}")
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk)
     if not args.no_throughput:
@@ -261,6 +296,7 @@ def main(argv=None) -> int:
         path = write_bench(out.stem, res, out.parent)
     else:
         path = write_bench("rhp", res)
+    print(summary_markdown(res))
     print(f"wrote {path} ({res['total_wall_s']:.0f} s)")
     return 0
 
