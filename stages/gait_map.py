@@ -11,7 +11,8 @@ from collections import Counter
 
 import numpy as np
 
-from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
+from pipeline.formulations.gait_minlp import GaitFormulationConfig
+from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig, near_tie_report
 from pipeline.gait.plots import plot_gait_map
 from pipeline.gait.search import gait_model, trajectory_from_row
 from pipeline.gait.warmstart import export_mean_trajectories, mean_trajectories
@@ -53,12 +54,23 @@ def compute(ctx: StageContext) -> dict:
             held = GaitMapClassifier(cfg).fit(X[tr], y[tr])
             m["test_accuracy"] = held.score(X[te], y[te])
             m["n_test"] = int(te.sum())
+            m.update(near_tie_report(held.predict(X[te]), [r for r, t in zip(found, te) if t]))
+            y_arg = np.array([r.get("argmin_gait_key") or r["gait_key"] for r in found])
+            if not np.array_equal(y_arg, y):  # labels without the tie-break (plain argmin)
+                m["test_accuracy_argmin_labels"] = GaitMapClassifier(cfg).fit(
+                    X[tr], y_arg[tr]).score(X[te], y_arg[te])
+            else:
+                m["test_accuracy_argmin_labels"] = m["test_accuracy"]
+            m["n_tie_broken_labels"] = int((y_arg != y).sum())
         clf = GaitMapClassifier(cfg).fit(X, y)
         m["train_accuracy_all"] = clf.score(X, y)
         clf.export(gdir, {"model": model_name, "objective": obj, "slope_deg": slope})
         samples = [{"traj": trajectory_from_row(r, model), "v": r["v"], "T": r["T"],
-                    "slope_rad": np.deg2rad(slope)} for r in found]
-        means = mean_trajectories(samples, model, int(found[0]["knots_per_phase"]))
+                    "slope_rad": np.deg2rad(slope), "cost": r["cost"]} for r in found]
+        fcfg = GaitFormulationConfig(n_phases=int(found[0]["n_phases"]),
+                                     knots_per_phase=int(found[0]["knots_per_phase"]))
+        # region means (thesis) plus the k-NN primal-dual warm-start data of every solution
+        means = mean_trajectories(samples, model, fcfg.knots_per_phase, obj, fcfg)
         export_mean_trajectories(means, gdir / "mean_trajectories.npz")
         m["mean_trajectories"] = {k: int(v["n"]) for k, v in means.items()}
         pts = [{"v": r["v"], "T": r["T"], "gait_key": r["gait_key"] if r["found"] else ""} for r in rows]

@@ -47,7 +47,7 @@ def compute(ctx: StageContext) -> dict:
     sols = tables["solutions"].to_pylist()
     for s in sols:  # shard id -> gait task id
         s["task_id"] = owner.get(s["task_id"], s["task_id"])
-    best = select_best(sols)
+    best = select_best(sols, cfg.tie_tolerance)
     ctx.write_table("best", pa.Table.from_pylist(best, schema=SOLUTION_SCHEMA))
     rs = tables["restarts"].to_pandas()
     found = [b for b in best if b["found"]]

@@ -3,13 +3,16 @@ import numpy as np
 import pytest
 
 from pipeline.config import ConfigError
-from pipeline.formulations.gait_minlp import GaitFormulationConfig, build_gait_problem
+from pipeline.formulations.gait_minlp import (GaitFormulationConfig, build_gait_nlp,
+                                              build_gait_problem, foot_structure,
+                                              random_initial_guess, solve)
 from pipeline.gait.patterns import (HALF_CHEETAH_GAITS, candidate_patterns, gait_name,
                                     minlp_pattern_cuts, pattern_key, prune_reasons)
 from pipeline.gait.search import (SCHEMAS, GaitSearchConfig, gait_search_task,
                                   trajectory_from_row)
 from pipeline.gait.verify import verify_gait_trajectory
-from pipeline.gait.warmstart import fixed_gait_to, mean_trajectories, shift_trajectory
+from pipeline.gait.warmstart import (export_mean_trajectories, fixed_gait_to,
+                                     load_mean_trajectories, mean_trajectories, shift_trajectory)
 from pipeline.robots.half_cheetah import half_cheetah
 
 # a tiny instance: 3 phases x 4 knots (64 patterns), one Bonmin restart (~5 s)
@@ -98,26 +101,91 @@ def test_config_errors_name_the_key():
         build_gait_problem(half_cheetah(), "J9", "fixed")
 
 
-def test_warm_start_reduces_iterations():
+def test_foot_structure_pins_stance_feet():
+    G = np.array([[0, 1, 1], [1, 0, 0]])  # 3 phases x 2 knots
+    st = foot_structure(G, 2)
+    # front: knots 2..6 pinned (stance phases 1-2, and the knot ending phase 2) -> one foothold;
+    # hind: knots 0..2 pinned (phase 0 and its end knot) -> a second foothold
+    assert st["hold"][:, 0].tolist() == [-1, -1, 0, 0, 0, 0, 0]
+    assert st["hold"][:, 1].tolist() == [1, 1, 1, -1, -1, -1, -1]
+    assert st["n_hold"] == 2
+    assert st["stance"][:, 0].tolist() == [False, False, True, True, True, True]
+
+
+def test_fixed_gait_nlp_is_smaller_and_solves_the_same_problem():
+    """The NLP specialised to a pattern drops swing forces, stance velocities, the degenerate
+    0 >= 0 friction / unilateral rows of swing feet and the clearance / no-slip rows of stance
+    feet; from the same guess it reaches the full transcription's optimum, and it verifies."""
+    model = half_cheetah()
+    cfg = GaitFormulationConfig(knots_per_phase=6)
+    G = np.array(HALF_CHEETAH_GAITS["gallop"])
+    v, T = 1.2, 0.7
+    full = build_gait_problem(model, "J1", "fixed", cfg)
+    red = build_gait_nlp(model, "J1", G, cfg)
+    assert red.n_x < 0.75 * full.n_x and len(red.lbg) < 0.8 * len(full.lbg)
+    assert "bigM_force" not in red.row_groups and "clearance" in red.row_groups
+    x0 = random_initial_guess(full, v, T, 0.0, np.random.default_rng(2))
+    a = solve(full, v, T, 0.0, x0, gait_pattern=G)
+    b = solve(red, v, T, 0.0, red.pack(full.unpack(x0), 0.0))
+    assert a.success and b.success
+    assert b.cost == pytest.approx(a.cost, rel=1e-4)
+    tr = b.trajectory
+    assert verify_gait_trajectory(tr, model, v, T, 0.0, 6, tol=1e-6)["ok"]
+    stance = np.repeat(G, 6, axis=1).T.astype(bool)  # (N, L)
+    assert np.all(tr["f"][~stance] == 0.0) and np.all(tr["p_dot"][stance] == 0.0)
+    assert np.all(tr["p"][:-1][stance][:, 1] == 0.0)  # stance feet exactly on the ground
+    with pytest.raises(ValueError, match="another gait pattern"):
+        solve(red, v, T, 0.0, b.x, gait_pattern=np.roll(G, 1, axis=1))
+    with pytest.raises(ConfigError, match="gait pattern"):
+        build_gait_nlp(model, "J1", np.ones((2, 3), int), cfg)
+
+
+def test_warm_start_reduces_iterations(tmp_path):
     model = half_cheetah()
     cfg = GaitFormulationConfig(knots_per_phase=6)
     G = np.array(HALF_CHEETAH_GAITS["gallop"])
     rng = np.random.default_rng(3)
     samples = []
-    for v, T in ((1.2, 0.6), (1.4, 0.7)):
+    for v, T in ((1.2, 0.6), (1.4, 0.7), (1.2, 0.7), (1.4, 0.6)):
         r = fixed_gait_to(model, "J1", v, T, 0.0, G, "random", rng=rng, cfg=cfg)
         assert r.success
         tr = shift_trajectory(r.trajectory, 1, 6, v, T, 0.0) if v > 1.3 else r.trajectory
         assert verify_gait_trajectory(tr, model, v, T, 0.0, 6)["ok"]
-        samples.append({"traj": tr, "v": v, "T": T, "slope_rad": 0.0})
-    means = mean_trajectories(samples, model, 6)
-    assert len(means) == 1 and list(means.values())[0]["n"] == 2  # shifted copy re-aligned
+        samples.append({"traj": tr, "v": v, "T": T, "slope_rad": 0.0, "cost": r.cost})
+    means = mean_trajectories(samples, model, 6, "J1", cfg)
+    assert len(means) == 1 and list(means.values())[0]["n"] == 4  # shifted copies re-aligned
     mean = list(means.values())[0]
+    assert mean["X"].shape == (4, 2) and mean["lam_g"].shape[0] == 4  # k-NN primal-dual data
+    export_mean_trajectories(means, tmp_path / "m.npz")  # published form keeps the k-NN data
+    back = list(load_mean_trajectories(tmp_path / "m.npz").values())[0]
+    np.testing.assert_array_equal(back["lam_x"], mean["lam_x"])
+    np.testing.assert_array_equal(back["samples"]["f"], mean["samples"]["f"])
     v, T = 1.3, 0.65
     warm = fixed_gait_to(model, "J1", v, T, 0.0, None, "mean", mean=mean, cfg=cfg)
+    knn = fixed_gait_to(model, "J1", v, T, 0.0, None, "knn", mean=back, cfg=cfg)
     rand = [fixed_gait_to(model, "J1", v, T, 0.0, G, "random", rng=np.random.default_rng(s), cfg=cfg)
             for s in range(3)]
-    assert warm.success
+    assert warm.success and knn.success
+    assert verify_gait_trajectory(knn.trajectory, model, v, T, 0.0, 6)["ok"]
     assert warm.iterations < np.median([r.iterations for r in rand])
+    assert knn.iterations < warm.iterations
     best = min(r.cost for r in rand if r.success)
-    assert warm.cost <= best * (1 + 1e-3)
+    assert warm.cost <= best * (1 + 1e-3) and knn.cost <= best * (1 + 1e-3)
+
+
+def test_near_tied_gaits_resolve_to_the_gait_with_more_contacts():
+    from pipeline.gait.search import select_best
+    from pipeline.gait.patterns import contact_fraction
+    walk, gw = pattern_key(HALF_CHEETAH_GAITS["walk"]), pattern_key(HALF_CHEETAH_GAITS["gallop-walk"])
+    assert contact_fraction(walk) == 0.75 and contact_fraction(gw) == pytest.approx(4 / 6)
+    rows = [dict(task_id="a", found=True, cost=100.0, gait_key=gw, class_keys=[gw], class_costs=[100.0]),
+            dict(task_id="a", found=True, cost=100.05, gait_key=walk, class_keys=[walk], class_costs=[100.05]),
+            dict(task_id="a", found=False, cost=np.inf, gait_key="", class_keys=[], class_costs=[])]
+    (b,) = select_best(rows, tie_tolerance=1e-3)
+    assert b["gait_key"] == walk and b["argmin_gait_key"] == gw and b["argmin_cost"] == 100.0
+    assert b["class_keys"] == [gw, walk]
+    (b,) = select_best(rows, tie_tolerance=0.0)  # plain argmin
+    assert b["gait_key"] == gw
+    rows[1]["cost"] = 100.2  # 0.2 % dearer: no longer a tie
+    (b,) = select_best(rows, tie_tolerance=1e-3)
+    assert b["gait_key"] == gw

@@ -11,4 +11,8 @@ allowable_fraction_gap: 0.01
 prune: true              # symmetry / infeasibility cuts on the gait-pattern binaries
 exhaustive_workers: 1
 exhaustive_inits: 1
+exhaustive_max_iter: 400   # IPOPT cap per pattern (feasible patterns converge in < 100 iterations)
+exhaustive_refine_top: 0   # re-solve the cheapest patterns again (local minima) ...
+exhaustive_refine_inits: 2 # ... from this many more random guesses each
 verify_tol: 1.0e-4
+tie_tolerance: 1.0e-3        # near-tied gaits (cost within 0.1 %): answer the one with the most contacts

@@ -55,6 +55,7 @@ class GaitFormulationConfig:
                     hi=1.0 / self.n_phases)
         check_range("gait.formulation.force_regularization", self.force_regularization, lo=0.0)
         check_range("gait.formulation.j2_scale", self.j2_scale, lo=1e-12)
+        check_range("gait.formulation.j3_w1", self.j3_w1, lo=1e-12)
 
 
 # --------------------------------------------------------------------------------------------
@@ -160,12 +161,16 @@ class GaitProblem:
             out["gait_pattern"] = np.rint(out["gait_pattern"]).astype(int)
         return out
 
-    def pack(self, traj: dict) -> np.ndarray:
+    def pack(self, traj: dict, slope_rad: float = 0.0) -> np.ndarray:
         x = np.zeros(self.n_x)
         for k in self.layout:
             if k in traj:
                 self.put(x, k, traj[k])
         return x
+
+    def trajectory(self, x: np.ndarray, p: np.ndarray) -> dict:
+        """The solution as a trajectory dict (full transcription layout)."""
+        return self.unpack(x)
 
     def params(self, v: float, T: float, slope_rad: float) -> np.ndarray:
         return np.array([v, T, slope_rad], dtype=float)
@@ -203,6 +208,65 @@ class GaitProblem:
         return lbx, ubx, lbg, ubg
 
 
+def _posture_rows(add, model, cfg, N, L, d, normal, gamma, C, Cd, Th, Thd, Pf):
+    """Rows shared by the MINLP and the fixed-gait NLP: periodic velocities (eq. 31, optional),
+    CoM height above the slope and pitch about the slope-aligned attitude, box kinematics of
+    every foot in the base frame (eq. 34)."""
+    if cfg.periodic_velocity:
+        add("task", Cd(N) - Cd(0), 0.0, 0.0)
+        add("task", Thd(N) - Thd(0), 0.0, 0.0)
+    h_lo, h_hi = model.com_height_bounds
+    for k in range(N):
+        add("height", ca.dot(normal, C(k)), h_lo, h_hi)
+    if d == 2:
+        for k in range(N):
+            add("attitude", Th(k)[0] - gamma, -model.pitch_bound, model.pitch_bound)
+    for k in range(N):  # eq. 34
+        RT = rotation(Th(k), d).T
+        for l in range(L):
+            add("kinematics", ca.mtimes(RT, Pf(k, l) - C(k)) - model.nominal_feet[l],
+                -model.box_half, model.box_half)
+
+
+class _Variables:
+    """Decision-variable blocks in declaration order (the layout) with their bounds."""
+
+    def __init__(self):
+        self.layout, self.blocks, self.lb, self.ub, self.n = {}, [], [], [], 0
+
+    def add(self, name, shape, lb, ub):
+        n = int(np.prod(shape))
+        s = ca.SX.sym(name, n)
+        self.layout[name] = (self.n, shape)
+        self.n += n
+        self.blocks.append(s)
+        self.lb.append(np.broadcast_to(np.asarray(lb, float), shape).ravel())
+        self.ub.append(np.broadcast_to(np.asarray(ub, float), shape).ravel())
+        return s
+
+    def stacked(self):
+        return ca.vertcat(*self.blocks), np.concatenate(self.lb), np.concatenate(self.ub)
+
+
+class _Constraints:
+    """Constraint rows g with bounds, grouped by name (group -> row indices)."""
+
+    def __init__(self):
+        self.rows, self.lb, self.ub, self.groups, self.n = [], [], [], {}, 0
+
+    def add(self, group, expr, lb, ub):
+        expr = ca.vec(expr) if not isinstance(expr, list) else ca.vertcat(*expr)
+        n = expr.shape[0]
+        self.rows.append(expr)
+        self.lb.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
+        self.ub.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
+        self.groups.setdefault(group, []).extend(range(self.n, self.n + n))
+        self.n += n
+
+    def stacked(self):
+        return ca.vertcat(*self.rows), np.concatenate(self.lb), np.concatenate(self.ub)
+
+
 def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = "minlp",
                        cfg: GaitFormulationConfig | None = None, solver_opts: dict | None = None,
                        pattern_cuts: list | None = None) -> GaitProblem:
@@ -223,20 +287,8 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
     Iinv = np.linalg.inv(Iner)
 
     # ---- decision variables (in this order: the layout)
-    layout, blocks = {}, []
-    lbx_l, ubx_l = [], []
-    off = 0
-
-    def var(name, shape, lb, ub):
-        nonlocal off
-        n = int(np.prod(shape))
-        s = ca.SX.sym(name, n)
-        layout[name] = (off, shape)
-        off += n
-        blocks.append(s)
-        lbx_l.append(np.broadcast_to(np.asarray(lb, float), shape).ravel())
-        ubx_l.append(np.broadcast_to(np.asarray(ub, float), shape).ravel())
-        return s
+    V = _Variables()
+    var, layout = V.add, V.layout
 
     inf = np.inf
     vmax, wmax = model.com_speed_max, model.ang_speed_max
@@ -255,8 +307,7 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
     lam_s = None
     if mode == "minlp":
         lam_s = var("gait_pattern", (L, Nph), 0.0, 1.0)
-    x = ca.vertcat(*blocks)
-    lbx, ubx = np.concatenate(lbx_l), np.concatenate(ubx_l)
+    x, lbx, ubx = V.stacked()
 
     P = ca.SX.sym("p", 3)  # v, T, gamma
     v, T, gamma = P[0], P[1], P[2]
@@ -281,18 +332,8 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
     gvec[-1] = -g0
     h = [T * s_s[q] / Nk for q in range(Nph)]  # variable time step (Fig. 38)
 
-    g_rows, lbg_l, ubg_l, row_groups = [], [], [], {}
-    nrow = 0
-
-    def add(group, expr, lb, ub):
-        nonlocal nrow
-        expr = ca.vec(expr) if not isinstance(expr, list) else ca.vertcat(*expr)
-        n = expr.shape[0]
-        g_rows.append(expr)
-        lbg_l.append(np.broadcast_to(np.asarray(lb, float), (n,)).copy())
-        ubg_l.append(np.broadcast_to(np.asarray(ub, float), (n,)).copy())
-        row_groups.setdefault(group, []).extend(range(nrow, nrow + n))
-        nrow += n
+    G_rows = _Constraints()
+    add, row_groups = G_rows.add, G_rows.groups
 
     # eq. 30c: timings sum to T (fractions sum to 1)
     add("timings", ca.sum1(s_s), 1.0, 1.0)
@@ -329,24 +370,7 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
         # eq. 31c, read relative to the base: the feet return to their initial positions in
         # the frame travelling with the task (a literal P_T = P_0 would pin the stride to the box)
         add("task", Pf(N, l) - Pf(0, l) - v * T * tangents[0], 0.0, 0.0)
-    if cfg.periodic_velocity:
-        add("task", Cd(N) - Cd(0), 0.0, 0.0)
-        add("task", Thd(N) - Thd(0), 0.0, 0.0)
-
-    # CoM height above the slope and orientation about the slope-aligned attitude
-    h_lo, h_hi = model.com_height_bounds
-    for k in range(N):
-        add("height", ca.dot(normal, C(k)), h_lo, h_hi)
-    if d == 2:
-        for k in range(N):
-            add("attitude", Th(k)[0] - gamma, -model.pitch_bound, model.pitch_bound)
-
-    # eq. 34: box kinematics in the base frame
-    for k in range(N):
-        RT = rotation(Th(k), d).T
-        for l in range(L):
-            add("kinematics", ca.mtimes(RT, Pf(k, l) - C(k)) - model.nominal_feet[l],
-                -model.box_half, model.box_half)
+    _posture_rows(add, model, cfg, N, L, d, normal, gamma, C, Cd, Th, Thd, Pf)
 
     # swing-foot speed relative to the base, in the base frame (authors' code: 2.5 m/s);
     # not imposed on a stance foot (p_dot = 0 there): fixed mode relaxes the rows via bounds,
@@ -400,40 +424,9 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
                                     if coeffs[l, q] != 0.0), lb, ub)
 
     # ---- objectives (eq. 36-38), forward Euler quadrature
-    wscale = 1.0 / (m * g0) ** 2
-    J1 = sum(h[k // Nk] * sum(ca.sumsqr(F(k, l)) for l in range(L)) for k in range(N))  # eq. 36
-    if objective == "J1":
-        J_rep, J_int = J1, J1 * wscale
-    elif objective == "J2":  # eq. 37 (scaled by 1e6 as in the thesis)
-        terms = 0
-        for k in range(N):
-            vt = ca.dot(tangents[0], Cd(k))
-            vn = ca.dot(normal, Cd(k))
-            if d == 2:
-                att = (Th(k)[0] - gamma) ** 2 + ca.sumsqr(Thd(k))
-            else:
-                att = ca.sumsqr(Th(k) - ca.vertcat(0, -gamma, 0)) + ca.sumsqr(Thd(k))
-            terms += h[k // Nk] * ((vt - v) ** 2 + vn ** 2 + att)
-        J_rep = cfg.j2_scale * terms
-        J_int = terms + cfg.force_regularization * J1 * wscale
-    else:  # J3, eq. 38
-        terms = 0
-        for k in range(N):
-            vt = ca.dot(tangents[0], Cd(k))
-            vn = ca.dot(normal, Cd(k))
-            lat = 0
-            if d == 3:
-                RT = rotation(Th(k), d).T
-                for l in range(L):
-                    lat += (ca.mtimes(RT, Pf(k, l) - C(k))[1] - model.nominal_feet[l][1]) ** 2
-            theta_ref = ca.vertcat(*aligned_pitch(gamma, d))
-            terms += h[k // Nk] * ((vt - v) ** 2 + vn ** 2 + ca.sumsqr(Th(k) - theta_ref)
-                                   + ca.sumsqr(Thd(k)) + lat)
-        J_rep = cfg.j3_w1 * J1 + cfg.j3_w2 * terms
-        J_int = J_rep / cfg.j3_w2 + cfg.force_regularization * J1 * wscale
+    J_rep, J_int = _objective(objective, model, cfg, h, C, Cd, Th, Thd, Pf, F, v, gamma)
 
-    gexpr = ca.vertcat(*g_rows)
-    lbg, ubg = np.concatenate(lbg_l), np.concatenate(ubg_l)
+    gexpr, lbg, ubg = G_rows.stacked()
     nlp = {"x": x, "p": P, "f": J_int, "g": gexpr}
     discrete = [False] * x.shape[0]
     if lam_s is not None:
@@ -463,6 +456,330 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
                        layout=layout, n_x=int(x.shape[0]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                        row_groups=row_groups, discrete=discrete, cost_fn=cost_fn,
                        pattern_cut_rows=len(pattern_cuts or []), solver_opts=solver_opts or {})
+
+
+# --------------------------------------------------------------------------------------------
+# the fixed-gait NLP, specialised to one gait pattern (ch. 9.4.3: "TO with the gait pattern")
+
+
+def full_layout(model: SingleRigidBodyModel, cfg: GaitFormulationConfig) -> tuple[dict, int]:
+    """Layout of the full transcription's continuous variables (the order of build_gait_problem)."""
+    d, nr, L = model.dim, model.n_rot, model.n_legs
+    N = cfg.n_phases * cfg.knots_per_phase
+    layout, off = {}, 0
+    for name, shape in (("c", (N + 1, d)), ("c_dot", (N + 1, d)), ("Theta", (N + 1, nr)),
+                        ("Theta_dot", (N + 1, nr)), ("p", (N + 1, L, d)), ("p_dot", (N, L, d)),
+                        ("f", (N, L, d)), ("phase_fractions", (cfg.n_phases,))):
+        layout[name] = (off, shape)
+        off += int(np.prod(shape))
+    return layout, off
+
+
+def foot_structure(gait_pattern, knots_per_phase: int) -> dict:
+    """Which foot positions / forces a gait pattern leaves free (eq. 35c-d solved by construction).
+
+    For leg l and knot k in [0, N]: the foot is pinned to a foothold when knot k lies in a stance
+    phase or ends one (p_{k+1} = p_k + h p_dot_k with p_dot_k = 0 on stance). Consecutive pinned
+    knots share one foothold. Returns per leg the foothold id of each knot (-1: free position),
+    the stance knots (force variables) and the swing knots (p_dot variables), k in [0, N).
+    """
+    G = np.asarray(gait_pattern, int)
+    L, Nph = G.shape
+    Nk = knots_per_phase
+    N = Nph * Nk
+    hold = -np.ones((N + 1, L), int)
+    n_hold = 0
+    for l in range(L):
+        prev = False
+        for k in range(N + 1):
+            pinned = (k < N and G[l, k // Nk] == 1) or (k > 0 and G[l, (k - 1) // Nk] == 1)
+            if pinned:
+                if not prev:
+                    n_hold += 1
+                hold[k, l] = n_hold - 1
+            prev = pinned
+    stance = np.array([[G[l, k // Nk] == 1 for l in range(L)] for k in range(N)], bool)
+    return {"hold": hold, "n_hold": n_hold, "stance": stance}
+
+
+@dataclass
+class GaitNLP(GaitProblem):
+    """Fixed-gait TO for one gait pattern with the contact logic solved by construction:
+
+    * a swing foot has no force variable (eq. 35c), a stance foot no velocity variable and one
+      foothold per contact (eq. 35d): its position is the foothold on the slope, sigma(p) = 0
+      exactly, so no clearance, no-slip or big-M rows;
+    * friction (eq. 33) and unilaterality (eq. 35a) only on stance feet, the swing-speed bound
+      and non-penetration (eq. 35b) only on free foot positions.
+    `expand_fn(x, p)` maps the reduced vector to the full transcription's layout (`full`),
+    `reduce(traj)` maps a full trajectory (warm start) to the reduced vector.
+    """
+
+    gait_pattern: np.ndarray = None
+    full: dict = None  # full layout (name -> (offset, shape))
+    n_full: int = 0
+    expand_fn: object = None
+    structure: dict = None
+
+    def trajectory(self, x: np.ndarray, p: np.ndarray) -> dict:
+        xf = np.asarray(self.expand_fn(x, p)).ravel()
+        out = {}
+        for k, (off, shape) in self.full.items():
+            out[k] = xf[off:off + int(np.prod(shape))].reshape(shape).copy()
+        out["gait_pattern"] = np.asarray(self.gait_pattern, int).copy()
+        return out
+
+    def pack(self, traj: dict, slope_rad: float = 0.0) -> np.ndarray:
+        """Reduced vector from a full trajectory dict (footholds: mean pinned tangential position)."""
+        m = self.model
+        d, L = m.dim, m.n_legs
+        tang, _ = terrain_frame(slope_rad, d, np)
+        Tm = np.stack(tang, axis=0)  # (d-1, d): in-plane coordinates on the slope
+        x = np.zeros(self.n_x)
+        for k in ("c", "c_dot", "Theta", "Theta_dot", "phase_fractions"):
+            if k in traj:
+                self.put(x, k, traj[k])
+        st = self.structure
+        if "p" in traj:
+            p = np.asarray(traj["p"], float)
+            hold = st["hold"]
+            acc = np.zeros((st["n_hold"], d - 1))
+            cnt = np.zeros(st["n_hold"])
+            free = []
+            for l in range(L):
+                for k in range(hold.shape[0]):
+                    if hold[k, l] >= 0:
+                        acc[hold[k, l]] += Tm @ p[k, l]
+                        cnt[hold[k, l]] += 1
+                    else:
+                        free.append(p[k, l])
+            if st["n_hold"]:
+                self.put(x, "foothold", acc / np.maximum(cnt, 1)[:, None])
+            if free:
+                self.put(x, "p_free", np.array(free))
+        sw = [(k, l) for l in range(L) for k in range(st["stance"].shape[0]) if not st["stance"][k, l]]
+        stn = [(k, l) for l in range(L) for k in range(st["stance"].shape[0]) if st["stance"][k, l]]
+        if "p_dot" in traj and sw:
+            pd = np.asarray(traj["p_dot"], float)
+            self.put(x, "p_dot_swing", np.array([pd[k, l] for k, l in sw]))
+        if "f" in traj and stn:
+            f = np.asarray(traj["f"], float)
+            self.put(x, "f_stance", np.array([f[k, l] for k, l in stn]))
+        return x
+
+    def unpack(self, x: np.ndarray) -> dict:
+        raise TypeError("GaitNLP: use trajectory(x, p) (foot positions depend on the slope)")
+
+
+def build_gait_nlp(model: SingleRigidBodyModel, objective: str, gait_pattern,
+                   cfg: GaitFormulationConfig | None = None,
+                   solver_opts: dict | None = None) -> GaitNLP:
+    """The fixed-gait TO of eq. 30-38 for one gait pattern, as small as the pattern allows."""
+    cfg = cfg or GaitFormulationConfig()
+    if objective not in OBJECTIVES:
+        raise ConfigError(f"gait.objective: got {objective!r}; allowed: {list(OBJECTIVES)}")
+    d, nr, L = model.dim, model.n_rot, model.n_legs
+    Nph, Nk = cfg.n_phases, cfg.knots_per_phase
+    N = Nph * Nk
+    G = np.asarray(gait_pattern, int)
+    if G.shape != (L, Nph) or not np.isin(G, (0, 1)).all():
+        raise ConfigError(f"gait pattern: got shape {G.shape} / values {np.unique(G).tolist()}; "
+                          f"need a 0/1 matrix of shape {(L, Nph)} (legs x gait.formulation.n_phases)")
+    st = foot_structure(G, Nk)
+    hold, stance = st["hold"], st["stance"]
+    m, g0 = model.mass, model.g
+    Iner = np.asarray(model.inertia, dtype=float).reshape(nr, nr)
+    Iinv = np.linalg.inv(Iner)
+
+    V = _Variables()
+    var, layout = V.add, V.layout
+
+    inf = np.inf
+    vmax, wmax, vf = model.com_speed_max, model.ang_speed_max, model.foot_speed_max
+    pdot_max = vmax + vf
+    c_s = var("c", (N + 1, d), -inf, inf)
+    cd_s = var("c_dot", (N + 1, d), -vmax, vmax)
+    rot_lb = -np.pi if nr == 1 else np.array([-model.pitch_bound, -np.pi / 2, -np.pi])
+    rot_ub = np.pi if nr == 1 else np.array([model.pitch_bound, np.pi / 2, np.pi])
+    th_s = var("Theta", (N + 1, nr), rot_lb, rot_ub)
+    thd_s = var("Theta_dot", (N + 1, nr), -wmax, wmax)
+    n_free = int((hold < 0).sum())
+    swing_kl = [(k, l) for l in range(L) for k in range(N) if not stance[k, l]]
+    stance_kl = [(k, l) for l in range(L) for k in range(N) if stance[k, l]]
+    fh_s = var("foothold", (st["n_hold"], d - 1), -inf, inf) if st["n_hold"] else None
+    pf_s = var("p_free", (n_free, d), -inf, inf) if n_free else None
+    pd_s = var("p_dot_swing", (len(swing_kl), d), -pdot_max, pdot_max) if swing_kl else None
+    f_s = var("f_stance", (len(stance_kl), d), -model.f_max, model.f_max) if stance_kl else None
+    s_s = var("phase_fractions", (Nph,), cfg.min_phase_fraction, 1.0)  # eq. 30c
+    x, lbx, ubx = V.stacked()
+
+    P = ca.SX.sym("p", 3)  # v, T, gamma
+    v, T, gamma = P[0], P[1], P[2]
+    tangents, normal = terrain_frame(gamma, d)
+    gvec = np.zeros(d)
+    gvec[-1] = -g0
+    h = [T * s_s[q] / Nk for q in range(Nph)]
+
+    def row(sym, width, i):
+        return sym[i * width:(i + 1) * width]
+
+    C = lambda k: row(c_s, d, k)
+    Cd = lambda k: row(cd_s, d, k)
+    Th = lambda k: row(th_s, nr, k)
+    Thd = lambda k: row(thd_s, nr, k)
+    free_id = -np.ones((N + 1, L), int)  # index into p_free of each unpinned (knot, leg)
+    i = 0
+    for l in range(L):
+        for k in range(N + 1):
+            if hold[k, l] < 0:
+                free_id[k, l] = i
+                i += 1
+    sw_id = {kl: i for i, kl in enumerate(swing_kl)}
+    st_id = {kl: i for i, kl in enumerate(stance_kl)}
+
+    def foothold(j):  # a point of the slope: tangential (, lateral) coordinates, sigma = 0
+        a = row(fh_s, d - 1, j)
+        return sum(a[i] * tangents[i] for i in range(d - 1))
+
+    def Pf(k, l):
+        return foothold(hold[k, l]) if hold[k, l] >= 0 else row(pf_s, d, free_id[k, l])
+
+    def F(k, l):
+        return row(f_s, d, st_id[(k, l)]) if stance[k, l] else None
+
+    def Pd(k, l):
+        return row(pd_s, d, sw_id[(k, l)]) if not stance[k, l] else ca.DM.zeros(d)
+
+    G_rows = _Constraints()
+    add, row_groups = G_rows.add, G_rows.groups
+
+    add("timings", ca.sum1(s_s), 1.0, 1.0)  # eq. 30c
+    add("gauge", ca.dot(tangents[0], C(0)), 0.0, 0.0)
+    if d == 3:
+        add("gauge", C(0)[1], 0.0, 0.0)
+    for k in range(N):  # eq. 32 (forward Euler)
+        hk = h[k // Nk]
+        fk = [(l, F(k, l)) for l in range(L) if stance[k, l]]
+        fsum = sum((f for _, f in fk), ca.DM.zeros(d))
+        tau = sum((cross(Pf(k, l) - C(k), f, d) for l, f in fk), ca.DM.zeros(1 if d == 2 else 3))
+        add("dyn", C(k + 1) - C(k) - hk * Cd(k), 0.0, 0.0)
+        add("dyn", Cd(k + 1) - Cd(k) - hk * (fsum / m + gvec), 0.0, 0.0)  # eq. 32a
+        add("dyn", Th(k + 1) - Th(k) - hk * Thd(k), 0.0, 0.0)
+        if d == 2:
+            add("dyn", Thd(k + 1) - Thd(k) - hk * float(Iinv[0, 0]) * tau, 0.0, 0.0)
+        else:
+            R = rotation(Th(k), d)
+            w0 = body_rate(Th(k), Thd(k), d)
+            w1 = body_rate(Th(k + 1), Thd(k + 1), d)
+            wdot = ca.mtimes(Iinv, R.T @ tau - cross(w0, ca.mtimes(Iner, w0), d))
+            add("dyn", w1 - w0 - hk * wdot, 0.0, 0.0)  # eq. 32b in the base frame
+        for l in range(L):  # swing-foot kinematics (stance: p_{k+1} = p_k by construction)
+            if not stance[k, l]:
+                add("dyn", Pf(k + 1, l) - Pf(k, l) - hk * Pd(k, l), 0.0, 0.0)
+    # eq. 31: periodic task constraints
+    add("task", C(N) - C(0) - v * T * tangents[0], 0.0, 0.0)
+    add("task", Th(N) - Th(0), 0.0, 0.0)
+    for l in range(L):
+        if hold[N, l] >= 0 and hold[0, l] >= 0:  # two footholds: in-plane coordinates only
+            if hold[N, l] != hold[0, l]:
+                a, b = row(fh_s, d - 1, hold[N, l]), row(fh_s, d - 1, hold[0, l])
+                shift = ca.vertcat(v * T, *([0.0] * (d - 2)))
+                add("task", a - b - shift, 0.0, 0.0)
+        else:
+            add("task", Pf(N, l) - Pf(0, l) - v * T * tangents[0], 0.0, 0.0)
+    _posture_rows(add, model, cfg, N, L, d, normal, gamma, C, Cd, Th, Thd, Pf)
+    for k in range(N):
+        RT = rotation(Th(k), d).T
+        for l in range(L):
+            if not stance[k, l]:  # swing-foot speed relative to the base (base frame)
+                add("foot_speed", ca.mtimes(RT, Pd(k, l) - Cd(k)), -vf, vf)
+    for k in range(N):  # eq. 33, 35a on stance feet
+        for l in range(L):
+            if stance[k, l]:
+                fn = ca.dot(normal, F(k, l))
+                for tv in tangents:
+                    ft = ca.dot(tv, F(k, l))
+                    add("friction", ft - model.mu * fn, -inf, 0.0)
+                    add("friction", ft + model.mu * fn, 0.0, inf)
+                add("unilateral", fn, 0.0, inf)
+    for k in range(N + 1):  # eq. 35b on free foot positions (footholds lie on the slope)
+        for l in range(L):
+            if hold[k, l] < 0 and k < N:
+                add("clearance", ca.dot(normal, Pf(k, l)), 0.0, inf)
+
+    J_rep, J_int = _objective(objective, model, cfg, h, C, Cd, Th, Thd, Pf, F, v, gamma)
+    # the reduced vector in the full transcription's layout
+    flay, n_full = full_layout(model, cfg)
+    zeros = ca.DM.zeros(d)
+    full = ca.vertcat(c_s, cd_s, th_s, thd_s,
+                      *[Pf(k, l) for k in range(N + 1) for l in range(L)],
+                      *[Pd(k, l) if not stance[k, l] else zeros for k in range(N) for l in range(L)],
+                      *[F(k, l) if stance[k, l] else zeros for k in range(N) for l in range(L)],
+                      s_s)
+    assert full.shape[0] == n_full
+    expand_fn = ca.Function("gait_expand", [x, P], [full])
+    gexpr, lbg, ubg = G_rows.stacked()
+    nlp = {"x": x, "p": P, "f": J_int, "g": gexpr}
+    opts = dict(solver_opts or {})
+    # MUMPS ordering AMD: its analysis runs once per solve and dominates a warm-started solve of a
+    # few iterations (ANYmal: 0.041 -> 0.036 s, half-cheetah 0.011 -> 0.008 s vs the default)
+    ip = {"print_level": 0, "max_iter": 3000, "tol": 1e-6, "mu_strategy": "adaptive", "sb": "yes",
+          "mumps_pivot_order": 0}
+    ip.update(opts.pop("ipopt", {}))
+    base = {"ipopt": ip, "print_time": False, "expand": True}
+    base.update(opts)
+    solver = ca.nlpsol("gait_nlp", "ipopt", nlp, base)
+    cost_fn = ca.Function("gait_cost", [x, P], [J_rep, J_int])
+    return GaitNLP(model=model, objective=objective, mode="gait", cfg=cfg, solver=solver,
+                   layout=layout, n_x=int(x.shape[0]), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+                   row_groups=row_groups, discrete=[False] * int(x.shape[0]), cost_fn=cost_fn,
+                   solver_opts=solver_opts or {}, gait_pattern=G.copy(), full=flay, n_full=n_full,
+                   expand_fn=expand_fn, structure=st)
+
+
+def _objective(objective, model, cfg, h, C, Cd, Th, Thd, Pf, F, v, gamma):
+    """(reported, internal) cost of eq. 36-38 with forward-Euler quadrature over the N knots.
+
+    F(k, l) may return None for a foot that carries no force (the fixed-gait NLP's swing feet).
+    """
+    d, L, m, g0 = model.dim, model.n_legs, model.mass, model.g
+    Nk = cfg.knots_per_phase
+    N = cfg.n_phases * Nk
+    tangents, normal = terrain_frame(gamma, d)
+    wscale = 1.0 / (m * g0) ** 2
+    J1 = 0
+    for k in range(N):  # eq. 36
+        fk = [F(k, l) for l in range(L)]
+        fk = [f for f in fk if f is not None]
+        if fk:
+            J1 += h[k // Nk] * sum(ca.sumsqr(f) for f in fk)
+    if objective == "J1":
+        return J1, J1 * wscale
+    terms = 0
+    for k in range(N):
+        vt = ca.dot(tangents[0], Cd(k))
+        vn = ca.dot(normal, Cd(k))
+        if objective == "J2":  # eq. 37 (scaled by 1e6 as in the thesis)
+            if d == 2:
+                att = (Th(k)[0] - gamma) ** 2 + ca.sumsqr(Thd(k))
+            else:
+                att = ca.sumsqr(Th(k) - ca.vertcat(0, -gamma, 0)) + ca.sumsqr(Thd(k))
+            terms += h[k // Nk] * ((vt - v) ** 2 + vn ** 2 + att)
+        else:  # J3, eq. 38
+            lat = 0
+            if d == 3:
+                RT = rotation(Th(k), d).T
+                for l in range(L):
+                    lat += (ca.mtimes(RT, Pf(k, l) - C(k))[1] - model.nominal_feet[l][1]) ** 2
+            theta_ref = ca.vertcat(*aligned_pitch(gamma, d))
+            terms += h[k // Nk] * ((vt - v) ** 2 + vn ** 2 + ca.sumsqr(Th(k) - theta_ref)
+                                   + ca.sumsqr(Thd(k)) + lat)
+    if objective == "J2":
+        return cfg.j2_scale * terms, terms + cfg.force_regularization * J1 * wscale
+    J_rep = cfg.j3_w1 * J1 + cfg.j3_w2 * terms
+    # internal: eq. 38 itself, scaled so that its force part is J1 / (m g)^2 (order 1); J_rep / w2
+    # was ~1e-4 at the optimum, below IPOPT's tol, and stopped warm-started solves early
+    return J_rep, J_rep * wscale / cfg.j3_w1
 
 
 # --------------------------------------------------------------------------------------------
@@ -519,7 +836,7 @@ def random_initial_guess(prob: GaitProblem, v: float, T: float, slope_rad: float
     if "gait_pattern" in prob.layout:
         traj["gait_pattern"] = (rng.random((L, cfg.n_phases)) < 0.5).astype(float) \
             if gait_pattern is None else np.asarray(gait_pattern, float)
-    x0 = prob.pack(traj)
+    x0 = prob.pack(traj, slope_rad)
     return np.clip(x0, prob.lbx, prob.ubx)
 
 
@@ -581,7 +898,10 @@ def solve(prob: GaitProblem, v: float, T: float, slope_rad: float, x0: np.ndarra
         if gait_pattern is None:
             raise ValueError("fixed-gait TO needs gait_pattern")
         lbx, ubx, lbg, ubg = prob.bounds_for_gait(gait_pattern, slope_rad)
-    else:
+    else:  # the MINLP, or a GaitNLP built for its one pattern
+        if prob.mode == "gait" and gait_pattern is not None and not np.array_equal(
+                np.asarray(gait_pattern, int).reshape(prob.gait_pattern.shape), prob.gait_pattern):
+            raise ValueError("this GaitNLP was built for another gait pattern")
         lbx, ubx, lbg, ubg = prob.lbx, prob.ubx, prob.lbg, prob.ubg
     x0 = np.clip(np.asarray(x0, float), lbx, ubx)
     kw = dict(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
@@ -598,14 +918,14 @@ def solve(prob: GaitProblem, v: float, T: float, slope_rad: float, x0: np.ndarra
         sol, err = None, str(e)
     wall = time.perf_counter() - t0
     stats = prob.solver.stats()
-    kind = "bonmin" if prob.mode == "minlp" else "ipopt"
+    kind = "bonmin" if prob.mode == "minlp" else "ipopt"  # "fixed" / "gait": IPOPT
     if sol is None:
         return GaitSolveResult(status=f"error: {err[-300:]}", success=False, cost=np.inf,
                                gait_pattern=None, phase_durations=None, x=x0, trajectory={},
                                wall_time=wall, iterations=0)
     status, ok = _status_ok(stats, kind)
     x = np.asarray(sol["x"]).ravel()
-    traj = prob.unpack(x)
+    traj = prob.trajectory(x, p)
     if prob.mode == "fixed":
         traj["gait_pattern"] = np.asarray(gait_pattern, int).reshape(prob.model.n_legs, prob.cfg.n_phases)
     cost = float(prob.cost_fn(x, p)[0])
@@ -633,4 +953,18 @@ def cached_problem(model: SingleRigidBodyModel, objective: str, mode: str,
     key = (model.name, objective, mode, repr(cfg), repr(sorted((solver_opts or {}).items())), cut_key)
     if key not in _CACHE:
         _CACHE[key] = build_gait_problem(model, objective, mode, cfg, solver_opts, pattern_cuts)
+    return _CACHE[key]
+
+
+def cached_gait_nlp(model: SingleRigidBodyModel, objective: str, gait_pattern,
+                    cfg: GaitFormulationConfig | None = None,
+                    solver_opts: dict | None = None) -> GaitNLP:
+    """Per-process cache of the fixed-gait NLP per (model, objective, gait pattern, options);
+    (v, T, gamma) stay parameters, so tasks and restarts re-solve it without rebuilding."""
+    cfg = cfg or GaitFormulationConfig()
+    G = np.asarray(gait_pattern, int)
+    key = (model.name, objective, "gait", repr(cfg), repr(sorted((solver_opts or {}).items())),
+           G.shape, tuple(G.ravel()))
+    if key not in _CACHE:
+        _CACHE[key] = build_gait_nlp(model, objective, G, cfg, solver_opts)
     return _CACHE[key]

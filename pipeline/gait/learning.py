@@ -131,3 +131,24 @@ def fit_gait_map(X, y, cfg: GaitMapConfig | None = None) -> tuple[GaitMapClassif
     final = GaitMapClassifier(cfg).fit(X, y)
     report["full_fit_accuracy"] = final.score(X, y)
     return final, report
+
+
+TIE_TOLERANCES = (1e-3, 1e-2)
+
+
+def near_tie_report(pred, rows) -> dict:
+    """Held-out predictions against the search's per-class verified costs: the accuracy counting
+    a prediction whose gait class costs at most (1 + tol) x the cheapest as right, and every miss
+    with its cost gap (inf: the search found no verified solution of the predicted class)."""
+    gaps = []
+    for p, r in zip(pred, rows):
+        keys, vals = r.get("class_keys"), r.get("class_costs")
+        costs = dict(zip(list(keys) if keys is not None else [], list(vals) if vals is not None else []))
+        c = costs.get(p, np.inf)
+        c0 = r.get("argmin_cost") if np.isfinite(r.get("argmin_cost") or np.inf) else r["cost"]
+        gaps.append(0.0 if p == r["gait_key"] else float(c / c0 - 1.0))
+    out = {f"test_accuracy_within_{tol:g}": float(np.mean([g <= tol for g in gaps])) for tol in TIE_TOLERANCES}
+    out["test_misses"] = [{"v": float(r["v"]), "T": float(r["T"]), "optimal": r["gait_key"],
+                           "predicted": str(p), "cost_gap": g}
+                          for p, r, g in zip(pred, rows, gaps) if p != r["gait_key"]]
+    return out

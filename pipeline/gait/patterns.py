@@ -69,6 +69,14 @@ def pattern_key(pattern, mirror: bool = False) -> str:
     return "|".join("".join(str(int(v)) for v in row) for row in C)
 
 
+def contact_fraction(key: str) -> float:
+    """Share of contacts in a gait class's collapsed pattern (walk 0111|1101: 0.75, pronk 0.5):
+    the tie-break of near-tied gaits (pipeline.gait.search.tie_broken). With J1 at low speed,
+    walk, gallop-walk and pronk tie to 1e-5 here; which one is the argmin is solver noise."""
+    C = key_to_matrix(key)
+    return float(C.sum() / C.size)
+
+
 def key_to_matrix(key: str) -> np.ndarray:
     return np.array([[int(ch) for ch in row] for row in key.split("|")], dtype=int)
 

@@ -19,10 +19,10 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.config import ConfigError, check_range
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_problem,
-                                              random_initial_guess, solve)
-from pipeline.gait.patterns import (all_patterns, candidate_patterns, gait_name,
-                                    minlp_pattern_cuts, pattern_key)
+from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_gait_nlp,
+                                              cached_problem, random_initial_guess, solve)
+from pipeline.gait.patterns import (all_patterns, candidate_patterns, contact_fraction,
+                                    gait_name, minlp_pattern_cuts, pattern_key)
 from pipeline.gait.verify import verify_gait_trajectory
 
 MODELS = ("half_cheetah", "anymal")
@@ -44,7 +44,18 @@ class GaitSearchConfig:
     prune: bool = True  # symmetry/feasibility cuts on the binaries (MINLP) / pattern filter
     exhaustive_workers: int = 1  # processes for the exhaustive search (thesis: "in parallel")
     exhaustive_inits: int = 1  # random initial guesses per pattern
+    # IPOPT iteration cap per pattern in the exhaustive search: a feasible pattern converges from
+    # a random guess in < 100 iterations here; infeasible ones otherwise spend up to 3000
+    exhaustive_max_iter: int = 400
+    # second pass against local minima: the `exhaustive_refine_top` cheapest converged patterns
+    # are re-solved from `exhaustive_refine_inits` further random guesses each (0: off)
+    exhaustive_refine_top: int = 0
+    exhaustive_refine_inits: int = 2
     verify_tol: float = 1e-4
+    # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
+    # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
+    # 0: the plain argmin. The argmin's gait and cost are kept in the solution row.
+    tie_tolerance: float = 1e-3
 
     def __post_init__(self):
         check_range("gait_search.n_restarts", self.n_restarts, lo=1)
@@ -56,6 +67,10 @@ class GaitSearchConfig:
         check_range("gait_search.allowable_fraction_gap", self.allowable_fraction_gap, lo=0.0, hi=1.0)
         check_range("gait_search.exhaustive_workers", self.exhaustive_workers, lo=1, hi=64)
         check_range("gait_search.exhaustive_inits", self.exhaustive_inits, lo=1)
+        check_range("gait_search.exhaustive_max_iter", self.exhaustive_max_iter, lo=10)
+        check_range("gait_search.exhaustive_refine_top", self.exhaustive_refine_top, lo=0)
+        check_range("gait_search.exhaustive_refine_inits", self.exhaustive_refine_inits, lo=1)
+        check_range("gait_search.tie_tolerance", self.tie_tolerance, lo=0.0, hi=0.1)
 
     def formulation(self) -> GaitFormulationConfig:
         return GaitFormulationConfig(n_phases=self.n_phases, knots_per_phase=self.knots_per_phase,
@@ -100,6 +115,12 @@ SOLUTION_SCHEMA = pa.schema([
     ("n_restarts", pa.int32()),
     ("n_success", pa.int32()),
     ("wall_time_total", pa.float64()),
+    # the cheapest verified cost found per gait class (exhaustive: every pattern; Bonmin: every
+    # restart), cheapest first: near-ties between gaits are visible in the answer
+    ("class_keys", pa.list_(pa.string())),
+    ("class_costs", pa.list_(pa.float64())),
+    ("argmin_gait_key", pa.string()),  # the cheapest verified gait (differs from gait_key on a tie)
+    ("argmin_cost", pa.float64()),
 ] + [(k, pa.list_(pa.float64())) for k in TRAJ_FIELDS])
 
 SCHEMAS = {"restarts": RESTART_SCHEMA, "solutions": SOLUTION_SCHEMA}
@@ -162,7 +183,30 @@ def _restart_row(task_id, restart, method, res, model, verified, n_nlp):
     }
 
 
-def _solution_row(task, method, best, best_restart, model, cfg, n_restarts, n_success, wall):
+def tie_broken(results, model, tol: float):
+    """The answer among verified results: within (1 + tol) of the cheapest, the gait class with
+    the largest contact fraction, then the cheaper (tol = 0: the argmin)."""
+    if not results:
+        return None
+    c0 = min(r.cost for r in results)
+    near = [r for r in results if r.cost <= c0 * (1 + tol)]
+    mirror = model.n_legs == 4
+    return min(near, key=lambda r: (-contact_fraction(pattern_key(r.gait_pattern, mirror)), r.cost))
+
+
+def class_costs(results, model) -> tuple[list, list]:
+    """(gait keys, cheapest cost per key), cheapest first, over successful results."""
+    best: dict = {}
+    for r in results:
+        if r.success and r.gait_pattern is not None and np.isfinite(r.cost):
+            k = pattern_key(r.gait_pattern, mirror=model.n_legs == 4)
+            best[k] = min(best.get(k, np.inf), float(r.cost))
+    keys = sorted(best, key=best.get)
+    return keys, [best[k] for k in keys]
+
+
+def _solution_row(task, method, best, best_restart, model, cfg, n_restarts, n_success, wall,
+                  classes=((), ())):
     found = best is not None
     row = {
         "task_id": str(task["task_id"]), "model": model.name, "objective": task["objective"],
@@ -175,6 +219,9 @@ def _solution_row(task, method, best, best_restart, model, cfg, n_restarts, n_su
         "phase_durations": np.asarray(best.phase_durations).tolist() if found else [],
         "best_restart": int(best_restart), "n_restarts": int(n_restarts),
         "n_success": int(n_success), "wall_time_total": float(wall),
+        "class_keys": list(classes[0]), "class_costs": [float(c) for c in classes[1]],
+        "argmin_gait_key": classes[0][0] if len(classes[0]) else "",
+        "argmin_cost": float(classes[1][0]) if len(classes[1]) else float("inf"),
     }
     for k in TRAJ_FIELDS:
         row[k] = np.asarray(best.trajectory[k]).ravel().tolist() if found else []
@@ -201,6 +248,7 @@ def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.ra
     slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
     prob = bonmin_problem(model, task["objective"], cfg, v, T)
     rows, best, best_i = [], None, -1
+    verified_results = []
     children = seed.spawn(max(restarts) + 1)
     for r in restarts:
         rng = np.random.default_rng(children[r])
@@ -218,9 +266,11 @@ def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.ra
             res.cost = float("inf")
         rows.append(_restart_row(str(task["task_id"]), r, "bonmin", res, model, verified, 0))
         # only an independently verified solution may become the task's answer
+        if res.success and verified:
+            verified_results.append(res)
         if res.success and verified and (best is None or res.cost < best.cost):
             best, best_i = res, r
-    return rows, best, best_i
+    return rows, best, best_i, verified_results
 
 
 # ------------------------------------------------------------------------------------------
@@ -228,11 +278,13 @@ def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.ra
 
 
 def _solve_patterns(args):
-    model_name, objective, fcfg, v, T, slope, patterns, seed_entropy, n_inits = args
+    model_name, objective, fcfg, v, T, slope, patterns, seed_entropy, n_inits, max_iter = args
     model = gait_model(model_name)
-    prob = cached_problem(model, objective, "fixed", fcfg)
     out = []
     for i, G in enumerate(patterns):
+        # the fixed-gait NLP specialised to G (no big-M / swing-force / stance-velocity machinery),
+        # built once per process and pattern; (v, T, gamma) are its parameters
+        prob = cached_gait_nlp(model, objective, G, fcfg, {"ipopt": {"max_iter": int(max_iter)}})
         rng = np.random.default_rng([seed_entropy, i])
         best = None
         for _ in range(n_inits):
@@ -260,13 +312,24 @@ def exhaustive_search(model_name: str, objective: str, v: float, T: float, slope
     t0 = time.perf_counter()
     nw = max(1, min(cfg.exhaustive_workers, len(patterns)))
     chunks = [patterns[i::nw] for i in range(nw)]
-    args = [(model_name, objective, fcfg, v, T, slope_rad, ch, seed + 7919 * i, cfg.exhaustive_inits)
+    args = [(model_name, objective, fcfg, v, T, slope_rad, ch, seed + 7919 * i, cfg.exhaustive_inits,
+             cfg.exhaustive_max_iter)
             for i, ch in enumerate(chunks)]
     if nw == 1:
         results = _solve_patterns(args[0])
     else:
         with ProcessPoolExecutor(nw) as ex:
             results = [r for part in ex.map(_solve_patterns, args) for r in part]
+    if cfg.exhaustive_refine_top > 0:
+        ok = sorted((i for i, (_, r) in enumerate(results) if r.success), key=lambda i: results[i][1].cost)
+        top = ok[:cfg.exhaustive_refine_top]
+        again = _solve_patterns((model_name, objective, fcfg, v, T, slope_rad,
+                                 [results[i][0] for i in top], seed + 104729,
+                                 cfg.exhaustive_refine_inits, cfg.exhaustive_max_iter))
+        for i, (_, r) in zip(top, again):
+            if r.success and r.cost < results[i][1].cost:
+                r.iterations += results[i][1].iterations
+                results[i] = (results[i][0], r)
     return results, time.perf_counter() - t0
 
 
@@ -276,17 +339,16 @@ def run_exhaustive(task: dict, cfg: GaitSearchConfig, seed: np.random.SeedSequen
     slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
     results, wall = exhaustive_search(task["model"], task["objective"], v, T, slope, cfg,
                                       seed=int(seed.generate_state(1)[0]))
-    best = None  # the cheapest pattern whose solution passes the independent numpy check
-    for _, r in sorted(((G, r) for G, r in results if r.success), key=lambda gr: gr[1].cost):
-        if verify_gait_trajectory(r.trajectory, model, v, T, slope, cfg.knots_per_phase,
-                                  tol=cfg.verify_tol)["ok"]:
-            best = r
-            break
+    # every converged pattern goes through the independent numpy check (a few ms each): the
+    # answer is the cheapest verified one, and only verified costs enter the per-class costs
+    verified = [r for _, r in results if r.success and verify_gait_trajectory(
+        r.trajectory, model, v, T, slope, cfg.knots_per_phase, tol=cfg.verify_tol)["ok"]]
+    best = tie_broken(verified, model, cfg.tie_tolerance)
     res_like = best if best is not None else results[0][1]
     row = _restart_row(str(task["task_id"]), 0, "exhaustive", res_like, model, best is not None, len(results))
     row["wall_time"] = float(wall)
     row["iterations"] = int(sum(r.iterations for _, r in results))
-    return [row], best, 0, results
+    return [row], best, 0, verified
 
 
 def gait_search_task(task: dict, seed: np.random.SeedSequence) -> dict[str, list[dict]]:
@@ -298,24 +360,48 @@ def gait_search_task(task: dict, seed: np.random.SeedSequence) -> dict[str, list
     """
     cfg = _cfg_from_task(task)
     t0 = time.perf_counter()
+    model = gait_model(task["model"])
     if cfg.method == "exhaustive":
-        rows, best, best_i, _ = run_exhaustive(task, cfg, seed)
+        rows, best, best_i, results = run_exhaustive(task, cfg, seed)  # results: verified ones
         n_restarts = 1
     else:
         restarts = list(task.get("restarts") or range(cfg.n_restarts))
-        rows, best, best_i = run_bonmin_restarts(task, restarts, cfg, seed)
+        rows, best, best_i, results = run_bonmin_restarts(task, restarts, cfg, seed)
+        if results:
+            best = tie_broken(results, model, cfg.tie_tolerance)
+            best_i = next(r["restart"] for r, res in zip(
+                [x for x in rows if x["success"] and x["verified"]], results) if res is best)
         n_restarts = len(restarts)
     n_success = sum(r["success"] for r in rows)
-    sol = _solution_row(task, cfg.method, best, best_i, gait_model(task["model"]), cfg, n_restarts,
-                        n_success, time.perf_counter() - t0)
+    sol = _solution_row(task, cfg.method, best, best_i, model, cfg, n_restarts,
+                        n_success, time.perf_counter() - t0, class_costs(results, model))
     return {"restarts": rows, "solutions": [sol]}
 
 
-def select_best(solution_rows: list[dict]) -> list[dict]:
-    """Parent side: keep the lowest-cost solution row per task_id (restarts split over calls)."""
-    best: dict = {}
+def select_best(solution_rows: list[dict], tie_tolerance: float = 1e-3) -> list[dict]:
+    """Parent side (restarts split over calls): per task_id, the found rows within
+    (1 + tie_tolerance) of the cheapest, the gait class with the largest contact fraction, then
+    the cheaper (GaitSearchConfig.tie_tolerance); per-class costs merged over the task's rows."""
+    by_task: dict = {}
+    classes: dict = {}
     for r in solution_rows:
         k = r["task_id"]
-        if k not in best or (r["found"] and (not best[k]["found"] or r["cost"] < best[k]["cost"])):
-            best[k] = r
-    return list(best.values())
+        by_task.setdefault(k, []).append(r)
+        cl = classes.setdefault(k, {})
+        for key, c in zip(r.get("class_keys") or [], r.get("class_costs") or []):
+            cl[key] = min(cl.get(key, np.inf), float(c))
+    out = []
+    for k, rows in by_task.items():
+        found = [r for r in rows if r["found"]]
+        if found:
+            c0 = min(r["cost"] for r in found)
+            near = [r for r in found if r["cost"] <= c0 * (1 + tie_tolerance)]
+            best = min(near, key=lambda r: (-contact_fraction(r["gait_key"]), r["cost"]))
+        else:
+            best = rows[0]
+        cl = classes[k]
+        keys = sorted(cl, key=cl.get)
+        out.append(dict(best, class_keys=keys, class_costs=[cl[q] for q in keys],
+                        argmin_gait_key=keys[0] if keys else "",
+                        argmin_cost=cl[keys[0]] if keys else float("inf")))
+    return out

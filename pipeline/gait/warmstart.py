@@ -9,6 +9,14 @@ can be averaged and re-scaled:
   * phase fractions s_q (durations / T).
 Before averaging, each trajectory is cyclically shifted so that its gait pattern matches the
 region's canonical pattern (a shifted gait is the same periodic motion).
+
+Two warm starts are offered per gait region:
+  * "mean" (thesis ch. 9.4.3): the region's mean normalised trajectory, primal only;
+  * "knn": the inverse-distance weighted mean of the k training solutions of the region nearest
+    to the task in (v, T) (inputs standardised by the region's spread), primal and dual: every
+    training solution is re-solved once with the region's fixed-gait NLP (warm, a few iterations)
+    so that its constraint / bound multipliers share one layout, and IPOPT starts from the
+    weighted multipliers (warm_start_init_point, small mu_init).
 """
 from __future__ import annotations
 
@@ -16,8 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_problem,
-                                              random_initial_guess, solve, terrain_frame)
+from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_gait_nlp,
+                                              cached_problem, random_initial_guess, solve,
+                                              terrain_frame)
 from pipeline.gait.patterns import canonical, pattern_key
 
 
@@ -129,12 +138,16 @@ def denormalise(nt: dict, model, v: float, T: float, slope_rad: float) -> dict:
 NT_FIELDS = ("c", "c_dot", "Theta", "Theta_dot", "p", "p_dot", "f", "phase_fractions")
 
 
-def mean_trajectories(samples: list, model, knots_per_phase: int) -> dict:
+def mean_trajectories(samples: list, model, knots_per_phase: int, objective: str | None = None,
+                      cfg: GaitFormulationConfig | None = None) -> dict:
     """samples: dicts with keys traj, v, T, slope_rad (optimal solutions of the MINLP).
 
     Returns {gait_key: {"gait_pattern": canonical matrix, "n": count, <NT_FIELDS>: mean arrays}}.
     Samples whose pattern is a 4-phase representative of the gait are aligned to the most frequent
     4-phase rotation in the region (so the knot-wise mean is meaningful).
+    With `objective` (and the formulation `cfg`), each region also gets the k-NN warm-start data:
+    "X" (n, 2) task descriptors (v, T), "samples" {field: (n, ...)} normalised trajectories,
+    "lam_g" / "lam_x" (n, ...) multipliers of the region's fixed-gait NLP (see module doc).
     """
     mirror = model.n_legs == 4
     groups: dict = {}
@@ -150,30 +163,83 @@ def mean_trajectories(samples: list, model, knots_per_phase: int) -> dict:
             reps[rk] = reps.get(rk, 0) + 1
         rep_flat = max(reps, key=reps.get)
         G0 = np.array(rep_flat, int).reshape(np.asarray(group[0]["traj"]["gait_pattern"]).shape)
-        normed = []
+        normed, aligned = [], []
         for smp in group:
             al = align_to(smp["traj"], G0, knots_per_phase, smp["v"], smp["T"], smp["slope_rad"])
             if al is None:
                 continue
             normed.append(normalise(al, model, smp["v"], smp["T"], smp["slope_rad"]))
+            aligned.append((smp, al))
         if not normed:
             continue
         mean = {k: np.mean([nt[k] for nt in normed], axis=0) for k in NT_FIELDS}
         mean["gait_pattern"] = G0
         mean["n"] = len(normed)
+        if objective is not None:
+            knn = knn_region_data(aligned, G0, model, objective, cfg or GaitFormulationConfig(
+                knots_per_phase=knots_per_phase, n_phases=G0.shape[1]))
+            if knn is not None:
+                mean.update(knn)
         out[key] = mean
     return out
 
 
+def knn_region_data(aligned, G0, model, objective, cfg):
+    """Re-solve each aligned training solution with the region's NLP: primal-dual in one layout."""
+    prob = cached_gait_nlp(model, objective, G0, cfg)
+    X, nts, lg, lx = [], [], [], []
+    for smp, al in aligned:
+        v, T, sl = smp["v"], smp["T"], smp["slope_rad"]
+        r = solve(prob, v, T, sl, prob.pack(al, sl), gait_pattern=G0)
+        if not r.success or r.cost > smp.get("cost", np.inf) * (1 + 1e-3) + 1e-9:
+            continue  # keep only re-solves that stay at the training optimum
+        X.append([v, T])
+        nts.append(normalise(r.trajectory, model, v, T, sl))
+        lg.append(r.lam_g)
+        lx.append(r.lam_x)
+    if not X:
+        return None
+    return {"X": np.asarray(X, float),
+            "samples": {k: np.stack([nt[k] for nt in nts]) for k in NT_FIELDS},
+            "lam_g": np.stack(lg), "lam_x": np.stack(lx)}
+
+
+def knn_warm_start(region: dict, v: float, T: float, k: int = 3):
+    """Inverse-distance weighted mean of the k nearest training solutions of the region in
+    standardised (v, T): (normalised trajectory, lam_g, lam_x, indices, weights)."""
+    X = np.asarray(region["X"], float)
+    scale = X.std(axis=0)
+    scale = np.where(scale > 1e-9, scale, 1.0)
+    dist = np.linalg.norm((X - [v, T]) / scale, axis=1)
+    idx = np.argsort(dist)[:max(1, min(k, len(X)))]
+    w = 1.0 / (dist[idx] + 1e-3)
+    w = w / w.sum()
+    S = region["samples"]
+    nt = {f: np.tensordot(w, np.asarray(S[f])[idx], axes=1) for f in NT_FIELDS}
+    lam_g = np.tensordot(w, np.asarray(region["lam_g"])[idx], axes=1)
+    lam_x = np.tensordot(w, np.asarray(region["lam_x"])[idx], axes=1)
+    return nt, lam_g, lam_x, idx, w
+
+
+KNN_FIELDS = ("X", "lam_g", "lam_x")
+
+
 def export_mean_trajectories(means: dict, path) -> None:
-    """npz without pickle: '<i>/<field>' arrays plus a JSON index in 'index'."""
+    """npz without pickle: '<i>/<field>' arrays plus a JSON index in 'index'; regions with k-NN
+    data also hold '<i>/X', '<i>/lam_g', '<i>/lam_x' and '<i>/samples/<field>'."""
     import json
     arrays, index = {}, []
     for i, (key, m) in enumerate(sorted(means.items())):
-        index.append({"i": i, "gait_key": key, "n": int(m["n"])})
+        has_knn = "X" in m
+        index.append({"i": i, "gait_key": key, "n": int(m["n"]), "knn": has_knn})
         arrays[f"{i}/gait_pattern"] = np.asarray(m["gait_pattern"], int)
         for k in NT_FIELDS:
             arrays[f"{i}/{k}"] = np.asarray(m[k], float)
+        if has_knn:
+            for k in KNN_FIELDS:
+                arrays[f"{i}/{k}"] = np.asarray(m[k], float)
+            for k in NT_FIELDS:
+                arrays[f"{i}/samples/{k}"] = np.asarray(m["samples"][k], float)
     arrays["index"] = np.frombuffer(json.dumps(index).encode(), dtype=np.uint8)
     np.savez(path, **arrays)
 
@@ -188,6 +254,10 @@ def load_mean_trajectories(path) -> dict:
             m = {k: z[f"{i}/{k}"] for k in NT_FIELDS}
             m["gait_pattern"] = z[f"{i}/gait_pattern"]
             m["n"] = e["n"]
+            if e.get("knn"):
+                for k in KNN_FIELDS:
+                    m[k] = z[f"{i}/{k}"]
+                m["samples"] = {k: z[f"{i}/samples/{k}"] for k in NT_FIELDS}
             out[e["gait_key"]] = m
     return out
 
@@ -210,31 +280,64 @@ class WarmTOResult:
 
 def warm_start_guess(prob, mean: dict, v, T, slope_rad) -> np.ndarray:
     tr = denormalise(mean, prob.model, v, T, slope_rad)
-    return np.clip(prob.pack(tr), prob.lbx, prob.ubx)
+    return np.clip(prob.pack(tr, slope_rad), prob.lbx, prob.ubx)
 
 
-WARM_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-2, "warm_start_bound_push": 1e-6,
-              "warm_start_mult_bound_push": 1e-6, "warm_start_slack_bound_push": 1e-6}
+# primal-dual warm start (init "knn"): start at the interpolated multipliers with a small barrier
+# parameter. Measured on 6 interpolated tasks each (reduced NLP, tol 1e-6), median iterations:
+# half-cheetah gallop J1 16 (primal mean, default options) -> 7, J2 30 -> 8, ANYmal J3 16 -> 5;
+# every solve at the reference cost. (With mu_init 1e-2 the duals are discarded: 24-35 iterations.)
+WARM_IPOPT = {"warm_start_init_point": "yes", "mu_strategy": "monotone", "mu_init": 1e-8,
+              "warm_start_bound_push": 1e-6, "warm_start_mult_bound_push": 1e-6,
+              "warm_start_slack_bound_push": 1e-6}
+INITS = ("random", "mean", "knn")
 
 
 def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, gait_pattern,
                   init: str = "random", mean: dict | None = None, rng=None,
-                  cfg: GaitFormulationConfig | None = None, warm_ipopt: bool = False,
-                  spread: str = "bounds") -> WarmTOResult:
-    """The TO with the gait pattern fixed, initialised randomly or from the region's mean."""
+                  cfg: GaitFormulationConfig | None = None, spread: str = "bounds",
+                  k: int = 3, nlp: str = "reduced") -> WarmTOResult:
+    """The TO with the gait pattern fixed (ch. 9.4.3), initialised
+    * "random": uniformly within the variable bounds (spread="bounds"; positions within the
+      stride +- 1 m) or in a box around the task's motion (spread="task");
+    * "mean": from the gait region's mean trajectory (`mean`, thesis);
+    * "knn": from the k nearest training solutions of the region, primal and dual.
+    nlp="reduced" (default) solves the NLP specialised to the pattern (gait_minlp.build_gait_nlp);
+    nlp="full" the full transcription with the pattern imposed through bounds (for comparison).
+    """
     cfg = cfg or GaitFormulationConfig()
-    if init == "mean":
+    if init not in INITS:
+        raise ValueError(f"fixed-gait TO init: got {init!r}; allowed: {list(INITS)}")
+    if nlp not in ("reduced", "full"):
+        raise ValueError(f"fixed-gait TO nlp: got {nlp!r}; allowed: ['reduced', 'full']")
+    if init in ("mean", "knn"):
         if mean is None:
-            raise ValueError("init='mean' needs the gait region's mean trajectory")
+            raise ValueError(f"init={init!r} needs the gait region's warm-start data (`mean`)")
         G = np.asarray(mean["gait_pattern"], int)
-        opts = {"ipopt": dict(WARM_IPOPT)} if warm_ipopt else None
-        prob = cached_problem(model, objective, "fixed", cfg, opts)
-        x0 = warm_start_guess(prob, mean, v, T, slope_rad)
     else:
         G = np.asarray(gait_pattern, int)
-        prob = cached_problem(model, objective, "fixed", cfg)
+    opts = None
+    kw = {}
+    if init == "knn":
+        if "X" not in mean:
+            raise ValueError("init='knn' needs a region with k-NN data (mean_trajectories(..., objective=))")
+        if nlp != "reduced":
+            raise ValueError("init='knn' carries the reduced NLP's multipliers: use nlp='reduced'")
+        nt, lam_g, lam_x, _, _ = knn_warm_start(mean, v, T, k)
+        opts = {"ipopt": dict(WARM_IPOPT)}
+        kw = dict(lam_g0=lam_g, lam_x0=lam_x)
+    prob = cached_gait_nlp(model, objective, G, cfg, opts) if nlp == "reduced" else \
+        cached_problem(model, objective, "fixed", cfg)
+    if init == "knn":
+        x0 = warm_start_guess(prob, dict(nt, gait_pattern=G), v, T, slope_rad)
+    elif init == "mean":
+        x0 = warm_start_guess(prob, mean, v, T, slope_rad)
+    else:
         x0 = random_initial_guess(prob, v, T, slope_rad, rng or np.random.default_rng(0), spread=spread)
-    res = solve(prob, v, T, slope_rad, x0, gait_pattern=G)
+    if nlp == "full" and init != "random":
+        lbx, ubx, _, _ = prob.bounds_for_gait(G, slope_rad)
+        x0 = np.clip(x0, lbx, ubx)
+    res = solve(prob, v, T, slope_rad, x0, gait_pattern=G, **kw)
     return WarmTOResult(init=init, success=res.success, cost=res.cost, wall_time=res.wall_time,
                         iterations=res.iterations, gait_pattern=G, trajectory=res.trajectory,
                         status=res.status)
