@@ -201,7 +201,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     return results
 
 
-def throughput(jobs=(1, 2), experiment: str = "demo", log=print) -> dict:
+def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), log=print) -> dict:
     """Wall time of the `rollouts` stage of `experiment` with 1 and 2 workers (same tasks, fresh
     temporary artifact store; terrains and kinematics are produced first and not timed), and the
     per-cycle solve-time median of each run (it rises when both cores solve at once)."""
@@ -214,11 +214,11 @@ def throughput(jobs=(1, 2), experiment: str = "demo", log=print) -> dict:
     from pipeline.stage import run_by_name
 
     root = Path(tempfile.mkdtemp(prefix="bench-throughput-"))
-    out = {"experiment": experiment, "runs": {}}
+    out = {"experiment": experiment, "overrides": list(overrides), "runs": {}}
     try:
         for n in jobs:
             cfg = compose([f"experiment={experiment}", f"paths.artifacts={root}", "progress=false",
-                           f"parallel.n_jobs={n}"])
+                           f"parallel.n_jobs={n}", *overrides])
             run_by_name("terrains", cfg), run_by_name("kinematics", cfg)
             shutil.rmtree(root / "rollouts", ignore_errors=True)
             t0 = time.perf_counter()
@@ -266,7 +266,7 @@ def summary_markdown(res: dict) -> str:
     tp = res.get("throughput")
     if tp and "speedup_2_vs_1" in tp:
         r1, r2 = tp["runs"]["1"], tp["runs"]["2"]
-        out.append(f"Rollouts stage ({tp['experiment']}, {r1['cycles']} cycles): 1 worker {r1['wall_s']:.1f} s, "
+        out.append(f"Rollouts stage ({tp['experiment']} {' '.join(tp.get('overrides', []))}, {r1['cycles']} cycles): 1 worker {r1['wall_s']:.1f} s, "
                    f"2 workers {r2['wall_s']:.1f} s: {tp['speedup_2_vs_1']:.2f}x; per-cycle solve median "
                    f"{r1['solve_time_median']:.3f} -> {r2['solve_time_median']:.3f} s.")
     return "\n".join(out)
@@ -282,6 +282,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
     ap.add_argument("--throughput-only", action="store_true",
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
+    ap.add_argument("--throughput-overrides", nargs="*", default=[],
+                    help="config overrides of the throughput run, e.g. terrain.counts.moderate=6")
     args = ap.parse_args(argv)
     res = {"by_knots": {}}
     t0 = time.perf_counter()
@@ -289,7 +291,8 @@ def main(argv=None) -> int:
         print(f"--- N_k = {nk}")
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk)
     if not args.no_throughput:
-        res["throughput"] = throughput(experiment="smoke" if args.quick else "demo")
+        res["throughput"] = throughput(experiment="smoke" if args.quick else "demo",
+                                       overrides=args.throughput_overrides)
     res["total_wall_s"] = time.perf_counter() - t0
     if args.out:
         out = Path(args.out)
