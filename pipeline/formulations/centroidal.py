@@ -249,14 +249,13 @@ class _Vars:
         return np.full(size, v[0]) if v.size == 1 else np.tile(v, size // v.size)
 
     def __init__(self):
-        self.syms, self.lb, self.ub, self.index, self.names = [], [], [], {}, []
+        self.syms, self.lb, self.ub, self.index = [], [], [], {}
         self.n = 0
 
     def add(self, name, shape, lb=-np.inf, ub=np.inf):
         rows, cols = (shape, 1) if isinstance(shape, int) else shape
         x = ca.SX.sym(name, rows * cols)
         self.syms.append(x)
-        self.names.append(name)
         size = rows * cols
         self.lb.append(self._expand(lb, size))
         self.ub.append(self._expand(ub, size))
@@ -429,7 +428,8 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
         info["x_end"], info["g_end"] = V.n, sum(n for _, n in C.tags)
         step_info.append(info)
     if shape.terminal == "local_objective":
-        cost = cost + _local_objective(C, V, cfg, x_prev, par)
+        # the shape has one step (checked in HorizonShape): T, p_land are the execution step's
+        cost = cost + _local_objective(C, cfg, x_prev, p_land, ca.vertcat(*T), par)
     else:  # terminal cost (eq. 13)
         w = ca.DM(cfg.terminal_weights)
         e = x_prev[:3] - par["goal"]
@@ -605,13 +605,11 @@ def _junction_angular_momentum(C, cfg, x_T, n_pred_steps, j):
     return 0
 
 
-def _local_objective(C, V, cfg, x_T, par):
+def _local_objective(C, cfg, x_T, p1, T, par):
     """Locally-guided RHP (ch. 6.2.3): eq. 25 terminal cost w (|x_T - x*|^2 + |p^1 - p*|^2)
     towards the oracle's targets, and eq. 26 (1 - eps) t~ <= t <= (1 + eps) t~ on the execution
-    step's phase durations (rows: t~ and eps are parameters)."""
-    p1 = V.syms[V.names.index("p_0")]
+    step's phase durations T (rows: t~ and eps are parameters)."""
     e_x, e_p = x_T - par["x_star"], p1 - par["p_star"]
-    T = V.syms[V.names.index("T_0")]
     t_tilde, eps = par["t_tilde"], par["epsilon"]
     C.add(T - (1 - eps) * t_tilde, 0.0, np.inf, "eq26_lo")
     C.add(T - (1 + eps) * t_tilde, -np.inf, 0.0, "eq26_hi")

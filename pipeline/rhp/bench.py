@@ -1,17 +1,17 @@
 """RHP solve-time benchmark (thesis ch. 7, Tables 2-3 and 5): baseline vs. multi-fidelity candidates.
 
-    python -m pipeline.rhp.bench [--out artifacts/bench/rhp.json] [--quick] [--cycles N] [--nk N_k]
+    python -m pipeline.rhp.bench [--out artifacts/bench/rhp.json] [--quick] [--cycles N] [--nk N_k ...]
+                                 [--no-throughput | --throughput-only] [--throughput-overrides k=v ...]
 
 A fixed terrain set (moderate and large slopes sampled with `pipeline.terrain.sample_terrain` from
 fixed seeds) and a fixed number of cycles per episode. For every case (method, prediction steps)
 it reports, over all cycles that were run: median / p90 solve time (s, warm + cold retry when one
 happened), median IPOPT iterations, cycle success (succeeded / planned), episode success, and the
-median as a ratio to the baseline PS=1 median of the same run. Two more cases time the execution
-horizon alone (PS=0) on the cycles of the baseline PS=1 episodes (a PS=0 RHP episode with the
-far goal fails after a cycle: it is the greedy planner that ch. 6 replaces by a learned terminal
-cost): `ps0_cold` solves each cycle's 1-step NLP from the cold guess, and `ps0_warm_resolve`
-re-solves it from its own solution and multipliers after a small perturbation of the initial
-state (the MPC-style warm re-solve situation).
+median as a ratio to the baseline PS=1 median of the same run, for each N_k given. Four more
+cases time the execution horizon alone (PS=0) on the cycles of the baseline PS=1 episodes (see
+`_PS0Probe`): towards the far goal cold / warm re-solved, and the locally-guided 1-step NLP
+(eq. 25-26) cold / warm-started as in the RHP loop. `throughput` times the `rollouts` stage with
+1 and 2 workers.
 
 Per-solve limits (`max_wall_time`, `max_iter`) keep failing cases from dominating the runtime; they
 are recorded in the output. Run it alone on an idle core: the numbers are wall-clock times.
@@ -113,28 +113,29 @@ class _PS0Probe:
         Pg = pack_parameters(gshape, pg)
         x_cold = initial_guess(bg, pg, None)
         rc = solve(bg, self.guided_scfg, Pg, x_cold, warm=False)
-        self._record("guided_ps0_cold", rc, self._verified(bg, rc, pg, lo))
+        sol_c = self._verified(bg, rc, pg, lo)
+        self._record("guided_ps0_cold", rc, sol_c is not None)
+        best = sol_c
         if swing in self.same_side:
             old = self.same_side[swing]
             stance = other(swing)
             delta = pg.foot_pos[stance] - old.initial_feet[stance]
             x0 = initial_guess(bg, pg, old, translate=delta)
             rw = solve(bg, self.guided_scfg, Pg, x0, old.lam_g, old.lam_x, warm=True)
-            self._record("guided_ps0", rw, self._verified(bg, rw, pg, lo))
-            best = rw if rw.success else rc
-        else:
-            best = rc
-        if best.success:
-            self.same_side[swing] = unpack(bg, best.x, pg.x_init, best.f, best.lam_g, best.lam_x,
-                                           initial_feet=pg.foot_pos, problem=pg)
+            sol_w = self._verified(bg, rw, pg, lo)
+            self._record("guided_ps0", rw, sol_w is not None)
+            best = sol_w or sol_c
+        if best is not None:  # the next same-side cycle warm-starts from it
+            self.same_side[swing] = best
 
-    def _verified(self, bg, r, pg, lo) -> bool:
-        if r.x is None:
-            return False
-        s = unpack(bg, r.x, pg.x_init, r.f, initial_feet=pg.foot_pos, problem=pg)
-        patches = [self.landing[0]]
-        return verify_solution(s, patches, pg.foot_pos, self.foot_patch, self.robot, self.poly, self.fcfg,
-                               x_init=pg.x_init, local_objective=lo).passed
+    def _verified(self, bg, r, pg, lo):
+        """The solution of a successful solve that passes verification (with eq. 26), else None."""
+        if not r.success or r.x is None:
+            return None
+        s = unpack(bg, r.x, pg.x_init, r.f, r.lam_g, r.lam_x, initial_feet=pg.foot_pos, problem=pg)
+        ok = verify_solution(s, [self.landing[0]], pg.foot_pos, self.foot_patch, self.robot, self.poly,
+                             self.fcfg, x_init=pg.x_init, local_objective=lo).passed
+        return s if ok else None
 
     def results(self) -> dict:
         def mk(rows, key):
