@@ -35,7 +35,7 @@ def test_each_method_builds_and_solves_one_cycle(method, flat):
     b = build_nlp(sh, cfg, robot, poly)
     feet, fp, landing, x0 = _problem(flat, sh.n_steps)
     prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
-    r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+    r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
     assert r.success, r.status
     sol = unpack(b, r.x, x0, r.f)
     rep = verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0)
@@ -78,7 +78,7 @@ def test_parameters_change_the_solution_without_rebuild(flat):
     for t in (flat, terr):
         feet, fp, landing, x0 = _problem(t, 1)
         prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
-        r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+        r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
         assert r.success
         sol = unpack(b, r.x, x0, r.f)
         assert verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0).passed
@@ -124,7 +124,7 @@ def test_friction_generators_and_rows_give_the_same_optimum(flat):
         cfg = FormulationConfig(knots_per_phase=NK, friction_cone=cone)
         b = build_nlp(sh, cfg, robot, poly)
         prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
-        r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+        r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
         assert r.success, (cone, r.status)
         sol = unpack(b, r.x, x0, r.f)
         assert verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0).passed
@@ -143,14 +143,14 @@ def test_locally_guided_one_step_nlp_tracks_its_local_objective(flat):
     b = build_nlp(sh, cfg, robot, poly)
     feet, fp, landing, x0 = _problem(flat, 2)
     prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
-    r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+    r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
     assert r.success
     truth = unpack(b, r.x, x0, r.f)
     lo = LocalObjective.from_solution(truth, duration_slack=0.15)
     gs = HorizonShape("baseline", 0, NK, "L", terminal="local_objective")
     g = build_nlp(gs, cfg, robot, poly)
     gp = CycleProblem.from_patches(x0, feet, fp, landing[:1], cfg.goal, local_objective=lo)
-    rg = solve(g, SolverConfig(), pack_parameters(gs, gp), initial_guess(g, gp))
+    rg = solve(g, SolverConfig(), pack_parameters(g, gp), initial_guess(g, gp))
     assert rg.success, rg.status
     sol = unpack(g, rg.x, x0, rg.f)
     rep = verify_solution(sol, landing[:1], feet, fp, robot, poly, cfg, x_init=x0, local_objective=lo)
@@ -168,3 +168,38 @@ def test_local_objective_terminal_needs_the_execution_horizon_only():
         HorizonShape("baseline", 1, NK, "L", terminal="local_objective")
     with pytest.raises(ConfigError, match="terminal"):
         HorizonShape("baseline", 0, NK, "L", terminal="nearby")
+
+
+def test_both_swing_sides_share_one_nlp(flat):
+    """One symbolic NLP (and its solvers) per horizon shape: the right-swing NLP is a view of the
+    left-swing one with the feet relabelled, and the polytopes travel as parameters."""
+    from pipeline.rhp import clear_nlp_cache, get_nlp
+
+    robot, poly = talos_robot_model(), default_polytopes()
+    cfg = FormulationConfig(knots_per_phase=NK)
+    clear_nlp_cache()
+    bl = get_nlp(HorizonShape("baseline", 1, NK, "L"), cfg, robot, poly)
+    br = get_nlp(HorizonShape("baseline", 1, NK, "R"), cfg, robot, poly)
+    assert br.nlp is bl.nlp and br.solvers is bl.solvers and br.shape.first_swing == "R"
+    assert br.side_map == {"L": "R", "R": "L"}
+    # swing phase of the execution step: the stance foot carries the forces, in world names
+    assert bl.step_info[0]["phases"][1]["contacts"] == ["R"] and br.step_info[0]["phases"][1]["contacts"] == ["L"]
+    assert br.step_info[0]["swing"] == "R" and br.step_info[1]["swing"] == "L"
+    assert br.var_index["w_0_1_0_L"] == bl.var_index["w_0_1_0_R"]
+    assert br.for_swing("L").var_index == bl.var_index
+    # parameters: the right-swing cycle puts the right foot and its polytopes on the NLP's "L"
+    feet, fp, landing, x0 = _problem(flat, 2)
+    prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+    lay, _ = br.param_layout
+    P = pack_parameters(br, prob)
+    o, _ = lay["foot_pos_L"]
+    np.testing.assert_allclose(P[o:o + 3], feet["R"])
+    o, s = lay["com_b_L"]
+    np.testing.assert_allclose(P[o:o + len(poly.com("R").b)], poly.com("R").b)
+    # the RHP loop's second cycle swings the right foot through the view, and verifies
+    from pipeline.rhp import RHPConfig, run_episode
+
+    cycles, episode, _ = run_episode(flat, RHPConfig(max_cycles=2), cfg, SolverConfig(), robot, poly)
+    assert [c["swing_side"] for c in cycles] == ["L", "R"] and all(c["success"] for c in cycles), \
+        [c["verification"] for c in cycles]
+    assert cycles[1]["footstep"][1] < 0 < cycles[0]["footstep"][1]

@@ -25,7 +25,7 @@ def solved():
     landing = [terr.step_patch(0), terr.step_patch(1)]
     x0 = np.r_[0, 0, 0.75, np.zeros(6)]
     prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
-    r = solve(b, SolverConfig(), pack_parameters(sh, prob), initial_guess(b, prob))
+    r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
     assert r.success, r.status
     sol = unpack(b, r.x, x0, r.f)
     return sol, dict(patches_by_step=landing, foot_pos=feet, foot_patch=fp, robot=robot,

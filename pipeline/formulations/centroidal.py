@@ -23,7 +23,13 @@ state at knot 0 is the parameter x_init (eq. 11b); states x_1..x_K are variables
 Pieces (one function per concept): `_variables`, `_dynamics_*`, `_contact_constraints`,
 `_kinematics_constraints`, `_costs`; `build_nlp` assembles them. Parameters of the NLP (so a
 cycle only re-solves): x_init, the two initial foot positions and patch rotations, per step the
-landing patch (rotation, 4 edge half-spaces, plane offset), and the goal.
+landing patch (rotation, 4 edge half-spaces, plane offset), the goal, and the kinematic polytopes.
+
+Feet by role, not by side: the symbolic NLP is built once per horizon shape with the execution
+step swinging foot "L" of the NLP, and the polytopes (eq. 15-16) are parameters, so the same NLP,
+its derivatives and IPOPT instances serve both swing sides; `BuiltNLP.for_swing("R")` is a view
+that maps the world's feet onto the NLP's (names, step info, parameter packing). Halving the
+builds matters because each worker process builds every shape it meets (~1 s each).
 
 Forces are decision variables in each contact patch's own frame (f_hat), world force = R f_hat, so
 the linearised friction cone (eq. 18) and unilaterality are linear in the variables.
@@ -31,7 +37,7 @@ the linearised friction cone (eq. 18) and unilaterality are linear in the variab
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -185,8 +191,9 @@ class LocalObjective:
                               sol.phase_durations[0].copy(), duration_slack)
 
 
-def _param_layout(n_steps: int, terminal: str = "goal"):
-    """name -> (offset, size) of the parameter vector."""
+def _param_layout(n_steps: int, terminal: str = "goal", n_com: int = 0, n_foot: int = 0):
+    """name -> (offset, size) of the parameter vector (NLP foot labels; see `BuiltNLP.side_map`).
+    n_com / n_foot: rows of the CoM (eq. 16) and relative-foot (eq. 15) polytope parameters."""
     lay, off = {}, 0
     def add(name, size):
         nonlocal off
@@ -196,6 +203,10 @@ def _param_layout(n_steps: int, terminal: str = "goal"):
     for s in SIDES:
         add(f"foot_pos_{s}", 3)
         add(f"foot_rot_{s}", 9)
+        add(f"com_A_{s}", 3 * n_com)
+        add(f"com_b_{s}", n_com)
+        add(f"foot_A_{s}", 3 * n_foot)
+        add(f"foot_b_{s}", n_foot)
     for j in range(n_steps):
         add(f"rot_{j}", 9)
         add(f"A_{j}", 12)
@@ -210,16 +221,31 @@ def _param_layout(n_steps: int, terminal: str = "goal"):
     return lay, off
 
 
-def pack_parameters(shape: HorizonShape, prob: CycleProblem) -> np.ndarray:
-    lay, n = _param_layout(shape.n_steps, shape.terminal)
+def _padded(A: np.ndarray, b: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """A polytope with `rows` inequalities: extra rows 0 x <= 1 (always satisfied) when the other
+    side's polytope of the shared NLP has more facets."""
+    A, b = np.asarray(A, float), np.asarray(b, float)
+    pad = rows - len(b)
+    return np.vstack([A, np.zeros((pad, 3))]), np.r_[b, np.ones(pad)]
+
+
+def pack_parameters(built: "BuiltNLP", prob: CycleProblem) -> np.ndarray:
+    """The NLP's parameter vector for one cycle: the world's feet put on the NLP's foot labels."""
+    shape, poly = built.shape, built.polytopes
+    lay, n = built.param_layout
     P = np.zeros(n)
     def put(name, val):
         o, s = lay[name]
         P[o:o + s] = np.asarray(val, float).reshape(-1, order="F")  # column-major like casadi reshape
     put("x_init", prob.x_init)
     for s in SIDES:
-        put(f"foot_pos_{s}", prob.foot_pos[s])
-        put(f"foot_rot_{s}", prob.foot_rot[s])
+        lab = built.side_map[s]
+        put(f"foot_pos_{lab}", prob.foot_pos[s])
+        put(f"foot_rot_{lab}", prob.foot_rot[s])
+        for kind, pol in (("com", poly.com(s)), ("foot", poly.foot(s))):
+            A, b = _padded(pol.A, pol.b, lay[f"{kind}_b_{lab}"][1])
+            put(f"{kind}_A_{lab}", A)
+            put(f"{kind}_b_{lab}", b)
     for j in range(shape.n_steps):
         put(f"rot_{j}", prob.landing_rot[j])
         put(f"A_{j}", prob.landing_A[j])
@@ -299,7 +325,28 @@ class BuiltNLP:
     step_info: list  # per step dict: model, swing, n_contacts per phase, names
     build_time: float
     g_tags: list
-    solvers: dict = field(default_factory=dict)  # cached casadi nlpsol Functions
+    polytopes: KinematicPolytopes = None  # values of the polytope parameters (eq. 15-16)
+    param_layout: tuple = None  # (name -> (offset, size), size) of the parameter vector
+    side_map: dict = field(default_factory=lambda: {s: s for s in SIDES})  # world foot -> NLP foot label
+    solvers: dict = field(default_factory=dict)  # cached casadi nlpsol Functions (shared by views)
+
+    def for_swing(self, first_swing: str) -> "BuiltNLP":
+        """This NLP with the execution step swinging `first_swing`: a view that shares the
+        symbolic NLP, its derivatives and solvers, with names and step info in world feet."""
+        check_range("first_swing", first_swing, choices=SIDES)
+        if first_swing == self.shape.first_swing:
+            return self
+        to_world = {self.side_map[s]: other(s) for s in SIDES}  # NLP label -> world foot of the view
+        w2w = {w: to_world[self.side_map[w]] for w in SIDES}  # this object's world foot -> the view's
+        def rename(name):
+            return name[:-1] + w2w[name[-1]] if name[-2:] in ("_L", "_R") else name
+        steps = [dict(info, swing=w2w[info["swing"]],
+                      phases=[dict(ph, contacts=[w2w[c] for c in ph["contacts"]]) for ph in info["phases"]])
+                 for info in self.step_info]
+        return replace(self, shape=replace(self.shape, first_swing=first_swing),
+                       var_index={rename(k): v for k, v in self.var_index.items()},
+                       g_tags=[(rename(t), n) for t, n in self.g_tags], step_info=steps,
+                       side_map={w: lab for lab, w in to_world.items()})
 
     @property
     def n_x(self) -> int:
@@ -348,16 +395,24 @@ class BuiltNLP:
 
 
 def _contacts_of_phase(model: str, swing: str, phase: int) -> list[str]:
-    """Feet in contact in phase (0 pre-swing DS, 1 swing SS, 2 post-landing DS)."""
+    """Feet in contact in phase (0 pre-swing DS, 1 swing SS, 2 post-landing DS), stance foot first:
+    every step then orders its blocks by role, so a step's multipliers carry over to the step
+    that swings the same foot in the next cycle (`BuiltNLP.shift_duals`)."""
     stance = other(swing)
-    return [stance] if phase == 1 else ["L", "R"]
+    return [stance] if phase == 1 else [stance, swing]
 
 
 def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
               polytopes: KinematicPolytopes) -> BuiltNLP:
-    """Assemble the NLP (eq. 11) for one horizon shape. Polytopes are constants of the NLP."""
+    """Assemble the NLP (eq. 11) for one horizon shape. The symbolic NLP always swings its foot
+    "L" first; another first swing is a view of it (`BuiltNLP.for_swing`). The polytopes enter as
+    parameters (their values travel with the BuiltNLP into `pack_parameters`)."""
+    if shape.first_swing != "L":
+        return build_nlp(replace(shape, first_swing="L"), cfg, robot, polytopes).for_swing(shape.first_swing)
     t0 = time.perf_counter()
-    lay, n_p = _param_layout(shape.n_steps, shape.terminal)
+    n_com = max(len(polytopes.com(s).b) for s in SIDES)
+    n_foot = max(len(polytopes.foot(s).b) for s in SIDES)
+    lay, n_p = param_layout = _param_layout(shape.n_steps, shape.terminal, n_com, n_foot)
     P = ca.SX.sym("p", n_p)
     par = {k: P[o:o + s] for k, (o, s) in lay.items()}
     V, C = _Vars(), _Cons()
@@ -389,7 +444,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
         _footstep_on_patch(C, cfg, robot, p_land, R_land, par[f"A_{j}"], par[f"b_{j}"], par[f"d_{j}"], j,
                            point_feet)
         # --- relative footstep polytope (eq. 15) ------------------------------------------------
-        _relative_footstep(C, polytopes, swing, p_land, feet[stance], j)
+        _relative_footstep(C, par, n_foot, swing, p_land, feet[stance], j)
         for q in range(N_PHASES):
             contacts = _contacts_of_phase(model, swing, q)
             tau = T[q] / Nk
@@ -405,7 +460,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 x_next, acc, world = _dynamics(model, x_prev, F, geo, tau, m, grav, offsets, point_feet)
                 C.add(X - x_next, 0.0, 0.0, f"dyn_{tag}")  # eq. 17 (and 17a-b only for mf)
                 # CoM polytopes of every foot in contact (eq. 16), on the new knot
-                _com_polytopes(C, polytopes, X[:3], geo, tag)
+                _com_polytopes(C, par, n_com, X[:3], geo, tag)
                 if model != "centroidal":
                     _mf_com_height(C, cfg, X[:3], geo[stance], tag)
                 # running cost (eq. 12 / 19) and the relaxation (eq. 20-21)
@@ -441,7 +496,8 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
     built = BuiltNLP(shape=shape, cfg=cfg, robot=robot, nlp=nlp,
                      lbx=np.concatenate(V.lb), ubx=np.concatenate(V.ub),
                      lbg=np.concatenate(C.lb), ubg=np.concatenate(C.ub), var_index=V.index,
-                     step_info=step_info, build_time=time.perf_counter() - t0, g_tags=C.tags)
+                     step_info=step_info, build_time=time.perf_counter() - t0, g_tags=C.tags,
+                     polytopes=polytopes, param_layout=param_layout)
     return built
 
 
@@ -479,11 +535,11 @@ def _footstep_on_patch(C, cfg, robot, p, R, A12, b4, d1, j, point_feet):
         C.add(A @ p - b4, -np.inf, 0.0, f"patch_{j}")
 
 
-def _relative_footstep(C, polytopes, swing, p, stance_geo, j):
-    """eq. 15: R_i (p^i - p^{i-1}) <= r_i in the stance-foot frame."""
+def _relative_footstep(C, par, n_foot, swing, p, stance_geo, j):
+    """eq. 15: R_i (p^i - p^{i-1}) <= r_i in the stance-foot frame (polytope of the swing foot)."""
     ps, Rs = stance_geo
-    poly = polytopes.foot(swing)
-    C.add(ca.DM(poly.A) @ (Rs.T @ (p - ps)) - ca.DM(poly.b), -np.inf, 0.0, f"relfoot_{j}")
+    A = ca.reshape(par[f"foot_A_{swing}"], n_foot, 3)
+    C.add(A @ (Rs.T @ (p - ps)) - par[f"foot_b_{swing}"], -np.inf, 0.0, f"relfoot_{j}")
 
 
 def friction_generators(mu: float) -> np.ndarray:
@@ -567,11 +623,11 @@ def _dynamics(model, x, F, geo, tau, m, grav, offsets, point_feet):
     return ca.vertcat(c_next, cd_next), acc, world
 
 
-def _com_polytopes(C, polytopes, c, geo, tag):
+def _com_polytopes(C, par, n_com, c, geo, tag):
     """eq. 16: K_l (R_l^T (c - p_l)) <= k_l for every foot l in contact."""
     for s, (p, R) in geo.items():
-        poly = polytopes.com(s)
-        C.add(ca.DM(poly.A) @ (R.T @ (c - p)) - ca.DM(poly.b), -np.inf, 0.0, f"com_{tag}_{s}")
+        K = ca.reshape(par[f"com_A_{s}"], n_com, 3)
+        C.add(K @ (R.T @ (c - p)) - par[f"com_b_{s}"], -np.inf, 0.0, f"com_{tag}_{s}")
 
 
 def _mf_com_height(C, cfg, c, stance_geo, tag):

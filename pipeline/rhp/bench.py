@@ -1,7 +1,8 @@
 """RHP solve-time benchmark (thesis ch. 7, Tables 2-3 and 5): baseline vs. multi-fidelity candidates.
 
     python -m pipeline.rhp.bench [--out artifacts/bench/rhp.json] [--quick] [--cycles N] [--nk N_k ...]
-                                 [--no-throughput | --throughput-only] [--throughput-overrides k=v ...]
+                                 [--no-throughput | --throughput-only] [--throughput-repeats R]
+                                 [--throughput-overrides k=v ...]
 
 A fixed terrain set (moderate and large slopes sampled with `pipeline.terrain.sample_terrain` from
 fixed seeds) and a fixed number of cycles per episode. For every case (method, prediction steps)
@@ -30,7 +31,7 @@ from pipeline.bench import stats, write_bench
 from pipeline.formulations.centroidal import (FormulationConfig, HorizonShape, LocalObjective, initial_guess, other,
                                               pack_parameters, unpack)
 from pipeline.kinematics import default_polytopes
-from pipeline.rhp.loop import RHPConfig, get_nlp, run_episode
+from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, get_nlp, run_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig, solve
 from pipeline.terrain import TerrainConfig, sample_terrain
@@ -99,18 +100,18 @@ class _PS0Probe:
         b0 = get_nlp(shape, self.fcfg, self.robot, self.poly)
         p0 = replace(prob, landing_rot=prob.landing_rot[:1], landing_A=prob.landing_A[:1],
                      landing_b=prob.landing_b[:1], landing_d=prob.landing_d[:1])
-        r = solve(b0, self.scfg, pack_parameters(shape, p0), initial_guess(b0, p0, None), warm=False)
+        r = solve(b0, self.scfg, pack_parameters(b0, p0), initial_guess(b0, p0, None), warm=False)
         self._record("ps0_cold", r)
         if r.success:
             p1 = replace(p0, x_init=p0.x_init + np.r_[self.rng.uniform(-self.perturb, self.perturb, 6), np.zeros(3)])
-            r2 = solve(b0, self.scfg, pack_parameters(shape, p1), r.x, r.lam_g, r.lam_x, warm=True)
+            r2 = solve(b0, self.scfg, pack_parameters(b0, p1), r.x, r.lam_g, r.lam_x, warm=True)
             self._record("ps0_warm_resolve", r2)
         # locally-guided 1-step NLP with the ground truth's local objective
         gshape = HorizonShape("baseline", 0, self.fcfg.knots_per_phase, swing, terminal="local_objective")
         bg = get_nlp(gshape, self.fcfg, self.robot, self.poly)
         lo = LocalObjective.from_solution(sol, self.duration_slack)
         pg = replace(p0, local_objective=lo)
-        Pg = pack_parameters(gshape, pg)
+        Pg = pack_parameters(bg, pg)
         x_cold = initial_guess(bg, pg, None)
         rc = solve(bg, self.guided_scfg, Pg, x_cold, warm=False)
         sol_c = self._verified(bg, rc, pg, lo)
@@ -202,41 +203,61 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     return results
 
 
-def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), log=print) -> dict:
+def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), repeats: int = 3, log=print) -> dict:
     """Wall time of the `rollouts` stage of `experiment` with 1 and 2 workers (same tasks, fresh
     temporary artifact store; terrains and kinematics are produced first and not timed), and the
-    per-cycle solve-time median of each run (it rises when both cores solve at once)."""
+    per-cycle solve-time median of each run (it rises when both cores solve at once).
+
+    This VM's speed with both cores busy drifts by tens of percent within minutes, so the runs are
+    interleaved (1, 2, 1, 2, ...) `repeats` times; the speed-up is the median over the adjacent
+    pairs, and each pair also reports how much the per-cycle solve slowed with two workers.
+    Every run starts cold, as a fresh `make rollouts` does: this process's NLP cache is cleared
+    (1 worker runs in-process) and joblib's reusable worker processes are shut down (else the
+    2-worker runs after the first would reuse their built NLPs)."""
     import shutil
     import tempfile
 
     import pandas as pd
+    from joblib.externals.loky import get_reusable_executor
 
     from pipeline.config import compose
     from pipeline.stage import run_by_name
 
     root = Path(tempfile.mkdtemp(prefix="bench-throughput-"))
-    out = {"experiment": experiment, "overrides": list(overrides), "runs": {}}
+    out = {"experiment": experiment, "overrides": list(overrides), "repeats": repeats, "pairs": []}
     try:
-        for n in jobs:
-            cfg = compose([f"experiment={experiment}", f"paths.artifacts={root}", "progress=false",
-                           f"parallel.n_jobs={n}", *overrides])
-            run_by_name("terrains", cfg), run_by_name("kinematics", cfg)
-            shutil.rmtree(root / "rollouts", ignore_errors=True)
-            t0 = time.perf_counter()
-            art = run_by_name("rollouts", cfg)
-            wall = time.perf_counter() - t0
-            cyc = pd.read_parquet(art.file("cycles.parquet"))
-            out["runs"][str(n)] = {"n_jobs": n, "wall_s": wall, "cycles": int(len(cyc)),
-                                   "solve_time_median": float(cyc["solve_time"].median()),
-                                   "solve_time_sum": float(cyc["solve_time"].sum())}
-            log(f"rollouts ({experiment}) with {n} worker(s): {wall:.1f} s, {len(cyc)} cycles, "
-                f"median solve {cyc['solve_time'].median():.3f} s")
+        for rep in range(repeats):
+            pair = {}
+            for n in jobs:
+                cfg = compose([f"experiment={experiment}", f"paths.artifacts={root}", "progress=false",
+                               f"parallel.n_jobs={n}", *overrides])
+                run_by_name("terrains", cfg), run_by_name("kinematics", cfg)
+                shutil.rmtree(root / "rollouts", ignore_errors=True)
+                clear_nlp_cache()
+                get_reusable_executor().shutdown(wait=True)
+                t0 = time.perf_counter()
+                art = run_by_name("rollouts", cfg)
+                wall = time.perf_counter() - t0
+                cyc = pd.read_parquet(art.file("cycles.parquet"))
+                pair[str(n)] = {"n_jobs": n, "wall_s": wall, "cycles": int(len(cyc)),
+                                "solve_time_median": float(cyc["solve_time"].median()),
+                                "solve_time_sum": float(cyc["solve_time"].sum())}
+                log(f"[{rep + 1}/{repeats}] rollouts ({experiment}) with {n} worker(s): {wall:.1f} s, "
+                    f"{len(cyc)} cycles, median solve {cyc['solve_time'].median():.3f} s")
+            if "1" in pair and "2" in pair:
+                pair["speedup_2_vs_1"] = pair["1"]["wall_s"] / pair["2"]["wall_s"]
+                pair["solve_median_ratio_2_vs_1"] = pair["2"]["solve_time_median"] / pair["1"]["solve_time_median"]
+            out["pairs"].append(pair)
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    r = out["runs"]
-    if "1" in r and "2" in r:
-        out["speedup_2_vs_1"] = r["1"]["wall_s"] / r["2"]["wall_s"]
-        out["solve_median_ratio_2_vs_1"] = r["2"]["solve_time_median"] / r["1"]["solve_time_median"]
+    pairs = [p for p in out["pairs"] if "speedup_2_vs_1" in p]
+    if pairs:
+        mid = sorted(pairs, key=lambda p: p["speedup_2_vs_1"])[(len(pairs) - 1) // 2]
+        out["runs"] = {k: mid[k] for k in ("1", "2")}  # the median pair
+        out["speedup_2_vs_1"] = mid["speedup_2_vs_1"]
+        out["speedup_2_vs_1_all"] = [p["speedup_2_vs_1"] for p in pairs]
+        out["solve_median_ratio_2_vs_1"] = mid["solve_median_ratio_2_vs_1"]
+        out["solve_median_ratio_2_vs_1_all"] = [p["solve_median_ratio_2_vs_1"] for p in pairs]
     return out
 
 
@@ -267,9 +288,13 @@ def summary_markdown(res: dict) -> str:
     tp = res.get("throughput")
     if tp and "speedup_2_vs_1" in tp:
         r1, r2 = tp["runs"]["1"], tp["runs"]["2"]
-        out.append(f"Rollouts stage ({tp['experiment']} {' '.join(tp.get('overrides', []))}, {r1['cycles']} cycles): 1 worker {r1['wall_s']:.1f} s, "
+        out.append(f"Rollouts stage ({tp['experiment']} {' '.join(tp.get('overrides', []))}, {r1['cycles']} cycles), "
+                   f"median of {len(tp.get('speedup_2_vs_1_all', [1]))} interleaved pairs: 1 worker {r1['wall_s']:.1f} s, "
                    f"2 workers {r2['wall_s']:.1f} s: {tp['speedup_2_vs_1']:.2f}x; per-cycle solve median "
                    f"{r1['solve_time_median']:.3f} -> {r2['solve_time_median']:.3f} s.")
+        if len(tp.get("speedup_2_vs_1_all", [])) > 1:
+            out.append("All pairs: " + ", ".join(
+                f"{a:.2f}x (solve median x{b:.2f})" for a, b in zip(tp["speedup_2_vs_1_all"], tp["solve_median_ratio_2_vs_1_all"])) + ".")
     return "\n".join(out)
 
 
@@ -283,6 +308,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
     ap.add_argument("--throughput-only", action="store_true",
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
+    ap.add_argument("--throughput-repeats", type=int, default=3, help="interleaved 1/2-worker pairs (median reported)")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
                     help="config overrides of the throughput run, e.g. terrain.counts.moderate=6")
     args = ap.parse_args(argv)
@@ -293,7 +319,8 @@ def main(argv=None) -> int:
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk)
     if not args.no_throughput:
         res["throughput"] = throughput(experiment="smoke" if args.quick else "demo",
-                                       overrides=args.throughput_overrides)
+                                       overrides=args.throughput_overrides,
+                                       repeats=1 if args.quick else args.throughput_repeats)
     res["total_wall_s"] = time.perf_counter() - t0
     if args.out:
         out = Path(args.out)

@@ -14,7 +14,7 @@ The first cycle has no previous motion: its budget is NaN and its online flag is
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -65,9 +65,13 @@ def _poly_key(p: KinematicPolytopes) -> str:
 
 
 def get_nlp(shape: HorizonShape, fcfg: FormulationConfig, robot: RobotModel, polytopes: KinematicPolytopes):
+    """The NLP of `shape`; both swing sides share one build (a view per side, see `for_swing`)."""
     key = (shape, repr(asdict(fcfg)), robot, _poly_key(polytopes))
     if key not in _NLP_CACHE:
-        _NLP_CACHE[key] = build_nlp(shape, fcfg, robot, polytopes)
+        base_key = (replace(shape, first_swing="L"),) + key[1:]
+        if base_key not in _NLP_CACHE:
+            _NLP_CACHE[base_key] = build_nlp(base_key[0], fcfg, robot, polytopes)
+        _NLP_CACHE[key] = _NLP_CACHE[base_key].for_swing(shape.first_swing)
     return _NLP_CACHE[key]
 
 
@@ -114,7 +118,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         built = get_nlp(shape, fcfg, robot, polytopes)
         landing = [terrain.step_patch(i + j) for j in range(n)]
         prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal)
-        P = pack_parameters(shape, prob)
+        P = pack_parameters(built, prob)
         warm = scfg.warm_start and previous is not None
         duals = None
         if warm and rcfg.warm_start_source == "same_side" and swing in same_side:
