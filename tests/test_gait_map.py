@@ -38,6 +38,17 @@ def test_classifier_fits_and_reloads_with_identical_predictions(tmp_path):
     # the predicted class is a contact matrix
     G = loaded.gait_pattern(0.2, 0.8)
     assert G.shape[0] == 2 and pattern_key(G) == pattern_key(HALF_CHEETAH_GAITS["walk"])
+    # ranked predictions: the first is the prediction, the second another class; next to the
+    # walk / gallop-walk boundary (v = 0.4) the runner-up is the neighbouring region
+    ranked = loaded.predict_ranked(Xq, 2)
+    assert [r[0][0] for r in ranked] == loaded.predict(Xq)
+    assert all(r[0][0] != r[1][0] and 0 <= r[1][1] <= r[0][1] <= 1 for r in ranked)
+    np.testing.assert_allclose(loaded.predict_proba(Xq).sum(1), 1.0)
+    near = loaded.predict_ranked([[0.39, 0.8], [0.41, 0.8]], 2)
+    walk, gw = pattern_key(HALF_CHEETAH_GAITS["walk"]), pattern_key(HALF_CHEETAH_GAITS["gallop-walk"])
+    assert all({c for c, _ in r} == {walk, gw} for r in near), near
+    inner = loaded.predict_ranked([[0.15, 0.8]], 2)[0]  # deep inside the walk region: confident
+    assert inner[0][0] == walk and inner[1][1] < 0.5
 
 
 def test_numpy_loader_does_not_import_sklearn(tmp_path):

@@ -11,6 +11,10 @@ tasks are solved by
   * TO with the predicted gait and the region's mean trajectory as the initial guess (thesis),
   * TO with the predicted gait and the k-NN primal-dual warm start of the region
     (pipeline.gait.warmstart: the k nearest training solutions in (v, T), weighted),
+  * beside the thesis: the same for the map's two most likely gaits, keeping the cheaper verified
+    one (near-ties by the search's tie rule; time = both solves), and a hedged variant that
+    solves the runner-up only when the map gives it >= HEDGE_PROB (at region boundaries the
+    map's first choice is a coin toss; inside a region the second solve is wasted),
   * for comparison, the previous fixed-gait transcription (`nlp="full"`: every variable of the
     MINLP kept, the pattern imposed through bounds) from the same random / mean guesses.
 The TO rows all solve the NLP specialised to the pattern (gait_minlp.build_gait_nlp) unless
@@ -192,6 +196,7 @@ def run_case(model_name, objective, slope_deg, n_tasks, train_v, train_T, v_rang
                     ("knn", "knn", "reduced")]
         if legacy:
             variants += [("random_full", "random", "full"), ("mean_full", "mean", "full")]
+        results = {}
         for label, init, nlp in variants:
             if init != "random" and (mean is None or (init == "knn" and "X" not in mean)):
                 row.update({f"{label}_success": False, f"{label}_time_s": None,
@@ -203,12 +208,16 @@ def run_case(model_name, objective, slope_deg, n_tasks, train_v, train_T, v_rang
                                                       cfg.knots_per_phase, tol=cfg.verify_tol)["ok"]
             cons = bool(ok and pattern_key(G, mirror) == ref_key
                         and r.cost <= ref.cost * (1 + cost_rtol))
+            results[label] = (r, ok)
             row.update({f"{label}_success": bool(ok), f"{label}_time_s": r.wall_time,
                         f"{label}_iterations": r.iterations, f"{label}_cost": float(r.cost),
                         f"{label}_consistent": cons,
                         # secondary: within cost_rtol of the MINLP cost whatever the gait
                         # (a near-tied gait predicted at a region boundary)
                         f"{label}_cost_consistent": bool(ok and r.cost <= ref.cost * (1 + cost_rtol))})
+        if "knn" in results:
+            _runner_up(row, results["knn"], clf, means, model, objective, v, T, slope, ref, ref_key,
+                       fcfg, cfg, cost_rtol, mirror)
         log(f"  task {t}: v={v:.2f} T={T:.2f} ref {row.get('minlp_gait_name')} "
             f"pred_ok={row['prediction_correct']} random {row.get('random_time_s') or float('nan'):.3f}s "
             f"({row.get('random_iterations')} it) mean {row.get('mean_time_s') or float('nan'):.3f}s "
@@ -233,6 +242,41 @@ def run_case(model_name, objective, slope_deg, n_tasks, train_v, train_T, v_rang
             "training_gaits": sorted(set(y))}
 
 
+HEDGE_PROB = 0.2  # knn_hedged: the runner-up gait is solved too when the map gives it >= 20 %
+
+
+def _runner_up(row, first, clf, means, model, objective, v, T, slope, ref, ref_key, fcfg, cfg,
+               cost_rtol, mirror):
+    """Columns of two variants beside the thesis's single-gait row, both starting from its k-NN
+    solve `first` = (result, verified) of the map's most likely gait:
+    `knn_top2_*`: the runner-up gait is always solved too (k-NN warm start of its region);
+    `knn_hedged_*`: only when the map gives the runner-up at least HEDGE_PROB.
+    The cheaper verified answer is kept (near-ties by the search's tie rule); the time is the sum
+    of the solves. `runner_up_gait` / `runner_up_prob` let other thresholds be read off the rows."""
+    ranked = clf.predict_ranked([[v, T]], 2)[0]
+    key2, p2 = ranked[1] if len(ranked) > 1 else (None, 0.0)
+    row.update(runner_up_gait=key2, runner_up_prob=float(p2))
+    r1, ok1 = first
+    second = None
+    mean2 = means.get(key2) if key2 is not None else None
+    if mean2 is not None and "X" in mean2:
+        r2 = fixed_gait_to(model, objective, v, T, slope, mean2["gait_pattern"], "knn", mean=mean2, cfg=fcfg)
+        ok2 = r2.success and verify_gait_trajectory(r2.trajectory, model, v, T, slope, cfg.knots_per_phase,
+                                                    tol=cfg.verify_tol)["ok"]
+        second = (r2, ok2)
+    for label, use in (("knn_top2", True), ("knn_hedged", p2 >= HEDGE_PROB)):
+        runs = [(r1, ok1)] + ([second] if use and second is not None else [])
+        best = tie_broken([r for r, ok in runs if ok], model, cfg.tie_tolerance)
+        ok = best is not None
+        gait = pattern_key(best.gait_pattern, mirror) if ok else None
+        within = bool(ok and best.cost <= ref.cost * (1 + cost_rtol))
+        row.update({f"{label}_success": ok, f"{label}_time_s": sum(r.wall_time for r, _ in runs),
+                    f"{label}_iterations": sum(r.iterations for r, _ in runs),
+                    f"{label}_cost": float(best.cost) if ok else None, f"{label}_gait": gait,
+                    f"{label}_solves": len(runs), f"{label}_consistent": bool(within and gait == ref_key),
+                    f"{label}_cost_consistent": within})
+
+
 def _method_summary(rows: list, prefix: str) -> dict:
     """_summary of one TO variant's columns `<prefix>_time_s / _success / _consistent / ...`."""
     col = lambda k, default=None: [r.get(f"{prefix}_{k}", default) for r in rows]
@@ -250,7 +294,7 @@ def _pool(rows_by_case, key_sets):
         elif any(f"{prefix}_success" in r for r in rows):
             out[label] = _method_summary(rows, prefix)
     t_r = [r.get("random_time_s") for r in rows if r.get("random_time_s") is not None]
-    for warm in ("mean", "knn"):
+    for warm in ("mean", "knn", "knn_top2", "knn_hedged"):
         t_w = [r.get(f"{warm}_time_s") for r in rows if r.get(f"{warm}_time_s") is not None]
         if t_r and t_w:
             out[f"speedup_median_random_over_{warm}"] = float(np.median(t_r) / np.median(t_w))
@@ -267,6 +311,8 @@ TRAIN_V_3D, TRAIN_T_3D = [0.2, 0.5, 0.8], [0.6, 0.75, 0.9]
 KEYS = [("MINLP", "minlp"), ("TO (gait pattern only)", "random"),
         ("TO (gait pattern & warm-start: region mean)", "mean"),
         ("TO (gait pattern & warm-start: k-NN primal-dual)", "knn"),
+        ("TO (top-2 predicted gaits & k-NN warm start, cheaper kept)", "knn_top2"),
+        ("TO (runner-up gait too when its probability >= 0.2, k-NN warm start)", "knn_hedged"),
         ("TO (gait pattern only), full NLP", "random_full"),
         ("TO (gait pattern & warm-start: region mean), full NLP", "mean_full")]
 
@@ -305,7 +351,7 @@ def main(argv=None):
                            "tie_tolerance": cfg.tie_tolerance,
                            "train_grid_2d": [TRAIN_V_2D, TRAIN_T_2D],
                            "train_grid_3d": [TRAIN_V_3D, TRAIN_T_3D],
-                           "n_bonmin": a.n_bonmin}}
+                           "n_bonmin": a.n_bonmin, "hedge_prob": HEDGE_PROB}}
     cases = []
     for name in a.cases.split(","):
         obj, slope = CASES_2D[name]

@@ -59,6 +59,27 @@ class NumpyGaitMap:
     def predict(self, X) -> list:
         return [self.classes[i] for i in self.predict_index(X)]
 
+    def predict_proba(self, X) -> np.ndarray:
+        """(n, len(classes)) class probabilities (softmax, or logistic for two classes)."""
+        z = self.decision(X)
+        if z.shape[1] == 1:  # binary: logistic output for classes[1]
+            z = np.hstack([np.zeros_like(z), z])
+        z = z - z.max(axis=1, keepdims=True)
+        e = np.exp(z)
+        return e / e.sum(axis=1, keepdims=True)
+
+    def predict_ranked(self, X, k: int = 2) -> list[list[tuple[str, float]]]:
+        """Per task, the k most likely gait classes with their probabilities, most likely first
+        (distinct classes; fewer when the map has fewer). Near a region boundary the runner-up
+        is the usual answer."""
+        out = []
+        for p in self.predict_proba(X):
+            best: dict = {}
+            for i in np.argsort(-p, kind="stable"):
+                best[self.classes[i]] = best.get(self.classes[i], 0.0) + float(p[i])
+            out.append(sorted(best.items(), key=lambda t: -t[1])[:k])
+        return out
+
     def gait_pattern(self, v: float, T: float) -> np.ndarray:
         """The predicted gait pattern matrix (legs x phases) for one task."""
         key = self.predict([[v, T]])[0]

@@ -74,6 +74,10 @@ class GaitMapClassifier:
             return [self.single_class] * len(X)
         return list(self.clf.predict((X - self.mean) / self.scale))
 
+    def predict_ranked(self, X, k: int = 2) -> list[list[tuple[str, float]]]:
+        """The k most likely (gait class, probability) per task (the published form's forward pass)."""
+        return self.to_numpy().predict_ranked(X, k)
+
     def score(self, X, y) -> float:
         return float(np.mean(np.asarray(self.predict(X)) == np.asarray(y)))
 
