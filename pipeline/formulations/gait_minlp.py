@@ -267,6 +267,27 @@ class _Constraints:
         return ca.vertcat(*self.rows), np.concatenate(self.lb), np.concatenate(self.ub)
 
 
+def _body_constants(model: SingleRigidBodyModel):
+    """(mass, gravity, inertia (n_rot x n_rot), its inverse) of the single rigid body (eq. 32)."""
+    nr = model.n_rot
+    Iner = np.asarray(model.inertia, dtype=float).reshape(nr, nr)
+    return model.mass, model.g, Iner, np.linalg.inv(Iner)
+
+
+def _body_state_variables(V, model: SingleRigidBodyModel, N: int):
+    """The body's state over the N + 1 knots, first in every gait NLP's layout: CoM c, c_dot,
+    Euler angles Theta (pitch bounded; 3-D: roll, pitch, yaw) and their rates, with bounds."""
+    d, nr = model.dim, model.n_rot
+    vmax, wmax = model.com_speed_max, model.ang_speed_max
+    c_s = V.add("c", (N + 1, d), -np.inf, np.inf)
+    cd_s = V.add("c_dot", (N + 1, d), -vmax, vmax)
+    rot_lb = -np.pi if nr == 1 else np.array([-model.pitch_bound, -np.pi / 2, -np.pi])
+    rot_ub = np.pi if nr == 1 else np.array([model.pitch_bound, np.pi / 2, np.pi])
+    th_s = V.add("Theta", (N + 1, nr), rot_lb, rot_ub)
+    thd_s = V.add("Theta_dot", (N + 1, nr), -wmax, wmax)
+    return c_s, cd_s, th_s, thd_s
+
+
 def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = "minlp",
                        cfg: GaitFormulationConfig | None = None, solver_opts: dict | None = None,
                        pattern_cuts: list | None = None) -> GaitProblem:
@@ -282,22 +303,15 @@ def build_gait_problem(model: SingleRigidBodyModel, objective: str, mode: str = 
     d, nr, L = model.dim, model.n_rot, model.n_legs
     Nph, Nk = cfg.n_phases, cfg.knots_per_phase
     N = Nph * Nk
-    m, g0 = model.mass, model.g
-    Iner = np.asarray(model.inertia, dtype=float).reshape(nr, nr)
-    Iinv = np.linalg.inv(Iner)
+    m, g0, Iner, Iinv = _body_constants(model)
 
     # ---- decision variables (in this order: the layout)
     V = _Variables()
     var, layout = V.add, V.layout
 
     inf = np.inf
-    vmax, wmax = model.com_speed_max, model.ang_speed_max
-    c_s = var("c", (N + 1, d), -inf, inf)
-    cd_s = var("c_dot", (N + 1, d), -vmax, vmax)
-    rot_lb = -np.pi if nr == 1 else np.array([-model.pitch_bound, -np.pi / 2, -np.pi])
-    rot_ub = np.pi if nr == 1 else np.array([model.pitch_bound, np.pi / 2, np.pi])
-    th_s = var("Theta", (N + 1, nr), rot_lb, rot_ub)
-    thd_s = var("Theta_dot", (N + 1, nr), -wmax, wmax)
+    vmax = model.com_speed_max
+    c_s, cd_s, th_s, thd_s = _body_state_variables(V, model, N)
     p_s = var("p", (N + 1, L, d), -inf, inf)
     vf = model.foot_speed_max
     pdot_max = vmax + vf  # world-frame bound implied by |p_dot - c_dot| <= vf (robot frame)
@@ -587,22 +601,15 @@ def build_gait_nlp(model: SingleRigidBodyModel, objective: str, gait_pattern,
                           f"need a 0/1 matrix of shape {(L, Nph)} (legs x gait.formulation.n_phases)")
     st = foot_structure(G, Nk)
     hold, stance = st["hold"], st["stance"]
-    m, g0 = model.mass, model.g
-    Iner = np.asarray(model.inertia, dtype=float).reshape(nr, nr)
-    Iinv = np.linalg.inv(Iner)
+    m, g0, Iner, Iinv = _body_constants(model)
 
     V = _Variables()
     var, layout = V.add, V.layout
 
     inf = np.inf
-    vmax, wmax, vf = model.com_speed_max, model.ang_speed_max, model.foot_speed_max
+    vmax, vf = model.com_speed_max, model.foot_speed_max
     pdot_max = vmax + vf
-    c_s = var("c", (N + 1, d), -inf, inf)
-    cd_s = var("c_dot", (N + 1, d), -vmax, vmax)
-    rot_lb = -np.pi if nr == 1 else np.array([-model.pitch_bound, -np.pi / 2, -np.pi])
-    rot_ub = np.pi if nr == 1 else np.array([model.pitch_bound, np.pi / 2, np.pi])
-    th_s = var("Theta", (N + 1, nr), rot_lb, rot_ub)
-    thd_s = var("Theta_dot", (N + 1, nr), -wmax, wmax)
+    c_s, cd_s, th_s, thd_s = _body_state_variables(V, model, N)
     n_free = int((hold < 0).sum())
     swing_kl = [(k, l) for l in range(L) for k in range(N) if not stance[k, l]]
     stance_kl = [(k, l) for l in range(L) for k in range(N) if stance[k, l]]
