@@ -40,6 +40,10 @@ from pipeline.verification import verify_solution
 MODERATE_SEEDS = (11, 12, 13)
 LARGE_SEEDS = (21, 22, 23)
 GUIDED_WARM_MU_INIT, GUIDED_WARM_BOUND_PUSH = 1e-5, 1e-6
+# the guided NLP's warm re-solve keeps IPOPT's gradient-based scaling: 13.5 iterations against
+# 16.5 unscaled (14 with mu_init 1e-4), measured at N_k 8 on the bench terrains; its cold solve
+# prefers no scaling (26 vs 31) but the warm solve is the one the learned planner runs
+GUIDED_SCALING = "gradient-based"
 CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1), ("baseline", 3))
 
 
@@ -163,13 +167,15 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     results = {"config": {"quick": quick, "cycles": cycles, "knots_per_phase": knots,
                           "terrains": [t.terrain_id for t in terrains], "formulation": asdict(fcfg),
                           "solver": asdict(scfg), "guided_solver_warm": {"warm_mu_init": GUIDED_WARM_MU_INIT,
-                                                                         "warm_bound_push": GUIDED_WARM_BOUND_PUSH},
+                                                                         "warm_bound_push": GUIDED_WARM_BOUND_PUSH,
+                                                                         "nlp_scaling_method": GUIDED_SCALING},
                           "polytopes": "default_polytopes(): 3000 samples, kinematics defaults", "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
                "cases": {}}
     t_all = time.perf_counter()
     # the guided 1-step NLP starts close to its optimum: a small barrier and bound push (measured
     # 12 vs 17.5 iterations at N_k 8; the same setting costs iterations in the multi-step RHP)
-    guided_scfg = replace(scfg, warm_mu_init=GUIDED_WARM_MU_INIT, warm_bound_push=GUIDED_WARM_BOUND_PUSH)
+    guided_scfg = replace(scfg, warm_mu_init=GUIDED_WARM_MU_INIT, warm_bound_push=GUIDED_WARM_BOUND_PUSH,
+                          nlp_scaling_method=GUIDED_SCALING)
     probe = _PS0Probe(fcfg, scfg, robot, poly, guided_scfg=guided_scfg)
     for method, ps in cases:
         t0 = time.perf_counter()

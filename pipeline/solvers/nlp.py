@@ -32,6 +32,11 @@ class SolverConfig:
     warm_mu_init: float = 1e-3  # measured on moderate terrains, N_k 8: 1e-3 with push 1e-4 best
     warm_bound_push: float = 1e-4  # IPOPT warm_start_{bound,mult_bound,slack_bound}_push
     mumps_pivot_order: int = 0  # 0 (AMD) measured ~15 % faster than the default here; -1: IPOPT default
+    # IPOPT's default gradient-based scaling shrinks the cost (weights up to 1e4, eq. 12-13, 25)
+    # by its largest gradient; unscaled, PS1 at N_k 8 takes 32.5 instead of 39 iterations (and
+    # PS3 46.5 instead of 52.5, mf3 28 instead of 37), measured on the bench terrains. The
+    # termination test on the unscaled constraint violation is the same either way.
+    nlp_scaling_method: str = "none"
     max_wall_time: float = 60.0  # s per solve (IPOPT max_wall_time); 0 = none
     print_level: int = 0
     extra: dict = field(default_factory=dict)  # further solver options, e.g. {"mu_strategy": "adaptive"}
@@ -44,6 +49,8 @@ class SolverConfig:
         check_range("solver.warm_mu_init", self.warm_mu_init, lo=1e-12, hi=10.0)
         check_range("solver.warm_bound_push", self.warm_bound_push, lo=1e-12, hi=0.5)
         check_range("solver.mumps_pivot_order", self.mumps_pivot_order, lo=-1, hi=7)
+        check_range("solver.nlp_scaling_method", self.nlp_scaling_method,
+                    choices=("none", "gradient-based", "user-scaling", "equilibration-based"))
         check_range("solver.max_wall_time", self.max_wall_time, lo=0.0)
         check_range("solver.print_level", self.print_level, lo=0, hi=12)
 
@@ -65,7 +72,8 @@ class SolveResult:
 def _options(cfg: SolverConfig, warm: bool) -> dict:
     if cfg.name == "ipopt":
         ip = {"max_iter": cfg.max_iter, "tol": cfg.tol, "constr_viol_tol": cfg.constr_viol_tol,
-              "print_level": cfg.print_level, "linear_solver": "mumps", "sb": "yes"}
+              "print_level": cfg.print_level, "linear_solver": "mumps", "sb": "yes",
+              "nlp_scaling_method": cfg.nlp_scaling_method}
         if cfg.mumps_pivot_order >= 0:
             ip["mumps_pivot_order"] = cfg.mumps_pivot_order
         if cfg.max_wall_time > 0:
