@@ -304,9 +304,13 @@ def _pool(rows_by_case, key_sets):
 
 
 # training grids of the gait maps / warm starts (plus the other benchmark tasks, leave-one-out)
-# (covering the benchmark tasks' box, edges included: the map must not extrapolate)
-TRAIN_V_2D, TRAIN_T_2D = [0.3, 0.66, 1.02, 1.38, 1.74, 2.1], [0.5, 0.7, 0.9, 1.1]
-TRAIN_V_3D, TRAIN_T_3D = [0.2, 0.5, 0.8], [0.6, 0.75, 0.9]
+# (covering the benchmark tasks' box, edges included: the map must not extrapolate). Denser than
+# the 6 x 4 / 3 x 3 grids of earlier runs: the k-NN warm start's neighbours are closer (ANYmal:
+# 7 -> 5 iterations, measured on the Table 8 tasks) and the map's region boundaries move less
+# between grid points (both earlier 2-D misses were boundary mispredictions).
+TRAIN_V_2D = [0.3, 0.525, 0.75, 0.975, 1.2, 1.425, 1.65, 1.875, 2.1]
+TRAIN_T_2D = [0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1]
+TRAIN_V_3D, TRAIN_T_3D = [0.2, 0.35, 0.5, 0.65, 0.8], [0.6, 0.7, 0.8, 0.9]
 
 KEYS = [("MINLP", "minlp"), ("TO (gait pattern only)", "random"),
         ("TO (gait pattern & warm-start: region mean)", "mean"),
