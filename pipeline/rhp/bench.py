@@ -182,10 +182,16 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
         n_cyc = min(cycles, 2) if (quick and ps >= 3) else cycles
         rc = RHPConfig(method=method, prediction_steps=ps, max_cycles=n_cyc)
         cyc_all, eps = [], []
-        hook = probe if (method, ps) == ("baseline", 1) else None
+        probed = (method, ps) == ("baseline", 1)
         for t in terrains:
+            # the probe's solves run after the episode, in cycle order: interleaved with the RHP
+            # cycles they would evict its NLP's data from the caches and slow the solves timed here
+            pending = []
+            cyc, ep, _ = run_episode(t, rc, fcfg, scfg, robot, poly,
+                                     on_cycle=(lambda *a: pending.append(a)) if probed else None)
             probe.start_episode()
-            cyc, ep, _ = run_episode(t, rc, fcfg, scfg, robot, poly, on_cycle=hook)
+            for args in pending:
+                probe(*args)
             cyc_all += cyc
             eps.append(ep)
         key = f"{method}_ps{ps}"
