@@ -184,8 +184,8 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
         cyc_all, eps = [], []
         probed = (method, ps) == ("baseline", 1)
         for t in terrains:
-            # the probe's solves run after the episode, in cycle order: interleaved with the RHP
-            # cycles they would evict its NLP's data from the caches and slow the solves timed here
+            # the probe's solves run after the episode, in cycle order, so the timed RHP cycles
+            # run back to back as in a rollout (same iterations either way)
             pending = []
             cyc, ep, _ = run_episode(t, rc, fcfg, scfg, robot, poly,
                                      on_cycle=(lambda *a: pending.append(a)) if probed else None)

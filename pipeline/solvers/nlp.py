@@ -50,7 +50,7 @@ class SolverConfig:
         check_range("solver.warm_bound_push", self.warm_bound_push, lo=1e-12, hi=0.5)
         check_range("solver.mumps_pivot_order", self.mumps_pivot_order, lo=-1, hi=7)
         check_range("solver.nlp_scaling_method", self.nlp_scaling_method,
-                    choices=("none", "gradient-based", "user-scaling", "equilibration-based"))
+                    choices=("none", "gradient-based"))  # equilibration-based needs HSL's MC19
         check_range("solver.max_wall_time", self.max_wall_time, lo=0.0)
         check_range("solver.print_level", self.print_level, lo=0, hi=12)
 
