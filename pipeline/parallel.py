@@ -6,13 +6,22 @@ depend on task order, worker count or resumption. A worker writes its rows as on
 per output table (temp file + rename, explicit schema), then a ``_done`` marker; it returns only
 a small status. A task that raises is recorded in ``_failed`` and the others go on. A killed run
 started again skips every task whose ``_done`` marker exists.
+
+Scheduling: each of the n workers runs a loop that claims tasks one at a time (an exclusive
+create of a claim file), so the load stays balanced. Tasks may carry an `affinity` key (tasks
+that share per-process caches, e.g. one horizon shape's built NLP): a worker keeps to one key
+while that key has unclaimed tasks, then prefers keys it has run before, then a key no other
+worker is on (largest remaining cost first), and only then joins another worker's key. So each
+key is set up by as few workers as possible instead of by every worker.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import os
+import threading
 import time
+import uuid
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,10 +65,12 @@ class Task:
     params: dict
     cost: float = 1.0  # relative run-time hint: the longest tasks are dispatched first (LPT), so
     #   the last worker does not finish alone on a long task; it never changes results or ids
+    affinity: str = ""  # tasks with the same key share a per-process cache (see the module
+    #   docstring); a scheduling hint only, like `cost`
 
     @classmethod
-    def of(cls, params: dict, task_id: str | None = None, prefix: str = "") -> "Task":
-        return cls(task_id or task_id_of(params, prefix), params)
+    def of(cls, params: dict, task_id: str | None = None, prefix: str = "", **hints) -> "Task":
+        return cls(task_id or task_id_of(params, prefix), params, **hints)
 
 
 @dataclass
@@ -123,11 +134,96 @@ def done_ids(shard_dir: Path) -> set[str]:
     return {p.stem for p in d.glob("*.json")} if d.is_dir() else set()
 
 
+# --- affinity scheduling -------------------------------------------------------------------------
+_HELD_AFFINITY: set[str] = set()  # affinity keys this process has run tasks of (its caches are warm)
+
+
+def choose_affinity(remaining: dict[str, float], held: set[str], active_elsewhere: set[str],
+                    current: str | None) -> str | None:
+    """The key a free worker takes its next task from. `remaining`: unclaimed cost per key that
+    still has unclaimed tasks, in task (LPT) order. Keep the current key; else a key this process
+    has run (warm caches), the costliest first; else the costliest key no other worker is on (LPT
+    over keys); else join the costliest (idling is worse than one more cache set-up)."""
+    if current in remaining:
+        return current
+    for pool in ([k for k in remaining if k in held], [k for k in remaining if k not in active_elsewhere],
+                 list(remaining)):
+        if pool:
+            return max(pool, key=lambda k: remaining[k])  # ties: the first in task order
+    return None
+
+
+def _claim(claim_dir: Path, task_id: str) -> bool:
+    try:
+        os.close(os.open(claim_dir / f"{task_id}.claim", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        return True
+    except FileExistsError:
+        return False
+
+
+def _active_elsewhere(claim_dir: Path, worker: int) -> set[str]:
+    keys = set()
+    for f in claim_dir.glob("_worker-*.json"):
+        if f.name != f"_worker-{worker}.json":
+            try:
+                keys.add(json.loads(f.read_text())["affinity"])
+            except (OSError, ValueError, KeyError):  # being replaced right now
+                pass
+    return keys
+
+
+def _worker_loop(fn: TaskFn, tasks: list[Task], shard_dir: str, schemas: dict[str, pa.Schema],
+                 root_seed: int, stage: str, claim_dir: str, worker: int, n_workers: int,
+                 on_status: Callable[[dict], None] | None = None) -> list[dict]:
+    """One worker: claim and run tasks until none is left (see `choose_affinity`)."""
+    claim_dir = Path(claim_dir)
+    groups: dict[str, list[Task]] = {}
+    for t in tasks:
+        groups.setdefault(t.affinity, []).append(t)
+    keys = sorted(groups, key=lambda k: -sum(t.cost for t in groups[k]))  # stable: task order on ties
+    taken: set[str] = set()  # task ids known to be claimed (by any worker)
+    statuses, current = [], None
+    while True:
+        remaining = {k: sum(t.cost for t in groups[k] if t.task_id not in taken) for k in keys
+                     if any(t.task_id not in taken for t in groups[k])}
+        first = keys[worker % len(keys)]
+        if current is None and first in remaining and first not in _HELD_AFFINITY:
+            key = first  # first pick: the workers spread over the costliest keys
+        else:
+            others = _active_elsewhere(claim_dir, worker) if n_workers > 1 else set()
+            key = choose_affinity(remaining, _HELD_AFFINITY, others, current)
+        if key is None:
+            break
+        if key != current and n_workers > 1:
+            atomic_write_text(claim_dir / f"_worker-{worker}.json", json.dumps({"affinity": key}))
+        current = key
+        task = None
+        for t in groups[key]:
+            if t.task_id not in taken:
+                taken.add(t.task_id)
+                if _claim(claim_dir, t.task_id):
+                    task = t
+                    break
+        if task is None:  # another worker claimed the rest of this key meanwhile
+            continue
+        status = _run_one(fn, task, task_seed(root_seed, stage, task.task_id), shard_dir, schemas)
+        _HELD_AFFINITY.add(key)
+        # progress marker for the parent (which cannot see this process's return value yet)
+        os.close(os.open(claim_dir / f"{task.task_id}.{'ok' if status['ok'] else 'fail'}",
+                         os.O_CREAT | os.O_WRONLY))
+        statuses.append(status)
+        if on_status is not None:
+            on_status(status)
+    return statuses
+
+
 def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict[str, pa.Schema], *,
                root_seed: int, stage: str, n_jobs: int = -1, max_failure_fraction: float = 0.0,
                desc: str | None = None, progress: bool = True) -> MapResult:
     """Run `fn(params, seed)` for every task not yet done; see the module docstring."""
-    from joblib import Parallel, delayed
+    import shutil
+
+    from joblib import Parallel, delayed, effective_n_jobs
     from tqdm.auto import tqdm
 
     tasks = list(tasks)
@@ -142,21 +238,54 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
     result = MapResult(n_tasks=len(tasks), n_reused=len(finished), n_ran=0)
     bar = tqdm(total=len(tasks), initial=len(finished), desc=desc or stage, unit="task",
                disable=not progress, dynamic_ncols=True)
+    # claims of this call only: a killed call's folder is stale and ignored, and partitions of
+    # one stage running at once on a shared file system never share a task
+    claim_dir = shard_dir / "_claims" / f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    statuses: list[dict] = []
+
+    def show(n_ended: int, n_failed: int) -> None:
+        bar.update(n_ended - bar.n + len(finished))
+        bar.set_postfix(done=len(finished) + n_ended - n_failed, failed=n_failed)
+
     try:
         if todo:
-            jobs = (delayed(_run_one)(fn, t, task_seed(root_seed, stage, t.task_id), str(shard_dir), schemas)
-                    for t in todo)
-            runner = Parallel(n_jobs=n_jobs, backend="loky", return_as="generator_unordered", batch_size=1)
-            for status in runner(jobs):
+            claim_dir.mkdir(parents=True)
+            n = max(1, min(effective_n_jobs(n_jobs), len(todo)))
+            args = (fn, todo, str(shard_dir), schemas, root_seed, stage, str(claim_dir))
+            if n == 1:  # in this process, as joblib runs n_jobs=1
+                def record(status: dict) -> None:
+                    statuses.append(status)
+                    show(len(statuses), sum(not s["ok"] for s in statuses))
+
+                _worker_loop(*args, 0, 1, on_status=record)
+            else:
+                out: dict = {}
+
+                def launch():
+                    try:
+                        out["lists"] = Parallel(n_jobs=n, backend="loky")(
+                            delayed(_worker_loop)(*args, w, n) for w in range(n))
+                    except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
+                        out["error"] = e
+
+                th = threading.Thread(target=launch, daemon=True)
+                th.start()
+                while th.is_alive():
+                    th.join(0.5)
+                    ended = [f for f in os.listdir(claim_dir) if f.endswith((".ok", ".fail"))]
+                    show(len(ended), sum(f.endswith(".fail") for f in ended))
+                if "error" in out:
+                    raise out["error"]
+                statuses = [s for lst in out["lists"] for s in lst]
+            for status in statuses:
                 if status["ok"]:
                     result.n_ran += 1
                     result.ran_ids.append(status["task_id"])
                 else:
                     result.failures.append(status)
-                bar.update(1)
-                bar.set_postfix(done=result.n_reused + result.n_ran, failed=result.n_failed)
     finally:
         bar.close()
+        shutil.rmtree(claim_dir, ignore_errors=True)
     if tasks and result.n_failed / len(tasks) > max_failure_fraction:
         lines = [f"  {f['task_id']}: {f['exception']}: {f['message'][:200]}" for f in result.failures[:10]]
         raise StageFailure(

@@ -74,9 +74,11 @@ def compute(ctx: StageContext) -> dict:
             for tid in ids:
                 params = dict(shared, patches=by_terrain[tid], method=run.method,
                               prediction_steps=run.prediction_steps)
-                # cost hint: the NLP grows with the horizon (1 + prediction_steps steps)
+                # cost hint: the NLP grows with the horizon (1 + prediction_steps steps);
+                # affinity: episodes of one variant share its built NLPs (pipeline.rhp.loop cache)
                 tasks.append(Task(f"{run.method}-ps{run.prediction_steps}-{tid}", params,
-                                  cost=1.0 + run.prediction_steps))
+                                  cost=1.0 + run.prediction_steps,
+                                  affinity=f"{run.method}-ps{run.prediction_steps}"))
     if not tasks:
         raise ConfigError("rollouts: no terrain matches rollouts.runs[*].families and rollouts.split")
     tables = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS)

@@ -117,3 +117,39 @@ def test_longest_tasks_are_dispatched_first_and_tables_keep_task_order(tmp_path)
     from pipeline.parallel import collect_table
     table = collect_table(tmp_path, "draws", DRAW_SCHEMA, [t.task_id for t in tasks]).to_pandas()
     assert list(dict.fromkeys(table.task_id)) == ["t0", "t1", "t2", "t3"]
+
+
+def test_choose_affinity_keeps_its_key_then_warm_then_free_then_joins():
+    from pipeline.parallel import choose_affinity
+
+    rem = {"a": 3.0, "b": 5.0, "c": 4.0}
+    assert choose_affinity(rem, held=set(), active_elsewhere=set(), current="a") == "a"  # keep
+    assert choose_affinity(rem, held={"a"}, active_elsewhere=set(), current=None) == "a"  # warm cache
+    assert choose_affinity(rem, held=set(), active_elsewhere={"b"}, current=None) == "c"  # free, costliest
+    assert choose_affinity(rem, held=set(), active_elsewhere={"a", "b", "c"}, current=None) == "b"  # join
+    assert choose_affinity({}, held={"a"}, active_elsewhere=set(), current="a") is None
+
+
+def test_one_worker_runs_tasks_key_by_key(tmp_path):
+    # keys by total cost (kB 4 > kA 2), tasks by cost within a key: a worker stays on one key
+    spec = [("a1", 1.0, "kA-order"), ("b1", 3.0, "kB-order"), ("a2", 1.0, "kA-order"), ("b2", 1.0, "kB-order")]
+    tasks = [Task(t, {"i": i, "sleep": 0.0, "fail": False}, cost=c, affinity=k) for i, (t, c, k) in enumerate(spec)]
+    res = map_shards(draw_task, tasks, tmp_path, {"draws": DRAW_SCHEMA}, root_seed=0, stage="x",
+                     n_jobs=1, progress=False)
+    assert res.ran_ids == ["b1", "b2", "a1", "a2"]
+    assert not any((tmp_path / "_claims").iterdir())  # this call's claims are cleaned up
+
+
+def test_two_workers_with_affinity_run_every_task_once(tmp_path):
+    from pipeline.parallel import collect_table
+
+    tasks = [Task(f"t{i}", {"i": i, "sleep": 0.05, "fail": i == 5}, affinity=f"key{i % 3}") for i in range(9)]
+    kw = dict(root_seed=0, stage="x", progress=False, max_failure_fraction=0.5)
+    par = map_shards(draw_task, tasks, tmp_path / "p", {"draws": DRAW_SCHEMA}, n_jobs=2, **kw)
+    ser = map_shards(draw_task, tasks, tmp_path / "s", {"draws": DRAW_SCHEMA}, n_jobs=1, **kw)
+    assert par.n_ran == 8 and [f["task_id"] for f in par.failures] == ["t5"]
+    assert sorted(par.ran_ids) == sorted(ser.ran_ids)
+    ids = [t.task_id for t in tasks]
+    a = collect_table(tmp_path / "p", "draws", DRAW_SCHEMA, ids).to_pandas()
+    b = collect_table(tmp_path / "s", "draws", DRAW_SCHEMA, ids).to_pandas()
+    pd.testing.assert_frame_equal(a.drop(columns="pid"), b.drop(columns="pid"))
