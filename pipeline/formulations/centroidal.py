@@ -304,6 +304,40 @@ class _Cons:
         self.tags.append((tag, n))
 
 
+class _Foot:
+    """A foot placement in the SX graph (position p, rotation R) with the expressions derived
+    from it built once and shared by every knot that uses the foot: its contact points, the
+    friction pyramid's edges in world axes (R G) and the CoM polytope in world axes (K R^T).
+    Rebuilt per knot they made every knot's derivatives recompute them (the Lagrangian Hessian
+    and constraint Jacobian have an entry per such product). Unpacks as (p, R)."""
+
+    def __init__(self, p, R):
+        self.p, self.R = p, R
+        self._memo = {}
+
+    def __iter__(self):
+        return iter((self.p, self.R))
+
+    def points(self, offsets, point_feet: bool) -> list:
+        key = ("points", point_feet)
+        if key not in self._memo:
+            self._memo[key] = [self.p] if point_feet else [self.p + self.R @ ca.DM(o) for o in offsets]
+        return self._memo[key]
+
+    def edges(self, G: ca.DM):
+        """(3, 4) world-frame edges of the friction pyramid: world force = edges @ w."""
+        if "edges" not in self._memo:
+            self._memo["edges"] = self.R @ G
+        return self._memo["edges"]
+
+    def com_rows(self, side: str, K):
+        """K R^T: the CoM polytope of this foot (NLP label `side`) acting on world c - p."""
+        key = ("com", side)
+        if key not in self._memo:
+            self._memo[key] = K @ self.R.T
+        return self._memo[key]
+
+
 def _rot(vec9):
     return ca.reshape(vec9, 3, 3)  # column-major
 
@@ -424,7 +458,8 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
     step_info = []
 
     # feet: side -> (position expr, rotation expr)
-    feet = {s: (par[f"foot_pos_{s}"], _rot(par[f"foot_rot_{s}"])) for s in SIDES}
+    feet = {s: _Foot(par[f"foot_pos_{s}"], _rot(par[f"foot_rot_{s}"])) for s in SIDES}
+    G = ca.DM(friction_generators(cfg.mu))
     x_prev = par["x_init"]  # eq. 11b: x_0 = x_init
     L_rel = x_prev[6:9]  # angular momentum carried into a relaxed prediction step (mf2/mf3)
     for j in range(shape.n_steps):
@@ -440,6 +475,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
         T, fixed_T = _variables_durations(V, cfg, j, model)
         p_land = V.add(f"p_{j}", 3)  # footstep of step j (centre of the foot)
         R_land = _rot(par[f"rot_{j}"])
+        land = _Foot(p_land, R_land)
         # --- contact constraints on the footstep (eq. 14) --------------------------------------
         _footstep_on_patch(C, cfg, robot, p_land, R_land, par[f"A_{j}"], par[f"b_{j}"], par[f"d_{j}"], j,
                            point_feet)
@@ -454,10 +490,10 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 tag = f"{j}_{q}_{k}"
                 X = V.add(f"x_{tag}", nx, *_state_bounds(cfg, nx))
                 fmax = cfg.force_max * (4 if point_feet else 1)  # a point foot carries 4 corners
-                F = _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag)  # eq. 18 + force bounds
+                F, W = _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag)  # eq. 18 + force bounds
                 # positions / rotations of feet in contact in this phase
-                geo = {s: (p_land, R_land) if (s == swing and q == 2) else feet[s] for s in contacts}
-                x_next, acc, world = _dynamics(model, x_prev, F, geo, tau, m, grav, offsets, point_feet)
+                geo = {s: land if (s == swing and q == 2) else feet[s] for s in contacts}
+                x_next, acc, world = _dynamics(model, x_prev, F, W, geo, tau, m, grav, offsets, point_feet, G)
                 C.add(X - x_next, 0.0, 0.0, f"dyn_{tag}")  # eq. 17 (and 17a-b only for mf)
                 # CoM polytopes of every foot in contact (eq. 16), on the new knot
                 _com_polytopes(C, par, n_com, X[:3], geo, tag)
@@ -479,7 +515,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
         if (model == "centroidal" and j + 1 < shape.n_steps and shape.step_model(j + 1) != "centroidal"
                 and not (cfg.mf_relaxed_L and shape.step_model(j + 1) in ("mf2", "mf3"))):
             cost = cost + _junction_angular_momentum(C, cfg, x_prev, shape.n_steps - 1 - j, j)
-        feet[swing] = (p_land, R_land)
+        feet[swing] = land
         info["x_end"], info["g_end"] = V.n, sum(n for _, n in C.tags)
         step_info.append(info)
     if shape.terminal == "local_objective":
@@ -562,8 +598,9 @@ def generator_weights(f_hat: np.ndarray, mu: float) -> np.ndarray:
     return w * fn[:, None]
 
 
-def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> dict:
-    """Patch-frame contact forces f_hat (n_pts, 3) per foot in contact.
+def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> tuple[dict, dict]:
+    """Patch-frame contact forces f_hat (n_pts, 3) per foot in contact, and the generator weights
+    w (n_pts, 4) per foot ({} for "rows").
 
     cfg.friction_cone == "generators": f_hat = G w with w >= 0 on the pyramid's 4 edges, so the
     friction cone and unilaterality (eq. 18) are variable bounds, and only the normal force bound
@@ -571,14 +608,14 @@ def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> dict:
     "rows": f_hat are the variables, f_n >= 0 and |f| <= force_max bounds, eq. 18 as 4 rows each.
     Both describe the same set; generators cut the inequality rows ~4x (IPOPT adds a slack and a
     multiplier per row)."""
-    F = {}
+    F, W = {}, {}
     if cfg.friction_cone == "generators":
         G = ca.DM(friction_generators(cfg.mu))
         for s in contacts:
-            W = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax)
-            F[s] = (G @ W.T).T  # (n_pts, 3)
-            C.add(ca.sum2(W), -np.inf, fmax, f"fmax_{tag}_{s}")
-        return F
+            W[s] = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax)
+            F[s] = (G @ W[s].T).T  # (n_pts, 3)
+            C.add(ca.sum2(W[s]), -np.inf, fmax, f"fmax_{tag}_{s}")
+        return F, W
     for s in contacts:
         lb_f = np.tile([-fmax, -fmax, 0.0], n_pts)
         ub_f = np.full(3 * n_pts, fmax)
@@ -589,27 +626,21 @@ def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> dict:
             fx, fy, fz = f[r, 0], f[r, 1], f[r, 2]
             rows += [fx - mu * fz, -fx - mu * fz, fy - mu * fz, -fy - mu * fz]
     C.add(ca.vertcat(*rows), -np.inf, 0.0, f"fric_{tag}")
-    return F
+    return F, W
 
 
-def _contact_points(p, R, offsets, point_feet):
-    if point_feet:
-        return [p]
-    return [p + R @ ca.DM(o) for o in offsets]
-
-
-def _dynamics(model, x, F, geo, tau, m, grav, offsets, point_feet):
-    """Forward Euler (eq. 17a-c); mf models keep 17a-b only (state c, c_dot)."""
+def _dynamics(model, x, F, W, geo, tau, m, grav, offsets, point_feet, G):
+    """Forward Euler (eq. 17a-c); mf models keep 17a-b only (state c, c_dot). World forces are
+    R f_hat, i.e. (R G) w for generator weights (the foot's shared edges)."""
     c, cd = x[:3], x[3:6]
     ftot = 0
     torque = 0
     world = {}
     for s, f in F.items():
-        p, R = geo[s]
-        pts = _contact_points(p, R, offsets, point_feet)
+        foot = geo[s]
         world[s] = []
-        for r, pc in enumerate(pts):
-            fw = R @ f[r, :].T  # world force
+        for r, pc in enumerate(foot.points(offsets, point_feet)):
+            fw = foot.edges(G) @ W[s][r, :].T if s in W else foot.R @ f[r, :].T  # world force
             world[s].append((pc, fw))
             ftot = ftot + fw
             if model == "centroidal":
@@ -625,9 +656,9 @@ def _dynamics(model, x, F, geo, tau, m, grav, offsets, point_feet):
 
 def _com_polytopes(C, par, n_com, c, geo, tag):
     """eq. 16: K_l (R_l^T (c - p_l)) <= k_l for every foot l in contact."""
-    for s, (p, R) in geo.items():
+    for s, foot in geo.items():
         K = ca.reshape(par[f"com_A_{s}"], n_com, 3)
-        C.add(K @ (R.T @ (c - p)) - par[f"com_b_{s}"], -np.inf, 0.0, f"com_{tag}_{s}")
+        C.add(foot.com_rows(s, K) @ (c - foot.p) - par[f"com_b_{s}"], -np.inf, 0.0, f"com_{tag}_{s}")
 
 
 def _mf_com_height(C, cfg, c, stance_geo, tag):
