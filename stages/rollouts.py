@@ -44,6 +44,16 @@ class RolloutsConfig:
                               "allowed: a positive count or -1 (all)")
 
 
+# per-episode run time relative to baseline PS1 (a scheduling hint, never changes results):
+# episode times of the demo rollouts on one worker (mf1 fails early, but its cycles are slow)
+# and the horizon's growth ~ (1 + prediction_steps)^1.5 (bench-rhp: PS2 1.8x, PS3 3.4x of PS1)
+_METHOD_COST = {"baseline": 1.0, "mf1": 1.2, "mf2": 1.6, "mf3": 1.0}
+
+
+def episode_cost(method: str, prediction_steps: int) -> float:
+    return _METHOD_COST.get(method, 1.0) * ((1 + prediction_steps) / 2) ** 1.5
+
+
 STAGE = Stage(
     name="rollouts",
     inputs=("terrains", "kinematics"),
@@ -74,10 +84,9 @@ def compute(ctx: StageContext) -> dict:
             for tid in ids:
                 params = dict(shared, patches=by_terrain[tid], method=run.method,
                               prediction_steps=run.prediction_steps)
-                # cost hint: the NLP grows with the horizon (1 + prediction_steps steps);
                 # affinity: episodes of one variant share its built NLPs (pipeline.rhp.loop cache)
                 tasks.append(Task(f"{run.method}-ps{run.prediction_steps}-{tid}", params,
-                                  cost=1.0 + run.prediction_steps,
+                                  cost=episode_cost(run.method, run.prediction_steps),
                                   affinity=f"{run.method}-ps{run.prediction_steps}"))
     if not tasks:
         raise ConfigError("rollouts: no terrain matches rollouts.runs[*].families and rollouts.split")
