@@ -215,7 +215,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     return results
 
 
-def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), repeats: int = 3, log=print) -> dict:
+def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), repeats: int = 5, log=print) -> dict:
     """Wall time of the `rollouts` stage of `experiment` with 1 and 2 workers (same tasks, fresh
     temporary artifact store; terrains and kinematics are produced first and not timed), and the
     per-cycle solve-time median of each run (it rises when both cores solve at once).
@@ -320,7 +320,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
     ap.add_argument("--throughput-only", action="store_true",
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
-    ap.add_argument("--throughput-repeats", type=int, default=3, help="interleaved 1/2-worker pairs (median reported)")
+    ap.add_argument("--throughput-repeats", type=int, default=5,
+                    help="interleaved 1/2-worker pairs (median reported; on a 2-core VM a pair moves by +-0.15x)")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
                     help="config overrides of the throughput run, e.g. terrain.counts.moderate=6")
     args = ap.parse_args(argv)
