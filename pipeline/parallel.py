@@ -244,8 +244,10 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
     statuses: list[dict] = []
 
     def show(n_ended: int, n_failed: int) -> None:
-        bar.update(n_ended - bar.n + len(finished))
-        bar.set_postfix(done=len(finished) + n_ended - n_failed, failed=n_failed)
+        if len(finished) + n_ended == bar.n:  # nothing new: no line in non-tty logs
+            return
+        bar.set_postfix(done=len(finished) + n_ended - n_failed, failed=n_failed, refresh=False)
+        bar.update(len(finished) + n_ended - bar.n)
 
     try:
         if todo:
