@@ -159,6 +159,8 @@ def _claim(claim_dir: Path, task_id: str) -> bool:
         return True
     except FileExistsError:
         return False
+    except FileNotFoundError:  # the call's claim folder is gone: the stage was stopped
+        return False
 
 
 def _active_elsewhere(claim_dir: Path, worker: int) -> set[str]:
@@ -174,18 +176,21 @@ def _active_elsewhere(claim_dir: Path, worker: int) -> set[str]:
 
 def _worker_loop(fn: TaskFn, tasks: list[Task], shard_dir: str, schemas: dict[str, pa.Schema],
                  root_seed: int, stage: str, claim_dir: str, worker: int, n_workers: int,
-                 on_status: Callable[[dict], None] | None = None) -> list[dict]:
-    """One worker: claim and run tasks until none is left (see `choose_affinity`)."""
+                 parent_pid: int | None = None, on_status: Callable[[dict], None] | None = None) -> list[dict]:
+    """One worker: claim and run tasks until none is left (see `choose_affinity`). Stops when
+    its parent (`parent_pid`) is gone or the call's claim folder was removed, so a killed stage
+    leaves no orphan claiming work that a resumed run would redo."""
     claim_dir = Path(claim_dir)
     groups: dict[str, list[Task]] = {}
     for t in tasks:
         groups.setdefault(t.affinity, []).append(t)
     keys = sorted(groups, key=lambda k: -sum(t.cost for t in groups[k]))  # stable: task order on ties
-    taken: set[str] = set()  # task ids known to be claimed (by any worker)
+    # tasks of a key are tried in order, so those before next_[k] are known to be claimed
+    next_ = {k: 0 for k in keys}
+    left = {k: sum(t.cost for t in groups[k]) for k in keys}  # cost of the tasks from next_[k] on
     statuses, current = [], None
-    while True:
-        remaining = {k: sum(t.cost for t in groups[k] if t.task_id not in taken) for k in keys
-                     if any(t.task_id not in taken for t in groups[k])}
+    while (parent_pid is None or os.getppid() == parent_pid) and claim_dir.is_dir():
+        remaining = {k: left[k] for k in keys if next_[k] < len(groups[k])}
         first = keys[worker % len(keys)]
         if current is None and first in remaining and first not in _HELD_AFFINITY:
             key = first  # first pick: the workers spread over the costliest keys
@@ -194,23 +199,26 @@ def _worker_loop(fn: TaskFn, tasks: list[Task], shard_dir: str, schemas: dict[st
             key = choose_affinity(remaining, _HELD_AFFINITY, others, current)
         if key is None:
             break
-        if key != current and n_workers > 1:
+        if key != current and n_workers > 1 and claim_dir.is_dir():  # (never re-create the folder)
             atomic_write_text(claim_dir / f"_worker-{worker}.json", json.dumps({"affinity": key}))
         current = key
         task = None
-        for t in groups[key]:
-            if t.task_id not in taken:
-                taken.add(t.task_id)
-                if _claim(claim_dir, t.task_id):
-                    task = t
-                    break
+        while next_[key] < len(groups[key]) and task is None:
+            t = groups[key][next_[key]]
+            next_[key] += 1
+            left[key] -= t.cost
+            if _claim(claim_dir, t.task_id):
+                task = t
         if task is None:  # another worker claimed the rest of this key meanwhile
             continue
         status = _run_one(fn, task, task_seed(root_seed, stage, task.task_id), shard_dir, schemas)
         _HELD_AFFINITY.add(key)
         # progress marker for the parent (which cannot see this process's return value yet)
-        os.close(os.open(claim_dir / f"{task.task_id}.{'ok' if status['ok'] else 'fail'}",
-                         os.O_CREAT | os.O_WRONLY))
+        try:
+            os.close(os.open(claim_dir / f"{task.task_id}.{'ok' if status['ok'] else 'fail'}",
+                             os.O_CREAT | os.O_WRONLY))
+        except FileNotFoundError:  # stopped meanwhile; the task's own shards are written
+            pass
         statuses.append(status)
         if on_status is not None:
             on_status(status)
@@ -259,14 +267,14 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
                     statuses.append(status)
                     show(len(statuses), sum(not s["ok"] for s in statuses))
 
-                _worker_loop(*args, 0, 1, on_status=record)
+                _worker_loop(*args, 0, 1, None, on_status=record)
             else:
                 out: dict = {}
 
                 def launch():
                     try:
                         out["lists"] = Parallel(n_jobs=n, backend="loky")(
-                            delayed(_worker_loop)(*args, w, n) for w in range(n))
+                            delayed(_worker_loop)(*args, w, n, os.getpid()) for w in range(n))
                     except BaseException as e:  # noqa: BLE001 - re-raised in the caller's thread
                         out["error"] = e
 
