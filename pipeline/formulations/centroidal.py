@@ -457,7 +457,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
     cost = 0
     step_info = []
 
-    # feet: side -> (position expr, rotation expr)
+    # feet: side -> _Foot (position and rotation expressions of the foot's current placement)
     feet = {s: _Foot(par[f"foot_pos_{s}"], _rot(par[f"foot_rot_{s}"])) for s in SIDES}
     G = ca.DM(friction_generators(cfg.mu))
     x_prev = par["x_init"]  # eq. 11b: x_0 = x_init
@@ -490,7 +490,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 tag = f"{j}_{q}_{k}"
                 X = V.add(f"x_{tag}", nx, *_state_bounds(cfg, nx))
                 fmax = cfg.force_max * (4 if point_feet else 1)  # a point foot carries 4 corners
-                F, W = _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag)  # eq. 18 + force bounds
+                F, W = _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag, G)  # eq. 18 + force bounds
                 # positions / rotations of feet in contact in this phase
                 geo = {s: land if (s == swing and q == 2) else feet[s] for s in contacts}
                 # c_ddot lifted into its own variables, tied to the forces by a linear row: the
@@ -499,8 +499,7 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 # Lagrangian Hessian (PS1 N_k 8: 51k instead of 182k instructions, IPOPT
                 # time per iteration -20 to -30 %)
                 A = V.add(f"a_{tag}", 3)
-                x_next, acc, world = _dynamics(model, x_prev, F, W, geo, tau, m, grav, offsets, point_feet, G,
-                                               acc_var=A)
+                x_next, acc, world = _dynamics(model, x_prev, F, W, geo, tau, m, grav, offsets, point_feet, G, A)
                 C.add(A - acc, 0.0, 0.0, f"acc_{tag}")  # c_ddot = sum f / m + g
                 acc = A
                 C.add(X - x_next, 0.0, 0.0, f"dyn_{tag}")  # eq. 17 (and 17a-b only for mf)
@@ -607,7 +606,7 @@ def generator_weights(f_hat: np.ndarray, mu: float) -> np.ndarray:
     return w * fn[:, None]
 
 
-def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> tuple[dict, dict]:
+def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag, G: ca.DM) -> tuple[dict, dict]:
     """Patch-frame contact forces f_hat (n_pts, 3) per foot in contact, and the generator weights
     w (n_pts, 4) per foot ({} for "rows").
 
@@ -618,8 +617,7 @@ def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> tuple[dict, dict]:
     Both describe the same set; generators cut the inequality rows ~4x (IPOPT adds a slack and a
     multiplier per row)."""
     F, W = {}, {}
-    if cfg.friction_cone == "generators":
-        G = ca.DM(friction_generators(cfg.mu))
+    if cfg.friction_cone == "generators":  # G = friction_generators(cfg.mu)
         for s in contacts:
             W[s] = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax)
             F[s] = (G @ W[s].T).T  # (n_pts, 3)
@@ -638,11 +636,11 @@ def _contact_forces(V, C, cfg, contacts, n_pts, fmax, tag) -> tuple[dict, dict]:
     return F, W
 
 
-def _dynamics(model, x, F, W, geo, tau, m, grav, offsets, point_feet, G, acc_var=None):
+def _dynamics(model, x, F, W, geo, tau, m, grav, offsets, point_feet, G, acc_var):
     """Forward Euler (eq. 17a-c); mf models keep 17a-b only (state c, c_dot). World forces are
     R f_hat, i.e. (R G) w for generator weights (the foot's shared edges). Returns the next state
-    (with c_ddot = `acc_var` in 17b when given), the force expression of c_ddot and the world
-    forces."""
+    (c_ddot in 17b is the lifted variable `acc_var`), the force expression of c_ddot (which the
+    caller ties to `acc_var`) and the world forces."""
     c, cd = x[:3], x[3:6]
     ftot = 0
     torque = 0
@@ -658,7 +656,7 @@ def _dynamics(model, x, F, W, geo, tau, m, grav, offsets, point_feet, G, acc_var
                 torque = torque + ca.cross(pc - c, fw)
     acc = ftot / m + grav  # c_ddot
     c_next = c + tau * cd  # eq. 17a
-    cd_next = cd + tau * (acc if acc_var is None else acc_var)  # eq. 17b
+    cd_next = cd + tau * acc_var  # eq. 17b
     if model == "centroidal":
         L_next = x[6:9] + tau * torque  # eq. 17c
         return ca.vertcat(c_next, cd_next, L_next), acc, world
@@ -971,9 +969,8 @@ def _source_steps(previous, n_new: int, initial_feet: dict | None):
 
 def _put_acceleration(built: BuiltNLP, x0: np.ndarray, tag: str, contacts, geo: dict, robot) -> None:
     """The lifted c_ddot of knot `tag` consistent with the forces already in x0."""
-    if f"a_{tag}" in built.var_index:
-        ftot = sum(geo[s][1] @ built.get_forces(x0, tag, s).reshape(-1, 3).sum(0) for s in contacts)
-        built.put(x0, f"a_{tag}", ftot / robot.mass + np.array([0.0, 0.0, -robot.gravity]))
+    ftot = sum(geo[s][1] @ built.get_forces(x0, tag, s).reshape(-1, 3).sum(0) for s in contacts)
+    built.put(x0, f"a_{tag}", ftot / robot.mass + np.array([0.0, 0.0, -robot.gravity]))
 
 
 def initial_guess(built: BuiltNLP, prob: CycleProblem, previous: CentroidalSolution | None = None,
