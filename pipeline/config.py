@@ -13,22 +13,10 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from pipeline.checks import ConfigError, check_range  # noqa: F401  (re-exported)
+
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 T = TypeVar("T")
-
-
-class ConfigError(ValueError):
-    """A config value is missing, unknown, of the wrong type or out of range."""
-
-
-def check_range(key: str, value, lo=None, hi=None, choices=None) -> None:
-    """Fail naming `key` and the allowed values when `value` is outside them."""
-    if choices is not None and value not in choices:
-        raise ConfigError(f"{key}: got {value!r}; allowed: {list(choices)}")
-    if lo is not None and value < lo:
-        raise ConfigError(f"{key}: got {value!r}; must be >= {lo}" + (f" and <= {hi}" if hi is not None else ""))
-    if hi is not None and value > hi:
-        raise ConfigError(f"{key}: got {value!r}; must be <= {hi}" + (f" and >= {lo}" if lo is not None else ""))
 
 
 def section(cfg: DictConfig, key: str, cls: type[T]) -> T:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyarrow as pa
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 
 MODELS = ("half_cheetah", "anymal")
 OBJECTIVES = ("J1", "J2", "J3")  # eq. 36, 37, 38

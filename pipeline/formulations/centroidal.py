@@ -42,7 +42,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.robots.talos import RobotModel
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 from pipeline.robots.half_cheetah import SingleRigidBodyModel
 
 OBJECTIVES = ("J1", "J2", "J3")

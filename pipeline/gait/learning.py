@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 from pipeline.gait.export import FORMAT, NumpyGaitMap
 
 

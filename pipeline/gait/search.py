@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_gait_nlp,
                                               cached_problem, random_initial_guess, solve)
 from pipeline.gait.patterns import (all_patterns, candidate_patterns, contact_fraction,

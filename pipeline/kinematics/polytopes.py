@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow as pa
 from scipy.spatial import ConvexHull
 
-from pipeline.config import check_range
+from pipeline.checks import check_range
 
 POLYTOPE_NAMES = ("com_in_left", "com_in_right", "right_in_left", "left_in_right")
 

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from pipeline.config import check_range
+from pipeline.checks import check_range
 from pipeline.formulations.centroidal import (METHODS, CycleProblem, FormulationConfig, HorizonShape,
                                               build_nlp, initial_guess, other, pack_parameters, unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes

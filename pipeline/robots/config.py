@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.config import check_range
+from pipeline.checks import check_range
 
 ROBOTS = ("talos",)
 FOOT_SOURCES = ("model", "reference")

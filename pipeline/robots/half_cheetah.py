@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 
 
 @dataclass

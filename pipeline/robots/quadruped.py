@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import check_range
+from pipeline.checks import check_range
 from pipeline.robots.half_cheetah import SingleRigidBodyModel
 
 LEGS = ("LF", "LH", "RF", "RH")

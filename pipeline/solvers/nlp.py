@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pipeline.config import check_range
+from pipeline.checks import check_range
 
 SOLVERS = ("ipopt", "fatrop")
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Succeeded")

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyarrow as pa
 
-from pipeline.config import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range
 from pipeline.terrain.geometry import Patch, Terrain, make_patch
 
 FAMILIES = ("flat", "moderate", "large")
