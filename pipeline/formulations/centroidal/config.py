@@ -1,0 +1,102 @@
+"""Formulation settings (config group `formulation/`) and the horizon shape: what the symbolic
+NLP depends on (thesis ch. 4.4, ch. 5)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pipeline.checks import ConfigError, check_range
+
+
+METHODS = ("baseline", "mf1", "mf2", "mf3")
+TERMINALS = ("goal", "local_objective")
+STEP_MODELS = ("centroidal", "mf1", "mf2", "mf3")
+SIDES = ("L", "R")
+N_PHASES = 3  # per step
+NX_FULL, NX_LIN = 9, 6
+
+
+@dataclass
+class FormulationConfig:
+    """Config group `formulation/` (REFERENCE.md, Humanoid centroidal TO and Multi-fidelity)."""
+
+    knots_per_phase: int = 8  # N_k
+    mu: float = 0.3  # eq. 18
+    force_max: float = 400.0  # |f_hat| per component, N
+    local_objective_weight: float = 1.0e4  # eq. 25 (REFERENCE: 1e4)
+    friction_cone: str = "generators"  # eq. 18 as pyramid-edge weights (bounds) or "rows" (4 rows per point)
+    L_max: float = 5.0  # |L| per component
+    com_vel_x: tuple = (0.0, 1.5)
+    com_vel_yz: float = 1.5
+    double_support: tuple = (0.05, 0.5)  # phase-duration bounds, s
+    single_support: tuple = (0.7, 1.2)
+    goal: tuple = (30.0, 0.0, 0.75)  # x_g position (eq. 13)
+    terminal_weights: tuple = (10.0, 10.0, 0.0)  # on (x, y, z) of the terminal CoM
+    foot_inside_patch: bool = True  # all 4 contact points on the patch, else only the centre (eq. 14)
+    prediction_phase_durations: tuple = (0.2, 0.5, 0.2)  # mf1-3 prediction horizon, fixed
+    mf_com_height: tuple = (0.5, 0.9)  # mf prediction: CoM height in the stance-foot frame (REFERENCE: 0.65-0.75 was infeasible on slopes)
+    psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
+    psi_weight: float = 1000.0  # weight of the eq. 20-21 cost tau * sum psi^2: it keeps psi+- on the lower bounds of
+    #   eq. 21b-c, so psi+ - psi- ~ a*b (eq. 21a) is tight; with 1 the relaxation is loose (mf2 fails like mf1)
+    mf_relaxed_L: bool = True  # mf2/mf3: integrate the relaxed torque (eq. 21a) into a bounded, penalised L
+    mf_junction_L: str = "zero"  # L at the end of the execution horizon when the next step has no L:
+    #   "zero" (constraint L_T = 0), "cost" (held-L cost T_pred |L_T|^2), "none" (unconstrained)
+    lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
+    force_scale: float = 400.0  # normalises forces in eq. 20-21
+
+    def __post_init__(self):
+        check_range("formulation.knots_per_phase", self.knots_per_phase, lo=1, hi=50)
+        check_range("formulation.mu", self.mu, lo=0.01, hi=2.0)
+        check_range("formulation.force_max", self.force_max, lo=1.0)
+        check_range("formulation.L_max", self.L_max, lo=0.0)
+        check_range("formulation.psi_max", self.psi_max, lo=0.0)
+        check_range("formulation.psi_weight", self.psi_weight, lo=0.0)
+        check_range("formulation.local_objective_weight", self.local_objective_weight, lo=0.0)
+        for key in ("double_support", "single_support", "com_vel_x", "mf_com_height"):
+            v = tuple(getattr(self, key))
+            if len(v) != 2 or v[0] > v[1]:
+                raise ConfigError(f"formulation.{key}: must be [lo, hi] with lo <= hi, got {list(v)}")
+        if self.double_support[0] <= 0:
+            raise ConfigError("formulation.double_support: lower bound must be > 0")
+        if len(tuple(self.prediction_phase_durations)) != 3 or min(self.prediction_phase_durations) <= 0:
+            raise ConfigError("formulation.prediction_phase_durations: three positive durations")
+        check_range("formulation.mf_junction_L", self.mf_junction_L, choices=("zero", "cost", "none"))
+        check_range("formulation.friction_cone", self.friction_cone, choices=("generators", "rows"))
+        if len(tuple(self.goal)) != 3 or len(tuple(self.terminal_weights)) != 3:
+            raise ConfigError("formulation.goal / formulation.terminal_weights: three numbers each")
+
+    def phase_bounds(self, phase: int) -> tuple[float, float]:
+        return tuple(self.single_support if phase == 1 else self.double_support)
+
+
+@dataclass(frozen=True)
+class HorizonShape:
+    """Everything the symbolic NLP depends on (cache key with the config and robot)."""
+
+    method: str  # METHODS
+    prediction_steps: int  # n - 1
+    knots_per_phase: int
+    first_swing: str  # "L" or "R": swing foot of the execution step
+    terminal: str = "goal"  # "goal": eq. 13 towards the far goal; "local_objective": eq. 25-26 (ch. 6.2.3)
+
+    def __post_init__(self):
+        check_range("rhp.method", self.method, choices=METHODS)
+        check_range("rhp.prediction_steps", self.prediction_steps, lo=0, hi=5)
+        check_range("rhp.first_swing", self.first_swing, choices=SIDES)
+        check_range("terminal", self.terminal, choices=TERMINALS)
+        if self.terminal == "local_objective" and self.prediction_steps != 0:
+            raise ConfigError("terminal=local_objective: the locally-guided RHP plans the execution "
+                              f"horizon only (prediction_steps 0), got prediction_steps={self.prediction_steps}")
+
+    @property
+    def n_steps(self) -> int:
+        return 1 + self.prediction_steps
+
+    def step_model(self, j: int) -> str:
+        return "centroidal" if (j == 0 or self.method == "baseline") else self.method
+
+    def swing_side(self, j: int) -> str:
+        return SIDES[(SIDES.index(self.first_swing) + j) % 2]
+
+
+def other(side: str) -> str:
+    return "R" if side == "L" else "L"
