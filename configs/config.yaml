@@ -28,6 +28,7 @@ kinematics:                  # reachability polytopes from sampled Talos configu
   max_facets_com: 24
   max_facets_foot: 16
   max_tries_factor: 50
+  foot_margin: 0.0         # m, relative-footstep polytopes shrunk on every facet (REFERENCE "side margin" 0.05: infeasible first step, off)
 rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   max_cycles: 28
   initial_com: [0.0, 0.0, 0.75]

@@ -9,9 +9,10 @@ from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.parallel import Task
 from pipeline.formulations.centroidal import METHODS
 from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.records import large_slope_window
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
 from pipeline.solvers.nlp import SolverConfig
-from pipeline.terrain import FAMILIES
+from pipeline.terrain import FAMILIES, terrain_from_rows
 from pipeline.stage import Stage, StageContext, execute
 
 
@@ -54,6 +55,28 @@ def episode_cost(method: str, prediction_steps: int) -> float:
     return _METHOD_COST.get(method, 1.0) * ((1 + prediction_steps) / 2) ** 1.5
 
 
+def check_large_slope_reached(by_terrain: dict, rcfg: RolloutsConfig, rhp: RHPConfig) -> None:
+    """Before any work: every large-slope episode must contain its thesis window (ch. 7.4), i.e.
+    its last cycle comes at or after the one that takes the foot off the large slope; otherwise a
+    "large slope" result would be measured on moderate slopes."""
+    for run in rcfg.runs:
+        if "large" not in run.families:
+            continue
+        n = 1 + run.prediction_steps
+        for tid, rows in by_terrain.items():
+            if rows[0]["family"] != "large":
+                continue
+            terrain = terrain_from_rows(rows)
+            n_cycles = min(rhp.max_cycles, terrain.n_steps - n + 1)
+            win = large_slope_window(terrain.large_step, n, n_cycles)
+            if win is None or win[1] > n_cycles - 1:
+                raise ConfigError(
+                    f"rollouts: terrain {tid} has its large slope at step {terrain.large_step}, but "
+                    f"{run.method} with {run.prediction_steps} prediction steps runs {n_cycles} cycles "
+                    f"(rhp.max_cycles {rhp.max_cycles}, {terrain.n_steps} steps): the large-slope window "
+                    f"{win} is not reached. Set terrain.large_last_step <= {n_cycles - 3} or raise rhp.max_cycles.")
+
+
 STAGE = Stage(
     name="rollouts",
     inputs=("terrains", "kinematics"),
@@ -73,8 +96,10 @@ def compute(ctx: StageContext) -> dict:
     poly_arrays = {k: v.tolist() for k, v in polytopes.to_arrays().items()}
     robot = ctx.inputs["kinematics"].read_json("robot.json")
     shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
-              "solver": to_container(ctx.config["solver"]), "polytopes": poly_arrays, "robot": robot}
+              "solver": to_container(ctx.config["solver"]), "polytopes": poly_arrays, "robot": robot,
+              "root_seed": ctx.root_seed, "terrains_version": ctx.inputs["terrains"].version}
     by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
+    check_large_slope_reached(by_terrain, rcfg, ctx.config["rhp"])
     tasks = []
     for run in rcfg.runs:
         for fam in run.families:

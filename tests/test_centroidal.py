@@ -158,7 +158,7 @@ def test_locally_guided_one_step_nlp_tracks_its_local_objective(flat):
     assert np.linalg.norm(sol.footsteps[0] - lo.footstep) < 0.02
     assert np.linalg.norm(sol.execution_terminal_state[:3] - lo.x_terminal[:3]) < 0.02
     # eq. 26 is checked by the verifier: a tighter slack than the solution's own durations fails
-    tight = LocalObjective(lo.x_terminal, lo.footstep, sol.phase_durations[0] * 1.5, 0.01)
+    tight = LocalObjective(lo.x_terminal, lo.footstep, np.cumsum(sol.phase_durations[0]) * 1.5, 0.01)
     bad = verify_solution(sol, landing[:1], feet, fp, robot, poly, cfg, x_init=x0, local_objective=tight)
     assert not bad.passed
 

@@ -89,12 +89,13 @@ def test_worker_rows_match_schemas():
     assert len(out["trajectories"][0]["com"]) == 3 * (K + 1)
 
 
-@pytest.mark.parametrize("seed", [7])
-def test_mf2_short_episode_moderate(seed):
-    """Multi-fidelity (ch. 5, mf2): the relaxed prediction step leaves states the next full-model
-    execution step can continue from (every cycle's execution horizon is verified)."""
+@pytest.mark.parametrize("method", ["mf2-L", "mf3-L"])
+def test_mf_extension_short_episode_moderate(method):
+    """Our multi-fidelity extensions (relaxed L across the prediction step): the relaxed prediction
+    step leaves states the next full-model execution step can continue from (every cycle's plan,
+    prediction step included, is verified: eq. 21 and the relaxed L recursion)."""
     terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=5), "moderate", "mod-mf2",
-                          np.random.default_rng(seed))
-    cyc, ep, trajs = _run(terr, method="mf2", cycles=3)
+                          np.random.default_rng(7))
+    cyc, ep, trajs = _run(terr, method=method, cycles=3)
     _check_episode(cyc, ep, trajs, 3)
     assert all(r["verification"] == "ok" for r in cyc)

@@ -23,9 +23,23 @@ def test_rollouts_and_report(make_cfg):
 
     cycles, episodes = ro.read_table("cycles"), ro.read_table("episodes")
     assert set(episodes.method) == {"baseline", "mf2"}
+    # every large-slope episode's window holds the cycle that lands on the large patch and the
+    # one that takes the foot off it again (thesis ch. 7.4)
+    large = episodes[episodes.family == "large"]
+    assert len(large) and (large.large_step >= 0).all()
+    assert ((large.window_start <= large.large_step) & (large.window_end >= large.large_step + 2)).all()
+    assert (large.window_end < large.cycles_planned).all()
+    lc = cycles[cycles.family == "large"].merge(large[["terrain_id", "large_step"]], on="terrain_id")
+    patches = st.store_of(cfg).load("terrains", ro.manifest["inputs"]["terrains"]).read_table("patches")
+    big = patches[patches.large_slope]
+    for r in lc[lc.cycle == lc.large_step].itertuples():  # that cycle lands on the large patch
+        assert r.landing_patch_index == int(big[big.terrain_id == r.terrain_id].patch_index.iloc[0])
+        assert r.in_window
+    assert (np.rad2deg(big.tilt_angle) >= 17.0).all()
+    assert (cycles.terrains_version == ro.manifest["inputs"]["terrains"]).all() and (cycles.root_seed == cfg.seed).all()
     # every cycle counted as a success passed the independent verification
     assert (cycles.success <= cycles.verified).all()
-    base = episodes[episodes.method == "baseline"]
+    base = episodes[(episodes.method == "baseline") & (episodes.prediction_steps == 1)]
     assert base.success.all(), base[["terrain_id", "failure_reason"]]
     assert (cycles[cycles.method == "baseline"].cycle.max()) == 2  # smoke: 3 cycles
     # the report's numbers are the rollouts' numbers
@@ -34,4 +48,52 @@ def test_rollouts_and_report(make_cfg):
     assert row.ep_success_offline == 100.0 and row.episodes == len(base)
     assert np.isclose(row.cy_success_offline, 100 * cycles[cycles.method == "baseline"].success.mean())
     md = report.file("report.md").read_text()
-    assert "| baseline | 1 |" in md and "Table 3" in md
+    assert "| baseline | 1 |" in md and "Table 3" in md and "[100.00%]" in md
+    big = succ[succ.family == "large"].iloc[0]  # scored over the window's cycles only
+    assert big.cycles == int(cycles[(cycles.family == "large") & cycles.in_window.fillna(False)].shape[0])
+
+
+def test_trajectories_explain_themselves(make_cfg):
+    """eq. 17 residuals rebuilt from trajectories.parquet alone (pyarrow + numpy, no project code)."""
+    import pyarrow.parquet as pq
+    cfg = make_cfg()
+    ro = st.run_by_name("rollouts", cfg)
+    t = pq.read_table(ro.file("trajectories.parquet")).to_pylist()
+    assert t
+    worst = 0.0
+    for r in t:
+        K = 3 * r["knots_per_phase"]
+        time = np.asarray(r["time"])
+        c, v, L = (np.asarray(r[k]).reshape(K + 1, 3) for k in ("com", "com_vel", "L"))
+        P = np.asarray(r["contact_points"]).reshape(K, 8, 3)
+        F = np.asarray(r["forces_world"]).reshape(K, 8, 3)
+        act = np.asarray(r["active"]).reshape(K, 8)
+        assert np.isnan(P[~act]).all() and np.isfinite(P[act]).all() and (F[~act] == 0).all()
+        idx = np.asarray(r["contact_patch_index"]).reshape(K, 8)
+        assert ((idx >= 0) == act).all()
+        nrm = np.asarray(r["contact_normals"]).reshape(K, 8, 3)
+        assert np.allclose(np.linalg.norm(nrm[act], axis=1), 1.0)
+        assert np.isclose(time[-1], sum(r["phase_durations"]))
+        for k in range(K):
+            tau = time[k + 1] - time[k]
+            f = F[k][act[k]]
+            torque = np.cross(P[k][act[k]] - c[k], f).sum(0)
+            worst = max(worst,
+                        np.abs(c[k + 1] - c[k] - tau * v[k]).max(),                       # eq. 17a
+                        np.abs(v[k + 1] - v[k] - tau * (f.sum(0) / r["mass"] - [0, 0, r["gravity"]])).max(),
+                        np.abs(L[k + 1] - L[k] - tau * torque).max())                     # eq. 17c
+            # eq. 18 (the outer pyramid) in the patch frame rebuilt from the normal alone
+            fn = (f * nrm[k][act[k]]).sum(1)
+            assert (fn >= -1e-6).all()
+    assert worst < 1e-6
+
+
+def test_large_slope_out_of_reach_is_refused_before_work(make_cfg):
+    """A 'large slope' row must have met its large slope: terrains whose large slope the
+    episodes never reach are refused, naming the settings to change."""
+    import pytest
+
+    from pipeline.config import ConfigError
+    cfg = make_cfg("terrain.large_first_step=3", "terrain.large_last_step=5")
+    with pytest.raises(ConfigError, match="terrain.large_last_step"):
+        st.run_by_name("rollouts", cfg)

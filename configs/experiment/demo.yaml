@@ -3,6 +3,7 @@
 terrain:
   counts: {moderate: 3, large: 3}
   n_steps: 30
+  large_last_step: 7   # left at cycle 9, the last of rhp.max_cycles 10 (thesis ch. 7.4 window)
 gait_tasks:
   objectives: [J1]
   slopes_deg: [0.0]

@@ -3,6 +3,8 @@
 terrain:
   counts: {moderate: 2, large: 2}
   n_steps: 6
+  large_first_step: 0  # landed at cycle 0, left at cycle 2 (rhp.max_cycles 3)
+  large_last_step: 0
 gait_tasks:
   objectives: [J1]
   slopes_deg: [0.0]
@@ -23,6 +25,7 @@ rollouts:
   max_terrains_per_family: 1
   runs:
     - {method: baseline, prediction_steps: 1, families: [moderate]}
+    - {method: baseline, prediction_steps: 2, families: [large]}
     - {method: mf2, prediction_steps: 1, families: [moderate]}
 gait_search:
   method: exhaustive

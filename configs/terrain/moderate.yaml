@@ -11,4 +11,5 @@ moderate_max_deg: 12.0
 large_min_deg: 17.0
 large_max_deg: 26.0
 large_first_step: 2
+large_last_step: 25   # the large slope within reach of 28-cycle episodes (it must be left by the last cycle)
 test_fraction: 0.2

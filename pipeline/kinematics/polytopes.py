@@ -44,6 +44,9 @@ class KinematicsConfig:
     max_facets_com: int = 24  # inequalities per CoM polytope
     max_facets_foot: int = 16  # inequalities per relative-foot polytope
     max_tries_factor: int = 50  # give up after n_samples * factor draws
+    foot_margin: float = 0.0  # relative-footstep polytopes (eq. 15) shrunk by this on every facet
+    #   (REFERENCE: a "0.05 m side margin"; 0.05 on every facet makes the first step infeasible from
+    #   feet 0.2 m apart, see README; off by default)
 
     def __post_init__(self):
         check_range("kinematics.n_samples", self.n_samples, lo=50)
@@ -53,6 +56,7 @@ class KinematicsConfig:
         check_range("kinematics.max_facets_com", self.max_facets_com, lo=4)
         check_range("kinematics.max_facets_foot", self.max_facets_foot, lo=4)
         check_range("kinematics.max_tries_factor", self.max_tries_factor, lo=1)
+        check_range("kinematics.foot_margin", self.foot_margin, lo=0.0, hi=0.2)
 
 
 @dataclass(frozen=True)
@@ -240,13 +244,15 @@ def compute_polytopes(cfg: KinematicsConfig, rng: np.random.Generator):
     for n in POLYTOPE_NAMES:
         m = cfg.max_facets_com if n.startswith("com") else cfg.max_facets_foot
         ps[n] = hull_polytope(samples[n], m, n)
+        if not n.startswith("com") and cfg.foot_margin > 0:  # unit facet normals: shift b inwards
+            ps[n] = Polytope(A=ps[n].A, b=ps[n].b - cfg.foot_margin * np.linalg.norm(ps[n].A, axis=1), name=n)
     return KinematicPolytopes(**ps), samples
 
 
 @functools.lru_cache(maxsize=4)
-def default_polytopes(n_samples: int = 3000, seed: int = 0) -> KinematicPolytopes:
+def default_polytopes(n_samples: int = 3000, seed: int = 0, foot_margin: float = 0.0) -> KinematicPolytopes:
     """A small, deterministic set from the URDF (a second or two): tests and fallback."""
-    cfg = KinematicsConfig(n_samples=n_samples)
+    cfg = KinematicsConfig(n_samples=n_samples, foot_margin=foot_margin)
     return compute_polytopes(cfg, np.random.default_rng(seed))[0]
 
 

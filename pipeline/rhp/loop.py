@@ -22,6 +22,7 @@ from pipeline.checks import check_range
 from pipeline.formulations.centroidal import (METHODS, CycleProblem, FormulationConfig, HorizonShape,
                                               build_nlp, initial_guess, other, pack_parameters, unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes
+from pipeline.rhp.records import episode_record, large_slope_window, trajectory_record
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig, solve
 from pipeline.terrain.geometry import Terrain
@@ -112,6 +113,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
     same_side = {}  # swing side -> (solution, feet before its execution step)
     budget = np.nan
     failure = ""
+    window = large_slope_window(terrain.large_step, n, n_cycles)
     for i in range(n_cycles):
         swing = "L" if i % 2 == 0 else "R"
         shape = HorizonShape(rcfg.method, rcfg.prediction_steps, fcfg.knots_per_phase, swing)
@@ -141,7 +143,10 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             res = res2 if res2.success or res2.x is not None else res
         sol, rep = None, None
         if res.x is not None:
-            sol = unpack(built, res.x, x, res.f, res.lam_g, res.lam_x, initial_feet=foot_pos, problem=prob)
+            # the plan's first knot is the x_init the NLP was given (its parameter), checked
+            # against the state the previous cycle executed (continuity)
+            sol = unpack(built, res.x, built.parameter(P, "x_init"), res.f, res.lam_g, res.lam_x,
+                         initial_feet=foot_pos, problem=prob)
             steps = None if rcfg.verify_steps == "all" else 1
             rep = verify_solution(sol, landing, foot_pos, foot_patch, robot, polytopes, fcfg,
                                   x_init=x, steps=steps)
@@ -158,6 +163,9 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             "verification": "no solution" if rep is None else rep.summary(),
             "max_dynamics_residual": np.nan if rep is None else float(max(
                 rep.violations["dynamics_c"], rep.violations["dynamics_cdot"], rep.violations["dynamics_L"])),
+            "true_cone_point": np.nan if rep is None else float(rep.cone["point"]),
+            "true_cone_foot": np.nan if rep is None else float(rep.cone["foot"]),
+            "in_window": None if window is None else bool(window[0] <= i <= window[1]),
             "iterations": int(total_iter), "solve_time": float(total_time), "warm_start": bool(warm),
             "retried_cold": retried, "time_budget": float(budget),
             "online": None if not np.isfinite(budget) else bool(ok and total_time < budget),
@@ -186,19 +194,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             break
         if on_cycle is not None:
             on_cycle(built, prob, P, res, sol, landing, foot_patch)
-        # execution-horizon knots
-        ex = sol.execution_states
-        t = sol.time_grid()[: ex.shape[0]]
-        Kx = ex.shape[0] - 1
-        trajs.append({
-            "terrain_id": terrain.terrain_id, "method": rcfg.method,
-            "prediction_steps": rcfg.prediction_steps, "cycle": i, "swing_side": swing,
-            "time": t.tolist(), "com": ex[:, :3].reshape(-1).tolist(),
-            "com_vel": ex[:, 3:6].reshape(-1).tolist(), "L": ex[:, 6:9].reshape(-1).tolist(),
-            "forces_patch": sol.forces_patch[:Kx].reshape(-1).tolist(),
-            "active": sol.active[:Kx].reshape(-1).tolist(),
-            "footstep": sol.footsteps[0].tolist(),
-        })
+        trajs.append(trajectory_record(sol, terrain, i, foot_pos, foot_patch, landing[0], robot,
+                                       rcfg.method, rcfg.prediction_steps))
         # execute: the swing foot lands, the state advances
         foot_pos = dict(foot_pos)
         foot_patch = dict(foot_patch)
@@ -208,18 +205,5 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         budget = sol.execution_duration
         previous, prev_built = sol, built
         same_side[swing] = (sol, sol.initial_feet)
-    n_ok = sum(r["success"] for r in cycles)
-    online = [r["online"] for r in cycles if r["online"] is not None]
-    episode = {
-        "terrain_id": terrain.terrain_id, "family": terrain.family, "split": terrain.split,
-        "method": rcfg.method, "prediction_steps": rcfg.prediction_steps,
-        "cycles_planned": int(n_cycles), "cycles_run": len(cycles), "cycles_succeeded": int(n_ok),
-        "success": bool(n_cycles > 0 and n_ok == n_cycles),
-        "online_success": bool(n_cycles > 0 and n_ok == n_cycles and all(online)),
-        "cycles_online": int(sum(online)), "failure_cycle": -1 if not failure else len(cycles) - 1,
-        "failure_reason": failure,
-        "total_solve_time": float(sum(r["solve_time"] for r in cycles)),
-        "median_solve_time": float(np.median([r["solve_time"] for r in cycles])) if cycles else np.nan,
-        "distance": float(x[0]),
-    }
+    episode = episode_record(terrain, rcfg.method, rcfg.prediction_steps, cycles, n_cycles, failure, x[0])
     return cycles, episode, trajs

@@ -4,6 +4,12 @@ Definitions (thesis ch. 7.3): an episode succeeds offline if every cycle converg
 verification; online if, in addition, every cycle solved within its time budget (the duration of
 the motion being executed, i.e. the previous cycle's execution horizon). The first cycle has no
 budget (nothing is being executed yet) and is left out of the online counts.
+
+Large slopes (ch. 7.4): "each episode starts from the cycle when the large slope is captured
+inside the lookahead horizon and ends at the cycle when the robot gets off the large slope". So
+for the `large` family the episode is its window (episodes.window_start .. window_end): episodic
+rates count the episodes that reached the window, cycle-wise rates the window's cycles only;
+episodes that failed in the approach (before the window) are counted apart.
 """
 from __future__ import annotations
 
@@ -17,16 +23,50 @@ def _pct(x) -> float:
     return float(100.0 * np.mean(x)) if len(x) else float("nan")
 
 
+# Thesis Tables 2 (moderate) and 5 (large), in %: (episodic offline, episodic online, cycle-wise
+# offline, cycle-wise online) per (family, method, prediction steps). None: not reported.
+THESIS = {
+    ("moderate", "baseline", 1): (100.0, 0.0, 100.0, 51.31),
+    ("moderate", "mf1", 1): (0.0, None, None, None), ("moderate", "mf1", 2): (0.0, None, None, None),
+    ("moderate", "mf1", 3): (0.0, None, None, None),
+    ("moderate", "mf2", 1): (72.50, 0.0, 98.83, 69.22), ("moderate", "mf2", 2): (76.32, 0.0, 99.05, 44.88),
+    ("moderate", "mf2", 3): (97.37, 0.0, 99.91, 5.66),
+    ("moderate", "mf3", 1): (79.49, 0.0, 99.16, 75.11), ("moderate", "mf3", 2): (83.78, 0.0, 99.38, 67.08),
+    ("moderate", "mf3", 3): (97.5, 0.0, 99.91, 49.78),
+    ("moderate", "lg", 0): (75.68, 67.57, 99.05, 98.63),
+    ("large", "baseline", 1): (78.47, 0.25, 94.37, 22.93), ("large", "baseline", 2): (100.0, 0.0, 100.0, 7.99),
+    ("large", "mf1", 1): (0.0, None, None, None), ("large", "mf1", 2): (0.0, None, None, None),
+    ("large", "mf1", 3): (0.0, None, None, None),
+    ("large", "mf2", 1): (40.13, 2.36, 83.0, 43.63), ("large", "mf2", 2): (52.66, 0.27, 89.90, 26.58),
+    ("large", "mf2", 3): (53.38, 0.0, 91.81, 8.00),
+    ("large", "mf3", 1): (36.51, 4.89, 81.98, 52.50), ("large", "mf3", 2): (57.27, 0.77, 90.92, 37.54),
+    ("large", "mf3", 3): (58.19, 0.0, 92.64, 20.65),
+    ("large", "lg", 0): (79.9, 76.1, 95.99, 95.0),
+}
+
+
 def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
-    """Thesis Table 2 (moderate) / Table 5 (large): episodic and cycle-wise rates in %."""
+    """Thesis Table 2 (moderate) / Table 5 (large): episodic and cycle-wise rates in %, with the
+    thesis's numbers beside. Large slopes are scored over their window (module docstring)."""
     rows = []
     for key, ep in episodes.groupby(KEYS, sort=True):
         cy = cycles.merge(ep[["terrain_id", "method", "prediction_steps"]], on=["terrain_id", "method", "prediction_steps"])
+        windowed = key[0] == "large"
+        n_approach_failed = 0
+        if windowed:  # thesis ch. 7.4: the episode is the large-slope window
+            reached = ep.window_reached.fillna(False).astype(bool)
+            n_approach_failed = int((~reached).sum())
+            ep = ep[reached]
+            ep = ep.assign(success=ep.window_success.astype(bool), online_success=ep.window_online_success.astype(bool))
+            cy = cy[cy.in_window.fillna(False).astype(bool)]
         timed = cy[cy.online.notna()]
         online = timed.online.astype(bool)
+        th = THESIS.get(tuple(key), (None,) * 4)
         rows.append({
             **dict(zip(KEYS, key)),
+            "scope": "large-slope window (ch. 7.4)" if windowed else "whole episode",
             "episodes": len(ep),
+            "failed_before_window": n_approach_failed,
             "ep_success_offline": _pct(ep.success),
             "ep_success_online": _pct(ep.online_success),
             "ep_time_out": _pct(ep.success & ~ep.online_success),
@@ -37,6 +77,8 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
             "cy_time_out": _pct(timed.success & ~online),
             "cy_fail_to_converge": _pct(~cy.success),
             "cy_solver_ok_but_unverified": int((cy.solver_success & ~cy.verified).sum()),
+            "thesis_ep_success_offline": th[0], "thesis_ep_success_online": th[1],
+            "thesis_cy_success_offline": th[2], "thesis_cy_success_online": th[3],
         })
     return pd.DataFrame(rows)
 
@@ -60,17 +102,26 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame) -> str:
     out = ["# RHP computation performance", "",
            "Episodic and cycle-wise success (thesis Table 2: moderate slopes, Table 5: large slopes). "
            "Offline: every cycle converged and verified. Online: also solved within the time budget "
-           "(the first cycle has no budget and is not counted online).", ""]
+           "(the first cycle has no budget and is not counted online). Large slopes: each episode is "
+           "its window, from the cycle whose horizon first holds the large slope to the cycle that "
+           "takes the foot off it (thesis ch. 7.4); episodes that failed before it are counted apart. "
+           "Thesis numbers in brackets. Methods mf1-L0, mf2-L, mf3-L are our extensions "
+           "(not the thesis's mf1-3).", ""]
     for fam, tab in success.groupby("family", sort=True):
-        out += [f"## {fam} terrains", "",
-                "| method | PH steps | episodes | ep. success offline | ep. success online | ep. time out | "
-                "ep. fail to converge | cycles | cycle success offline | cycle success online | cycle time out | "
+        out += [f"## {fam} terrains ({tab['scope'].iloc[0]})", "",
+                "| method | PH steps | episodes | failed before window | ep. success offline [thesis] | "
+                "ep. success online [thesis] | ep. time out | ep. fail to converge | cycles | "
+                "cycle success offline [thesis] | cycle success online [thesis] | cycle time out | "
                 "cycle fail to converge |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in tab.itertuples():
-            out.append(f"| {r.method} | {r.prediction_steps} | {r.episodes} | {f(r.ep_success_offline)} | "
-                       f"{f(r.ep_success_online)} | {f(r.ep_time_out)} | {f(r.ep_fail_to_converge)} | {r.cycles} | "
-                       f"{f(r.cy_success_offline)} | {f(r.cy_success_online)} | {f(r.cy_time_out)} | "
+            th = lambda v: "" if v is None or pd.isna(v) else f" [{v:.2f}%]"  # noqa: E731
+            out.append(f"| {r.method} | {r.prediction_steps} | {r.episodes} | {r.failed_before_window} | "
+                       f"{f(r.ep_success_offline)}{th(r.thesis_ep_success_offline)} | "
+                       f"{f(r.ep_success_online)}{th(r.thesis_ep_success_online)} | {f(r.ep_time_out)} | "
+                       f"{f(r.ep_fail_to_converge)} | {r.cycles} | "
+                       f"{f(r.cy_success_offline)}{th(r.thesis_cy_success_offline)} | "
+                       f"{f(r.cy_success_online)}{th(r.thesis_cy_success_online)} | {f(r.cy_time_out)} | "
                        f"{f(r.cy_fail_to_converge)} |")
         out.append("")
     out += ["## Computation time vs time budget (thesis Table 3)", "",

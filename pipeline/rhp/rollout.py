@@ -11,6 +11,7 @@ shard helper. `task` holds plain values only:
     polytopes                           dict of arrays (KinematicPolytopes.to_arrays(), lists ok)
                                         or None for `default_polytopes()`
     robot                               dict of RobotModel fields, or None for talos_robot_model()
+    root_seed, terrains_version         int, str: provenance written into every row (optional)
 It returns {"cycles": [...], "episodes": [one row], "trajectories": [...]} matching CYCLE_SCHEMA,
 EPISODE_SCHEMA and TRAJECTORY_SCHEMA. The NLPs are cached per process (pipeline.rhp.loop), so a
 worker that runs several episodes builds each horizon shape once. The seed is unused (the planner
@@ -31,12 +32,17 @@ from pipeline.terrain import terrain_from_rows
 F64 = pa.float64()
 LF = pa.list_(pa.float64())
 
-CYCLE_SCHEMA = pa.schema([
+PROVENANCE = [("root_seed", pa.int64()), ("terrains_version", pa.string())]  # config seed, terrains artifact version
+
+CYCLE_SCHEMA = pa.schema(PROVENANCE + [
     ("terrain_id", pa.string()), ("family", pa.string()), ("split", pa.string()),
     ("method", pa.string()), ("prediction_steps", pa.int32()), ("cycle", pa.int32()),
     ("swing_side", pa.string()), ("status", pa.string()), ("solver_success", pa.bool_()),
     ("verified", pa.bool_()), ("success", pa.bool_()), ("verification", pa.string()),
-    ("max_dynamics_residual", F64), ("iterations", pa.int32()), ("solve_time", F64),
+    ("max_dynamics_residual", F64),
+    ("true_cone_point", F64), ("true_cone_foot", F64),  # N: max |f_t| - mu f_n, execution horizon
+    ("in_window", pa.bool_()),  # cycle inside the large-slope window (null: no large slope)
+    ("iterations", pa.int32()), ("solve_time", F64),
     ("warm_start", pa.bool_()), ("retried_cold", pa.bool_()), ("time_budget", F64),
     ("online", pa.bool_()), ("cost", F64),
     ("x_init", pa.list_(F64, 9)), ("stance_foot", pa.list_(F64, 3)), ("swing_foot", pa.list_(F64, 3)),
@@ -48,23 +54,35 @@ CYCLE_SCHEMA = pa.schema([
     ("horizon_footsteps", LF), ("horizon_phase_durations", LF),
 ])
 
-EPISODE_SCHEMA = pa.schema([
+EPISODE_SCHEMA = pa.schema(PROVENANCE + [
     ("terrain_id", pa.string()), ("family", pa.string()), ("split", pa.string()),
     ("method", pa.string()), ("prediction_steps", pa.int32()), ("cycles_planned", pa.int32()),
     ("cycles_run", pa.int32()), ("cycles_succeeded", pa.int32()), ("success", pa.bool_()),
     ("online_success", pa.bool_()), ("cycles_online", pa.int32()), ("failure_cycle", pa.int32()),
     ("failure_reason", pa.string()), ("total_solve_time", F64), ("median_solve_time", F64),
     ("distance", F64),
+    ("large_step", pa.int32()), ("window_start", pa.int32()), ("window_end", pa.int32()),  # -1: none
+    ("window_reached", pa.bool_()), ("window_success", pa.bool_()), ("window_online_success", pa.bool_()),
 ])
 
-TRAJECTORY_SCHEMA = pa.schema([
-    ("terrain_id", pa.string()), ("method", pa.string()), ("prediction_steps", pa.int32()),
-    ("cycle", pa.int32()), ("swing_side", pa.string()),
-    ("time", LF),  # K+1 knot times of the execution horizon
-    ("com", LF), ("com_vel", LF), ("L", LF),  # (K+1, 3) row-major
-    ("forces_patch", LF),  # (K, 8, 3): contact slots L0..L3, R0..R3, patch frame
+# One row per executed cycle: the execution horizon's K = 3 N_k Euler intervals (K + 1 knots).
+# World frame, SI units; (n, 3) arrays flattened row-major; contact slots L0..L3, R0..R3 are the
+# foot rectangle's corners (RobotModel.contact_offsets order), a point foot uses slot 0 of a foot.
+TRAJECTORY_SCHEMA = pa.schema(PROVENANCE + [
+    ("terrain_id", pa.string()), ("family", pa.string()), ("method", pa.string()),
+    ("prediction_steps", pa.int32()), ("cycle", pa.int32()), ("swing_side", pa.string()),
+    ("knots_per_phase", pa.int32()), ("phase_durations", pa.list_(F64, 3)),  # s: DS, SS, DS
+    ("mass", F64), ("gravity", F64),  # kg, m/s^2 of the model that was planned with
+    ("time", LF),  # (K+1,) s from the start of the cycle
+    ("com", LF), ("com_vel", LF), ("L", LF),  # (K+1, 3): m, m/s, kg m^2/s (about the CoM)
+    ("forces_patch", LF),  # (K, 8, 3) N in each contact patch's frame [t_x t_y n] (Patch.rotation)
     ("active", pa.list_(pa.bool_())),  # (K, 8)
-    ("footstep", pa.list_(F64, 3)),
+    ("contact_points", LF),  # (K, 8, 3) m, world; NaN where inactive
+    ("forces_world", LF),  # (K, 8, 3) N, world; 0 where inactive
+    ("contact_patch_index", pa.list_(pa.int32())),  # (K, 8) patch_index of terrains' patches.parquet; -1 inactive
+    ("contact_normals", LF),  # (K, 8, 3) unit patch normal, world; NaN where inactive
+    ("swing_foot_start", pa.list_(F64, 3)), ("stance_foot", pa.list_(F64, 3)),  # foot centres, m
+    ("footstep", pa.list_(F64, 3)),  # landing foot centre, m
 ])
 
 SCHEMAS = {"cycles": CYCLE_SCHEMA, "episodes": EPISODE_SCHEMA, "trajectories": TRAJECTORY_SCHEMA}
@@ -94,4 +112,7 @@ def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     robot = RobotModel(**task["robot"]) if task.get("robot") else talos_robot_model()
     poly = _polytopes(task.get("polytopes"))
     cycles, episode, trajs = run_episode(terrain, rcfg, fcfg, scfg, robot, poly)
+    prov = {"root_seed": task.get("root_seed"), "terrains_version": task.get("terrains_version")}
+    for row in cycles + [episode] + trajs:
+        row.update(prov)
     return {"cycles": cycles, "episodes": [episode], "trajectories": trajs}

@@ -25,6 +25,7 @@ class Patch:
     tilt_angle: float  # rad, >= 0
     side: str  # "L" or "R": the foot that lands on it
     index: int  # position in Terrain.patches (0, 1: initial; 2..: stepping)
+    large_slope: bool = False  # the large slope of a CS2 terrain (thesis ch. 7.4)
 
     @property
     def center(self) -> np.ndarray:
@@ -103,13 +104,19 @@ class Terrain:
     def n_steps(self) -> int:
         return len(self.patches) - 2
 
+    @property
+    def large_step(self) -> int | None:
+        """Step (0-based) that lands on the large slope, or None (thesis ch. 7.4)."""
+        steps = [p.index - 2 for p in self.patches if p.large_slope]
+        return steps[0] if steps else None
+
     def step_patch(self, step: int) -> Patch:
         """Patch on which step `step` (0-based) lands; step 0 swings the left foot."""
         return self.patches[2 + step]
 
 
 def make_patch(x_range, y_range, tilt_axis: str, tilt_angle: float, side: str, index: int,
-               center_z: float = 0.0) -> Patch:
+               center_z: float = 0.0, large_slope: bool = False) -> Patch:
     """A rectangle with the given projected extent, tilted about an axis through its centre.
 
     The projection on the ground stays exactly x_range x y_range (as in the authors'
@@ -132,4 +139,4 @@ def make_patch(x_range, y_range, tilt_axis: str, tilt_angle: float, side: str, i
     vertices = np.column_stack([xy, z + center_z])
     return Patch(vertices=vertices, tilt_axis=tilt_axis,
                  tilt_angle=float(tilt_angle if tilt_axis != "flat" else 0.0),
-                 side=side, index=index)
+                 side=side, index=index, large_slope=bool(large_slope))

@@ -28,7 +28,9 @@ class TerrainConfig:
     moderate_max_deg: float = 12.0
     large_min_deg: float = 17.0
     large_max_deg: float = 26.0
-    large_first_step: int = 2  # the large slope lands somewhere in [large_first_step, n_steps)
+    large_first_step: int = 2  # the large slope is step k in [large_first_step, large_last_step]
+    large_last_step: int = 25  # keep k + 2 (the cycle that leaves it) < the episode's cycles: the
+    #   rollouts stage refuses terrains whose large slope its episodes never reach (thesis ch. 7.4)
     test_fraction: float = 0.2
 
     def __post_init__(self):
@@ -53,6 +55,8 @@ class TerrainConfig:
             raise ConfigError("terrain.init_x_min must be < terrain.init_x_max")
         if "large" in fams and self.counts["large"] > 0:
             check_range("terrain.large_first_step", self.large_first_step, lo=0, hi=self.n_steps - 1)
+            check_range("terrain.large_last_step", self.large_last_step, lo=self.large_first_step,
+                        hi=self.n_steps - 1)
 
 
 def split_of(terrain_id: str, test_fraction: float) -> str:
@@ -72,7 +76,7 @@ def sample_terrain(cfg: TerrainConfig, family: str, terrain_id: str, rng: np.ran
     ]
     large_step = None
     if family == "large":
-        large_step = int(rng.integers(cfg.large_first_step, cfg.n_steps))
+        large_step = int(rng.integers(cfg.large_first_step, cfg.large_last_step + 1))
     for k in range(cfg.n_steps):
         side = "L" if k % 2 == 0 else "R"
         # each column advances by one patch length per step on that side (side-by-side pairs)
@@ -86,7 +90,7 @@ def sample_terrain(cfg: TerrainConfig, family: str, terrain_id: str, rng: np.ran
                 angle = np.deg2rad(rng.uniform(cfg.large_min_deg, cfg.large_max_deg))
             else:
                 angle = np.deg2rad(rng.uniform(cfg.moderate_min_deg, cfg.moderate_max_deg))
-        patches.append(make_patch((x0, x0 + L), y_range, axis, angle, side, 2 + k))
+        patches.append(make_patch((x0, x0 + L), y_range, axis, angle, side, 2 + k, large_slope=k == large_step))
     return Terrain(terrain_id=terrain_id, family=family, patches=tuple(patches),
                    split=split_of(terrain_id, cfg.test_fraction))
 
@@ -103,6 +107,7 @@ PATCH_SCHEMA = pa.schema([
     ("tilt_angle", pa.float64()),  # rad
     ("vertices", pa.list_(pa.float64(), 12)),  # 4 x 3, row-major
     ("normal", pa.list_(pa.float64(), 3)),
+    ("large_slope", pa.bool_()),  # the one large slope of a `large` terrain (thesis ch. 7.4)
 ])
 
 
@@ -112,6 +117,7 @@ def terrain_rows(t: Terrain) -> list[dict]:
         "patch_index": p.index, "role": "initial" if p.index < 2 else "step", "side": p.side,
         "tilt_axis": p.tilt_axis, "tilt_angle": p.tilt_angle,
         "vertices": p.vertices.reshape(-1).tolist(), "normal": p.normal.tolist(),
+        "large_slope": bool(p.large_slope),
     } for p in t.patches]
 
 
@@ -119,7 +125,8 @@ def terrain_from_rows(rows: list[dict]) -> Terrain:
     """Rebuild one Terrain from its PATCH_SCHEMA rows (dicts), e.g. inside a shard worker."""
     rows = sorted(rows, key=lambda r: int(r["patch_index"]))
     patches = tuple(Patch(vertices=np.asarray(r["vertices"], dtype=float).reshape(4, 3), tilt_axis=r["tilt_axis"],
-                          tilt_angle=float(r["tilt_angle"]), side=r["side"], index=int(r["patch_index"]))
+                          tilt_angle=float(r["tilt_angle"]), side=r["side"], index=int(r["patch_index"]),
+                          large_slope=bool(r.get("large_slope", False)))
                     for r in rows)
     r0 = rows[0]
     return Terrain(terrain_id=r0["terrain_id"], family=r0["family"], patches=patches,

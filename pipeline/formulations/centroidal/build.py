@@ -14,7 +14,7 @@ from pipeline.formulations.centroidal.config import (N_PHASES, NX_FULL, NX_LIN, 
 from pipeline.formulations.centroidal.contacts import contact_forces, friction_generators, generator_weights
 from pipeline.formulations.centroidal.costs import local_objective_terms, running_cost
 from pipeline.formulations.centroidal.dynamics import euler_dynamics
-from pipeline.formulations.centroidal.kinematics import (com_polytopes, footstep_on_patch, mf_com_height,
+from pipeline.formulations.centroidal.kinematics import (com_height_band, com_polytopes, footstep_on_patch,
                                                          relative_footstep)
 from pipeline.formulations.centroidal.problem import parameter_layout
 from pipeline.formulations.centroidal.relaxation import (angular_relaxation, junction_angular_momentum,
@@ -88,14 +88,19 @@ class BuiltNLP:
     def get_forces(self, x: np.ndarray, tag: str, side: str) -> np.ndarray:
         """Patch-frame forces (n_pts, 3) of foot `side` at knot `tag` from the primal vector."""
         if f"w_{tag}_{side}" in self.var_index:
-            return self.get(x, f"w_{tag}_{side}") @ friction_generators(self.cfg.mu).T
+            return self.get(x, f"w_{tag}_{side}") @ friction_generators(self.cfg.pyramid_mu).T
         return self.get(x, f"f_{tag}_{side}")
 
     def put_forces(self, x: np.ndarray, tag: str, side: str, f_hat: np.ndarray) -> None:
         if f"w_{tag}_{side}" in self.var_index:
-            self.put(x, f"w_{tag}_{side}", generator_weights(f_hat, self.cfg.mu))
+            self.put(x, f"w_{tag}_{side}", generator_weights(f_hat, self.cfg.pyramid_mu))
         else:
             self.put(x, f"f_{tag}_{side}", f_hat)
+
+    def parameter(self, P: np.ndarray, name: str) -> np.ndarray:
+        """The value of parameter `name` in the packed vector P (what the NLP was solved with)."""
+        o, size = self.param_layout[0][name]
+        return np.asarray(P[o:o + size], float).copy()
 
     def get(self, x: np.ndarray, name: str) -> np.ndarray:
         o, r, c = self.var_index[name]
@@ -138,9 +143,10 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
 
     # feet: side -> Foot (position and rotation expressions of the foot's current placement)
     feet = {s: Foot(par[f"foot_pos_{s}"], rot3(par[f"foot_rot_{s}"])) for s in SIDES}
-    G = ca.DM(friction_generators(cfg.mu))
+    G = ca.DM(friction_generators(cfg.pyramid_mu))
+    pred = cfg.prediction_settings(shape.method)  # thesis ch. 5.2 or our extension
     x_prev = par["x_init"]  # eq. 11b: x_0 = x_init
-    L_rel = x_prev[6:9]  # angular momentum carried into a relaxed prediction step (mf2/mf3)
+    L_rel = x_prev[6:9]  # angular momentum carried into a relaxed prediction step (mf2-L/mf3-L)
     for j in range(shape.n_steps):
         model = shape.step_model(j)
         swing = shape.swing_side(j)
@@ -185,23 +191,29 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 # CoM polytopes of every foot in contact (eq. 16), on the new knot
                 com_polytopes(C, par, n_com, X[:3], geo, tag)
                 if model != "centroidal":
-                    mf_com_height(C, cfg, X[:3], geo[stance], tag)
+                    com_height_band(C, pred.com_height, X[:3], feet[stance], f"mfz_{tag}")
+                elif cfg.bound_com_height:  # REFERENCE: 0.6-0.8 m above the stance foot
+                    com_height_band(C, cfg.com_height, X[:3], feet[stance], f"comz_{tag}")
+                if model == "centroidal" and cfg.bound_L_rate:  # REFERENCE: |dL/dt| <= L_rate_max
+                    dL = X[6:9] - x_prev[6:9]  # linear in (L, T): |L_{k+1} - L_k| <= L_rate_max tau
+                    C.add(ca.vertcat(dL - cfg.L_rate_max * tau, -dL - cfg.L_rate_max * tau), -np.inf, 0.0,
+                          f"Lrate_{tag}")
                 # running cost (eq. 12 / 19) and the relaxation (eq. 20-21)
                 cost = cost + running_cost(model, tau, acc, X, nx)  # eq. 12 sums knots k = 1..N_k
                 if model in ("mf2", "mf3"):
                     fs = cfg.force_scale * (4 if point_feet else 1)
-                    J_psi, torque_n = angular_relaxation(V, C, cfg, x_prev[:3], world, tau, tag, force_scale=fs)
+                    J_psi, torque_n = angular_relaxation(V, C, cfg, x_prev[:3], world, tau, tag, force_scale=fs,
+                                                         weight=pred.psi_weight)
                     cost = cost + J_psi
-                    if cfg.mf_relaxed_L:
+                    if pred.relaxed_L:
                         L_rel, J_L = relaxed_angular_momentum(V, C, cfg, L_rel, torque_n, tau, tag,
                                                                cfg.lever_scale * fs)
                         cost = cost + J_L
                 x_prev = X
                 if model == "centroidal":
                     L_rel = X[6:9]
-        if (model == "centroidal" and j + 1 < shape.n_steps and shape.step_model(j + 1) != "centroidal"
-                and not (cfg.mf_relaxed_L and shape.step_model(j + 1) in ("mf2", "mf3"))):
-            cost = cost + junction_angular_momentum(C, cfg, x_prev, shape.n_steps - 1 - j, j)
+        if j == 0 and shape.n_steps > 1 and pred.junction_L_zero:
+            junction_angular_momentum(C, x_prev, j)
         feet[swing] = land
         info["x_end"], info["g_end"] = V.n, sum(n for _, n in C.tags)
         step_info.append(info)

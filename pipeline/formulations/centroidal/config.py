@@ -2,12 +2,19 @@
 NLP depends on (thesis ch. 4.4, ch. 5)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from pipeline.checks import ConfigError, check_range
 
-
-METHODS = ("baseline", "mf1", "mf2", "mf3")
+# The thesis's methods (ch. 4.4 baseline, ch. 5.2 candidates mf1-3) and ours, named apart:
+#   mf1-L0: mf1 whose execution horizon ends with L = 0 (the prediction horizon has no L model);
+#   mf2-L / mf3-L: mf2 / mf3 whose relaxed torque (eq. 21a) drives an explicit, bounded and
+#   penalised angular momentum across the prediction horizon, with a strong psi cost.
+# All extensions use the `ext_*` settings of FormulationConfig instead of the thesis's values.
+THESIS_METHODS = ("baseline", "mf1", "mf2", "mf3")
+EXTENSION_METHODS = ("mf1-L0", "mf2-L", "mf3-L")
+METHODS = THESIS_METHODS + EXTENSION_METHODS
 TERMINALS = ("goal", "local_objective")
 STEP_MODELS = ("centroidal", "mf1", "mf2", "mf3")
 SIDES = ("L", "R")
@@ -24,7 +31,13 @@ class FormulationConfig:
     force_max: float = 400.0  # |f_hat| per component, N
     local_objective_weight: float = 1.0e4  # eq. 25 (REFERENCE: 1e4)
     friction_cone: str = "generators"  # eq. 18 as pyramid-edge weights (bounds) or "rows" (4 rows per point)
+    friction_pyramid: str = "outer"  # "outer": eq. 18 as written, |f_t1|, |f_t2| <= mu f_n (corners reach
+    #   sqrt(2) mu); "inner": mu / sqrt(2) per axis, inside the true cone |f_t| <= mu f_n
     L_max: float = 5.0  # |L| per component
+    bound_L_rate: bool = True  # REFERENCE: |dL/dt| <= L_rate_max per component (full model knots)
+    L_rate_max: float = 5.0
+    bound_com_height: bool = True  # REFERENCE: CoM height above the stance foot, in its frame
+    com_height: tuple = (0.6, 0.8)
     com_vel_x: tuple = (0.0, 1.5)
     com_vel_yz: float = 1.5
     double_support: tuple = (0.05, 0.5)  # phase-duration bounds, s
@@ -33,13 +46,13 @@ class FormulationConfig:
     terminal_weights: tuple = (10.0, 10.0, 0.0)  # on (x, y, z) of the terminal CoM
     foot_inside_patch: bool = True  # all 4 contact points on the patch, else only the centre (eq. 14)
     prediction_phase_durations: tuple = (0.2, 0.5, 0.2)  # mf1-3 prediction horizon, fixed
-    mf_com_height: tuple = (0.5, 0.9)  # mf prediction: CoM height in the stance-foot frame (REFERENCE: 0.65-0.75 was infeasible on slopes)
+    mf_com_height: tuple = (0.65, 0.75)  # mf1-3 prediction: CoM height in the stance-foot frame (REFERENCE)
     psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
-    psi_weight: float = 1000.0  # weight of the eq. 20-21 cost tau * sum psi^2: it keeps psi+- on the lower bounds of
-    #   eq. 21b-c, so psi+ - psi- ~ a*b (eq. 21a) is tight; with 1 the relaxation is loose (mf2 fails like mf1)
-    mf_relaxed_L: bool = True  # mf2/mf3: integrate the relaxed torque (eq. 21a) into a bounded, penalised L
-    mf_junction_L: str = "zero"  # L at the end of the execution horizon when the next step has no L:
-    #   "zero" (constraint L_T = 0), "cost" (held-L cost T_pred |L_T|^2), "none" (unconstrained)
+    psi_weight: float = 1.0  # mf2/mf3: weight of the psi+/psi- squares in the running cost (ch. 5.2.2)
+    # our extensions (EXTENSION_METHODS) use these instead:
+    ext_com_height: tuple = (0.5, 0.9)  # 0.65-0.75 is often infeasible on slopes
+    ext_psi_weight: float = 1000.0  # keeps psi+- on the lower bounds of eq. 21b-c, so psi+ - psi- ~ a*b
+    #   (eq. 21a) is tight; with weight 1 the relaxation is loose and acts as a free torque
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
     force_scale: float = 400.0  # normalises forces in eq. 20-21
 
@@ -50,8 +63,10 @@ class FormulationConfig:
         check_range("formulation.L_max", self.L_max, lo=0.0)
         check_range("formulation.psi_max", self.psi_max, lo=0.0)
         check_range("formulation.psi_weight", self.psi_weight, lo=0.0)
+        check_range("formulation.ext_psi_weight", self.ext_psi_weight, lo=0.0)
+        check_range("formulation.L_rate_max", self.L_rate_max, lo=0.0)
         check_range("formulation.local_objective_weight", self.local_objective_weight, lo=0.0)
-        for key in ("double_support", "single_support", "com_vel_x", "mf_com_height"):
+        for key in ("double_support", "single_support", "com_vel_x", "mf_com_height", "ext_com_height", "com_height"):
             v = tuple(getattr(self, key))
             if len(v) != 2 or v[0] > v[1]:
                 raise ConfigError(f"formulation.{key}: must be [lo, hi] with lo <= hi, got {list(v)}")
@@ -59,13 +74,43 @@ class FormulationConfig:
             raise ConfigError("formulation.double_support: lower bound must be > 0")
         if len(tuple(self.prediction_phase_durations)) != 3 or min(self.prediction_phase_durations) <= 0:
             raise ConfigError("formulation.prediction_phase_durations: three positive durations")
-        check_range("formulation.mf_junction_L", self.mf_junction_L, choices=("zero", "cost", "none"))
         check_range("formulation.friction_cone", self.friction_cone, choices=("generators", "rows"))
+        check_range("formulation.friction_pyramid", self.friction_pyramid, choices=("outer", "inner"))
         if len(tuple(self.goal)) != 3 or len(tuple(self.terminal_weights)) != 3:
             raise ConfigError("formulation.goal / formulation.terminal_weights: three numbers each")
 
     def phase_bounds(self, phase: int) -> tuple[float, float]:
         return tuple(self.single_support if phase == 1 else self.double_support)
+
+    @property
+    def pyramid_mu(self) -> float:
+        """Per-axis coefficient of the linearised pyramid (eq. 18): mu, or mu / sqrt(2) (inner)."""
+        return self.mu if self.friction_pyramid == "outer" else self.mu / math.sqrt(2.0)
+
+    def prediction_settings(self, method: str) -> "PredictionSettings":
+        """How `method`'s prediction horizon is modelled (thesis ch. 5.2, or our extension)."""
+        check_range("method", method, choices=METHODS)
+        ext = method in EXTENSION_METHODS
+        return PredictionSettings(
+            model=base_model(method),
+            com_height=tuple(self.ext_com_height if ext else self.mf_com_height),
+            psi_weight=self.ext_psi_weight if ext else self.psi_weight,
+            relaxed_L=method in ("mf2-L", "mf3-L"),
+            junction_L_zero=method == "mf1-L0")
+
+
+@dataclass(frozen=True)
+class PredictionSettings:
+    model: str  # step model of the prediction steps: centroidal, mf1, mf2, mf3
+    com_height: tuple  # CoM height band in the stance-foot frame (mf steps)
+    psi_weight: float  # weight of sum psi^2 (eq. 20-21 cost)
+    relaxed_L: bool  # explicit L driven by the relaxed torque (mf2-L, mf3-L)
+    junction_L_zero: bool  # execution horizon ends with L = 0 (mf1-L0)
+
+
+def base_model(method: str) -> str:
+    """Prediction-step model of a method: "mf2-L" -> "mf2", "baseline" -> "centroidal"."""
+    return "centroidal" if method == "baseline" else method.split("-")[0]
 
 
 @dataclass(frozen=True)
@@ -92,7 +137,7 @@ class HorizonShape:
         return 1 + self.prediction_steps
 
     def step_model(self, j: int) -> str:
-        return "centroidal" if (j == 0 or self.method == "baseline") else self.method
+        return "centroidal" if j == 0 else base_model(self.method)
 
     def swing_side(self, j: int) -> str:
         return SIDES[(SIDES.index(self.first_swing) + j) % 2]

@@ -36,7 +36,7 @@ def contact_forces(V, C, cfg, contacts, n_pts, fmax, tag, G: ca.DM) -> tuple[dic
     Both describe the same set; generators cut the inequality rows ~4x (IPOPT adds a slack and a
     multiplier per row)."""
     F, W = {}, {}
-    if cfg.friction_cone == "generators":  # G = friction_generators(cfg.mu)
+    if cfg.friction_cone == "generators":  # G = friction_generators(cfg.pyramid_mu)
         for s in contacts:
             W[s] = V.add(f"w_{tag}_{s}", (n_pts, 4), 0.0, fmax)
             F[s] = (G @ W[s].T).T  # (n_pts, 3)
@@ -46,7 +46,7 @@ def contact_forces(V, C, cfg, contacts, n_pts, fmax, tag, G: ca.DM) -> tuple[dic
         lb_f = np.tile([-fmax, -fmax, 0.0], n_pts)
         ub_f = np.full(3 * n_pts, fmax)
         F[s] = V.add(f"f_{tag}_{s}", (n_pts, 3), lb_f, ub_f)
-    mu, rows = cfg.mu, []
+    mu, rows = cfg.pyramid_mu, []
     for f in F.values():
         for r in range(f.shape[0]):
             fx, fy, fz = f[r, 0], f[r, 1], f[r, 2]

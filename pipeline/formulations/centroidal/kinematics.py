@@ -32,7 +32,8 @@ def com_polytopes(C, par, n_com, c, geo, tag):
         C.add(foot.com_rows(s, K) @ (c - foot.p) - par[f"com_b_{s}"], -np.inf, 0.0, f"com_{tag}_{s}")
 
 
-def mf_com_height(C, cfg, c, stance_geo, tag):
-    """Multi-fidelity prediction: CoM height in the stance-foot frame (REFERENCE.md)."""
+def com_height_band(C, band, c, stance_geo, tag):
+    """CoM height above the stance foot, in its frame: `band` = (lo, hi). The multi-fidelity
+    prediction steps use REFERENCE's 0.65-0.75 m (ch. 5), the full model 0.6-0.8 m."""
     p, R = stance_geo
-    C.add((R.T @ (c - p))[2], cfg.mf_com_height[0], cfg.mf_com_height[1], f"mfz_{tag}")
+    C.add((R.T @ (c - p))[2], band[0], band[1], tag)

@@ -48,18 +48,19 @@ class CycleProblem:
 @dataclass
 class LocalObjective:
     """What the oracle predicts for one cycle (eq. 22): the execution horizon's terminal state x*,
-    its footstep p* and phase durations t~, plus the slack epsilon of eq. 26."""
+    its footstep p* and phase switching times t~^1 < t~^2 < t~^3 (cumulative), plus the slack
+    epsilon of eq. 26 (thesis: 0.6 on moderate slopes, 0.15 on large ones)."""
 
     x_terminal: np.ndarray  # (9,) x*
     footstep: np.ndarray  # (3,) p*
-    phase_durations: np.ndarray  # (3,) t~
-    duration_slack: float = 0.15  # epsilon (REFERENCE: 0.15 large slopes, thesis 0.6 moderate)
+    switching_times: np.ndarray  # (3,) t~^q
+    duration_slack: float = 0.15  # epsilon
 
     @staticmethod
     def from_solution(sol: "CentroidalSolution", duration_slack: float = 0.15) -> "LocalObjective":
         """The ground truth's targets: execution horizon of a multi-step solve."""
         return LocalObjective(sol.execution_terminal_state.copy(), sol.footsteps[0].copy(),
-                              sol.phase_durations[0].copy(), duration_slack)
+                              np.cumsum(sol.phase_durations[0]), duration_slack)
 
 
 def parameter_layout(n_steps: int, terminal: str = "goal", n_com: int = 0, n_foot: int = 0):
@@ -129,6 +130,6 @@ def pack_parameters(built: "BuiltNLP", prob: CycleProblem) -> np.ndarray:
             raise ValueError("terminal=local_objective needs CycleProblem.local_objective")
         put("x_star", lo.x_terminal)
         put("p_star", lo.footstep)
-        put("t_tilde", lo.phase_durations)
+        put("t_tilde", lo.switching_times)
         put("epsilon", [lo.duration_slack])
     return P

@@ -34,6 +34,7 @@ class CentroidalSolution:
     lam_x: np.ndarray | None = None
     initial_feet: dict | None = None  # side -> foot centre before the execution step
     contact_rotations: np.ndarray | None = None  # (K, 2, 3, 3) patch rotation under L / R per interval
+    relaxed_L: list | None = None  # per interval: knot L of the relaxed angular model (mf2-L/mf3-L) or None
 
     @property
     def n_steps(self) -> int:
@@ -73,7 +74,7 @@ def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
     Fp = np.zeros((K, CONTACT_SLOTS, 3))
     active = np.zeros((K, CONTACT_SLOTS), bool)
     point = np.zeros(K, bool)
-    psi = []
+    psi, lrel = [], []
     T = np.zeros((n, 3))
     steps = np.zeros((n, 3))
     rots = None
@@ -99,6 +100,7 @@ def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
                     Fp[i, base:base + info["n_pts"]] = f
                     active[i, base:base + info["n_pts"]] = True
                 psi.append(built.get(x, f"psi_{tag}") if f"psi_{tag}" in built.var_index else None)
+                lrel.append(built.get(x, f"lrel_{tag}") if f"lrel_{tag}" in built.var_index else None)
                 if rots is not None:
                     for si, side in enumerate(SIDES):
                         landed = side == info["swing"] and q == 2
@@ -115,4 +117,4 @@ def unpack(built: BuiltNLP, x: np.ndarray, x_init: np.ndarray, cost: float,
                               lam_x=None if lam_x is None else np.asarray(lam_x, float).copy(),
                               initial_feet=None if initial_feet is None else
                               {k: np.asarray(v, float).copy() for k, v in initial_feet.items()},
-                              contact_rotations=rots)
+                              contact_rotations=rots, relaxed_L=lrel)

@@ -45,7 +45,7 @@ def _rollout_knot(x, target, t_to_go, tau, pts_rot, robot, cfg):
     for (pc, R), u, al in zip(pts_rot, U.T, alpha):
         fh = R.T @ (al * u)
         fh[2] = np.clip(fh[2], 0.0, cfg.force_max)
-        fh[:2] = np.clip(fh[:2], -cfg.mu * fh[2], cfg.mu * fh[2])
+        fh[:2] = np.clip(fh[:2], -cfg.pyramid_mu * fh[2], cfg.pyramid_mu * fh[2])
         fw = R @ fh
         fhat.append(fh)
         ftot += fw
@@ -83,7 +83,7 @@ def _match_momentum_rates(f_hat: dict, geo: dict, x: np.ndarray, x_next: np.ndar
         for _ in range(f.shape[0]):
             fh = Rs[i].T @ fv[3 * i:3 * i + 3]
             fh[2] = np.clip(fh[2], 0.0, cfg.force_max * (4 if f.shape[0] == 1 else 1))
-            fh[:2] = np.clip(fh[:2], -cfg.mu * fh[2], cfg.mu * fh[2])
+            fh[:2] = np.clip(fh[:2], -cfg.pyramid_mu * fh[2], cfg.pyramid_mu * fh[2])
             rows.append(fh)
             i += 1
         out[s] = np.array(rows)
