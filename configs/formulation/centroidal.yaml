@@ -24,5 +24,5 @@ lever_scale: 1.5
 force_scale: 400.0
 psi_weight: 1.0               # mf2/mf3: weight of the psi+/psi- squares in the running cost (ch. 5.2.2)
 # our extensions mf1-L0, mf2-L, mf3-L (named apart from the thesis's mf1-3):
-ext_com_height: [0.5, 0.9]
+ext_com_height: [0.6, 0.8]     # = com_height: with 0.5-0.9 mf2-L/mf3-L failed 4/4 moderate episodes by cycle 4
 ext_psi_weight: 1000.0        # keeps eq. 21b-c tight (psi+ - psi- ~ a*b)

@@ -44,20 +44,42 @@ GUIDED_WARM_MU_INIT, GUIDED_WARM_BOUND_PUSH = 1e-5, 1e-6
 # 16.5 unscaled (14 with mu_init 1e-4), measured at N_k 8 on the bench terrains; its cold solve
 # prefers no scaling (26 vs 31) but the warm solve is the one the learned planner runs
 GUIDED_SCALING = "gradient-based"
-CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1), ("baseline", 3))
+CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1),
+         ("mf1-L0", 1), ("mf2-L", 1), ("mf3-L", 1), ("baseline", 3))
+# eq. 26 slack of the locally-guided NLP per terrain family (thesis ch. 7.3 / 7.4)
+DURATION_SLACK = {"moderate": 0.6, "large": 0.15, "flat": 0.6}
 
 
-def bench_terrains(n_moderate: int, n_large: int, n_steps: int) -> list:
-    tc = TerrainConfig(counts={"moderate": 1, "large": 1}, n_steps=n_steps)
+def bench_terrains(n_moderate: int, n_large: int, n_steps: int, cycles: int) -> list:
+    """The large slope lands at step <= cycles - 3, so every episode crosses it (thesis ch. 7.4
+    window: it is left at cycle large_step + 2 <= cycles - 1)."""
+    tc = TerrainConfig(counts={"moderate": 1, "large": 1}, n_steps=n_steps,
+                       large_first_step=min(2, cycles - 3), large_last_step=cycles - 3)
     out = [sample_terrain(tc, "moderate", f"bench-moderate-{s}", np.random.default_rng(s))
            for s in MODERATE_SEEDS[:n_moderate]]
     out += [sample_terrain(tc, "large", f"bench-large-{s}", np.random.default_rng(s)) for s in LARGE_SEEDS[:n_large]]
     return out
 
 
+def _window(cycles: list, episodes: list) -> dict | None:
+    """Large-slope episodes scored over their window (thesis ch. 7.4), cycles of the window only."""
+    eps = [e for e in episodes if e["large_step"] >= 0]
+    short = [e for e in eps if e["window_end"] >= e["cycles_planned"]]  # episode shorter than its window
+    eps = [e for e in eps if e["window_end"] < e["cycles_planned"]]
+    if not eps:
+        return None
+    reached = [e for e in eps if e["window_reached"]]
+    cyc = [r for r in cycles if r["in_window"]]
+    return {"episodes": len(eps), "episodes_shorter_than_window": len(short), "reached_window": len(reached),
+            "window_success": float(np.mean([e["window_success"] for e in reached])) if reached else None,
+            "window_cycles": len(cyc), "window_cycle_success": float(np.mean([r["success"] for r in cyc])) if cyc else None,
+            "window_solve_time": stats([r["solve_time"] for r in cyc]),
+            "large_steps": [e["large_step"] for e in eps]}
+
+
 def _summary(cycles: list, episodes: list, planned: int) -> dict:
     times = [r["solve_time"] for r in cycles]
-    return {"solve_time": stats(times),
+    return {"solve_time": stats(times), "large_slope_window": _window(cycles, episodes),
             "iterations_median": float(np.median([r["iterations"] for r in cycles])) if cycles else None,
             "cycles_run": len(cycles), "cycles_planned": planned,
             "cycles_succeeded": int(sum(r["success"] for r in cycles)),
@@ -82,17 +104,16 @@ class _PS0Probe:
       in the RHP loop (the guided solve of the same swing foot two cycles back, translated, with
       its multipliers); `guided_ps0_cold` the same from the cold guess. Both are verified."""
 
-    def __init__(self, fcfg, scfg, robot, poly, perturb: float = 0.01, duration_slack: float = 0.15,
-                 guided_scfg=None):
+    def __init__(self, fcfg, scfg, robot, poly, perturb: float = 0.01, guided_scfg=None):
         self.fcfg, self.scfg, self.robot, self.poly, self.perturb = fcfg, scfg, robot, poly, perturb
         self.guided_scfg = guided_scfg or scfg
-        self.duration_slack = duration_slack
         self.rng = np.random.default_rng(0)
         self.rows = {k: [] for k in ("ps0_cold", "ps0_warm_resolve", "guided_ps0", "guided_ps0_cold")}
         self.start_episode()
 
-    def start_episode(self):
+    def start_episode(self, family: str = "moderate"):
         self.same_side = {}
+        self.duration_slack = DURATION_SLACK.get(family, 0.15)
 
     def _record(self, key, r, verified=None):
         self.rows[key].append((r.wall_time, r.iterations, bool(r.success and (verified is None or verified))))
@@ -158,7 +179,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
     if quick:
         cases = tuple(c for c in cases if c != ("baseline", 3)) + (("baseline", 3),)
     max_ps = max(ps for _, ps in cases)
-    terrains = bench_terrains(n_mod, n_large, cycles + max_ps + 1)
+    terrains = bench_terrains(n_mod, n_large, cycles + max_ps + 1, cycles)
     fcfg = FormulationConfig(knots_per_phase=knots)
     if quick:
         max_iter = min(max_iter, 300)
@@ -189,7 +210,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
             pending = []
             cyc, ep, _ = run_episode(t, rc, fcfg, scfg, robot, poly,
                                      on_cycle=(lambda *a: pending.append(a)) if probed else None)
-            probe.start_episode()
+            probe.start_episode(t.family)
             for args in pending:
                 probe(*args)
             cyc_all += cyc
@@ -276,6 +297,8 @@ def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), repeats: int
 LABELS = {"baseline_ps1": "baseline, 1 prediction step", "baseline_ps2": "baseline, 2 prediction steps",
           "baseline_ps3": "baseline, 3 prediction steps (ground truth)", "mf1_ps1": "mf1 (linear CoM)",
           "mf2_ps1": "mf2 (convex, rectangle feet)", "mf3_ps1": "mf3 (convex, point feet)",
+          "mf1-L0_ps1": "ours: mf1-L0 (mf1, execution horizon ends at L = 0)",
+          "mf2-L_ps1": "ours: mf2-L (mf2 + relaxed L, psi weight 1000)", "mf3-L_ps1": "ours: mf3-L (mf3 + relaxed L)",
           "ps0_cold": "execution horizon, far goal, cold", "ps0_warm_resolve": "execution horizon, far goal, warm re-solve",
           "guided_ps0": "locally-guided execution horizon (eq. 25-26), warm", "guided_ps0_cold": "locally-guided execution horizon, cold"}
 
@@ -291,6 +314,10 @@ def summary_markdown(res: dict) -> str:
             c = r["cases"][key]
             if "episodes" in c:
                 ok = f"{c['episodes_succeeded']}/{c['episodes']} episodes, {c['cycles_succeeded']}/{c['cycles_planned']} cycles"
+                w = c.get("large_slope_window")
+                if w and w["window_success"] is not None:
+                    ok += (f"; large-slope windows {round(w['window_success'] * w['reached_window'])}/"
+                           f"{w['reached_window']} ({w['episodes'] - w['reached_window']} failed before)")
             else:
                 ok = f"{round(c['solve_success'] * c['solves'])}/{c['solves']} solves verified"
             st = c["solve_time"]

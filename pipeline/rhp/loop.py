@@ -14,12 +14,13 @@ The first cycle has no previous motion: its budget is NaN and its online flag is
 from __future__ import annotations
 
 import hashlib
-from dataclasses import asdict, dataclass, replace
+import time
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
-from pipeline.checks import check_range
-from pipeline.formulations.centroidal import (METHODS, CycleProblem, FormulationConfig, HorizonShape,
+from pipeline.checks import ConfigError, check_range
+from pipeline.formulations.centroidal import (METHODS, CycleProblem, FormulationConfig, HorizonShape, LocalObjective,
                                               build_nlp, initial_guess, other, pack_parameters, unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.rhp.records import episode_record, large_slope_window, trajectory_record
@@ -29,6 +30,10 @@ from pipeline.terrain.geometry import Terrain
 from pipeline.verification.centroidal import verify_solution
 
 N_PREVIEW = 4  # preview patches recorded per cycle (oracle input, REFERENCE.md ch. 6)
+# locally-guided RHP (thesis ch. 6.2.3): the execution horizon alone towards the oracle's local
+# objective; "lg-fallback" (ours) re-plans a failed cycle with the baseline 1-step-prediction RHP
+GUIDED_METHODS = ("lg", "lg-fallback")
+RHP_METHODS = METHODS + GUIDED_METHODS
 
 
 @dataclass
@@ -44,10 +49,17 @@ class RHPConfig:
     warm_start_source: str = "same_side"  # "shift": previous cycle shifted by one step; "same_side":
     #   the solve two cycles back (same swing foot, same NLP) translated by the stance displacement
     verify_steps: str = "all"  # "all" or "execution"
+    lg_slack: dict = field(default_factory=lambda: {"moderate": 0.6, "large": 0.15, "flat": 0.6})
+    #   eq. 26 slack epsilon per terrain family (thesis ch. 7.3: 0.6 moderate, ch. 7.4: 0.15 large)
 
     def __post_init__(self):
-        check_range("rhp.method", self.method, choices=METHODS)
+        check_range("rhp.method", self.method, choices=RHP_METHODS)
         check_range("rhp.prediction_steps", self.prediction_steps, lo=0, hi=5)
+        if self.method in GUIDED_METHODS and self.prediction_steps != 0:
+            raise ConfigError(f"rhp.method {self.method}: plans the execution horizon only; "
+                              f"prediction_steps must be 0, got {self.prediction_steps}")
+        for fam, eps in dict(self.lg_slack).items():
+            check_range(f"rhp.lg_slack.{fam}", eps, lo=0.0, hi=0.99)
         check_range("rhp.max_cycles", self.max_cycles, lo=1)
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
         check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
@@ -92,66 +104,159 @@ def _vertices(p) -> list:
     return p.vertices.reshape(-1).tolist()
 
 
+# The locally-guided 1-step NLP starts close to its optimum: a small barrier and bound push and
+# IPOPT's gradient-based scaling (measured at N_k 8 on the bench terrains: 13.5 warm iterations
+# against 16.5 unscaled, 12 vs 17.5 with the RHP's warm barrier)
+GUIDED_SOLVER = {"warm_mu_init": 1e-5, "warm_bound_push": 1e-6, "nlp_scaling_method": "gradient-based"}
+
+
+@dataclass
+class _Attempt:
+    """One planned cycle: the solve (with its cold retry), the plan and its verification."""
+
+    built: object
+    prob: CycleProblem
+    P: np.ndarray
+    landing: list
+    res: object
+    sol: object
+    rep: object
+    time: float
+    iterations: int
+    warm: bool
+    retried: bool
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.res.success and self.rep is not None and self.rep.passed)
+
+    def failure(self) -> str:
+        if not self.res.success:
+            return f"solver: {self.res.status}" + (f" ({self.res.error[:200]})" if self.res.error else "")
+        return f"verification: {self.rep.summary() if self.rep is not None else 'no solution'}"
+
+
+def _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
+                same_side: dict, previous, prev_built, local_objective=None) -> _Attempt:
+    """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
+    built = get_nlp(shape, fcfg, robot, polytopes)
+    landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
+    prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective)
+    P = pack_parameters(built, prob)
+    swing = shape.first_swing
+    key = (swing, shape.method, shape.prediction_steps, shape.terminal)
+    warm = scfg.warm_start and previous is not None
+    duals = None
+    if warm and rcfg.warm_start_source == "same_side" and key in same_side:
+        old, old_feet = same_side[key]
+        delta = foot_pos[other(swing)] - old_feet[other(swing)]
+        x0 = initial_guess(built, prob, old, translate=delta)
+        if scfg.warm_start_duals:
+            duals = (old.lam_g, old.lam_x)
+    else:
+        same_shape = prev_built is not None and prev_built.shape.n_steps == shape.n_steps
+        x0 = initial_guess(built, prob, previous if (warm and same_shape) else None)
+        warm = warm and same_shape
+        if warm and scfg.warm_start_duals:
+            duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
+    res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
+    total_time, total_iter, retried = res.wall_time, res.iterations, False
+    if not res.success and warm and rcfg.retry_cold:
+        res2 = solve(built, scfg, P, initial_guess(built, prob, None), warm=False)
+        total_time += res2.wall_time
+        total_iter += res2.iterations
+        retried = True
+        res = res2 if res2.success or res2.x is not None else res
+    sol, rep = None, None
+    if res.x is not None:
+        # the plan's first knot is the x_init the NLP was given (its parameter), checked against
+        # the state the previous cycle executed (continuity)
+        sol = unpack(built, res.x, built.parameter(P, "x_init"), res.f, res.lam_g, res.lam_x,
+                     initial_feet=foot_pos, problem=prob)
+        steps = None if rcfg.verify_steps == "all" else 1
+        rep = verify_solution(sol, landing, foot_pos, foot_patch, robot, polytopes, fcfg,
+                              x_init=x, steps=steps, local_objective=local_objective)
+    return _Attempt(built, prob, P, landing, res, sol, rep, total_time, total_iter, warm, retried)
+
+
+def _local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -> tuple:
+    """The oracle's local objective for cycle i (eq. 22-23, contact-frame features), and the
+    time it took (features + forward pass + back to the world frame)."""
+    from pipeline.oracle.features import local_objective_from_outputs, oracle_inputs
+
+    t0 = time.perf_counter()
+    stance = other(swing)
+    preview = np.concatenate([terrain.patches[2 + i + k].vertices.reshape(-1) for k in range(N_PREVIEW)])
+    X = oracle_inputs(x, swing, foot_pos[swing], foot_pos[stance], foot_patch[stance].vertices,
+                      foot_patch["L"].vertices, foot_patch["R"].vertices, preview)
+    y = np.asarray(oracle.predict(X)).reshape(-1)
+    lo = local_objective_from_outputs(y, foot_pos[stance], foot_patch[stance].vertices,
+                                      terrain.step_patch(i).vertices)
+    eps = float(rcfg.lg_slack.get(terrain.family, rcfg.lg_slack.get("moderate", 0.6)))
+    return LocalObjective(lo["x_terminal"], lo["footstep"], lo["switching_times"], eps), time.perf_counter() - t0
+
+
 def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg: SolverConfig,
-                robot: RobotModel, polytopes: KinematicPolytopes, on_cycle=None) -> tuple[list, dict, list]:
+                robot: RobotModel, polytopes: KinematicPolytopes, on_cycle=None, oracle=None,
+                initial_state: dict | None = None) -> tuple[list, dict, list]:
     """Roll out one episode. Returns (cycle rows, episode row, trajectory rows).
 
     on_cycle: optional callable(built, problem, parameters, solve_result, solution, landing patches,
-    foot patches (side -> Patch)), called
-    after every verified cycle (benchmarks re-solve the same NLP from it)."""
+    foot patches (side -> Patch)), called after every verified cycle (benchmarks re-solve the same
+    NLP from it). oracle: for the locally-guided methods (`lg`, `lg-fallback`), an object whose
+    `predict(inputs (85,))` returns the 14 outputs of pipeline.oracle.features. initial_state:
+    start mid-terrain (DAgger recovery, `episode_state`): dict(cycle, x, foot_pos, foot_patch_index)."""
+    guided = rcfg.method in GUIDED_METHODS
+    if guided and oracle is None:
+        raise ValueError(f"rhp.method {rcfg.method}: needs an oracle (the train-oracle / augment artifact)")
     n = 1 + rcfg.prediction_steps
-    available = terrain.n_steps - n + 1  # cycles for which the horizon fits on the terrain
+    # cycles for which the horizon (and, for the oracle, its 4-patch preview) fits on the terrain
+    available = terrain.n_steps - max(n, N_PREVIEW if guided else n) + 1
     n_cycles = max(0, min(rcfg.max_cycles, available))
-    x = np.r_[np.asarray(rcfg.initial_com, float), np.zeros(6)]
     pl, pr = terrain.initial_left, terrain.initial_right
-    foot_pos = {"L": np.array([0.0, rcfg.initial_foot_y, pl.height_at(0.0, rcfg.initial_foot_y)]),
-                "R": np.array([0.0, -rcfg.initial_foot_y, pr.height_at(0.0, -rcfg.initial_foot_y)])}
-    foot_patch = {"L": pl, "R": pr}
-    x[2] += 0.5 * (foot_pos["L"][2] + foot_pos["R"][2])
+    if initial_state is None:
+        start = 0
+        x = np.r_[np.asarray(rcfg.initial_com, float), np.zeros(6)]
+        foot_pos = {"L": np.array([0.0, rcfg.initial_foot_y, pl.height_at(0.0, rcfg.initial_foot_y)]),
+                    "R": np.array([0.0, -rcfg.initial_foot_y, pr.height_at(0.0, -rcfg.initial_foot_y)])}
+        foot_patch = {"L": pl, "R": pr}
+        x[2] += 0.5 * (foot_pos["L"][2] + foot_pos["R"][2])
+    else:
+        start = int(initial_state["cycle"])
+        x = np.asarray(initial_state["x"], float).copy()
+        foot_pos = {s: np.asarray(v, float).copy() for s, v in initial_state["foot_pos"].items()}
+        foot_patch = {s: terrain.patches[int(k)] for s, k in initial_state["foot_patch_index"].items()}
     cycles, trajs = [], []
     previous, prev_built = None, None
-    same_side = {}  # swing side -> (solution, feet before its execution step)
+    same_side = {}  # (swing side, shape) -> (solution, feet before its execution step)
     budget = np.nan
     failure = ""
     window = large_slope_window(terrain.large_step, n, n_cycles)
-    for i in range(n_cycles):
+    lg_scfg = replace(scfg, **GUIDED_SOLVER) if guided else scfg
+    for i in range(start, n_cycles):
         swing = "L" if i % 2 == 0 else "R"
-        shape = HorizonShape(rcfg.method, rcfg.prediction_steps, fcfg.knots_per_phase, swing)
-        built = get_nlp(shape, fcfg, robot, polytopes)
-        landing = [terrain.step_patch(i + j) for j in range(n)]
-        prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal)
-        P = pack_parameters(built, prob)
-        warm = scfg.warm_start and previous is not None
-        duals = None
-        if warm and rcfg.warm_start_source == "same_side" and swing in same_side:
-            old, old_feet = same_side[swing]
-            delta = foot_pos[other(swing)] - old_feet[other(swing)]
-            x0 = initial_guess(built, prob, old, translate=delta)
-            if scfg.warm_start_duals:
-                duals = (old.lam_g, old.lam_x)
+        oracle_time, fallback_used, lo = 0.0, False, None
+        if guided:
+            lo, oracle_time = _local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
+            shape = HorizonShape("baseline", 0, fcfg.knots_per_phase, swing, terminal="local_objective")
+            att = _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, lg_scfg, robot, polytopes,
+                              same_side, previous, prev_built, local_objective=lo)
+            spent = oracle_time + att.time
+            if not att.ok and rcfg.method == "lg-fallback" and i + 1 < terrain.n_steps:
+                # ours: re-plan the cycle with the traditional 1-step-prediction RHP, warm-started
+                fb_shape = HorizonShape("baseline", 1, fcfg.knots_per_phase, swing)
+                first = att
+                att = _plan_cycle(fb_shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
+                                  polytopes, same_side, previous, prev_built)
+                att.iterations += first.iterations
+                spent += att.time
+                fallback_used = True
         else:
-            x0 = initial_guess(built, prob, previous if warm else None)
-            if warm and scfg.warm_start_duals:
-                duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
-        res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
-        total_time, total_iter, retried = res.wall_time, res.iterations, False
-        if not res.success and warm and rcfg.retry_cold:
-            res2 = solve(built, scfg, P, initial_guess(built, prob, None), warm=False)
-            total_time += res2.wall_time
-            total_iter += res2.iterations
-            retried = True
-            res = res2 if res2.success or res2.x is not None else res
-        sol, rep = None, None
-        if res.x is not None:
-            # the plan's first knot is the x_init the NLP was given (its parameter), checked
-            # against the state the previous cycle executed (continuity)
-            sol = unpack(built, res.x, built.parameter(P, "x_init"), res.f, res.lam_g, res.lam_x,
-                         initial_feet=foot_pos, problem=prob)
-            steps = None if rcfg.verify_steps == "all" else 1
-            rep = verify_solution(sol, landing, foot_pos, foot_patch, robot, polytopes, fcfg,
-                                  x_init=x, steps=steps)
-        verified = bool(rep is not None and rep.passed)
-        ok = bool(res.success and verified)
+            shape = HorizonShape(rcfg.method, rcfg.prediction_steps, fcfg.knots_per_phase, swing)
+            att = _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
+                              same_side, previous, prev_built)
+            spent = att.time
+        res, sol, rep, landing, ok = att.res, att.sol, att.rep, att.landing, att.ok
         stance = other(swing)
         preview = [terrain.patches[2 + i + k] if 2 + i + k < len(terrain.patches) else None
                    for k in range(N_PREVIEW)]
@@ -159,16 +264,17 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             "terrain_id": terrain.terrain_id, "family": terrain.family, "split": terrain.split,
             "method": rcfg.method, "prediction_steps": rcfg.prediction_steps, "cycle": i,
             "swing_side": swing, "status": res.status, "solver_success": bool(res.success),
-            "verified": verified, "success": ok,
+            "verified": bool(rep is not None and rep.passed), "success": ok,
             "verification": "no solution" if rep is None else rep.summary(),
             "max_dynamics_residual": np.nan if rep is None else float(max(
                 rep.violations["dynamics_c"], rep.violations["dynamics_cdot"], rep.violations["dynamics_L"])),
             "true_cone_point": np.nan if rep is None else float(rep.cone["point"]),
             "true_cone_foot": np.nan if rep is None else float(rep.cone["foot"]),
             "in_window": None if window is None else bool(window[0] <= i <= window[1]),
-            "iterations": int(total_iter), "solve_time": float(total_time), "warm_start": bool(warm),
-            "retried_cold": retried, "time_budget": float(budget),
-            "online": None if not np.isfinite(budget) else bool(ok and total_time < budget),
+            "iterations": int(att.iterations), "solve_time": float(spent), "oracle_time": float(oracle_time),
+            "fallback_used": bool(fallback_used), "warm_start": bool(att.warm),
+            "retried_cold": att.retried, "time_budget": float(budget),
+            "online": None if not np.isfinite(budget) else bool(ok and spent < budget),
             "cost": float(res.f) if np.isfinite(res.f) else np.nan,
             "x_init": x.tolist(),
             "stance_foot": foot_pos[stance].tolist(), "swing_foot": foot_pos[swing].tolist(),
@@ -176,9 +282,12 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             "swing_patch_vertices": _vertices(foot_patch[swing]),
             "left_patch_vertices": _vertices(foot_patch["L"]),
             "right_patch_vertices": _vertices(foot_patch["R"]),
+            "left_patch_index": int(foot_patch["L"].index), "right_patch_index": int(foot_patch["R"].index),
             "landing_patch_index": int(landing[0].index),
             "preview_patch_vertices": sum(((_vertices(p) if p is not None else [np.nan] * 12)
                                            for p in preview), []),
+            "local_objective": ([] if lo is None else
+                                np.r_[lo.x_terminal, lo.footstep, lo.switching_times].tolist()),
             "footstep": sol.footsteps[0].tolist() if ok else [np.nan] * 3,
             "phase_durations": sol.phase_durations[0].tolist() if ok else [np.nan] * 3,
             "x_terminal": sol.execution_terminal_state.tolist() if ok else [np.nan] * 9,
@@ -188,22 +297,21 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         }
         cycles.append(row)
         if not ok:
-            failure = (f"solver: {res.status}" if not res.success else f"verification: {rep.summary()}")
-            if res.error:
-                failure += f" ({res.error[:200]})"
+            failure = att.failure()
             break
         if on_cycle is not None:
-            on_cycle(built, prob, P, res, sol, landing, foot_patch)
+            on_cycle(att.built, att.prob, att.P, res, sol, landing, foot_patch)
         trajs.append(trajectory_record(sol, terrain, i, foot_pos, foot_patch, landing[0], robot,
                                        rcfg.method, rcfg.prediction_steps))
         # execute: the swing foot lands, the state advances
+        same_side[(swing, att.built.shape.method, att.built.shape.prediction_steps, att.built.shape.terminal)] = \
+            (sol, sol.initial_feet)
         foot_pos = dict(foot_pos)
         foot_patch = dict(foot_patch)
         foot_pos[swing] = sol.footsteps[0].copy()
         foot_patch[swing] = landing[0]
         x = sol.execution_terminal_state
         budget = sol.execution_duration
-        previous, prev_built = sol, built
-        same_side[swing] = (sol, sol.initial_feet)
-    episode = episode_record(terrain, rcfg.method, rcfg.prediction_steps, cycles, n_cycles, failure, x[0])
+        previous, prev_built = sol, att.built
+    episode = episode_record(terrain, rcfg.method, rcfg.prediction_steps, cycles, n_cycles - start, failure, x[0])
     return cycles, episode, trajs

@@ -42,13 +42,16 @@ CYCLE_SCHEMA = pa.schema(PROVENANCE + [
     ("max_dynamics_residual", F64),
     ("true_cone_point", F64), ("true_cone_foot", F64),  # N: max |f_t| - mu f_n, execution horizon
     ("in_window", pa.bool_()),  # cycle inside the large-slope window (null: no large slope)
-    ("iterations", pa.int32()), ("solve_time", F64),
+    ("iterations", pa.int32()), ("solve_time", F64),  # s: oracle + solves (+ fallback) of the cycle
+    ("oracle_time", F64), ("fallback_used", pa.bool_()),  # lg methods: forward pass [s]; lg-fallback re-planned
     ("warm_start", pa.bool_()), ("retried_cold", pa.bool_()), ("time_budget", F64),
     ("online", pa.bool_()), ("cost", F64),
     ("x_init", pa.list_(F64, 9)), ("stance_foot", pa.list_(F64, 3)), ("swing_foot", pa.list_(F64, 3)),
     ("stance_patch_vertices", pa.list_(F64, 12)), ("swing_patch_vertices", pa.list_(F64, 12)),
     ("left_patch_vertices", pa.list_(F64, 12)), ("right_patch_vertices", pa.list_(F64, 12)),
+    ("left_patch_index", pa.int32()), ("right_patch_index", pa.int32()),  # patches under the feet
     ("landing_patch_index", pa.int32()), ("preview_patch_vertices", pa.list_(F64, 48)),
+    ("local_objective", LF),  # lg: the oracle's x* (9), p* (3), t~ (3), world frame; [] otherwise
     ("footstep", pa.list_(F64, 3)), ("phase_durations", pa.list_(F64, 3)),
     ("x_terminal", pa.list_(F64, 9)), ("execution_duration", F64),
     ("horizon_footsteps", LF), ("horizon_phase_durations", LF),

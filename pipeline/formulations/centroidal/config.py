@@ -50,7 +50,8 @@ class FormulationConfig:
     psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
     psi_weight: float = 1.0  # mf2/mf3: weight of the psi+/psi- squares in the running cost (ch. 5.2.2)
     # our extensions (EXTENSION_METHODS) use these instead:
-    ext_com_height: tuple = (0.5, 0.9)  # 0.65-0.75 is often infeasible on slopes
+    ext_com_height: tuple = (0.6, 0.8)  # the full model's REFERENCE band: a wider prediction band (0.5-0.9)
+    #   plans states the next cycle's execution horizon cannot hold (0/4 moderate episodes, README)
     ext_psi_weight: float = 1000.0  # keeps psi+- on the lower bounds of eq. 21b-c, so psi+ - psi- ~ a*b
     #   (eq. 21a) is tight; with weight 1 the relaxation is loose and acts as a free torque
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
