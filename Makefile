@@ -69,3 +69,16 @@ bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, rando
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +
+
+# --- oracle of locally-guided RHP (thesis ch. 6) ---
+.PHONY: ground-truth
+ground-truth: setup ## stage: oracle ground truth, traditional RHP with 3 prediction steps on the train terrains
+	$(RUN) $@ $(ARGS)
+
+.PHONY: oracle-dataset
+oracle-dataset: setup ## stage: oracle dataset, 85 inputs / 14 outputs per verified cycle (contact frame)
+	$(RUN) $@ $(ARGS)
+
+.PHONY: train-oracle
+train-oracle: setup ## stage: torch MLP oracle per terrain family (safetensors + JSON, learning curves, RMSE)
+	$(RUN) $@ $(ARGS)

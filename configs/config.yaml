@@ -51,3 +51,23 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): traditional RHP, 3-step PH
+  method: baseline
+  prediction_steps: 3
+  families: [moderate, large]
+  split: train
+  max_terrains_per_family: -1
+oracle_dataset:              # REFERENCE outlier limits, contact frame, on x_0 and x*
+  drop_outliers: true
+  outlier_limits: {vx: 0.5, vy: 0.5, vz: 0.225, Lx: 0.75, Ly: 0.75, Lz: 0.35}
+oracle:                      # the oracle MLP (REFERENCE: 4 x 256 ReLU, MSE, Adam lr 1e-4, 20 % validation)
+  hidden: [256, 256, 256, 256]
+  learning_rate: 1.0e-4
+  epochs: 2000
+  batch_size: 64
+  patience: 100
+  validation_fraction: 0.2
+  weight_decay: 0.0
+  seed: 0
+  dtype: float64
+  min_terrains: 2

@@ -28,3 +28,11 @@ gait_search:
   method: exhaustive
   n_phases: 3
   knots_per_phase: 4
+ground_truth:
+  max_terrains_per_family: 2
+oracle:
+  hidden: [32, 32]
+  epochs: 30
+  patience: 10
+  batch_size: 16
+  learning_rate: 1.0e-3

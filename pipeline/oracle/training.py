@@ -1,0 +1,262 @@
+"""Training the oracle (thesis ch. 6.2.2): a torch MLP regressor with a sklearn-like interface.
+
+REFERENCE.md: 4 x 256 ReLU, linear output, MSE, Adam (lr ~1e-4), 20 % validation. Inputs and
+targets are standardised with the training split's mean / std; the validation split holds out
+whole terrains (`groups`), so the validation loss measures new terrains, not neighbouring cycles
+of a terrain it trained on. Early stopping keeps the weights of the best validation epoch.
+
+Determinism: `fit` seeds torch and the shuffling generator from `seed`, runs with
+`torch.use_deterministic_algorithms(True)` and one intra-op thread (restored afterwards), so two
+fits on the same data give bit-identical weights on CPU.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.checks import ConfigError, check_range
+from pipeline.oracle import features
+from pipeline.oracle.network import OracleNetwork
+
+DTYPES = ("float64", "float32")
+
+
+@dataclass
+class OracleConfig:
+    """Config section `oracle`: network and training hyper-parameters (REFERENCE defaults)."""
+
+    hidden: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
+    learning_rate: float = 1.0e-4
+    epochs: int = 2000  # upper bound; early stopping usually ends sooner
+    batch_size: int = 64
+    patience: int = 100  # epochs without a better validation loss before stopping
+    validation_fraction: float = 0.2  # of the terrains (not of the rows)
+    weight_decay: float = 0.0
+    seed: int = 0
+    dtype: str = "float64"  # float64: the numpy planner's forward pass matches torch exactly
+    min_terrains: int = 2  # a family needs this many terrains (>= 1 train + 1 validation)
+
+    def __post_init__(self):
+        if not self.hidden:
+            raise ConfigError("oracle.hidden: give at least one hidden layer size, e.g. [256, 256, 256, 256]")
+        for i, h in enumerate(self.hidden):
+            check_range(f"oracle.hidden[{i}]", h, lo=1)
+        check_range("oracle.learning_rate", self.learning_rate, lo=1e-8, hi=1.0)
+        check_range("oracle.epochs", self.epochs, lo=1)
+        check_range("oracle.batch_size", self.batch_size, lo=1)
+        check_range("oracle.patience", self.patience, lo=1)
+        check_range("oracle.validation_fraction", self.validation_fraction, lo=0.01, hi=0.9)
+        check_range("oracle.weight_decay", self.weight_decay, lo=0.0)
+        check_range("oracle.seed", self.seed, lo=0)
+        check_range("oracle.dtype", self.dtype, choices=DTYPES)
+        check_range("oracle.min_terrains", self.min_terrains, lo=2)
+
+    def regressor_kwargs(self) -> dict:
+        return {"hidden": tuple(self.hidden), "lr": self.learning_rate, "epochs": self.epochs,
+                "batch_size": self.batch_size, "patience": self.patience,
+                "validation_fraction": self.validation_fraction, "weight_decay": self.weight_decay,
+                "seed": self.seed, "dtype": self.dtype}
+
+
+def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
+    """Boolean validation mask: round(fraction x #groups) whole groups (>= 1, and >= 1 left to
+    train), drawn by a seeded permutation of the sorted unique ids."""
+    groups = np.asarray(groups).astype(str)
+    uniq = np.unique(groups)
+    if len(uniq) < 2:
+        raise ValueError(f"the validation split holds out whole terrains: got {len(uniq)} terrain(s); need >= 2")
+    n_val = int(min(max(1, round(validation_fraction * len(uniq))), len(uniq) - 1))
+    rng = np.random.default_rng(seed)
+    val = set(uniq[rng.permutation(len(uniq))[:n_val]].tolist())
+    return np.isin(groups, list(val))
+
+
+STD_FLOOR = 1e-3  # physical units of each column (m, m/s, kg m^2/s, s, 1)
+
+
+def _standardiser(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column mean and std, the std floored at STD_FLOOR: a quantity that barely varies (the
+    terminal L, ~1e-7 kg m^2/s since the eq. 12 cost keeps L near 0; a phase duration at its
+    bound) would otherwise be amplified into noise that dominates the standardised MSE."""
+    mu = A.mean(axis=0)
+    sd = np.maximum(A.std(axis=0), STD_FLOOR)
+    return mu, sd
+
+
+class OracleRegressor:
+    """MLP oracle: `fit(X, y, groups)`, `predict(X)`, `save(dir, family)`, `network()`."""
+
+    def __init__(self, hidden=(256, 256, 256, 256), lr: float = 1e-4, epochs: int = 2000,
+                 batch_size: int = 64, patience: int = 100, validation_fraction: float = 0.2,
+                 weight_decay: float = 0.0, seed: int = 0, dtype: str = "float64", progress: bool = True,
+                 desc: str = "oracle"):
+        OracleConfig(hidden=list(hidden), learning_rate=lr, epochs=epochs, batch_size=batch_size,
+                     patience=patience, validation_fraction=validation_fraction, weight_decay=weight_decay,
+                     seed=seed, dtype=dtype)  # validates
+        self.hidden, self.lr, self.epochs, self.batch_size = tuple(int(h) for h in hidden), lr, epochs, batch_size
+        self.patience, self.validation_fraction, self.weight_decay = patience, validation_fraction, weight_decay
+        self.seed, self.dtype, self.progress, self.desc = seed, dtype, progress, desc
+        self.net_: OracleNetwork | None = None
+        self.history_: dict = {}
+        self.metrics_: dict = {}
+
+    # --- torch model -------------------------------------------------------------------------
+    def _module(self, n_in: int, n_out: int):
+        import torch
+
+        layers, d = [], n_in
+        for h in self.hidden:
+            layers += [torch.nn.Linear(d, h), torch.nn.ReLU()]
+            d = h
+        layers.append(torch.nn.Linear(d, n_out))
+        return torch.nn.Sequential(*layers)
+
+    def fit(self, X, y, groups) -> "OracleRegressor":
+        """Train on X (n, 85), y (n, 14) in physical units; `groups` (n,) the terrain id of each row."""
+        import torch
+        from tqdm.auto import tqdm
+
+        X, y = np.asarray(X, dtype=np.float64), np.asarray(y, dtype=np.float64)
+        if X.ndim != 2 or y.ndim != 2 or len(X) != len(y) or len(X) != len(groups):
+            raise ValueError(f"fit: X {X.shape}, y {y.shape}, groups {len(groups)} rows do not match")
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(y))):
+            raise ValueError("fit: non-finite inputs or targets")
+        val = split_by_group(groups, self.validation_fraction, self.seed)
+        tr = ~val
+        mu_x, sd_x = _standardiser(X[tr])
+        mu_y, sd_y = _standardiser(y[tr])
+        tdt = torch.float64 if self.dtype == "float64" else torch.float32
+        Xs, ys = (X - mu_x) / sd_x, (y - mu_y) / sd_y
+        Xt, yt = torch.tensor(Xs[tr], dtype=tdt), torch.tensor(ys[tr], dtype=tdt)
+        Xv, yv = torch.tensor(Xs[val], dtype=tdt), torch.tensor(ys[val], dtype=tdt)
+
+        threads, det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+        torch.set_num_threads(1)
+        torch.use_deterministic_algorithms(True)
+        try:
+            torch.manual_seed(self.seed)
+            model = self._module(X.shape[1], y.shape[1]).to(tdt)
+            opt = torch.optim.Adam(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+            loss_fn = torch.nn.MSELoss()
+            gen = torch.Generator().manual_seed(self.seed)
+            best, best_epoch, best_state = np.inf, -1, None
+            train_curve, val_curve = [], []
+            n = len(Xt)
+            bar = tqdm(range(self.epochs), desc=self.desc, disable=not self.progress, leave=False)
+            for epoch in bar:
+                model.train()
+                perm = torch.randperm(n, generator=gen)
+                total = 0.0
+                for s in range(0, n, self.batch_size):
+                    idx = perm[s:s + self.batch_size]
+                    opt.zero_grad()
+                    loss = loss_fn(model(Xt[idx]), yt[idx])
+                    loss.backward()
+                    opt.step()
+                    total += float(loss.detach()) * len(idx)
+                model.eval()
+                with torch.no_grad():
+                    vl = float(loss_fn(model(Xv), yv))
+                train_curve.append(total / n)
+                val_curve.append(vl)
+                if vl < best:
+                    best, best_epoch = vl, epoch
+                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                bar.set_postfix(train=f"{total / n:.4f}", val=f"{vl:.4f}", best=best_epoch)
+                if epoch - best_epoch >= self.patience:
+                    break
+            bar.close()
+            model.load_state_dict(best_state)
+        finally:
+            torch.set_num_threads(threads)
+            torch.use_deterministic_algorithms(det)
+
+        lin = [m for m in model if isinstance(m, torch.nn.Linear)]
+        W = [m.weight.detach().to(torch.float64).numpy().copy() for m in lin]
+        b = [m.bias.detach().to(torch.float64).numpy().copy() for m in lin]
+        self.model_ = model
+        self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y)
+        self.history_ = {"train_loss": train_curve, "validation_loss": val_curve, "best_epoch": best_epoch,
+                         "epochs_run": len(train_curve)}
+        self.validation_terrains_ = sorted(set(np.asarray(groups).astype(str)[val].tolist()))
+        pred = self.net_.predict(X[val])
+        rmse = np.sqrt(np.mean((pred - y[val]) ** 2, axis=0))
+        std = np.sqrt(np.mean((y[val] - y[val].mean(axis=0)) ** 2, axis=0))
+        self.metrics_ = {
+            "n_rows": int(len(X)), "n_train_rows": int(tr.sum()), "n_validation_rows": int(val.sum()),
+            "n_terrains": int(len(np.unique(np.asarray(groups).astype(str)))),
+            "n_validation_terrains": len(self.validation_terrains_),
+            "best_epoch": int(best_epoch), "epochs_run": len(train_curve),
+            "best_validation_loss": float(best), "train_loss_at_best": float(train_curve[best_epoch]),
+            "validation_rmse": {nm: float(r) for nm, r in zip(features.OUTPUT_NAMES, rmse)},
+            "validation_target_std": {nm: float(s) for nm, s in zip(features.OUTPUT_NAMES, std)},
+        }
+        return self
+
+    def predict(self, X) -> np.ndarray:
+        """Physical-unit outputs via the numpy forward pass (what the planner runs)."""
+        if self.net_ is None:
+            raise RuntimeError("OracleRegressor.predict before fit")
+        return self.net_.predict(X)
+
+    def network(self) -> OracleNetwork:
+        if self.net_ is None:
+            raise RuntimeError("OracleRegressor.network before fit")
+        return self.net_
+
+    def save(self, directory, family: str, extra: dict | None = None) -> dict:
+        """Write oracle_<family>.safetensors + oracle_<family>.json (architecture, normalisation,
+        layout hash, training hyper-parameters, metrics, learning curve). Returns the paths."""
+        if self.net_ is None:
+            raise RuntimeError("OracleRegressor.save before fit")
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        meta = {"training": {"hidden": list(self.hidden), "lr": self.lr, "epochs": self.epochs,
+                             "batch_size": self.batch_size, "patience": self.patience,
+                             "validation_fraction": self.validation_fraction,
+                             "weight_decay": self.weight_decay, "seed": self.seed, "dtype": self.dtype,
+                             "loss": "MSE on standardised targets", "optimizer": "Adam",
+                             "validation_terrains": self.validation_terrains_},
+                "learning_curve": self.history_}
+        meta.update(extra or {})
+        st, js = self.net_.save(d / f"oracle_{family}", family, metrics=self.metrics_, extra=meta)
+        return {"safetensors": st, "json": js}
+
+
+def plot_learning_curve(history: dict, family: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    ax.semilogy(history["train_loss"], label="train")
+    ax.semilogy(history["validation_loss"], label="validation (held-out terrains)")
+    ax.axvline(history["best_epoch"], color="k", ls=":", lw=1, label=f"best epoch {history['best_epoch']}")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (standardised targets)")
+    ax.set_title(f"oracle, {family} terrains")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def rmse_markdown(per_family: dict[str, dict]) -> str:
+    """Per-output validation RMSE table (physical units), families as columns."""
+    fams = sorted(per_family)
+    units = {d["name"]: d["unit"] for d in features.LAYOUT["outputs"]}
+    lines = ["| output | unit | " + " | ".join(f"{f} RMSE | {f} target std" for f in fams) + " |",
+             "|---|---|" + "---|---|" * len(fams)]
+    for nm in features.OUTPUT_NAMES:
+        cells = []
+        for f in fams:
+            m = per_family[f]
+            cells += [f"{m['validation_rmse'][nm]:.4g}", f"{m['validation_target_std'][nm]:.4g}"]
+        lines.append(f"| {nm} | {units[nm]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def dumps(obj) -> str:
+    return json.dumps(obj, indent=2, sort_keys=True)

@@ -1,0 +1,253 @@
+"""Oracle of locally-guided RHP (thesis ch. 6): features, dataset, numpy network, torch training,
+and the smoke chain ground-truth -> oracle-dataset -> train-oracle through the real stages."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import stage as st
+from pipeline.config import ConfigError, compose
+from pipeline.oracle import features
+from pipeline.oracle.dataset import OutlierLimits, dataset_from_cycles, design_matrices, drop_outliers
+from pipeline.oracle.network import OracleFormatError, OracleLayoutError, OracleNetwork, oracle_paths
+from pipeline.oracle.training import OracleRegressor
+
+SMALL = dict(hidden=(16, 16), lr=1e-3, epochs=15, batch_size=4, patience=50, progress=False)
+
+
+@pytest.fixture(scope="module")
+def chain(tmp_path_factory):
+    """The smoke chain through the real stages (real IPOPT solves of the 3-step RHP)."""
+    root = tmp_path_factory.mktemp("oracle") / "artifacts"
+    cfg = compose(["experiment=smoke", f"paths.artifacts={root}", "progress=false", "parallel.n_jobs=1"])
+    trained = st.run_by_name("train-oracle", cfg)
+    store = st.store_of(cfg)
+    ds = store.load("oracle-dataset", trained.manifest["inputs"]["oracle-dataset"], verify=True)
+    gt = store.load("ground-truth", ds.manifest["inputs"]["ground-truth"], verify=True)
+    return {"cfg": cfg, "trained": trained, "dataset": ds, "ground_truth": gt,
+            "cycles": gt.read_table("cycles"), "df": ds.read_table("dataset")}
+
+
+def _good(cycles):
+    return cycles[cycles.success & cycles.verified].to_dict("records")
+
+
+# --- the chain ----------------------------------------------------------------------------------
+def test_smoke_chain(chain):
+    cycles, df, trained = chain["cycles"], chain["df"], chain["trained"]
+    assert set(cycles.prediction_steps) == {3} and set(cycles.method) == {"baseline"}
+    assert set(cycles.split) == {"train"}
+    m = chain["dataset"].manifest["metrics"]
+    n_good = int((cycles.success & cycles.verified).sum())
+    assert n_good > 0
+    dropped = sum(f["outliers_dropped"] for f in m["per_family"].values())
+    assert len(df) == n_good - dropped == m["rows"]
+    assert m["rejected_unverified_cycles"] == len(cycles) - n_good
+    assert set(df.origin) == {"ground_truth"}
+    assert all(len(v) == 85 for v in df.inputs) and all(len(v) == 14 for v in df.outputs)
+    layout = chain["dataset"].read_json("feature_layout.json")
+    assert layout["layout_hash"] == features.layout_hash()
+    assert [d["name"] for d in layout["inputs"]] == list(features.INPUT_NAMES)
+    rmse = trained.read_json("validation_rmse.json")
+    for fam in sorted(df.family.unique()):
+        net = OracleNetwork.load(trained.path / f"oracle_{fam}.safetensors")
+        assert net.meta["family"] == fam
+        assert set(rmse[fam]["validation_rmse"]) == set(features.OUTPUT_NAMES)
+        assert (trained.path / f"learning_curve_{fam}.png").stat().st_size > 1000
+        X, _ = design_matrices(df[df.family == fam])
+        assert net.predict(X).shape == (len(X), 14) and np.all(np.isfinite(net.predict(X[0])))
+    assert "| alpha1 | 1 |" in (trained.path / "validation_rmse.md").read_text()
+
+
+# --- features -----------------------------------------------------------------------------------
+def test_round_trip_reproduces_the_cycle(chain):
+    rows = _good(chain["cycles"])
+    for r in rows:
+        y = features.targets_from_cycle(r)
+        lo = features.local_objective_from_outputs(y, r["stance_foot"], r["stance_patch_vertices"],
+                                                   np.asarray(r["preview_patch_vertices"])[:12])
+        assert np.allclose(lo["x_terminal"], r["x_terminal"], rtol=0, atol=1e-9)
+        assert np.allclose(lo["footstep"], r["footstep"], rtol=0, atol=1e-9)
+        assert np.allclose(lo["switching_times"], np.cumsum(r["phase_durations"]), rtol=0, atol=1e-9)
+        assert np.allclose(features.phase_durations_from_switching_times(lo["switching_times"]),
+                           r["phase_durations"], atol=1e-12)
+        # the footstep lies on its landing patch: eq. 23 coefficients in [0, 1]
+        assert np.all((y[9:11] > 0) & (y[9:11] < 1)), y[9:11]
+        assert np.all(np.diff(y[11:14]) > 0)
+        # the input's CoM, velocity and swing foot map back to the world values
+        x = features.inputs_from_cycle(r)
+        o, R = features.contact_frame(r["stance_foot"], r["stance_patch_vertices"])
+        assert x[0] == (1.0 if r["swing_side"] == "R" else 0.0)
+        assert np.allclose(o + R @ x[1:4], np.asarray(r["x_init"])[:3], atol=1e-12)
+        assert np.allclose(o + R @ x[10:13], r["swing_foot"], atol=1e-12)
+        # the stance foot is the frame's origin and sits on the stance patch plane (z = 0 in W_Sigma)
+        stance_patch = x[13:25] if r["swing_side"] == "R" else x[25:37]
+        assert np.allclose(stance_patch.reshape(4, 3)[:, 2], 0.0, atol=1e-9)
+
+
+def test_frame_is_patch_rotation(chain):
+    from pipeline.terrain import terrains_from_table
+
+    store = st.store_of(chain["cfg"])
+    terrains = store.load("terrains", chain["ground_truth"].manifest["inputs"]["terrains"])
+    for t in terrains_from_table(terrains.read_table("patches")):
+        for p in t.patches:
+            assert np.allclose(features.patch_frame_rotation(p.vertices), p.rotation, atol=1e-12)
+
+
+def _moved(r, yaw, shift):
+    c, s = np.cos(yaw), np.sin(yaw)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    pts = lambda a: ((np.asarray(a, float).reshape(-1, 3) @ Rz.T) + shift).reshape(-1)  # noqa: E731
+    x = np.asarray(r["x_init"], float)
+    xt = np.asarray(r["x_terminal"], float)
+    out = dict(r)
+    out["x_init"] = np.r_[pts(x[:3]), Rz @ x[3:6], Rz @ x[6:9]]
+    out["x_terminal"] = np.r_[pts(xt[:3]), Rz @ xt[3:6], Rz @ xt[6:9]]
+    for k in ("stance_foot", "swing_foot", "footstep", "stance_patch_vertices", "left_patch_vertices",
+              "right_patch_vertices", "preview_patch_vertices"):
+        out[k] = pts(r[k])
+    return out
+
+
+def test_inputs_invariant_to_rigid_yaw_and_translation(chain):
+    rng = np.random.default_rng(3)
+    for r in _good(chain["cycles"]):
+        yaw, shift = rng.uniform(-np.pi, np.pi), rng.normal(size=3)
+        m = _moved(r, yaw, shift)
+        assert np.allclose(features.inputs_from_cycle(m), features.inputs_from_cycle(r), atol=1e-9)
+        assert np.allclose(features.targets_from_cycle(m), features.targets_from_cycle(r), atol=1e-9)
+        # a moved scene is not a moved frame: the world-frame CoM does change
+        assert not np.allclose(m["x_init"][:3], r["x_init"][:3])
+
+
+def test_layout_hash_and_feature_errors():
+    h = features.layout_hash()
+    assert len(h) == 64 and h == features.layout_hash()
+    assert len(features.LAYOUT["inputs"]) == 85 and len(features.LAYOUT["outputs"]) == 14
+    with pytest.raises(ValueError, match="swing_side"):
+        features.oracle_inputs(np.zeros(9), "X", np.zeros(3), np.zeros(3), np.eye(4, 3).ravel() + 1,
+                               np.zeros(12), np.zeros(12), np.zeros(48))
+
+
+# --- dataset ------------------------------------------------------------------------------------
+def test_dataset_rejects_unverified_cycles(chain):
+    cycles = chain["cycles"].copy()
+    good = cycles.success & cycles.verified
+    base = dataset_from_cycles(cycles, "ground_truth")
+    assert len(base) == int(good.sum())
+    i = int(np.flatnonzero(good.to_numpy())[0])
+    bad = cycles.copy()
+    bad.loc[bad.index[i], "verified"] = False  # converged, but the independent check failed
+    df = dataset_from_cycles(bad, "augment-2")
+    assert len(df) == len(base) - 1 and df.attrs["rejected_unverified"] == base.attrs["rejected_unverified"] + 1
+    key = tuple(cycles.iloc[i][["terrain_id", "cycle"]])
+    assert key not in set(zip(df.terrain_id, df.cycle))
+    assert set(df.origin) == {"augment-2"}
+    with pytest.raises(ConfigError, match="origin"):
+        dataset_from_cycles(cycles, "dagger")
+
+
+def test_outlier_filter_drops_beyond_limits(chain):
+    df = dataset_from_cycles(chain["cycles"], "ground_truth")
+    kept, n = drop_outliers(df)
+    assert n == 0 and len(kept) == len(df)  # the smoke ground truth walks within the limits
+    bad = df.copy()
+    out = list(bad.outputs[0])
+    out[5] = 0.3  # terminal v_z above 0.225 m/s
+    bad.at[0, "outputs"] = out
+    inp = list(bad.inputs[1])
+    inp[7] = -0.8  # initial L_x beyond 0.75
+    bad.at[1, "inputs"] = inp
+    kept, n = drop_outliers(bad)
+    assert n == 2 and len(kept) == len(df) - 2
+    _, n = drop_outliers(bad, OutlierLimits(vz=0.4, Lx=1.0))
+    assert n == 0
+
+
+# --- network and training -----------------------------------------------------------------------
+def _fit(df, **kw):
+    X, Y = design_matrices(df)
+    return OracleRegressor(**{**SMALL, **kw}).fit(X, Y, df.terrain_id.to_numpy()), X
+
+
+def test_numpy_forward_equals_torch(chain, tmp_path):
+    import torch
+
+    reg, X = _fit(chain["df"])
+    with torch.no_grad():
+        Xs = (X - reg.net_.input_mean) / reg.net_.input_std
+        ref = reg.model_(torch.tensor(Xs, dtype=torch.float64)).numpy() * reg.net_.output_std + reg.net_.output_mean
+    paths = reg.save(tmp_path, "moderate")
+    net = OracleNetwork.load(paths["json"])
+    for pred in (reg.predict(X), net.predict(X), np.stack([net.predict(x) for x in X])):
+        assert np.allclose(pred, ref, rtol=1e-6, atol=1e-9 * np.abs(ref).max())
+    meta = json.loads(paths["json"].read_text())
+    assert meta["architecture"]["hidden"] == [16, 16] and meta["layout_hash"] == features.layout_hash()
+    assert len(meta["learning_curve"]["validation_loss"]) == meta["metrics"]["epochs_run"]
+    assert not any(p.suffix in (".pt", ".pkl", ".pickle") for p in tmp_path.iterdir())
+
+
+def test_seeded_fits_give_identical_weights(chain):
+    a, _ = _fit(chain["df"], seed=7)
+    b, _ = _fit(chain["df"], seed=7)
+    c, _ = _fit(chain["df"], seed=8)
+    assert all(np.array_equal(u, v) for u, v in zip(a.net_.weights, b.net_.weights))
+    assert a.history_["validation_loss"] == b.history_["validation_loss"]
+    assert not all(np.array_equal(u, v) for u, v in zip(a.net_.weights, c.net_.weights))
+
+
+def test_validation_split_holds_out_whole_terrains(chain):
+    reg, _ = _fit(chain["df"])
+    df = chain["df"]
+    val = set(reg.validation_terrains_)
+    assert 1 <= len(val) < df.terrain_id.nunique()
+    assert reg.metrics_["n_validation_rows"] == int(df.terrain_id.isin(val).sum())
+
+
+def test_layout_mismatch_and_bad_files_are_refused(chain, tmp_path):
+    reg, _ = _fit(chain["df"])
+    paths = reg.save(tmp_path, "large")
+    meta = json.loads(paths["json"].read_text())
+    meta["layout_hash"] = "0" * 64
+    paths["json"].write_text(json.dumps(meta))
+    with pytest.raises(OracleLayoutError) as e:
+        OracleNetwork.load(paths["safetensors"])
+    assert "0" * 64 in str(e.value) and features.layout_hash() in str(e.value)
+    # shapes that do not chain 85 -> ... -> 14, non-finite weights
+    net = reg.network()
+    with pytest.raises(OracleFormatError, match="layer 1"):
+        OracleNetwork([net.weights[0], net.weights[1][:, :5]] + net.weights[2:], net.biases,
+                      net.input_mean, net.input_std, net.output_mean, net.output_std)
+    W = [w.copy() for w in net.weights]
+    W[0][0, 0] = np.nan
+    with pytest.raises(OracleFormatError, match="non-finite"):
+        OracleNetwork(W, net.biases, net.input_mean, net.input_std, net.output_mean, net.output_std)
+    # weights changed after saving: the recorded sha256 no longer matches
+    p2 = reg.save(tmp_path / "b", "large")
+    st_path, _ = oracle_paths(p2["json"])
+    from safetensors.numpy import load_file, save_file
+    t = load_file(str(st_path))
+    t["layers.0.bias"] = t["layers.0.bias"] + 1
+    save_file(t, str(st_path))
+    with pytest.raises(OracleFormatError, match="sha256"):
+        OracleNetwork.load(st_path)
+    with pytest.raises(ValueError, match="shape"):
+        net.predict(np.zeros(84))
+
+
+# --- config -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("override, field", [
+    ("ground_truth.prediction_steps=9", "ground_truth.prediction_steps"),
+    ("ground_truth.families=[hilly]", "ground_truth.families"),
+    ("ground_truth.split=dev", "ground_truth.split"),
+    ("oracle.dtype=float16", "oracle.dtype"),
+    ("oracle.hidden=[]", "oracle.hidden"),
+    ("oracle_dataset.outlier_limits.vx=-1", "oracle_dataset.outlier_limits.vx"),
+])
+def test_bad_config_names_the_field(tmp_path, override, field):
+    cfg = compose(["experiment=smoke", f"paths.artifacts={tmp_path}", override])
+    mods = st.registry()
+    with pytest.raises(ConfigError, match=field.replace("[", r"\[")):
+        st.validate(cfg, [mods[n].STAGE for n in ("ground-truth", "oracle-dataset", "train-oracle")], mods)
