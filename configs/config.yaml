@@ -72,3 +72,18 @@ oracle:                      # the oracle MLP (REFERENCE: 4 x 256 ReLU, MSE, Ada
   seed: 0
   dtype: float64
   min_terrains: 2
+augment:                     # the oracle's incremental training (thesis ch. 6.2.2, Table 6)
+  iterations: 5              # thesis: 5 (the last one is only evaluated)
+  strategy: targeted         # targeted (thesis Fig. 21-d) | dagger (Fig. 21-c) | noise (Fig. 21-b)
+  cycles_before: [1, 2, 3]   # targeted: recoveries start 1-3 cycles before each LG failure
+  max_recovery_cycles: 8
+  rejoin_position: 0.03      # m: recovery rejoins the ground truth (CoM position and footstep)
+  rejoin_velocity: 0.1       # m/s
+  dagger_max_starts: 10
+  noise_position: 0.02
+  noise_velocity: 0.05
+  noise_momentum: 0.1
+  patience: 0                # stop after this many iterations without a better LG success (0: off)
+  split: train
+  max_terrains_per_family: -1
+  seed: 0

@@ -99,3 +99,54 @@ def test_mf_extension_short_episode_moderate(method):
     cyc, ep, trajs = _run(terr, method=method, cycles=3)
     _check_episode(cyc, ep, trajs, 3)
     assert all(r["verification"] == "ok" for r in cyc)
+
+
+class _ReplayOracle:
+    """A perfect oracle for one episode: the ground truth's own targets, cycle by cycle, through
+    the same contact-frame features the learned oracle answers in."""
+
+    def __init__(self, cycles):
+        from pipeline.oracle.features import targets_from_cycle
+        self.y = [targets_from_cycle(r) for r in cycles]
+        self.calls = 0
+
+    def predict(self, X):
+        assert np.asarray(X).shape == (85,)
+        self.calls += 1
+        return self.y[self.calls - 1]
+
+
+@pytest.mark.parametrize("method", ["lg", "lg-fallback"])
+def test_locally_guided_rhp_follows_a_perfect_oracle(method):
+    """LG-RHP (ch. 6.2.3): with the ground truth's local objectives every cycle converges,
+    verifies (eq. 26 on the switching times included) and lands near the ground truth's footsteps."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-lg",
+                          np.random.default_rng(5))
+    gt, gep, _ = _run(terr, ps=1, cycles=4)
+    assert gep["success"]
+    oracle = _ReplayOracle(gt)
+    cyc, ep, trajs = run_episode(terr, RHPConfig(method=method, prediction_steps=0, max_cycles=4), FCFG,
+                                 SolverConfig(), talos_robot_model(), default_polytopes(), oracle=oracle)
+    _check_episode(cyc, ep, trajs, 4)
+    assert oracle.calls == 4 and not any(r["fallback_used"] for r in cyc)
+    for a, b in zip(cyc, gt):
+        assert np.linalg.norm(np.subtract(a["footstep"], b["footstep"])) < 0.05
+        assert len(a["local_objective"]) == 15 and a["oracle_time"] > 0
+
+
+def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
+    """Ours: an oracle that asks for an unreachable footstep makes lg fail; lg-fallback re-plans
+    that cycle with the baseline RHP and goes on."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-lg",
+                          np.random.default_rng(5))
+    gt, _, _ = _run(terr, ps=1, cycles=3)
+    bad = _ReplayOracle(gt)
+    bad.y[1] = bad.y[1].copy()
+    bad.y[1][11:14] = [0.05, 0.1, 0.15]  # switching times far below the 0.7 s single-support minimum
+    lg, lg_ep, _ = run_episode(terr, RHPConfig(method="lg", prediction_steps=0, max_cycles=3), FCFG,
+                               SolverConfig(), talos_robot_model(), default_polytopes(), oracle=bad)
+    assert not lg_ep["success"] and lg_ep["failure_cycle"] == 1
+    bad.calls = 0
+    fb, fb_ep, _ = run_episode(terr, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=3), FCFG,
+                               SolverConfig(), talos_robot_model(), default_polytopes(), oracle=bad)
+    assert fb_ep["success"] and [r["fallback_used"] for r in fb] == [False, True, False]

@@ -39,3 +39,6 @@ oracle:
   patience: 10
   batch_size: 16
   learning_rate: 1.0e-3
+augment:
+  iterations: 2
+  max_recovery_cycles: 2

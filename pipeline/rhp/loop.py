@@ -198,14 +198,16 @@ def _local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -
 
 def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg: SolverConfig,
                 robot: RobotModel, polytopes: KinematicPolytopes, on_cycle=None, oracle=None,
-                initial_state: dict | None = None) -> tuple[list, dict, list]:
+                initial_state: dict | None = None, stop_when=None) -> tuple[list, dict, list]:
     """Roll out one episode. Returns (cycle rows, episode row, trajectory rows).
 
     on_cycle: optional callable(built, problem, parameters, solve_result, solution, landing patches,
     foot patches (side -> Patch)), called after every verified cycle (benchmarks re-solve the same
     NLP from it). oracle: for the locally-guided methods (`lg`, `lg-fallback`), an object whose
     `predict(inputs (85,))` returns the 14 outputs of pipeline.oracle.features. initial_state:
-    start mid-terrain (DAgger recovery, `episode_state`): dict(cycle, x, foot_pos, foot_patch_index)."""
+    start mid-terrain (DAgger recovery): dict(cycle, x, foot_pos, foot_patch_index). stop_when:
+    optional callable(cycle row) -> bool; True after a successful cycle ends the episode there
+    (a recovery that rejoined the ground truth), counted as a success."""
     guided = rcfg.method in GUIDED_METHODS
     if guided and oracle is None:
         raise ValueError(f"rhp.method {rcfg.method}: needs an oracle (the train-oracle / augment artifact)")
@@ -313,5 +315,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         x = sol.execution_terminal_state
         budget = sol.execution_duration
         previous, prev_built = sol, att.built
+        if stop_when is not None and stop_when(row):
+            n_cycles = i + 1
+            break
     episode = episode_record(terrain, rcfg.method, rcfg.prediction_steps, cycles, n_cycles - start, failure, x[0])
     return cycles, episode, trajs

@@ -12,6 +12,10 @@ shard helper. `task` holds plain values only:
                                         or None for `default_polytopes()`
     robot                               dict of RobotModel fields, or None for talos_robot_model()
     root_seed, terrains_version         int, str: provenance written into every row (optional)
+    oracle                              lg methods: path of the oracle's .safetensors (loaded once
+                                        per process, layout hash checked)
+    initial_state, rejoin               DAgger recovery: start state (see run_episode) and the
+                                        reference it stops at (pipeline.oracle.dagger.rejoined)
 It returns {"cycles": [...], "episodes": [one row], "trajectories": [...]} matching CYCLE_SCHEMA,
 EPISODE_SCHEMA and TRAJECTORY_SCHEMA. The NLPs are cached per process (pipeline.rhp.loop), so a
 worker that runs several episodes builds each horizon shape once. The seed is unused (the planner
@@ -101,6 +105,18 @@ def _polytopes(v) -> KinematicPolytopes:
     return KinematicPolytopes.from_arrays({k: np.asarray(a, float) for k, a in v.items()})
 
 
+_ORACLES: dict = {}
+
+
+def _oracle(path):
+    if path is None:
+        return None
+    if path not in _ORACLES:
+        from pipeline.oracle.network import OracleNetwork
+        _ORACLES[path] = OracleNetwork.load(path)
+    return _ORACLES[path]
+
+
 def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     """Stage worker: roll out one episode (see module docstring)."""
     terrain = terrain_from_rows(task["patches"])
@@ -114,7 +130,13 @@ def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     scfg = SolverConfig(**(task.get("solver") or {}))
     robot = RobotModel(**task["robot"]) if task.get("robot") else talos_robot_model()
     poly = _polytopes(task.get("polytopes"))
-    cycles, episode, trajs = run_episode(terrain, rcfg, fcfg, scfg, robot, poly)
+    stop_when = None
+    if task.get("rejoin"):
+        from pipeline.oracle.dagger import rejoined
+        ref = task["rejoin"]
+        stop_when = lambda row: rejoined(row, ref)  # noqa: E731
+    cycles, episode, trajs = run_episode(terrain, rcfg, fcfg, scfg, robot, poly, oracle=_oracle(task.get("oracle")),
+                                         initial_state=task.get("initial_state"), stop_when=stop_when)
     prov = {"root_seed": task.get("root_seed"), "terrains_version": task.get("terrains_version")}
     for row in cycles + [episode] + trajs:
         row.update(prov)

@@ -1,0 +1,108 @@
+"""The oracle's incremental training (thesis ch. 6.2.2): where recoveries start, when they rejoin,
+the smoke chain ground truth -> dataset -> O_1 -> LG rollouts -> recoveries -> O_2, and resume."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import stage as st
+from pipeline.config import ConfigError
+from pipeline.oracle.dagger import AugmentConfig, recovery_starts, rejoined
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _constructed():
+    """Three LG episodes: A succeeded (5 cycles), B failed at cycle 4, C failed at cycle 1."""
+    eps = pd.DataFrame([{"terrain_id": t, "family": "moderate", "success": s, "failure_cycle": f}
+                        for t, s, f in (("A", True, -1), ("B", False, 4), ("C", False, 1))])
+    rows = []
+    for t, n in (("A", 5), ("B", 5), ("C", 2)):
+        for c in range(n):
+            side = "L" if c % 2 == 0 else "R"
+            rows.append({"terrain_id": t, "cycle": c, "swing_side": side, "x_init": [c, 0, 0.75] + [0] * 6,
+                         "swing_foot": [c, 0.1 if side == "L" else -0.1, 0], "stance_foot": [c, -0.1, 0],
+                         "left_patch_index": 2 + c, "right_patch_index": 3 + c})
+    return eps, pd.DataFrame(rows)
+
+
+def test_targeted_recoveries_start_1_to_3_cycles_before_each_failure_only():
+    eps, cy = _constructed()
+    starts = recovery_starts(eps, cy, AugmentConfig(strategy="targeted"))
+    got = sorted((s["terrain_id"], s["cycle"]) for s in starts)
+    assert got == [("B", 1), ("B", 2), ("B", 3), ("C", 0)]  # nothing from the successful episode A
+    b2 = next(s for s in starts if (s["terrain_id"], s["cycle"]) == ("B", 2))
+    assert b2["x"][0] == 2 and b2["foot_patch_index"] == {"L": 4, "R": 5}
+    assert b2["foot_pos"]["L"][1] == 0.1  # cycle 2 swings the left foot: it is the swing foot
+    dag = recovery_starts(eps, cy, AugmentConfig(strategy="dagger", dagger_max_starts=3))
+    assert {s["terrain_id"] for s in dag} == {"A", "B", "C"} and len(dag) == 3 + 3 + 2
+    assert recovery_starts(eps, cy, AugmentConfig(strategy="noise")) == []
+    with pytest.raises(ConfigError, match="augment.cycles_before"):
+        AugmentConfig(cycles_before=[0, 1])
+
+
+def test_rejoin_needs_state_and_footstep_close_to_the_ground_truth():
+    ref = {"cycles": {3: ([1.0, 0, 0.75, 0.3, 0, 0, 0, 0, 0], [1.2, 0.1, 0.0])}, "position": 0.03, "velocity": 0.1}
+    row = {"cycle": 3, "success": True, "x_terminal": [1.01, 0, 0.75, 0.35, 0, 0, 1, 1, 1], "footstep": [1.2, 0.11, 0.0]}
+    assert rejoined(row, ref)
+    assert not rejoined(dict(row, footstep=[1.25, 0.1, 0.0]), ref)
+    assert not rejoined(dict(row, x_terminal=[1.01, 0, 0.75, 0.5, 0, 0, 0, 0, 0]), ref)
+    assert not rejoined(dict(row, cycle=4), ref) and not rejoined(dict(row, success=False), ref)
+
+
+def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg):
+    cfg = make_cfg()
+    art = st.run_by_name("augment", cfg)
+    it = art.read_table("iterations")
+    assert it.iteration.tolist() == [1, 2]
+    ds0 = st.store_of(cfg).load("oracle-dataset", art.manifest["inputs"]["oracle-dataset"]).read_table("dataset")
+    ds = art.read_table("dataset")
+    assert len(ds) == len(ds0) + it.points_added.sum() == it.dataset_rows.iloc[-1]
+    new = ds[ds.origin == "augment-1"]
+    lg = art.read_table("lg_episodes")
+    rec = art.read_table("recoveries")
+    failed = lg[(lg.iteration == 1) & ~lg.success]
+    assert set(rec.terrain_id) <= set(failed.terrain_id)
+    for r in rec.itertuples():  # each recovery starts 1-3 cycles before that episode's failure
+        f = int(failed[failed.terrain_id == r.terrain_id].failure_cycle.iloc[0])
+        assert 1 <= f - r.start_cycle <= 3
+    assert set(new.terrain_id) <= set(rec.terrain_id)
+    for fam in ("moderate", "large"):
+        for ext in ("safetensors", "json"):
+            assert (art.path / "final" / f"oracle_{fam}.{ext}").is_file()
+            assert (art.path / "iter_2" / f"oracle_{fam}.{ext}").is_file()
+    assert "Table 6" in art.file("table6.md").read_text()
+
+
+def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path):
+    store = tmp_path / "killed"
+    cfg = make_cfg(store=store)
+    st.run_by_name("oracle-dataset", cfg)  # inputs first (published, not part of the kill)
+    version = st.version_of("augment", cfg, st.registry())
+    shards = st.store_of(cfg).staging("augment", version) / "shards"
+    cmd = [sys.executable, "-m", "pipeline", "run", "augment", "experiment=smoke", f"paths.artifacts={store}",
+           "progress=false", "parallel.n_jobs=1"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((shards / "recovery_iter_1" / "_done").glob("*.json")):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_rec = len(list((shards / "recovery_iter_1" / "_done").glob("*.json")))
+    assert n_rec >= 1 and (shards / "oracle_iter_1" / "_done").exists()
+    assert not st.store_of(cfg).exists("augment", version)
+    resumed = st.run_by_name("augment", cfg)
+    stats = resumed.manifest["tasks"]
+    assert stats["lg_iter_1"]["ran"] == 0 and stats["lg_iter_1"]["reused"] == stats["lg_iter_1"]["tasks"]
+    assert stats["recovery_iter_1"]["reused"] >= n_rec
+    fresh = st.run_by_name("augment", make_cfg(store=tmp_path / "fresh"))
+    pd.testing.assert_frame_equal(resumed.read_table("iterations"), fresh.read_table("iterations"))
+    np.testing.assert_array_equal(np.stack(resumed.read_table("dataset").outputs),
+                                  np.stack(fresh.read_table("dataset").outputs))
