@@ -87,3 +87,8 @@ augment:                     # the oracle's incremental training (thesis ch. 6.2
   split: train
   max_terrains_per_family: -1
   seed: 0
+lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch. 7.3.3 / 7.4.3)
+  methods: [lg, lg-fallback] # lg: the thesis's; lg-fallback (ours): baseline re-plan of a failed cycle
+  families: [moderate, large]
+  split: all                 # train (as the thesis reports) and test (held out) rows apart
+  max_terrains_per_family: -1

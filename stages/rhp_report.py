@@ -1,26 +1,35 @@
 """Stage `rhp-report`: thesis Tables 2/5 and 3 from the rollouts, plus two figures."""
 from __future__ import annotations
 
-from pipeline.rhp.report import plot_episode, plot_solve_time_vs_budget, success_table, timing_table, to_markdown
+import pandas as pd
+
+from pipeline.rhp.report import (lg_timing_table, plot_episode, plot_solve_time_vs_budget, success_table, timing_table,
+                                 to_markdown)
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import terrain_from_rows
 
 STAGE = Stage(
     name="rhp-report",
-    inputs=("rollouts", "terrains"),
+    inputs=("rollouts", "terrains", "lg-rollouts", "augment"),
     config={},
-    outputs=("report.md", "success.csv", "timing.csv", "episode.png", "solve_time_vs_budget.png"),
-    description="Tables 2/5 (success offline/online) and 3 (solve time vs budget) + figures",
+    outputs=("report.md", "success.csv", "timing.csv", "lg_timing.csv", "episode.png", "solve_time_vs_budget.png",
+             "augment_success_per_iteration.png"),
+    description="Tables 2/5 (success offline/online), 3, 4 (solve time vs budget), 6 (augmentation) + figures",
 )
 
 
 def compute(ctx: StageContext) -> dict:
-    ro = ctx.inputs["rollouts"]
-    episodes, cycles, trajs = ro.read_table("episodes"), ro.read_table("cycles"), ro.read_table("trajectories")
-    success, timing = success_table(episodes, cycles), timing_table(cycles)
+    ro, lg, aug = ctx.inputs["rollouts"], ctx.inputs["lg-rollouts"], ctx.inputs["augment"]
+    episodes = pd.concat([ro.read_table("episodes"), lg.read_table("episodes")], ignore_index=True)
+    cycles = pd.concat([ro.read_table("cycles"), lg.read_table("cycles")], ignore_index=True)
+    trajs = pd.concat([ro.read_table("trajectories"), lg.read_table("trajectories")], ignore_index=True)
+    success, timing, lg_timing = success_table(episodes, cycles), timing_table(cycles), lg_timing_table(cycles)
     success.to_csv(ctx.out_dir / "success.csv", index=False)
     timing.to_csv(ctx.out_dir / "timing.csv", index=False)
-    (ctx.out_dir / "report.md").write_text(to_markdown(success, timing))
+    lg_timing.to_csv(ctx.out_dir / "lg_timing.csv", index=False)
+    (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, aug.file("table6.md").read_text()))
+    import shutil
+    shutil.copy2(aug.file("success_per_iteration.png"), ctx.out_dir / "augment_success_per_iteration.png")
     # the figure shows the longest successful baseline episode (else the longest episode)
     ranked = episodes.assign(base=episodes.method == "baseline").sort_values(
         ["success", "base", "cycles_run"], ascending=False)

@@ -42,3 +42,5 @@ oracle:
 augment:
   iterations: 2
   max_recovery_cycles: 2
+lg_rollouts:
+  max_terrains_per_family: 1

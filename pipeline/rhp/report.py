@@ -16,7 +16,15 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-KEYS = ["family", "method", "prediction_steps"]
+KEYS = ["family", "method", "prediction_steps", "evaluated_on"]
+GUIDED = ("lg", "lg-fallback")
+BUDGET_FACTORS = (1.0, 0.25, 0.1)  # online under budget f x the previous execution duration
+
+
+def with_evaluated_on(df: pd.DataFrame) -> pd.DataFrame:
+    """`evaluated_on`: the terrain split for the learned methods (train terrains as the thesis
+    reports, held-out test terrains), "all" for the methods that learn nothing."""
+    return df.assign(evaluated_on=np.where(df.method.isin(GUIDED), df.split, "all"))
 
 
 def _pct(x) -> float:
@@ -49,6 +57,7 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
     """Thesis Table 2 (moderate) / Table 5 (large): episodic and cycle-wise rates in %, with the
     thesis's numbers beside. Large slopes are scored over their window (module docstring)."""
     rows = []
+    episodes, cycles = with_evaluated_on(episodes), with_evaluated_on(cycles)
     for key, ep in episodes.groupby(KEYS, sort=True):
         cy = cycles.merge(ep[["terrain_id", "method", "prediction_steps"]], on=["terrain_id", "method", "prediction_steps"])
         windowed = key[0] == "large"
@@ -61,7 +70,9 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
             cy = cy[cy.in_window.fillna(False).astype(bool)]
         timed = cy[cy.online.notna()]
         online = timed.online.astype(bool)
-        th = THESIS.get(tuple(key), (None,) * 4)
+        th = THESIS.get(tuple(key[:3]), (None,) * 4)
+        tighter = {f"cy_online_f{int(100 * f):03d}": _pct(timed.success & (timed.solve_time < f * timed.time_budget))
+                   for f in BUDGET_FACTORS}
         rows.append({
             **dict(zip(KEYS, key)),
             "scope": "large-slope window (ch. 7.4)" if windowed else "whole episode",
@@ -77,6 +88,7 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
             "cy_time_out": _pct(timed.success & ~online),
             "cy_fail_to_converge": _pct(~cy.success),
             "cy_solver_ok_but_unverified": int((cy.solver_success & ~cy.verified).sum()),
+            **tighter,
             "thesis_ep_success_offline": th[0], "thesis_ep_success_online": th[1],
             "thesis_cy_success_offline": th[2], "thesis_cy_success_online": th[3],
         })
@@ -86,7 +98,7 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
 def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
     """Thesis Table 3: mean +- std solve time and time budget of the converged, budgeted cycles."""
     rows = []
-    for key, cy in cycles.groupby(KEYS, sort=True):
+    for key, cy in with_evaluated_on(cycles).groupby(KEYS, sort=True):
         ok = cy[cy.success & cy.time_budget.notna()]
         rows.append({**dict(zip(KEYS, key)), "cycles": len(ok),
                      "solve_time_mean": ok.solve_time.mean(), "solve_time_std": ok.solve_time.std(ddof=0),
@@ -95,7 +107,26 @@ def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def to_markdown(success: pd.DataFrame, timing: pd.DataFrame) -> str:
+def lg_timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
+    """Thesis Table 4: LG-RHP computation time vs time budget of the cycles that converged online."""
+    cy = with_evaluated_on(cycles)
+    cy = cy[cy.method.isin(GUIDED) & cy.online.fillna(False).astype(bool)]
+    rows = []
+    for key, g in cy.groupby(["family", "method", "evaluated_on"], sort=True):
+        rows.append({**dict(zip(["family", "method", "evaluated_on"], key)), "cycles": len(g),
+                     "solve_time_mean": g.solve_time.mean(), "solve_time_std": g.solve_time.std(ddof=0),
+                     "solve_time_median": g.solve_time.median(), "solve_time_p90": g.solve_time.quantile(0.9),
+                     "oracle_time_median": g.oracle_time.median(),
+                     "time_budget_mean": g.time_budget.mean(), "time_budget_std": g.time_budget.std(ddof=0),
+                     "budget_used_mean": (g.solve_time / g.time_budget).mean()})
+    return pd.DataFrame(rows)
+
+
+THESIS_TABLE4 = {"moderate": (0.37, 0.19, 1.97, 0.23), "large": (0.36, 0.23, 2.01, 0.48)}
+
+
+def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataFrame | None = None,
+                table6: str = "") -> str:
     def f(x):
         return "-" if pd.isna(x) else f"{x:.2f}%"
 
@@ -109,28 +140,45 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame) -> str:
            "(not the thesis's mf1-3).", ""]
     for fam, tab in success.groupby("family", sort=True):
         out += [f"## {fam} terrains ({tab['scope'].iloc[0]})", "",
-                "| method | PH steps | episodes | failed before window | ep. success offline [thesis] | "
+                "| method | PH steps | terrains | episodes | failed before window | ep. success offline [thesis] | "
                 "ep. success online [thesis] | ep. time out | ep. fail to converge | cycles | "
                 "cycle success offline [thesis] | cycle success online [thesis] | cycle time out | "
-                "cycle fail to converge |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "cycle fail to converge | cycles online, budget x0.25 | x0.1 |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in tab.itertuples():
             th = lambda v: "" if v is None or pd.isna(v) else f" [{v:.2f}%]"  # noqa: E731
-            out.append(f"| {r.method} | {r.prediction_steps} | {r.episodes} | {r.failed_before_window} | "
+            out.append(f"| {r.method} | {r.prediction_steps} | {r.evaluated_on} | {r.episodes} | {r.failed_before_window} | "
                        f"{f(r.ep_success_offline)}{th(r.thesis_ep_success_offline)} | "
                        f"{f(r.ep_success_online)}{th(r.thesis_ep_success_online)} | {f(r.ep_time_out)} | "
                        f"{f(r.ep_fail_to_converge)} | {r.cycles} | "
                        f"{f(r.cy_success_offline)}{th(r.thesis_cy_success_offline)} | "
                        f"{f(r.cy_success_online)}{th(r.thesis_cy_success_online)} | {f(r.cy_time_out)} | "
-                       f"{f(r.cy_fail_to_converge)} |")
+                       f"{f(r.cy_fail_to_converge)} | {f(r.cy_online_f025)} | {f(r.cy_online_f010)} |")
         out.append("")
+    out += ["Tighter budgets (last two columns): a cycle is online if it solves within f x the previous "
+            "execution duration (replanning 4 or 10 times per step); at f = 1 this is the thesis's online "
+            "rate.", ""]
     out += ["## Computation time vs time budget (thesis Table 3)", "",
-            "| terrain | method | PH steps | cycles | solve time [s] | median [s] | time budget [s] |",
-            "|---|---|---|---|---|---|---|"]
+            "| terrain | method | PH steps | terrains | cycles | solve time [s] | median [s] | time budget [s] |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in timing.itertuples():
-        out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.cycles} | "
+        out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.evaluated_on} | {r.cycles} | "
                    f"{r.solve_time_mean:.3f} +/- {r.solve_time_std:.3f} | {r.solve_time_median:.3f} | "
                    f"{r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f} |")
+    if lg_timing is not None and len(lg_timing):
+        out += ["", "## LG-RHP computation time vs time budget, cycles converged online (thesis Table 4)", "",
+                "| terrain | method | terrains | cycles | solve time [s] [thesis] | median / p90 [s] | oracle call median [ms] | "
+                "time budget [s] [thesis] | budget used |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in lg_timing.itertuples():
+            t = THESIS_TABLE4.get(r.family)
+            ts = f" [{t[0]:.2f} +/- {t[1]:.2f}]" if t else ""
+            tb = f" [{t[2]:.2f} +/- {t[3]:.2f}]" if t else ""
+            out.append(f"| {r.family} | {r.method} | {r.evaluated_on} | {r.cycles} | {r.solve_time_mean:.3f} +/- "
+                       f"{r.solve_time_std:.3f}{ts} | {r.solve_time_median:.3f} / {r.solve_time_p90:.3f} | "
+                       f"{1000 * r.oracle_time_median:.3f} | {r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f}{tb} | "
+                       f"{100 * r.budget_used_mean:.1f}% |")
+    if table6:
+        out += ["", table6.replace("# Incremental", "## Incremental")]
     return "\n".join(out) + "\n"
 
 
@@ -180,7 +228,7 @@ def plot_solve_time_vs_budget(cycles: pd.DataFrame):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = list(cycles.groupby(KEYS, sort=True))
+    groups = list(with_evaluated_on(cycles).groupby(KEYS, sort=True))
     n = max(len(groups), 1)
     fig, axes = plt.subplots(n, 2, figsize=(12, 2.6 * n), squeeze=False, layout="constrained",
                              width_ratios=[2, 1])

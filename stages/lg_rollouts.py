@@ -1,0 +1,96 @@
+"""Stage `lg-rollouts`: locally-guided RHP episodes with the published oracle (thesis ch. 6.2.3,
+7.3.3, 7.4.3): `lg` as the thesis, and `lg-fallback` (ours: a cycle that fails to converge or
+verify is re-planned with the baseline 1-step-prediction RHP). The oracle is the `augment`
+stage's final one per family. Same tables as `rollouts` (pipeline.rhp.rollout), on the train
+terrains (as the thesis reports) and the held-out test terrains (the `split` column)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pipeline.config import ConfigError, check_range, to_container
+from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.kinematics.polytopes import KinematicPolytopes
+from pipeline.parallel import Task
+from pipeline.rhp.loop import GUIDED_METHODS, RHPConfig
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.solvers.nlp import SolverConfig
+from pipeline.stage import Stage, StageContext, execute
+from pipeline.terrain import FAMILIES
+
+
+@dataclass
+class LGRolloutsConfig:
+    """Config section `lg_rollouts`."""
+
+    methods: list[str] = field(default_factory=lambda: ["lg", "lg-fallback"])
+    families: list[str] = field(default_factory=lambda: ["moderate", "large"])
+    split: str = "all"  # train, test or all
+    max_terrains_per_family: int = -1  # per split
+
+    def __post_init__(self):
+        if not self.methods:
+            raise ConfigError(f"lg_rollouts.methods: give at least one of {list(GUIDED_METHODS)}")
+        for m in self.methods:
+            check_range("lg_rollouts.methods", m, choices=GUIDED_METHODS)
+        if len(set(self.methods)) != len(self.methods):
+            raise ConfigError(f"lg_rollouts.methods: duplicates in {list(self.methods)}")
+        for f in self.families:
+            check_range("lg_rollouts.families", f, choices=FAMILIES)
+        check_range("lg_rollouts.split", self.split, choices=("train", "test", "all"))
+        if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
+            raise ConfigError(f"lg_rollouts.max_terrains_per_family: got {self.max_terrains_per_family}; "
+                              "allowed: a positive count or -1 (all)")
+
+
+STAGE = Stage(
+    name="lg-rollouts",
+    inputs=("terrains", "kinematics", "augment"),
+    config={"lg_rollouts": LGRolloutsConfig, "rhp": RHPConfig, "formulation": FormulationConfig,
+            "solver": SolverConfig},
+    outputs=("cycles.parquet", "episodes.parquet", "trajectories.parquet", "failures.parquet"),
+    description="LG-RHP and LG-fallback episodes with the final augmented oracle, train and test terrains",
+)
+
+
+def compute(ctx: StageContext) -> dict:
+    cfg: LGRolloutsConfig = ctx.config["lg_rollouts"]
+    patches = ctx.inputs["terrains"].read_table("patches")
+    if cfg.split != "all":
+        patches = patches[patches.split == cfg.split]
+    final = ctx.inputs["augment"].path / "final"
+    polytopes = KinematicPolytopes.from_rows(ctx.inputs["kinematics"].read_table("polytopes").to_dict("records"))
+    shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
+              "solver": to_container(ctx.config["solver"]),
+              "polytopes": {k: v.tolist() for k, v in polytopes.to_arrays().items()},
+              "robot": ctx.inputs["kinematics"].read_json("robot.json"),
+              "root_seed": ctx.root_seed, "terrains_version": ctx.inputs["terrains"].version}
+    tasks = []
+    for fam in cfg.families:
+        oracle = final / f"oracle_{fam}.safetensors"
+        if not oracle.is_file():
+            raise ConfigError(f"lg_rollouts.families: no oracle for {fam!r} in {final} (augment trained "
+                              f"{sorted(p.stem[7:] for p in final.glob('oracle_*.safetensors'))})")
+        for split, g in patches[patches.family == fam].groupby("split", sort=True):
+            ids = sorted(g.terrain_id.unique())
+            if cfg.max_terrains_per_family > 0:
+                ids = ids[:cfg.max_terrains_per_family]
+            for m in cfg.methods:
+                for tid in ids:
+                    rows = g[g.terrain_id == tid].to_dict("records")
+                    tasks.append(Task(f"{m}-{tid}", dict(shared, patches=rows, method=m, prediction_steps=0,
+                                                        oracle=str(oracle)), affinity=m))
+    if not tasks:
+        raise ConfigError("lg_rollouts: no terrain matches lg_rollouts.families and lg_rollouts.split")
+    tables = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS)
+    ep, cy = tables["episodes"].to_pandas(), tables["cycles"].to_pandas()
+    summary = {}
+    for (m, fam, split), g in ep.groupby(["method", "family", "split"]):
+        c = cy[(cy.method == m) & (cy.family == fam) & (cy.split == split)]
+        summary[f"{m}-{fam}-{split}"] = {"episodes": int(len(g)), "episode_success": float(g.success.mean()),
+                                         "cycles": int(len(c)), "median_solve_time": float(c.solve_time.median()),
+                                         "fallback_cycles": int(c.fallback_used.sum())}
+    return {"runs": summary, "oracle_version": ctx.inputs["augment"].version}
+
+
+def run(cfg):
+    return execute(STAGE, compute, cfg)
