@@ -36,15 +36,18 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   retry_cold: true
   warm_start_source: same_side
   verify_steps: all
-rollouts:                    # which RHP variants run on which terrains
-  split: all
+rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
+  split: test                # the held-out terrains (the learned methods run in lg-rollouts)
   max_terrains_per_family: -1
-  runs:
-    - {method: baseline, prediction_steps: 1, families: [moderate]}
+  runs:                      # the thesis's methods, then our extensions (mf1-L0, mf2-L, mf3-L)
+    - {method: baseline, prediction_steps: 1, families: [moderate, large]}
     - {method: baseline, prediction_steps: 2, families: [large]}
-    - {method: mf1, prediction_steps: 1, families: [moderate]}
-    - {method: mf2, prediction_steps: 1, families: [moderate]}
-    - {method: mf3, prediction_steps: 1, families: [moderate]}
+    - {method: mf1, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf2, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf3, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf1-L0, prediction_steps: 1, families: [moderate]}
+    - {method: mf2-L, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf3-L, prediction_steps: 1, families: [moderate, large]}
 gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden layers, 230 neurons)
   hidden_layers: [80, 80, 70]
   activation: relu

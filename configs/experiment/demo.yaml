@@ -1,8 +1,9 @@
 # @package _global_
-# The default of `make all`: a small real experiment that finishes in minutes on 2 cores.
+# The default of `make all`: a small real experiment that finishes in minutes on 2 cores, with
+# enough terrains for a meaningful oracle (about 40 train and 10 test terrains per family).
 terrain:
-  counts: {moderate: 3, large: 3}
-  n_steps: 30
+  counts: {moderate: 50, large: 50}
+  n_steps: 14          # 10 cycles + the 3-step ground-truth horizon / the oracle's 4-patch preview
   large_last_step: 7   # left at cycle 9, the last of rhp.max_cycles 10 (thesis ch. 7.4 window)
 gait_tasks:
   objectives: [J1]
@@ -22,3 +23,5 @@ gait_search:
   method: exhaustive   # 2-D: every pruned contact pattern as an NLP; agrees with Bonmin, ~6x faster
   exhaustive_refine_top: 4    # the 4 cheapest patterns again from 2 more random guesses each
   exhaustive_refine_inits: 2
+augment:
+  iterations: 3

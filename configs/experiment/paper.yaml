@@ -12,3 +12,5 @@ gait_tasks:
 gait_search:
   method: bonmin
   n_restarts: 50
+augment:
+  iterations: 5

@@ -22,6 +22,7 @@ rhp:
 solver:
   max_iter: 200
 rollouts:
+  split: all
   max_terrains_per_family: 1
   runs:
     - {method: baseline, prediction_steps: 1, families: [moderate]}
@@ -43,4 +44,5 @@ augment:
   iterations: 2
   max_recovery_cycles: 2
 lg_rollouts:
+  split: all
   max_terrains_per_family: 1
