@@ -172,8 +172,50 @@ class _PS0Probe:
         return {k: mk(v, k) for k, v in self.rows.items()}
 
 
+def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly, log=print) -> dict:
+    """LG-RHP (`lg` and `lg-fallback`) with a trained oracle (`oracle_<family>.safetensors` in
+    oracle_dir, e.g. an augment artifact's final/) on the bench terrains; the oracle call's time
+    (features + forward pass + back to the world frame) is reported apart."""
+    from pipeline.oracle.network import OracleNetwork
+
+    out = {}
+    for method in ("lg", "lg-fallback"):
+        cyc_all, eps = [], []
+        for t in terrains:
+            path = oracle_dir / f"oracle_{t.family}.safetensors"
+            if not path.is_file():
+                continue
+            cyc, ep, _ = run_episode(t, RHPConfig(method=method, prediction_steps=0, max_cycles=cycles), fcfg, scfg,
+                                     robot, poly, oracle=OracleNetwork.load(path))
+            cyc_all += cyc
+            eps.append(ep)
+        if not eps:
+            return {}
+        key = f"{method}_trained"
+        out[key] = {"method": method, "prediction_steps": 0, "oracle": str(oracle_dir),
+                    **_summary(cyc_all, eps, cycles * len(eps)),
+                    "oracle_call": stats([r["oracle_time"] for r in cyc_all]),
+                    "fallback_cycles": int(sum(r["fallback_used"] for r in cyc_all)),
+                    "online_cycles": int(sum(bool(r["online"]) for r in cyc_all if r["online"] is not None))}
+        s = out[key]
+        log(f"{key:18s} episodes {s['episodes_succeeded']}/{s['episodes']}  cycles {s['cycles_succeeded']}/"
+            f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
+            f"oracle {1e3 * s['oracle_call']['median']:.3f} ms")
+    return out
+
+
+def default_oracle_dir() -> Path | None:
+    """The latest published augment artifact's final oracles, if any."""
+    root = Path(__file__).resolve().parents[2] / "artifacts" / "augment"
+    latest = root / "LATEST"
+    if latest.is_file():
+        d = root / latest.read_text().strip() / "final"
+        return d if d.is_dir() else None
+    return None
+
+
 def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CASES,
-        max_wall_time: float = 5.0, max_iter: int = 500, log=print) -> dict:
+        max_wall_time: float = 5.0, max_iter: int = 500, log=print, oracle_dir: Path | None = None) -> dict:
     cycles = cycles or (3 if quick else 8)
     n_mod, n_large = (1, 1) if quick else (3, 3)
     if quick:
@@ -222,6 +264,8 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
         log(f"{key:12s} episodes {s['episodes_succeeded']}/{s['episodes']}  cycles {s['cycles_succeeded']}/"
             f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
             f"it {s['iterations_median']:.0f}  ({s['wall_s']:.0f} s)")
+    if oracle_dir is not None:
+        results["cases"].update(_lg_trained(terrains, Path(oracle_dir), cycles, fcfg, scfg, robot, poly, log))
     for k, v in probe.results().items():
         if not v["solves"]:
             continue
@@ -300,6 +344,7 @@ LABELS = {"baseline_ps1": "baseline, 1 prediction step", "baseline_ps2": "baseli
           "mf1-L0_ps1": "ours: mf1-L0 (mf1, execution horizon ends at L = 0)",
           "mf2-L_ps1": "ours: mf2-L (mf2 + relaxed L, psi weight 1000)", "mf3-L_ps1": "ours: mf3-L (mf3 + relaxed L)",
           "ps0_cold": "execution horizon, far goal, cold", "ps0_warm_resolve": "execution horizon, far goal, warm re-solve",
+          "lg_trained": "LG-RHP, trained oracle (the `lg` loop)", "lg-fallback_trained": "ours: LG-fallback, trained oracle",
           "guided_ps0": "locally-guided execution horizon (eq. 25-26), warm", "guided_ps0_cold": "locally-guided execution horizon, cold"}
 
 
@@ -349,6 +394,9 @@ def main(argv=None) -> int:
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
     ap.add_argument("--throughput-repeats", type=int, default=5,
                     help="interleaved 1/2-worker pairs (median reported; on a 2-core VM a pair moves by +-0.15x)")
+    ap.add_argument("--oracle", default=None,
+                    help="folder with oracle_<family>.safetensors for the trained-oracle LG rows "
+                         "(default: the latest augment artifact's final/; 'none' skips them)")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
                     help="config overrides of the throughput run, e.g. terrain.counts.moderate=6")
     args = ap.parse_args(argv)
@@ -356,7 +404,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for nk in ([] if args.throughput_only else args.nk):
         print(f"--- N_k = {nk}")
-        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk)
+        oracle = None if args.oracle == "none" else (Path(args.oracle) if args.oracle else default_oracle_dir())
+        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle)
     if not args.no_throughput:
         res["throughput"] = throughput(experiment="smoke" if args.quick else "demo",
                                        overrides=args.throughput_overrides,
