@@ -82,3 +82,15 @@ oracle-dataset: setup ## stage: oracle dataset, 85 inputs / 14 outputs per verif
 .PHONY: train-oracle
 train-oracle: setup ## stage: torch MLP oracle per terrain family (safetensors + JSON, learning curves, RMSE)
 	$(RUN) $@ $(ARGS)
+
+.PHONY: augment
+augment: setup ## stage: targeted DAgger iterations (train O_i, LG rollouts, recoveries; thesis Table 6)
+	$(RUN) $@ $(ARGS)
+
+.PHONY: lg-rollouts
+lg-rollouts: setup ## stage: LG-RHP and LG-fallback episodes with the final augmented oracle (train + test terrains)
+	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-feasibility
+bench-feasibility: setup ## benchmark: REFERENCE bounds, polytope margin and friction pyramids vs episode success
+	$(PY) -m pipeline.rhp.feasibility artifacts/bench/feasibility.json
