@@ -128,7 +128,7 @@ def test_each_full_model_check_can_fail(solved):
                                                                       "left_in_right": shrink(arr["left_in_right"])}))
     _fails("com_polytope", sol, kw, polytopes=KinematicPolytopes(**{**arr, "com_in_left": shrink(arr["com_in_left"]),
                                                                  "com_in_right": shrink(arr["com_in_right"])}))
-    _fails("com_height", sol, kw, cfg=replace(cfg, com_height=(0.9, 1.0)))
+    _fails("com_height", sol, kw, cfg=replace(cfg, bound_com_height=True, com_height=(0.9, 1.0)))
     _fails("L_rate", sol, kw, cfg=replace(cfg, L_rate_max=1e-3))
     _fails("state_bounds", sol, kw, cfg=replace(cfg, com_vel_yz=1e-4))
     _fails("friction", sol, kw, cfg=replace(cfg, mu=0.01))

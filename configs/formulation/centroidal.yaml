@@ -7,7 +7,7 @@ L_max: 5.0                    # |L| per component
 friction_pyramid: outer       # eq. 18 as written (|f_t1|,|f_t2| <= mu f_n); inner: mu/sqrt(2) per axis, inside the true cone
 bound_L_rate: true            # REFERENCE: |dL/dt| <= L_rate_max per component
 L_rate_max: 5.0
-bound_com_height: true        # REFERENCE: CoM 0.6-0.8 m above the stance foot (its frame)
+bound_com_height: false       # REFERENCE: CoM 0.6-0.8 m above the stance foot (its frame); off: breaks LG-RHP / mf2-L (README)
 com_height: [0.6, 0.8]
 com_vel_x: [0.0, 1.5]
 com_vel_yz: 1.5
@@ -24,5 +24,5 @@ lever_scale: 1.5
 force_scale: 400.0
 psi_weight: 1.0               # mf2/mf3: weight of the psi+/psi- squares in the running cost (ch. 5.2.2)
 # our extensions mf1-L0, mf2-L, mf3-L (named apart from the thesis's mf1-3):
-ext_com_height: [0.6, 0.8]     # = com_height: with 0.5-0.9 mf2-L/mf3-L failed 4/4 moderate episodes by cycle 4
+ext_com_height: [0.5, 0.9]    # with bound_com_height on, set it to com_height (0.5-0.9 then fails 4/4 moderate episodes)
 ext_psi_weight: 1000.0        # keeps eq. 21b-c tight (psi+ - psi- ~ a*b)

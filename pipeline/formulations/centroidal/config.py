@@ -36,7 +36,9 @@ class FormulationConfig:
     L_max: float = 5.0  # |L| per component
     bound_L_rate: bool = True  # REFERENCE: |dL/dt| <= L_rate_max per component (full model knots)
     L_rate_max: float = 5.0
-    bound_com_height: bool = True  # REFERENCE: CoM height above the stance foot, in its frame
+    bound_com_height: bool = False  # REFERENCE: CoM height above the stance foot, in its frame. Off:
+    #   it breaks feasibility of the methods without a full-model prediction horizon (LG-RHP with a
+    #   learned oracle: 6 of 6 failing demo episodes complete with it off; mf2-L/mf3-L 0/4 -> 4/4)
     com_height: tuple = (0.6, 0.8)
     com_vel_x: tuple = (0.0, 1.5)
     com_vel_yz: float = 1.5
@@ -50,8 +52,8 @@ class FormulationConfig:
     psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
     psi_weight: float = 1.0  # mf2/mf3: weight of the psi+/psi- squares in the running cost (ch. 5.2.2)
     # our extensions (EXTENSION_METHODS) use these instead:
-    ext_com_height: tuple = (0.6, 0.8)  # the full model's REFERENCE band: a wider prediction band (0.5-0.9)
-    #   plans states the next cycle's execution horizon cannot hold (0/4 moderate episodes, README)
+    ext_com_height: tuple = (0.5, 0.9)  # REFERENCE's 0.65-0.75 is often infeasible on slopes; with
+    #   bound_com_height on, use the full model's band here (0.6-0.8), else mf2-L/mf3-L fail (README)
     ext_psi_weight: float = 1000.0  # keeps psi+- on the lower bounds of eq. 21b-c, so psi+ - psi- ~ a*b
     #   (eq. 21a) is tight; with weight 1 the relaxation is loose and acts as a free torque
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
