@@ -8,11 +8,11 @@ import pytest
 
 from pipeline.formulations.centroidal import CycleProblem, FormulationConfig
 from pipeline.kinematics import default_polytopes
-from pipeline.rhp.bench import bench_terrains
 from pipeline.rhp.loop import RHPConfig, run_episode
 from pipeline.rhp.plain_opti import build_and_solve_plain, parse_ipopt_output, run_plain_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig
+from pipeline.terrain import TerrainConfig, sample_terrain
 
 NK = 4
 
@@ -21,7 +21,8 @@ NK = 4
 def setup():
     robot, poly = talos_robot_model(), default_polytopes()
     fcfg = FormulationConfig(knots_per_phase=NK)
-    terrain = bench_terrains(1, 0, 4)[0]  # the first moderate bench terrain
+    tc = TerrainConfig(counts={"moderate": 1}, n_steps=4)
+    terrain = sample_terrain(tc, "moderate", "plain-moderate-11", np.random.default_rng(11))
     return robot, poly, fcfg, terrain
 
 

@@ -219,7 +219,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ps", type=int, nargs="+", default=[1, 3], help="prediction steps")
     ap.add_argument("--out", default=None, help="output JSON (default artifacts/bench/rhp_plain.json)")
     args = ap.parse_args(argv)
-    terrains = bench_terrains(args.moderate, args.large, args.cycles + max(args.ps) + 1)
+    terrains = bench_terrains(args.moderate, args.large, args.cycles + max(args.ps) + 1, args.cycles)
     t0 = time.perf_counter()
     res = run_plain_vs_project(terrains, args.nk, args.ps, args.cycles)
     res["total_wall_s"] = time.perf_counter() - t0
