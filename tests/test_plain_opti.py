@@ -15,6 +15,7 @@ from pipeline.solvers.nlp import SolverConfig
 from pipeline.terrain import TerrainConfig, sample_terrain
 
 NK = 4
+COST_ATOL = 1e-4
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +45,30 @@ def test_same_optimum_as_project(both):
         assert a["swing_side"] == b["swing_side"]
         np.testing.assert_allclose(b["x_init"], a["x_init"], atol=1e-4)  # same cycle (cycle 2: same start)
         assert abs(b["cost"] - a["cost"]) <= 1e-5 * abs(a["cost"])
+        # the terminal cost (eq. 13, goal 30 m ahead) dominates: the running cost and the bounds
+        # move the optimum by 1e-4 .. 1e-2 in absolute terms (test_bounds_...), measured 1e-5 apart
+        assert abs(b["cost"] - a["cost"]) <= COST_ATOL
         np.testing.assert_allclose(b["footstep"], a["footstep"], atol=1e-4)
         np.testing.assert_allclose(b["phase_durations"], a["phase_durations"], atol=1e-4)
         np.testing.assert_allclose(b["x_terminal"], a["x_terminal"], atol=1e-3)
+
+
+def test_bounds_and_pyramid_are_the_projects(setup):
+    """A tighter REFERENCE CoM-height band and the inner pyramid with a lower mu, both active here
+    (they move the optimum by > COST_ATOL): the peer still lands on the project's optimum."""
+    robot, poly, fcfg, terrain = setup
+    assert fcfg.bound_com_height and fcfg.bound_L_rate  # REFERENCE bounds on by default
+    tight = replace(fcfg, com_height=(0.66, 0.78), friction_pyramid="inner", mu=0.2)
+    scfg = SolverConfig(warm_start=False, tol=1e-9, constr_viol_tol=1e-9)
+    rc = RHPConfig(prediction_steps=1, max_cycles=1)
+    proj_d, _, _ = run_episode(terrain, rc, fcfg, scfg, robot, poly)
+    proj, _, _ = run_episode(terrain, rc, tight, scfg, robot, poly)
+    plain, _ = run_plain_episode(terrain, tight, robot, poly, 1, 1, capture_timing=False)
+    assert proj[0]["success"] and plain[0]["success"]
+    assert abs(proj[0]["cost"] - proj_d[0]["cost"]) > 10 * COST_ATOL  # the settings are active
+    assert abs(plain[0]["cost"] - proj[0]["cost"]) <= COST_ATOL
+    np.testing.assert_allclose(plain[0]["footstep"], proj[0]["footstep"], atol=1e-4)
+    np.testing.assert_allclose(plain[0]["phase_durations"], proj[0]["phase_durations"], atol=1e-4)
 
 
 def test_timing_split_is_parsed(both):

@@ -148,8 +148,9 @@ def build_and_solve_plain(prob: CycleProblem, fcfg: FormulationConfig, robot: Ro
     prob: the cycle's numbers (as `CycleProblem.from_patches` in `run_episode`); first_swing: the
     execution step's swing foot ("L" or "R"); prediction_steps: steps after the execution step (PS1
     = 1, PS3 = 3). ipopt_options: extra IPOPT options (default none: IPOPT's defaults);
-    max_wall_time: IPOPT's wall-clock limit per solve [s] (default none). With capture_timing the
-    IPOPT summary and timing table are captured and parsed (`PlainResult.timing`)."""
+    max_wall_time: IPOPT's wall-clock limit per solve [s] (default none). With capture_timing IPOPT
+    prints its summary and timing table (print_level 3), parsed into `PlainResult.timing`; the
+    solver's output is captured (not shown) either way."""
     if first_swing not in SIDES:
         raise ValueError(f"first_swing: must be one of {SIDES}, got {first_swing!r}")
     if not (isinstance(prediction_steps, (int, np.integer)) and 0 <= prediction_steps <= 5):
@@ -267,20 +268,12 @@ def build_and_solve_plain(prob: CycleProblem, fcfg: FormulationConfig, robot: Ro
     build_time = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    if capture_timing:
-        with captured_ipopt_output() as buf:
-            try:
-                sol = opti.solve()
-                err = ""
-            except RuntimeError as e:  # noqa: PERF203 - a recorded outcome
-                sol, err = None, repr(e)
-        text = buf.getvalue()
-    else:
+    with captured_ipopt_output() as buf:  # IPOPT's summary and CasADi's print_time table
         try:
             sol, err = opti.solve(), ""
-        except RuntimeError as e:
+        except RuntimeError as e:  # a recorded outcome
             sol, err = None, repr(e)
-        text = ""
+    text = buf.getvalue()
     solve_call = time.perf_counter() - t1
     stats = opti.stats()
     status = str(stats.get("return_status", "exception" if err else "unknown"))
