@@ -82,3 +82,7 @@ oracle-dataset: setup ## stage: oracle dataset, 85 inputs / 14 outputs per verif
 .PHONY: train-oracle
 train-oracle: setup ## stage: torch MLP oracle per terrain family (safetensors + JSON, learning curves, RMSE)
 	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-plain
+bench-plain: setup ## benchmark: the project's RHP vs the plain CasADi Opti peer, same terrains, one run (BENCH_ARGS=--cycles 3)
+	$(PY) -m pipeline.rhp.plain_bench --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)
