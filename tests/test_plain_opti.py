@@ -111,3 +111,11 @@ def test_bad_inputs_fail_early(setup):
         build_and_solve_plain(prob, fcfg, robot, poly, 0, "left")
     with pytest.raises(ValueError, match="prediction_steps"):
         build_and_solve_plain(prob, fcfg, robot, poly, -1, "L")
+
+
+def test_failed_solve_is_recorded_and_ends_the_episode(setup):
+    robot, poly, fcfg, terrain = setup
+    cycles, ep = run_plain_episode(terrain, fcfg, robot, poly, 1, 2, ipopt_options={"max_iter": 3})
+    assert len(cycles) == 1 and not cycles[0]["success"]
+    assert cycles[0]["status"] == "Maximum_Iterations_Exceeded" and not ep["success"]
+    assert ep["failure_reason"].startswith("solver:")
