@@ -94,3 +94,7 @@ lg-rollouts: setup ## stage: LG-RHP and LG-fallback episodes with the final augm
 .PHONY: bench-feasibility
 bench-feasibility: setup ## benchmark: REFERENCE bounds, polytope margin and friction pyramids vs episode success
 	$(PY) -m pipeline.rhp.feasibility artifacts/bench/feasibility.json
+
+.PHONY: bench-plain
+bench-plain: setup ## benchmark: the project's RHP vs the plain CasADi Opti peer, same terrains, one run (BENCH_ARGS=--cycles 3)
+	$(PY) -m pipeline.rhp.plain_bench --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)

@@ -390,6 +390,8 @@ def main(argv=None) -> int:
     ap.add_argument("--nk", type=int, nargs="+", default=[8, 6],
                     help="knots per phase N_k; several run the whole case set for each (default 8 = REFERENCE, 6 = demo)")
     ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
+    ap.add_argument("--no-plain", action="store_true",
+                    help="skip the plain CasADi Opti peer (pipeline.rhp.plain_bench) run beside the project")
     ap.add_argument("--throughput-only", action="store_true",
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
     ap.add_argument("--throughput-repeats", type=int, default=5,
@@ -406,6 +408,12 @@ def main(argv=None) -> int:
         print(f"--- N_k = {nk}")
         oracle = None if args.oracle == "none" else (Path(args.oracle) if args.oracle else default_oracle_dir())
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle)
+    if not args.no_plain and not args.throughput_only:
+        # the peer a user would otherwise write, on the same terrains in the same run (issue 11)
+        from pipeline.rhp.plain_bench import run_plain_vs_project
+        n_cyc = args.cycles or (3 if args.quick else 6)
+        res["plain_peer"] = run_plain_vs_project(bench_terrains(1 if args.quick else 3, 0, n_cyc + 4, n_cyc),
+                                                 knots_per_phase=args.nk[0], prediction_steps=(1, 3), n_cycles=n_cyc)
     if not args.no_throughput:
         res["throughput"] = throughput(experiment="smoke" if args.quick else "demo",
                                        overrides=args.throughput_overrides,
@@ -417,6 +425,9 @@ def main(argv=None) -> int:
     else:
         path = write_bench("rhp", res)
     print(summary_markdown(res))
+    if "plain_peer" in res:
+        from pipeline.rhp.plain_bench import summary_markdown as plain_markdown
+        print(plain_markdown(res["plain_peer"]))
     print(f"wrote {path} ({res['total_wall_s']:.0f} s)")
     return 0
 
