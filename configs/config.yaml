@@ -42,10 +42,9 @@ rollouts:                    # which RHP variants run on which terrains (thesis 
   runs:                      # the thesis's methods, then our extensions (mf1-L0, mf2-L, mf3-L)
     - {method: baseline, prediction_steps: 1, families: [moderate, large]}
     - {method: baseline, prediction_steps: 2, families: [large]}
-    - {method: mf1, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf1, prediction_steps: 1, families: [moderate]}
     - {method: mf2, prediction_steps: 1, families: [moderate, large]}
     - {method: mf3, prediction_steps: 1, families: [moderate, large]}
-    - {method: mf1-L0, prediction_steps: 1, families: [moderate]}
     - {method: mf2-L, prediction_steps: 1, families: [moderate, large]}
     - {method: mf3-L, prediction_steps: 1, families: [moderate, large]}
 gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden layers, 230 neurons)
