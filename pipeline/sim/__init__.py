@@ -1,0 +1,1 @@
+"""Whole-body validation in PyBullet (issue 13): scene, Talos controller, metrics, episodes."""

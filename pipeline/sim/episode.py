@@ -1,0 +1,209 @@
+"""Simulate one planned episode: Talos in PyBullet, torque-controlled by placo (issue 13).
+
+`simulate_episode(plan, terrain, cfg)` builds the scene, puts Talos in the plan's initial posture
+(IK, at rest), runs the controller at `control_rate_hz` with PyBullet stepping at `sim_rate_hz`
+through the plan and `settle_time` after it, stops at a fall, and returns (metrics, log, frames).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.checks import ConfigError, check_range
+from pipeline.sim.metrics import Thresholds, episode_metrics, fall_reason, friction_ratio
+from pipeline.sim.plan import Plan
+from pipeline.sim.scene import build_scene, load_robot, talos_urdf
+from pipeline.sim.state import build_joint_map, read_state, write_state
+from pipeline.sim.talos_controller import SOLES, ControllerGains, TalosController, initial_posture, load_placo_talos
+from pipeline.terrain.geometry import Terrain
+
+
+@dataclass
+class SimConfig:
+    sim_rate_hz: float = 1000.0  # PyBullet step
+    control_rate_hz: float = 1000.0  # placo QP; torques held between solves
+    settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
+    swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
+    log_rate_hz: float = 100.0
+    gui: bool = False
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+
+    def __post_init__(self):
+        if isinstance(self.thresholds, dict):
+            self.thresholds = Thresholds(**self.thresholds)
+        if isinstance(self.gains, dict):
+            self.gains = ControllerGains(**self.gains)
+        check_range("sim_rate_hz", self.sim_rate_hz, lo=100.0, hi=10000.0)
+        check_range("control_rate_hz", self.control_rate_hz, lo=50.0, hi=self.sim_rate_hz)
+        ratio = self.sim_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(f"sim_rate_hz ({self.sim_rate_hz}) must be a multiple of control_rate_hz "
+                              f"({self.control_rate_hz})")
+        check_range("settle_time", self.settle_time, lo=0.0)
+        check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)
+
+
+@dataclass
+class Camera:
+    width: int = 320
+    height: int = 240
+    fps: float = 10.0
+    distance: float = 2.6
+    yaw: float = 50.0
+    pitch: float = -20.0
+
+
+def render(pb, cid: int, target, cam: Camera) -> np.ndarray:
+    view = pb.computeViewMatrixFromYawPitchRoll(list(target), cam.distance, cam.yaw, cam.pitch, 0, 2,
+                                                physicsClientId=cid)
+    proj = pb.computeProjectionMatrixFOV(50, cam.width / cam.height, 0.05, 20.0, physicsClientId=cid)
+    img = pb.getCameraImage(cam.width, cam.height, view, proj, renderer=pb.ER_TINY_RENDERER,
+                            physicsClientId=cid)
+    return np.asarray(img[2], np.uint8).reshape(cam.height, cam.width, 4)[:, :, :3]
+
+
+def _tilt_deg(R: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
+
+
+def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None = None):
+    """Returns (metrics dict, log dict of arrays, list of RGB frames (empty without camera))."""
+    import pybullet as pb
+
+    th = cfg.thresholds
+    dt = 1.0 / cfg.sim_rate_hz
+    decim = int(round(cfg.sim_rate_hz / cfg.control_rate_hz))
+    log_every = max(1, int(round(cfg.sim_rate_hz / cfg.log_rate_hz)))
+    scene = build_scene(terrain, gui=cfg.gui, dt=dt, mu=th.mu)
+    cid = scene.client
+    try:
+        robot = load_placo_talos()
+        q0 = initial_posture(robot, plan)
+        rid = load_robot(scene, talos_urdf())
+        jm = build_joint_map(pb, cid, rid, robot)
+        nq, nv = len(robot.state.q), len(robot.state.qd)
+        q0 = q0.copy()
+        q0[2] += 0.004  # the box soles are 3 mm below the sole frame: start just above the patches
+        write_state(pb, cid, rid, jm, q0)
+        ctrl = TalosController(robot, plan, q0, dt * decim, cfg.gains)
+        limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in jm.bullet])
+        foot_links = {}
+        for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
+            name = pb.getJointInfo(rid, j, physicsClientId=cid)[12].decode()
+            if name in ("leg_left_6_link", "leg_right_6_link", *SOLES.values()):
+                foot_links[j] = "L" if "left" in name else "R"
+        patch_set = set(scene.patch_ids)
+        log = {k: [] for k in ("t", "com", "com_ref", "L", "L_ref", "base_height", "tilt", "sole_L", "sole_R")}
+        landing_error, ratios = [], []
+        slip_max, torque_ratio, torque_joint = 0.0, 0.0, ""
+        contact_start = {"L": None, "R": None}
+        swings = sorted(plan.swings, key=lambda w: w.t1)
+        next_landing = 0
+        fell, fall_t, reason = False, np.nan, ""
+        frames = []
+        frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
+        n_steps = int(np.ceil((plan.duration + cfg.settle_time) / dt))
+        tau = np.zeros(len(jm.names))
+        wall0 = time.perf_counter()
+        for k in range(n_steps):
+            t = k * dt
+            if k % decim == 0:
+                q, qd = read_state(pb, cid, rid, jm, nq, nv)
+                full = ctrl.torques(t, q, qd)
+                tau = np.asarray(full)[jm.v_idx]
+                r = np.abs(tau) / np.maximum(limits, 1e-9)
+                i = int(np.argmax(r))
+                if r[i] > torque_ratio:
+                    torque_ratio, torque_joint = float(r[i]), jm.names[i]
+                pb.setJointMotorControlArray(rid, jm.bullet.tolist(), pb.TORQUE_CONTROL,
+                                             forces=np.clip(tau, -limits, limits).tolist(), physicsClientId=cid)
+            pb.stepSimulation(physicsClientId=cid)
+            if k % log_every == 0 or k == n_steps - 1:
+                # robot.* holds the state read at the last control step (<= 1 control period old)
+                soles = {s: robot.get_T_world_frame(n)[:3, 3].copy() for s, n in SOLES.items()}
+                Rt = robot.get_T_world_frame("torso_2_link")[:3, :3]
+                base = robot.get_T_world_frame("base_link")[:3, 3]
+                bh = float(base[2] - min(soles["L"][2], soles["R"][2]))
+                tilt = _tilt_deg(Rt)
+                cref, _, _ = plan.com_ref(t)
+                h = np.asarray(robot.centroidal_map()) @ robot.state.qd
+                log["t"].append(t)
+                log["com"].append(robot.com_world().copy())
+                log["com_ref"].append(cref)
+                log["L"].append(h[3:6])
+                log["L_ref"].append(plan.L_ref(t))
+                log["base_height"].append(bh)
+                log["tilt"].append(tilt)
+                log["sole_L"].append(soles["L"])
+                log["sole_R"].append(soles["R"])
+                body = False
+                per_foot = {"L": [], "R": []}
+                for c in pb.getContactPoints(bodyA=rid, physicsClientId=cid):
+                    if c[2] not in patch_set:
+                        continue
+                    side = foot_links.get(c[3])
+                    if side is None:
+                        body = True
+                    else:
+                        per_foot[side].append(c)
+                contact = plan.in_contact(t)
+                for j, side in enumerate(("L", "R")):
+                    if per_foot[side]:
+                        fn, ratio = friction_ratio(per_foot[side])
+                        if fn > 20.0:  # ignore grazing contacts
+                            ratios.append(ratio)
+                    if contact[j]:
+                        if contact_start[side] is None:
+                            contact_start[side] = (t, None)
+                        t_td, p_ref = contact_start[side]
+                        if t - t_td >= 0.05:
+                            if p_ref is None:
+                                contact_start[side] = (t_td, soles[side].copy())
+                            else:
+                                slip_max = max(slip_max, float(np.linalg.norm((soles[side] - p_ref)[:2])))
+                    else:
+                        contact_start[side] = None
+                while next_landing < len(swings) and t >= swings[next_landing].t1:
+                    w = swings[next_landing]
+                    landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
+                    next_landing += 1
+                reason = fall_reason(bh, tilt, body, th)
+                if reason:
+                    fell, fall_t = True, t
+                    break
+            if frame_every is not None and k % frame_every == 0:
+                frames.append(render(pb, cid, robot.com_world(), camera))
+        wall = time.perf_counter() - wall0
+        log.update(fell=fell, fall_time=fall_t, fall_reason=reason, landing_error=landing_error,
+                   friction_ratio=ratios, slip_max=slip_max, torque_ratio_max=torque_ratio,
+                   torque_ratio_joint=torque_joint, qp_failures=ctrl.failures)
+        metrics = episode_metrics(log, plan, th)
+        metrics["wall_time"] = wall
+        metrics["real_time_factor"] = float((k + 1) * dt / wall) if wall > 0 else np.nan
+        metrics["control_rate_hz"] = cfg.control_rate_hz
+        arrays = {k: np.asarray(v) for k, v in log.items() if isinstance(v, list)}
+        return metrics, arrays, frames
+    finally:
+        scene.disconnect()
+
+
+def snapshot(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None = None) -> np.ndarray:
+    """One RGB image of the scene with Talos in the plan's initial posture (DIRECT mode works)."""
+    import pybullet as pb
+
+    camera = camera or Camera(width=480, height=320)
+    scene = build_scene(terrain, gui=False, dt=1.0 / cfg.sim_rate_hz)
+    try:
+        robot = load_placo_talos()
+        q0 = initial_posture(robot, plan)
+        rid = load_robot(scene, talos_urdf())
+        write_state(pb, scene.client, rid, build_joint_map(pb, scene.client, rid, robot), q0)
+        return render(pb, scene.client, robot.com_world(), camera)
+    finally:
+        scene.disconnect()
+
+
+__all__ = ["SimConfig", "Camera", "simulate_episode", "snapshot"]

@@ -1,0 +1,96 @@
+"""Per-episode validation metrics of a simulated plan (issue 13, item 3).
+
+Definitions (all from the simulator's state, world frame):
+- fell: at any time (a) the pelvis (`base_link` origin) is less than `fall_base_height` above the
+  lower sole, or (b) the trunk (`torso_2_link`) z axis tilts more than `fall_tilt_deg` from
+  vertical, or (c) a link other than the two feet touches the terrain. The episode stops there.
+- CoM tracking: |c_sim(t) - c_plan(t)| over the simulated time (the plan's reference, eq. 7-9
+  between knots): RMS and max, m.
+- Angular momentum error: |L_sim - L_plan| RMS (kg m^2/s); not tracked by the controller.
+- Footstep landing error: |sole position - planned footstep| at each planned touchdown (3-D), m.
+- Foot slip: largest horizontal travel of a sole during one of its contact periods (from 50 ms
+  after touchdown to lift-off), m.
+- Torque: peak |tau_i| / limit_i over the joints (the QP's torques, before the simulator's clip).
+- Friction: per foot and sample, the resultant contact force of the simulator's contact points,
+  split into normal and tangential parts; the fraction of in-contact samples whose ratio
+  |f_t| / f_n exceeds the planner's mu by more than 1 %, and the largest ratio.
+- success: not fell, CoM RMS <= `com_rms_max` and every landing error <= `landing_error_max`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Thresholds:
+    fall_base_height: float = 0.45  # m, pelvis above the lower sole (nominal ~0.75 at CoM 0.75)
+    fall_tilt_deg: float = 45.0
+    com_rms_max: float = 0.05  # m
+    landing_error_max: float = 0.05  # m
+    mu: float = 0.3
+
+
+def fall_reason(base_height: float, tilt_deg: float, body_contact: bool, th: Thresholds) -> str:
+    if base_height < th.fall_base_height:
+        return f"pelvis {base_height:.2f} m above the lower sole (< {th.fall_base_height})"
+    if tilt_deg > th.fall_tilt_deg:
+        return f"trunk tilt {tilt_deg:.0f} deg (> {th.fall_tilt_deg})"
+    if body_contact:
+        return "a link other than the feet touched the terrain"
+    return ""
+
+
+def friction_ratio(points) -> tuple[float, float]:
+    """(normal force, |tangential| / normal) of the resultant of PyBullet contact points
+    (getContactPoints rows: normal on B at 7, normal force 9, lateral friction 10-13)."""
+    F = np.zeros(3)
+    n = np.zeros(3)
+    for c in points:
+        nb = np.asarray(c[7])
+        # the normal on B points from the terrain (B) to the robot (A): the force on the robot
+        F += c[9] * nb + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
+        n += nb * c[9]
+    if np.linalg.norm(n) < 1e-9:
+        return 0.0, 0.0
+    n = n / np.linalg.norm(n)
+    fn = float(F @ n)
+    if fn <= 1e-6:
+        return fn, 0.0
+    return fn, float(np.linalg.norm(F - fn * n) / fn)
+
+
+def episode_metrics(log: dict, plan, th: Thresholds) -> dict:
+    t = np.asarray(log["t"])
+    err = np.linalg.norm(np.asarray(log["com"]) - np.asarray(log["com_ref"]), axis=1)
+    Lerr = np.linalg.norm(np.asarray(log["L"]) - np.asarray(log["L_ref"]), axis=1)
+    landing = np.asarray(log["landing_error"], float)
+    ratios = np.asarray(log["friction_ratio"], float)  # in-contact samples only
+    fell = bool(log["fell"])
+    com_rms = float(np.sqrt(np.mean(err ** 2))) if len(err) else np.nan
+    land_max = float(landing.max()) if len(landing) else np.nan
+    success = bool(not fell and com_rms <= th.com_rms_max
+                   and (len(landing) == 0 or land_max <= th.landing_error_max)
+                   and len(landing) == len(plan.swings))
+    return {
+        "success": success,
+        "fell": fell,
+        "fall_time": float(log["fall_time"]) if fell else np.nan,
+        "fall_reason": log["fall_reason"],
+        "sim_time": float(t[-1]) if len(t) else 0.0,
+        "plan_duration": float(plan.duration),
+        "steps_planned": len(plan.swings),
+        "steps_landed": int(len(landing)),
+        "com_rms": com_rms,
+        "com_max": float(err.max()) if len(err) else np.nan,
+        "L_rms": float(np.sqrt(np.mean(Lerr ** 2))) if len(Lerr) else np.nan,
+        "landing_error_mean": float(landing.mean()) if len(landing) else np.nan,
+        "landing_error_max": land_max,
+        "slip_max": float(log["slip_max"]),
+        "torque_ratio_max": float(log["torque_ratio_max"]),
+        "torque_ratio_joint": log["torque_ratio_joint"],
+        "friction_violation_fraction": float(np.mean(ratios > th.mu * 1.01)) if len(ratios) else 0.0,
+        "friction_ratio_max": float(ratios.max()) if len(ratios) else 0.0,
+        "qp_failures": int(log["qp_failures"]),
+    }

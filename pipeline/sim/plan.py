@@ -1,0 +1,153 @@
+"""A planned episode as a time-continuous reference for the whole-body controller.
+
+Built from the rollouts stage's rows of one episode: per executed cycle, the execution-horizon
+knots of `trajectories.parquet` (`time`, `com`, `com_vel`, `L` (K+1, 3), world frame; `active`
+(K, 8): contact slots L0..L3, R0..R3) and the cycle's row of `cycles.parquet` (swing side, swing
+foot position before lift-off, `footstep`, `landing_patch_index`). Cycles are concatenated in time
+(each cycle's knot times start at 0; cycle i+1 starts where cycle i's execution horizon ends).
+
+The CoM reference between knots follows the planner's explicit Euler integration (thesis eq. 7-9:
+c_{k+1} = c_k + tau * c_dot_k, c_dot_{k+1} = c_dot_k + tau * c_ddot_k), so the feed-forward CoM
+acceleration of interval k is the planner's (sum_i f_i)/m - g, recovered from the velocity knots
+(or, with `force_scale` != 1, recomputed from scaled contact forces: a deliberately infeasible plan).
+
+Swing feet (thesis assumption: the swing trajectory is generated after planning) follow a quintic
+blend from the lift-off position to the planned footstep with a vertical bump of `swing_height`,
+orientation blended from the lift-off patch frame to the landing patch frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from pipeline.terrain.geometry import Patch, Terrain
+
+SIDES = ("L", "R")
+SLOTS = {"L": slice(0, 4), "R": slice(4, 8)}
+
+
+@dataclass
+class Swing:
+    side: str
+    t0: float  # lift-off
+    t1: float  # touchdown
+    p0: np.ndarray  # sole position at lift-off (world)
+    p1: np.ndarray  # planned footstep (world)
+    R0: np.ndarray  # lift-off patch frame
+    R1: np.ndarray  # landing patch frame
+    landing_patch: int
+    height: float
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
+        b = s ** 3 * (10 - 15 * s + 6 * s * s)  # quintic blend: zero velocity and acceleration at both ends
+        bump = 64.0 * s ** 3 * (1 - s) ** 3  # 1 at mid-swing, flat at the ends
+        p = self.p0 + (self.p1 - self.p0) * b + np.array([0.0, 0.0, self.height * bump])
+        so = min(1.0, 1.5 * b)  # reach the landing orientation before touchdown
+        rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.R0, self.R1])))([so])[0]
+        return p, rot.as_matrix()
+
+
+@dataclass
+class Plan:
+    time: np.ndarray  # (N+1,) knot times, s
+    com: np.ndarray  # (N+1, 3) m, world
+    com_vel: np.ndarray  # (N+1, 3)
+    com_acc: np.ndarray  # (N, 3) feed-forward per interval (eq. 8)
+    L: np.ndarray  # (N+1, 3) centroidal angular momentum, world
+    contact: np.ndarray  # (N, 2) bool: foot L, R in contact during interval k
+    swings: list[Swing]
+    initial_feet: dict  # side -> (position, rotation)
+    footsteps: list[tuple[str, np.ndarray, int]] = field(default_factory=list)  # (side, planned pos, patch)
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1])
+
+    def interval(self, t: float) -> int:
+        return int(np.clip(np.searchsorted(self.time, t, side="right") - 1, 0, len(self.time) - 2))
+
+    def com_ref(self, t: float):
+        """(position, velocity, acceleration) of the CoM reference at t (eq. 7-9 between knots)."""
+        if t >= self.duration:
+            return self.com[-1].copy(), np.zeros(3), np.zeros(3)
+        k = self.interval(t)
+        dt = t - self.time[k]
+        tau = self.time[k + 1] - self.time[k]
+        a = self.com_acc[k]
+        # position interpolated linearly between knots (explicit Euler moves c with c_dot_k)
+        c = self.com[k] + (self.com[k + 1] - self.com[k]) * (dt / tau)
+        v = self.com_vel[k] + a * dt
+        return c, v, a
+
+    def L_ref(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, self.time, self.L[:, i]) for i in range(3)])
+
+    def in_contact(self, t: float) -> tuple[bool, bool]:
+        if t >= self.duration:
+            return True, True
+        c = self.contact[self.interval(t)]
+        return bool(c[0]), bool(c[1])
+
+
+def _rotation_of(vertices) -> np.ndarray:
+    return Patch(vertices=np.asarray(vertices, float).reshape(4, 3), tilt_axis="flat", tilt_angle=0.0,
+                 side="L", index=-1).rotation
+
+
+def plan_from_rows(trajs: list[dict], cycles: list[dict], terrain: Terrain, mass: float,
+                   gravity: float = 9.80665, swing_height: float = 0.08, force_scale: float = 1.0,
+                   com_offset=(0.0, 0.0, 0.0)) -> Plan:
+    """Concatenate an episode's executed cycles (rows sorted by cycle) into one Plan.
+
+    force_scale / com_offset perturb the plan (validator tests): forces scaled by `force_scale`
+    change the feed-forward CoM acceleration to force_scale * (c_ddot + g) - g; `com_offset` shifts
+    the CoM reference (world, m)."""
+    trajs = sorted(trajs, key=lambda r: int(r["cycle"]))
+    by_cycle = {int(c["cycle"]): c for c in cycles}
+    g = np.array([0.0, 0.0, -gravity])
+    T, C, V, A, Ls, act = [], [], [], [], [], []
+    swings, steps = [], []
+    t_off = 0.0
+    first = by_cycle[int(trajs[0]["cycle"])]
+    sw0 = first["swing_side"]
+    st0 = "R" if sw0 == "L" else "L"
+    init = {sw0: (np.asarray(first["swing_foot"], float), _rotation_of(first["swing_patch_vertices"])),
+            st0: (np.asarray(first["stance_foot"], float), _rotation_of(first["stance_patch_vertices"]))}
+    for tr in trajs:
+        cy = by_cycle[int(tr["cycle"])]
+        t = np.asarray(tr["time"], float)
+        K = len(t) - 1
+        c = np.asarray(tr["com"], float).reshape(K + 1, 3)
+        v = np.asarray(tr["com_vel"], float).reshape(K + 1, 3)
+        L = np.asarray(tr["L"], float).reshape(K + 1, 3)
+        active = np.asarray(tr["active"], bool).reshape(K, 8)
+        tau = np.diff(t)[:, None]
+        acc = np.diff(v, axis=0) / tau  # eq. 8: c_ddot_k = sum f / m - g
+        acc = force_scale * (acc - g) + g
+        feet = np.column_stack([active[:, SLOTS["L"]].any(axis=1), active[:, SLOTS["R"]].any(axis=1)])
+        start = 0 if not T else 1  # the first knot repeats the previous cycle's last one
+        T.append(t[start:] + t_off)
+        C.append(c[start:])
+        V.append(v[start:])
+        Ls.append(L[start:])
+        A.append(acc)
+        act.append(feet)
+        side = tr["swing_side"]
+        j = SIDES.index(side)
+        off = ~feet[:, j]
+        if off.any():
+            k0, k1 = int(np.argmax(off)), int(len(off) - np.argmax(off[::-1]))
+            landing = int(cy["landing_patch_index"])
+            swings.append(Swing(side=side, t0=t_off + t[k0], t1=t_off + t[k1],
+                                p0=np.asarray(cy["swing_foot"], float), p1=np.asarray(tr["footstep"], float),
+                                R0=_rotation_of(cy["swing_patch_vertices"]),
+                                R1=terrain.patches[landing].rotation, landing_patch=landing,
+                                height=swing_height))
+        steps.append((side, np.asarray(tr["footstep"], float), int(cy["landing_patch_index"])))
+        t_off += t[-1]
+    com = np.vstack(C) + np.asarray(com_offset, float)
+    return Plan(time=np.concatenate(T), com=com, com_vel=np.vstack(V), com_acc=np.vstack(A),
+                L=np.vstack(Ls), contact=np.vstack(act), swings=swings, initial_feet=init, footsteps=steps)

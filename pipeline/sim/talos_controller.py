@@ -1,0 +1,179 @@
+"""Talos whole-body torque controller on placo's DynamicsSolver (issue 13, item 2).
+
+Every control step placo solves one QP (inverse dynamics with contact forces as variables) for
+joint torques, given the simulator's state:
+- CoM task: the plan's CoM position and velocity, with the plan's CoM acceleration as
+  feed-forward (`ddtarget_world`). placo's planar contacts take no desired wrench, so the plan's
+  contact forces enter only through their sum: c_ddot_ff = sum f / m - g (eq. 8).
+- Feet: one frame task per sole (`left_sole_link`, `right_sole_link`) with a planar contact
+  (the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf`, friction mu of the planner). A contact
+  is active while the plan's phase schedule says so; a swing foot follows the plan's spline.
+- Trunk (`torso_2_link`) and pelvis (`base_link`) orientation tasks: level, facing +x.
+- Posture task on every joint towards the initial (IK) posture, low weight.
+- URDF torque limits (`enable_torque_limits`), joint limits.
+- Angular momentum: placo's dynamics solver has no momentum task, so it is not tracked; its error
+  against the plan's L is measured (metrics) and reported.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.sim.plan import Plan
+from pipeline.sim.scene import talos_urdf
+
+SOLES = {"L": "left_sole_link", "R": "right_sole_link"}
+
+
+@dataclass
+class ControllerGains:
+    com_kp: float = 100.0
+    com_weight: float = 10.0
+    foot_kp: float = 300.0
+    foot_weight: float = 100.0
+    trunk_kp: float = 100.0
+    trunk_weight: float = 1.0
+    posture_kp: float = 50.0
+    posture_weight: float = 1e-2
+    torque_cost: float = 1e-6
+    weight_moments: float = 1e-3
+    mu: float = 0.3
+
+
+def _T(p, R=np.eye(3)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def load_placo_talos():
+    import placo
+
+    return placo.RobotWrapper(talos_urdf(), placo.Flags.ignore_collisions)
+
+
+def initial_posture(robot, plan: Plan, iterations: int = 150) -> np.ndarray:
+    """q (pinocchio order) with both soles on their initial patches and the CoM at the plan's
+    first knot, trunk level: placo's kinematics solver from a bent-knee guess."""
+    import placo
+
+    robot.reset()
+    for side in ("left", "right"):
+        robot.set_joint(f"leg_{side}_3_joint", -0.4)
+        robot.set_joint(f"leg_{side}_4_joint", 0.8)
+        robot.set_joint(f"leg_{side}_5_joint", -0.4)
+    robot.update_kinematics()
+    ks = placo.KinematicsSolver(robot)
+    ks.enable_joint_limits(True)
+    for side, name in SOLES.items():
+        p, R = plan.initial_feet[side]
+        ks.add_frame_task(name, _T(p, R)).configure(name, "soft", 10.0, 10.0)
+    ks.add_com_task(plan.com[0]).configure("com", "soft", 10.0)
+    ks.add_orientation_task("torso_2_link", np.eye(3)).configure("trunk", "soft", 1.0)
+    ks.add_orientation_task("base_link", np.eye(3)).configure("pelvis", "soft", 1.0)
+    post = ks.add_joints_task()
+    post.set_joints({n: 0.0 for n in robot.joint_names() if not n.startswith("leg")})
+    post.configure("posture", "soft", 1e-2)
+    for _ in range(iterations):
+        ks.solve(True)
+        robot.update_kinematics()
+    return robot.state.q.copy()
+
+
+class TalosController:
+    def __init__(self, robot, plan: Plan, q0: np.ndarray, dt: float, gains: ControllerGains | None = None):
+        import placo
+
+        self.robot, self.plan, self.g = robot, plan, gains or ControllerGains()
+        g = self.g
+        s = placo.DynamicsSolver(robot)
+        s.dt = dt
+        s.torque_cost = g.torque_cost
+        self.solver = s
+        self.com_task = s.add_com_task(plan.com[0])
+        self.com_task.configure("com", "soft", g.com_weight)
+        self.com_task.kp = g.com_kp
+        self.com_task.kd = 2 * np.sqrt(g.com_kp)
+        self.trunk = s.add_orientation_task("torso_2_link", np.eye(3))
+        self.trunk.configure("trunk", "soft", g.trunk_weight)
+        self.pelvis = s.add_orientation_task("base_link", np.eye(3))
+        self.pelvis.configure("pelvis", "soft", g.trunk_weight)
+        for t in (self.trunk, self.pelvis):
+            t.kp, t.kd = g.trunk_kp, 2 * np.sqrt(g.trunk_kp)
+        self.feet, self.contacts, self.stance = {}, {}, {}
+        for side, name in SOLES.items():
+            p, R = plan.initial_feet[side]
+            ft = s.add_frame_task(name, _T(p, R))
+            ft.configure(name, "soft", g.foot_weight, g.foot_weight)
+            ft.position().kp = ft.orientation().kp = g.foot_kp
+            ft.position().kd = ft.orientation().kd = 2 * np.sqrt(g.foot_kp)
+            c = s.add_planar_contact(ft)
+            c.length, c.width, c.mu = 0.21, 0.13, g.mu
+            c.weight_moments = g.weight_moments
+            self.feet[side], self.contacts[side] = ft, c
+            self.stance[side] = (p.copy(), R.copy())
+        self.posture = s.add_joints_task()
+        self.posture.set_joints({n: float(q0[robot.get_joint_offset(n)]) for n in robot.joint_names()})
+        self.posture.configure("posture", "soft", g.posture_weight)
+        self.posture.kp, self.posture.kd = g.posture_kp, 2 * np.sqrt(g.posture_kp)
+        s.enable_torque_limits(True)
+        s.enable_joint_limits(True)
+        self.swing_by_side = {"L": [w for w in plan.swings if w.side == "L"],
+                              "R": [w for w in plan.swings if w.side == "R"]}
+        self._was_contact = {"L": True, "R": True}
+        self.failures = 0  # QP failures (previous torques kept)
+        self._last_tau = None
+
+    def _swing(self, side: str, t: float):
+        for w in self.swing_by_side[side]:
+            if w.t0 <= t < w.t1:
+                return w
+        return None
+
+    def set_targets(self, t: float) -> None:
+        c, v, a = self.plan.com_ref(t)
+        self.com_task.target_world = c
+        self.com_task.dtarget_world = v
+        self.com_task.ddtarget_world = a
+        contact = self.plan.in_contact(t)
+        for j, side in enumerate(("L", "R")):
+            ft, ct = self.feet[side], self.contacts[side]
+            w = self._swing(side, t)
+            if w is not None and not contact[j]:
+                p, R = w.pose(t)
+                dt = 1e-3
+                p2, _ = w.pose(t + dt)
+                p1, _ = w.pose(t - dt)
+                ft.position().target_world = p
+                ft.position().dtarget_world = (p2 - p1) / (2 * dt)
+                ft.orientation().R_world_frame = R
+                ct.active = False
+                self._was_contact[side] = False
+                self.stance[side] = (w.p1.copy(), w.R1.copy())  # where it will stand after landing
+            else:
+                if not self._was_contact[side]:  # touchdown: hold the sole where it landed
+                    T = self.robot.get_T_world_frame(SOLES[side])
+                    self.stance[side] = (T[:3, 3].copy(), self.stance[side][1])
+                p, R = self.stance[side]
+                ft.position().target_world = p
+                ft.position().dtarget_world = np.zeros(3)
+                ft.orientation().R_world_frame = R
+                ct.active = True
+            self._was_contact[side] = bool(ct.active)
+
+    def torques(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Joint torques (placo's nv vector; the first 6 entries are the unactuated base)."""
+        self.robot.state.q = q
+        self.robot.state.qd = qd
+        self.robot.update_kinematics()
+        self.set_targets(t)
+        res = self.solver.solve(False)
+        if not res.success or len(res.tau) == 0:
+            self.failures += 1
+            return self._last_tau if self._last_tau is not None else np.zeros(len(qd))
+        self._last_tau = np.asarray(res.tau)
+        return self._last_tau
+
+    def contact_wrenches(self) -> dict:
+        return {side: np.asarray(c.wrench) for side, c in self.contacts.items()}
