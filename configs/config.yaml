@@ -51,3 +51,16 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+validate:                    # Talos whole-body validation in PyBullet (pipeline/sim, issue 13)
+  n_episodes: 2              # per method / prediction steps / family; -1 = all
+  sim_rate_hz: 1000.0
+  control_rate_hz: 1000.0    # placo DynamicsSolver QP rate (torques held between solves)
+  settle_time: 1.0           # s standing after the plan's last knot
+  swing_height: 0.08
+  max_cycles: -1             # cycles of each planned episode simulated; -1 = all
+  gui: false
+  infeasible_force_scale: 0.5   # one copy per family with the plan's forces x0.5: must be a failure
+  gif: true
+  gif_fps: 10.0
+  snapshots: true
+  thresholds: {fall_base_height: 0.45, fall_tilt_deg: 45.0, com_rms_max: 0.05, landing_error_max: 0.05, mu: 0.3}

@@ -21,3 +21,5 @@ gait_search:
   method: exhaustive   # 2-D: every pruned contact pattern as an NLP; agrees with Bonmin, ~6x faster
   exhaustive_refine_top: 4    # the 4 cheapest patterns again from 2 more random guesses each
   exhaustive_refine_inits: 2
+validate:
+  n_episodes: 1

@@ -28,3 +28,9 @@ gait_search:
   method: exhaustive
   n_phases: 3
   knots_per_phase: 4
+validate:
+  n_episodes: 1
+  max_cycles: 2
+  settle_time: 0.3
+  gif: false
+  gif_fps: 4.0

@@ -6,7 +6,7 @@ joint torques, given the simulator's state:
   feed-forward (`ddtarget_world`). placo's planar contacts take no desired wrench, so the plan's
   contact forces enter only through their sum: c_ddot_ff = sum f / m - g (eq. 8).
 - Feet: one frame task per sole (`left_sole_link`, `right_sole_link`) with a planar contact
-  (the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf`, friction mu of the planner). A contact
+  (the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf`, friction mu 0.25 < the planner's 0.3). A contact
   is active while the plan's phase schedule says so; a swing foot follows the plan's spline.
 - Trunk (`torso_2_link`) and pelvis (`base_link`) orientation tasks: level, facing +x.
 - Posture task on every joint towards the initial (IK) posture, low weight.
@@ -36,9 +36,13 @@ class ControllerGains:
     trunk_weight: float = 1.0
     posture_kp: float = 50.0
     posture_weight: float = 1e-2
+    upper_body_weight: float = 1.0
+    swing_weight: float = 100.0
     torque_cost: float = 1e-6
     weight_moments: float = 1e-3
-    mu: float = 0.3
+    weight_tangentials: float = 0.0
+    mu: float = 0.25  # below the simulator's 0.3: the sim's 4 sole corners slip before the QP's cone
+    joint_limits: bool = False  # placo's acceleration-level joint limits made the QP infeasible near straight knees
 
 
 def _T(p, R=np.eye(3)) -> np.ndarray:
@@ -105,20 +109,30 @@ class TalosController:
         for side, name in SOLES.items():
             p, R = plan.initial_feet[side]
             ft = s.add_frame_task(name, _T(p, R))
-            ft.configure(name, "soft", g.foot_weight, g.foot_weight)
+            # hard: with its contact active the QP must keep the sole still (else the model lets a
+            # loaded sole accelerate and the simulated foot slides); in swing it follows the spline
+            ft.configure(name, "hard", 1.0, 1.0)
             ft.position().kp = ft.orientation().kp = g.foot_kp
             ft.position().kd = ft.orientation().kd = 2 * np.sqrt(g.foot_kp)
             c = s.add_planar_contact(ft)
             c.length, c.width, c.mu = 0.21, 0.13, g.mu
             c.weight_moments = g.weight_moments
+            c.weight_tangentials = g.weight_tangentials
             self.feet[side], self.contacts[side] = ft, c
             self.stance[side] = (p.copy(), R.copy())
-        self.posture = s.add_joints_task()
-        self.posture.set_joints({n: float(q0[robot.get_joint_offset(n)]) for n in robot.joint_names()})
-        self.posture.configure("posture", "soft", g.posture_weight)
-        self.posture.kp, self.posture.kd = g.posture_kp, 2 * np.sqrt(g.posture_kp)
+        # two posture tasks: the upper body (arms, torso, head, grippers) held firmly so the QP does
+        # not move the CoM by swinging the arms (it would create angular momentum the plan lacks);
+        # the legs only regularised
+        self.postures = []
+        for which, weight in (("legs", g.posture_weight), ("upper", g.upper_body_weight)):
+            names = [n for n in robot.joint_names() if n.startswith("leg") == (which == "legs")]
+            task = s.add_joints_task()
+            task.set_joints({n: float(q0[robot.get_joint_offset(n)]) for n in names})
+            task.configure(f"posture_{which}", "soft", weight)
+            task.kp, task.kd = g.posture_kp, 2 * np.sqrt(g.posture_kp)
+            self.postures.append(task)
         s.enable_torque_limits(True)
-        s.enable_joint_limits(True)
+        s.enable_joint_limits(g.joint_limits)
         self.swing_by_side = {"L": [w for w in plan.swings if w.side == "L"],
                               "R": [w for w in plan.swings if w.side == "R"]}
         self._was_contact = {"L": True, "R": True}
@@ -148,11 +162,14 @@ class TalosController:
                 ft.position().target_world = p
                 ft.position().dtarget_world = (p2 - p1) / (2 * dt)
                 ft.orientation().R_world_frame = R
+                if self._was_contact[side]:  # lift-off: soft, so torque limits never make the QP infeasible
+                    ft.configure(SOLES[side], "soft", self.g.swing_weight, self.g.swing_weight)
                 ct.active = False
                 self._was_contact[side] = False
                 self.stance[side] = (w.p1.copy(), w.R1.copy())  # where it will stand after landing
             else:
                 if not self._was_contact[side]:  # touchdown: hold the sole where it landed
+                    ft.configure(SOLES[side], "hard", 1.0, 1.0)
                     T = self.robot.get_T_world_frame(SOLES[side])
                     self.stance[side] = (T[:3, 3].copy(), self.stance[side][1])
                 p, R = self.stance[side]

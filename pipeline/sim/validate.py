@@ -1,0 +1,175 @@
+"""Validation tasks and tables: planned episodes simulated on Talos (issue 13, item 3).
+
+`validate_episode_task(task, seed)` is the shard worker (module level, picklable). `task` holds
+plain values: terrain patches (PATCH_SCHEMA rows), the episode's trajectory and cycle rows (the
+rollouts stage's), the robot mass, the `SimConfig` fields, and an optional perturbation
+(`force_scale`, `com_offset`) that makes a deliberately infeasible plan.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from pipeline.checks import ConfigError, check_range
+from pipeline.sim.episode import SimConfig, simulate_episode
+from pipeline.sim.metrics import Thresholds
+from pipeline.sim.plan import plan_from_rows
+from pipeline.sim.talos_controller import ControllerGains
+from pipeline.terrain import terrain_from_rows
+
+F64 = pa.float64()
+EPISODE_SCHEMA = pa.schema([
+    ("terrain_id", pa.string()), ("family", pa.string()), ("method", pa.string()),
+    ("prediction_steps", pa.int32()), ("variant", pa.string()),  # "plan" or the perturbation's name
+    ("plan_success", pa.bool_()),  # the RHP episode itself succeeded (every cycle verified)
+    ("cycles", pa.int32()), ("success", pa.bool_()), ("fell", pa.bool_()), ("fall_time", F64),
+    ("fall_reason", pa.string()), ("sim_time", F64), ("plan_duration", F64),
+    ("steps_planned", pa.int32()), ("steps_landed", pa.int32()),
+    ("com_rms", F64), ("com_max", F64), ("L_rms", F64),  # m, m, kg m^2/s
+    ("landing_error_mean", F64), ("landing_error_max", F64), ("slip_max", F64),  # m
+    ("torque_ratio_max", F64), ("torque_ratio_joint", pa.string()),  # |tau| / URDF limit
+    ("friction_violation_fraction", F64), ("friction_ratio_max", F64),
+    ("qp_failures", pa.int32()), ("wall_time", F64), ("real_time_factor", F64), ("control_rate_hz", F64),
+])
+SCHEMAS = {"episodes": EPISODE_SCHEMA}
+
+
+@dataclass
+class ValidateConfig:
+    n_episodes: int = 2  # per (method, prediction steps, family); -1: every rolled-out episode
+    sim_rate_hz: float = 1000.0
+    control_rate_hz: float = 1000.0
+    settle_time: float = 1.0
+    swing_height: float = 0.08
+    max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
+    gui: bool = False
+    infeasible_force_scale: float = 0.5  # one perturbed copy per family (plan forces x this); 1: none
+    gif: bool = True
+    gif_fps: float = 10.0
+    snapshots: bool = True
+    thresholds: Thresholds = field(default_factory=Thresholds)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+
+    def __post_init__(self):
+        if isinstance(self.thresholds, dict):
+            self.thresholds = Thresholds(**self.thresholds)
+        if isinstance(self.gains, dict):
+            self.gains = ControllerGains(**self.gains)
+        if self.n_episodes == 0 or self.n_episodes < -1:
+            raise ConfigError(f"validate.n_episodes: got {self.n_episodes}; allowed: a positive count or -1 (all)")
+        if self.max_cycles == 0 or self.max_cycles < -1:
+            raise ConfigError(f"validate.max_cycles: got {self.max_cycles}; allowed: a positive count or -1 (all)")
+        check_range("validate.infeasible_force_scale", self.infeasible_force_scale, lo=0.0, hi=1.0)
+        check_range("validate.gif_fps", self.gif_fps, lo=1.0, hi=60.0)
+        try:
+            self.sim_config()
+        except ConfigError as e:
+            raise ConfigError(f"validate.{e}") from None
+
+    def sim_config(self) -> SimConfig:
+        return SimConfig(sim_rate_hz=self.sim_rate_hz, control_rate_hz=self.control_rate_hz,
+                         settle_time=self.settle_time, swing_height=self.swing_height, gui=self.gui,
+                         thresholds=self.thresholds, gains=self.gains)
+
+
+def sim_config_from_dict(d: dict) -> SimConfig:
+    d = dict(d)
+    d["thresholds"] = Thresholds(**d["thresholds"]) if isinstance(d.get("thresholds"), dict) else d.get("thresholds")
+    d["gains"] = ControllerGains(**d["gains"]) if isinstance(d.get("gains"), dict) else d.get("gains")
+    return SimConfig(**{k: v for k, v in d.items() if v is not None})
+
+
+def build_plan(task: dict):
+    terrain = terrain_from_rows(task["patches"])
+    plan = plan_from_rows(task["trajectories"], task["cycles"], terrain, mass=float(task["mass"]),
+                          swing_height=float(task["sim"].get("swing_height", 0.08)),
+                          force_scale=float(task.get("force_scale", 1.0)),
+                          com_offset=task.get("com_offset", (0.0, 0.0, 0.0)))
+    return plan, terrain
+
+
+def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
+    plan, terrain = build_plan(task)
+    metrics, _, _ = simulate_episode(plan, terrain, sim_config_from_dict(task["sim"]))
+    row = {k: task[k] for k in ("terrain_id", "family", "method", "prediction_steps", "variant", "plan_success")}
+    row["cycles"] = len(task["trajectories"])
+    row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics})
+    return {"episodes": [row]}
+
+
+def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, cycles: pd.DataFrame,
+                  patches: pd.DataFrame, vcfg: ValidateConfig, mass: float) -> list[dict]:
+    """One task per selected planned episode (the first n_episodes with executed cycles per
+    method / prediction steps / family, by terrain id), plus one perturbed copy per family."""
+    sim = asdict(vcfg.sim_config())
+    keys = ["terrain_id", "method", "prediction_steps"]
+    tasks, perturbed = [], set()
+    for (method, ps, fam), group in episodes.sort_values("terrain_id").groupby(
+            ["method", "prediction_steps", "family"], sort=True):
+        chosen = 0
+        for ep in group.itertuples():
+            sel = ((trajectories.terrain_id == ep.terrain_id) & (trajectories.method == method)
+                   & (trajectories.prediction_steps == ps))
+            tr = trajectories[sel].sort_values("cycle")
+            if vcfg.max_cycles > 0:
+                tr = tr[tr.cycle < vcfg.max_cycles]
+            if tr.empty:
+                continue
+            csel = ((cycles.terrain_id == ep.terrain_id) & (cycles.method == method)
+                    & (cycles.prediction_steps == ps) & cycles.cycle.isin(tr.cycle))
+            base = {"terrain_id": ep.terrain_id, "family": fam, "method": method, "prediction_steps": int(ps),
+                    "plan_success": bool(ep.success),
+                    "patches": patches[patches.terrain_id == ep.terrain_id].to_dict("records"),
+                    "trajectories": tr.to_dict("records"), "cycles": cycles[csel].to_dict("records"),
+                    "mass": mass, "sim": sim}
+            tasks.append({**base, "variant": "plan"})
+            if vcfg.infeasible_force_scale < 1.0 and fam not in perturbed:
+                perturbed.add(fam)
+                tasks.append({**base, "variant": f"forces_x{vcfg.infeasible_force_scale:g}",
+                              "force_scale": vcfg.infeasible_force_scale})
+            chosen += 1
+            if vcfg.n_episodes > 0 and chosen >= vcfg.n_episodes:
+                break
+    return tasks
+
+
+def summary_table(df: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for (variant, method, ps, fam), g in df.groupby(["variant", "method", "prediction_steps", "family"], sort=True):
+        rows.append({"variant": variant, "method": method, "prediction_steps": int(ps), "family": fam,
+                     "episodes": len(g), "no_fall_pct": 100.0 * float((~g.fell).mean()),
+                     "success_pct": 100.0 * float(g.success.mean()),
+                     "steps_landed": f"{int(g.steps_landed.sum())}/{int(g.steps_planned.sum())}",
+                     "com_rms_mean": g.com_rms.mean(), "com_max": g.com_max.max(), "L_rms_mean": g.L_rms.mean(),
+                     "landing_err_max": g.landing_error_max.max(), "slip_max": g.slip_max.max(),
+                     "torque_ratio_max": g.torque_ratio_max.max(),
+                     "friction_violation_pct": 100.0 * g.friction_violation_fraction.mean(),
+                     "real_time_factor": g.real_time_factor.median()})
+    return pd.DataFrame(rows)
+
+
+def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return "-" if np.isnan(v) else f"{v:.3g}"
+        return str(v)
+
+    cols = list(summary.columns)
+    out = ["# Whole-body validation (Talos, PyBullet, placo torque control)", "",
+           "One row per method, prediction steps and terrain family; `variant` `plan` is the planned "
+           "episode as published by the rollouts stage, `forces_x...` the same plan with its contact "
+           "forces scaled (a deliberately infeasible plan: the validator must call it a failure). "
+           "Definitions in `pipeline/sim/metrics.py`. Lengths in m, L in kg m^2/s.", "",
+           "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for _, r in summary.iterrows()]
+    out += ["", "## Episodes", "", "| terrain | method | variant | success | fell | reason | CoM RMS | steps |",
+            "|---|---|---|---|---|---|---|---|"]
+    for r in episodes.itertuples():
+        out.append(f"| {r.terrain_id} | {r.method}-ps{r.prediction_steps} | {r.variant} | {r.success} | {r.fell} "
+                   f"| {r.fall_reason or '-'} | {fmt(r.com_rms)} | {r.steps_landed}/{r.steps_planned} |")
+    if notes:
+        out += ["", notes]
+    return "\n".join(out) + "\n"
