@@ -69,3 +69,11 @@ bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, rando
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +
+
+.PHONY: validate
+validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo torque control): falls, tracking, pictures
+	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-sim
+bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)
+	$(PY) -m pipeline.sim.bench --out artifacts/bench/sim.json $(BENCH_ARGS)

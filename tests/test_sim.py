@@ -1,0 +1,92 @@
+"""Whole-body validation (issue 13): the scene matches the terrain, a planned flat walk is walked,
+a deliberately infeasible plan is called a failure, bad configs fail naming the field."""
+import functools
+
+import numpy as np
+import pytest
+
+from pipeline.checks import ConfigError
+from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.kinematics import default_polytopes
+from pipeline.rhp.loop import RHPConfig, run_episode
+from pipeline.robots import talos_robot_model
+from pipeline.sim.episode import SimConfig, simulate_episode
+from pipeline.sim.metrics import Thresholds, friction_ratio
+from pipeline.sim.plan import plan_from_rows
+from pipeline.sim.scene import box_top_corners, build_scene
+from pipeline.sim.validate import ValidateConfig
+from pipeline.terrain import TerrainConfig, sample_terrain
+
+
+def test_scene_box_tops_pass_through_the_sampled_vertices():
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation
+
+    for fam, seed in (("moderate", 1), ("large", 2)):
+        terr = sample_terrain(TerrainConfig(counts={fam: 1}, n_steps=8), fam, f"{fam}-s", np.random.default_rng(seed))
+        scene = build_scene(terr)
+        try:
+            for p, bid in zip(terr.patches, scene.patch_ids):
+                pos, quat = pb.getBasePositionAndOrientation(bid, physicsClientId=scene.client)
+                half = np.asarray(pb.getCollisionShapeData(bid, -1, physicsClientId=scene.client)[0][3]) / 2
+                corners = box_top_corners(half, np.asarray(pos), Rotation.from_quat(quat).as_matrix())
+                d = np.linalg.norm(p.vertices[:, None, :] - corners[None, :, :], axis=2)
+                assert d.min(axis=1).max() < 1e-3, (p.index, d.min(axis=1))  # every vertex on a corner
+                assert np.allclose(np.sort(d.argmin(axis=1)), np.arange(4))  # and all four corners used
+        finally:
+            scene.disconnect()
+
+
+def test_friction_ratio_of_contact_points():
+    # two points, normal +z on B (terrain), 100 N each, 30 N tangential along x in total
+    pts = [(0, 0, 0, 0, 0, 0, 0, (0, 0, 1), 0, 100.0, 15.0, (1, 0, 0), 0.0, (0, 1, 0))] * 2
+    fn, r = friction_ratio(pts)
+    assert fn == pytest.approx(200.0) and r == pytest.approx(0.15)
+
+
+@functools.lru_cache(maxsize=1)
+def _flat_plan():
+    terr = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=4), "flat", "flat-sim", np.random.default_rng(0))
+    cyc, ep, trajs = run_episode(terr, RHPConfig(method="baseline", prediction_steps=1, max_cycles=2),
+                                 FormulationConfig(knots_per_phase=4), _solver(), talos_robot_model(),
+                                 default_polytopes())
+    assert ep["success"] and len(trajs) == 2
+    return terr, cyc, trajs
+
+
+def _solver():
+    from pipeline.solvers import SolverConfig
+
+    return SolverConfig()
+
+
+SMOKE = SimConfig(settle_time=0.3)
+
+
+def test_smoke_flat_two_steps_is_walked():
+    terr, cyc, trajs = _flat_plan()
+    plan = plan_from_rows(trajs, cyc, terr, talos_robot_model().mass)
+    assert len(plan.swings) == 2
+    m, log, _ = simulate_episode(plan, terr, SMOKE)
+    assert not m["fell"], m["fall_reason"]
+    assert m["steps_landed"] == 2 and m["landing_error_max"] < 0.05
+    assert m["com_rms"] < 0.05
+    assert m["success"]
+
+
+def test_infeasible_plan_is_a_failure():
+    terr, cyc, trajs = _flat_plan()
+    plan = plan_from_rows(trajs, cyc, terr, talos_robot_model().mass, force_scale=0.5)
+    m, _, _ = simulate_episode(plan, terr, SMOKE)
+    assert not m["success"]
+    assert m["fell"] or m["com_rms"] > SMOKE.thresholds.com_rms_max
+
+
+def test_bad_validate_config_names_the_field():
+    with pytest.raises(ConfigError, match="validate.n_episodes"):
+        ValidateConfig(n_episodes=0)
+    with pytest.raises(ConfigError, match="control_rate_hz"):
+        ValidateConfig(sim_rate_hz=1000.0, control_rate_hz=300.0)
+    with pytest.raises(ConfigError, match="infeasible_force_scale"):
+        ValidateConfig(infeasible_force_scale=2.0)
+    assert ValidateConfig(thresholds={"mu": 0.3}).thresholds == Thresholds(mu=0.3)
