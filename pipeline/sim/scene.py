@@ -132,9 +132,14 @@ def load_robot(scene: Scene, urdf: str, base_pos=(0, 0, 1.0), base_quat=(0, 0, 0
     cid = scene.client
     rid = pb.loadURDF(urdf, list(base_pos), list(base_quat), useFixedBase=False,
                       flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+    pb.changeDynamics(rid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
     for j in range(-1, pb.getNumJoints(rid, physicsClientId=cid)):
-        pb.changeDynamics(rid, j, lateralFriction=1.0, linearDamping=0.0, angularDamping=0.0,
-                          physicsClientId=cid)
+        # a separate call: with the damping arguments PyBullet left the links' friction at 0.5
+        pb.changeDynamics(rid, j, lateralFriction=1.0, physicsClientId=cid)
+    for j in range(-1, pb.getNumJoints(rid, physicsClientId=cid)):
+        got = pb.getDynamicsInfo(rid, j, physicsClientId=cid)[1]
+        if abs(got - 1.0) > 1e-9:
+            raise RuntimeError(f"link {j}: lateral friction {got}, expected 1.0 (combined mu would be off)")
     for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
         pb.setJointMotorControl2(rid, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=cid)
     scene.robot_id = rid

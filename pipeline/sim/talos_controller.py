@@ -6,7 +6,7 @@ joint torques, given the simulator's state:
   feed-forward (`ddtarget_world`). placo's planar contacts take no desired wrench, so the plan's
   contact forces enter only through their sum: c_ddot_ff = sum f / m - g (eq. 8).
 - Feet: one frame task per sole (`left_sole_link`, `right_sole_link`) with a planar contact
-  (the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf`, friction mu 0.25 < the planner's 0.3). A contact
+  (the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf`, friction pyramid mu 0.3 / sqrt(2), inside the planner's and the simulator's 0.3). A contact
   is active while the plan's phase schedule says so; a swing foot follows the plan's spline.
 - Trunk (`torso_2_link`) and pelvis (`base_link`) orientation tasks: level, facing +x.
 - Posture task on every joint towards the initial (IK) posture, low weight.
@@ -41,7 +41,9 @@ class ControllerGains:
     torque_cost: float = 1e-6
     weight_moments: float = 1e-3
     weight_tangentials: float = 0.0
-    mu: float = 0.25  # below the simulator's 0.3: the sim's 4 sole corners slip before the QP's cone
+    # placo bounds |f_x|, |f_y| <= mu f_z separately (a pyramid); 0.3 / sqrt(2) keeps the resultant
+    # inside the simulator's mu = 0.3 in every direction
+    mu: float = 0.212
     joint_limits: bool = False  # placo's acceleration-level joint limits made the QP infeasible near straight knees
 
 
