@@ -11,9 +11,9 @@ c_{k+1} = c_k + tau * c_dot_k, c_dot_{k+1} = c_dot_k + tau * c_ddot_k), so the f
 acceleration of interval k is the planner's (sum_i f_i)/m - g, recovered from the velocity knots
 (or, with `force_scale` != 1, recomputed from scaled contact forces: a deliberately infeasible plan).
 
-Swing feet (thesis assumption: the swing trajectory is generated after planning) follow a quintic
-blend from the lift-off position to the planned footstep with a vertical bump of `swing_height`,
-orientation blended from the lift-off patch frame to the landing patch frame.
+Swing feet (thesis assumption: the swing trajectory is generated after planning) follow quintic
+splines from the lift-off position to the planned footstep over an apex `swing_height` above the
+higher end (`Swing.pose`), orientation blended from the lift-off patch frame to the landing one.
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from pipeline.terrain.geometry import Patch, Terrain
 
 SIDES = ("L", "R")
 SLOTS = {"L": slice(0, 4), "R": slice(4, 8)}
+LAG = 0.05  # fraction of the swing spent rising before moving (and after, landing)
 
 
 @dataclass
@@ -41,10 +42,18 @@ class Swing:
     height: float
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sole position and orientation at t. Vertical: quintic up from the lift-off height to an
+        apex `height` above the higher of both ends, then quintic down; horizontal: quintic over
+        the swing less `LAG` at each end, so the sole rises before it moves and moves before it lands
+        (it clears the raised edge of a tilted landing patch instead of stubbing its toe)."""
         s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
-        b = s ** 3 * (10 - 15 * s + 6 * s * s)  # quintic blend: zero velocity and acceleration at both ends
-        bump = 64.0 * s ** 3 * (1 - s) ** 3  # 1 at mid-swing, flat at the ends
-        p = self.p0 + (self.p1 - self.p0) * b + np.array([0.0, 0.0, self.height * bump])
+        blend = lambda u: u ** 3 * (10 - 15 * u + 6 * u * u)  # noqa: E731  zero vel/acc at both ends
+        b = blend(float(np.clip((s - LAG) / (1 - 2 * LAG), 0.0, 1.0)))
+        apex = max(self.p0[2], self.p1[2]) + self.height
+        z = (self.p0[2] + (apex - self.p0[2]) * blend(2 * s) if s < 0.5
+             else apex + (self.p1[2] - apex) * blend(2 * s - 1))
+        p = self.p0 + (self.p1 - self.p0) * b
+        p[2] = z
         so = min(1.0, 1.5 * b)  # reach the landing orientation before touchdown
         rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.R0, self.R1])))([so])[0]
         return p, rot.as_matrix()
