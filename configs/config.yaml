@@ -28,6 +28,7 @@ kinematics:                  # reachability polytopes from sampled Talos configu
   max_facets_com: 24
   max_facets_foot: 16
   max_tries_factor: 50
+  foot_margin: 0.0         # m, relative-footstep polytopes shrunk on every facet (REFERENCE "side margin" 0.05: infeasible first step, off)
 rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   max_cycles: 28
   initial_com: [0.0, 0.0, 0.75]
@@ -35,15 +36,18 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   retry_cold: true
   warm_start_source: same_side
   verify_steps: all
-rollouts:                    # which RHP variants run on which terrains
-  split: all
+rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
+  split: test                # the held-out terrains (the learned methods run in lg-rollouts)
   max_terrains_per_family: -1
-  runs:
-    - {method: baseline, prediction_steps: 1, families: [moderate]}
+  runs:                      # the thesis's methods, then our extensions (mf1-L0, mf2-L, mf3-L)
+    - {method: baseline, prediction_steps: 1, families: [moderate, large]}
     - {method: baseline, prediction_steps: 2, families: [large]}
-    - {method: mf1, prediction_steps: 1, families: [moderate]}
-    - {method: mf2, prediction_steps: 1, families: [moderate]}
-    - {method: mf3, prediction_steps: 1, families: [moderate]}
+    - {method: mf1, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf2, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf3, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf1-L0, prediction_steps: 1, families: [moderate]}
+    - {method: mf2-L, prediction_steps: 1, families: [moderate, large]}
+    - {method: mf3-L, prediction_steps: 1, families: [moderate, large]}
 gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden layers, 230 neurons)
   hidden_layers: [80, 80, 70]
   activation: relu
@@ -51,6 +55,46 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): traditional RHP, 3-step PH
+  method: baseline
+  prediction_steps: 3
+  families: [moderate, large]
+  split: train
+  max_terrains_per_family: -1
+oracle_dataset:              # REFERENCE outlier limits, contact frame, on x_0 and x*
+  drop_outliers: true
+  outlier_limits: {vx: 0.5, vy: 0.5, vz: 0.225, Lx: 0.75, Ly: 0.75, Lz: 0.35}
+oracle:                      # the oracle MLP (REFERENCE: 4 x 256 ReLU, MSE, Adam lr 1e-4, 20 % validation)
+  hidden: [256, 256, 256, 256]
+  learning_rate: 1.0e-4
+  epochs: 2000
+  batch_size: 64
+  patience: 100
+  validation_fraction: 0.2
+  weight_decay: 0.0
+  seed: 0
+  dtype: float64
+  min_terrains: 2
+augment:                     # the oracle's incremental training (thesis ch. 6.2.2, Table 6)
+  iterations: 5              # thesis: 5 (the last one is only evaluated)
+  strategy: targeted         # targeted (thesis Fig. 21-d) | dagger (Fig. 21-c) | noise (Fig. 21-b)
+  cycles_before: [1, 2, 3]   # targeted: recoveries start 1-3 cycles before each LG failure
+  max_recovery_cycles: 8
+  rejoin_position: 0.03      # m: recovery rejoins the ground truth (CoM position and footstep)
+  rejoin_velocity: 0.1       # m/s
+  dagger_max_starts: 10
+  noise_position: 0.02
+  noise_velocity: 0.05
+  noise_momentum: 0.1
+  patience: 0                # stop after this many iterations without a better LG success (0: off)
+  split: train
+  max_terrains_per_family: -1
+  seed: 0
+lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch. 7.3.3 / 7.4.3)
+  methods: [lg, lg-fallback] # lg: the thesis's; lg-fallback (ours): baseline re-plan of a failed cycle
+  families: [moderate, large]
+  split: all                 # train (as the thesis reports) and test (held out) rows apart
+  max_terrains_per_family: -1
 validate:                    # Talos whole-body validation in PyBullet (pipeline/sim, issue 13)
   n_episodes: 2              # per method / prediction steps / family; -1 = all
   sim_rate_hz: 1000.0

@@ -44,20 +44,42 @@ GUIDED_WARM_MU_INIT, GUIDED_WARM_BOUND_PUSH = 1e-5, 1e-6
 # 16.5 unscaled (14 with mu_init 1e-4), measured at N_k 8 on the bench terrains; its cold solve
 # prefers no scaling (26 vs 31) but the warm solve is the one the learned planner runs
 GUIDED_SCALING = "gradient-based"
-CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1), ("baseline", 3))
+CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1),
+         ("mf1-L0", 1), ("mf2-L", 1), ("mf3-L", 1), ("baseline", 3))
+# eq. 26 slack of the locally-guided NLP per terrain family (thesis ch. 7.3 / 7.4)
+DURATION_SLACK = {"moderate": 0.6, "large": 0.15, "flat": 0.6}
 
 
-def bench_terrains(n_moderate: int, n_large: int, n_steps: int) -> list:
-    tc = TerrainConfig(counts={"moderate": 1, "large": 1}, n_steps=n_steps)
+def bench_terrains(n_moderate: int, n_large: int, n_steps: int, cycles: int) -> list:
+    """The large slope lands at step <= cycles - 3, so every episode crosses it (thesis ch. 7.4
+    window: it is left at cycle large_step + 2 <= cycles - 1)."""
+    tc = TerrainConfig(counts={"moderate": 1, "large": 1}, n_steps=n_steps,
+                       large_first_step=min(2, cycles - 3), large_last_step=cycles - 3)
     out = [sample_terrain(tc, "moderate", f"bench-moderate-{s}", np.random.default_rng(s))
            for s in MODERATE_SEEDS[:n_moderate]]
     out += [sample_terrain(tc, "large", f"bench-large-{s}", np.random.default_rng(s)) for s in LARGE_SEEDS[:n_large]]
     return out
 
 
+def _window(cycles: list, episodes: list) -> dict | None:
+    """Large-slope episodes scored over their window (thesis ch. 7.4), cycles of the window only."""
+    eps = [e for e in episodes if e["large_step"] >= 0]
+    short = [e for e in eps if e["window_end"] >= e["cycles_planned"]]  # episode shorter than its window
+    eps = [e for e in eps if e["window_end"] < e["cycles_planned"]]
+    if not eps:
+        return None
+    reached = [e for e in eps if e["window_reached"]]
+    cyc = [r for r in cycles if r["in_window"]]
+    return {"episodes": len(eps), "episodes_shorter_than_window": len(short), "reached_window": len(reached),
+            "window_success": float(np.mean([e["window_success"] for e in reached])) if reached else None,
+            "window_cycles": len(cyc), "window_cycle_success": float(np.mean([r["success"] for r in cyc])) if cyc else None,
+            "window_solve_time": stats([r["solve_time"] for r in cyc]),
+            "large_steps": [e["large_step"] for e in eps]}
+
+
 def _summary(cycles: list, episodes: list, planned: int) -> dict:
     times = [r["solve_time"] for r in cycles]
-    return {"solve_time": stats(times),
+    return {"solve_time": stats(times), "large_slope_window": _window(cycles, episodes),
             "iterations_median": float(np.median([r["iterations"] for r in cycles])) if cycles else None,
             "cycles_run": len(cycles), "cycles_planned": planned,
             "cycles_succeeded": int(sum(r["success"] for r in cycles)),
@@ -82,17 +104,16 @@ class _PS0Probe:
       in the RHP loop (the guided solve of the same swing foot two cycles back, translated, with
       its multipliers); `guided_ps0_cold` the same from the cold guess. Both are verified."""
 
-    def __init__(self, fcfg, scfg, robot, poly, perturb: float = 0.01, duration_slack: float = 0.15,
-                 guided_scfg=None):
+    def __init__(self, fcfg, scfg, robot, poly, perturb: float = 0.01, guided_scfg=None):
         self.fcfg, self.scfg, self.robot, self.poly, self.perturb = fcfg, scfg, robot, poly, perturb
         self.guided_scfg = guided_scfg or scfg
-        self.duration_slack = duration_slack
         self.rng = np.random.default_rng(0)
         self.rows = {k: [] for k in ("ps0_cold", "ps0_warm_resolve", "guided_ps0", "guided_ps0_cold")}
         self.start_episode()
 
-    def start_episode(self):
+    def start_episode(self, family: str = "moderate"):
         self.same_side = {}
+        self.duration_slack = DURATION_SLACK.get(family, 0.15)
 
     def _record(self, key, r, verified=None):
         self.rows[key].append((r.wall_time, r.iterations, bool(r.success and (verified is None or verified))))
@@ -151,14 +172,56 @@ class _PS0Probe:
         return {k: mk(v, k) for k, v in self.rows.items()}
 
 
+def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly, log=print) -> dict:
+    """LG-RHP (`lg` and `lg-fallback`) with a trained oracle (`oracle_<family>.safetensors` in
+    oracle_dir, e.g. an augment artifact's final/) on the bench terrains; the oracle call's time
+    (features + forward pass + back to the world frame) is reported apart."""
+    from pipeline.oracle.network import OracleNetwork
+
+    out = {}
+    for method in ("lg", "lg-fallback"):
+        cyc_all, eps = [], []
+        for t in terrains:
+            path = oracle_dir / f"oracle_{t.family}.safetensors"
+            if not path.is_file():
+                continue
+            cyc, ep, _ = run_episode(t, RHPConfig(method=method, prediction_steps=0, max_cycles=cycles), fcfg, scfg,
+                                     robot, poly, oracle=OracleNetwork.load(path))
+            cyc_all += cyc
+            eps.append(ep)
+        if not eps:
+            return {}
+        key = f"{method}_trained"
+        out[key] = {"method": method, "prediction_steps": 0, "oracle": str(oracle_dir),
+                    **_summary(cyc_all, eps, cycles * len(eps)),
+                    "oracle_call": stats([r["oracle_time"] for r in cyc_all]),
+                    "fallback_cycles": int(sum(r["fallback_used"] for r in cyc_all)),
+                    "online_cycles": int(sum(bool(r["online"]) for r in cyc_all if r["online"] is not None))}
+        s = out[key]
+        log(f"{key:18s} episodes {s['episodes_succeeded']}/{s['episodes']}  cycles {s['cycles_succeeded']}/"
+            f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
+            f"oracle {1e3 * s['oracle_call']['median']:.3f} ms")
+    return out
+
+
+def default_oracle_dir() -> Path | None:
+    """The latest published augment artifact's final oracles, if any."""
+    root = Path(__file__).resolve().parents[2] / "artifacts" / "augment"
+    latest = root / "LATEST"
+    if latest.is_file():
+        d = root / latest.read_text().strip() / "final"
+        return d if d.is_dir() else None
+    return None
+
+
 def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CASES,
-        max_wall_time: float = 5.0, max_iter: int = 500, log=print) -> dict:
+        max_wall_time: float = 5.0, max_iter: int = 500, log=print, oracle_dir: Path | None = None) -> dict:
     cycles = cycles or (3 if quick else 8)
     n_mod, n_large = (1, 1) if quick else (3, 3)
     if quick:
         cases = tuple(c for c in cases if c != ("baseline", 3)) + (("baseline", 3),)
     max_ps = max(ps for _, ps in cases)
-    terrains = bench_terrains(n_mod, n_large, cycles + max_ps + 1)
+    terrains = bench_terrains(n_mod, n_large, cycles + max_ps + 1, cycles)
     fcfg = FormulationConfig(knots_per_phase=knots)
     if quick:
         max_iter = min(max_iter, 300)
@@ -189,7 +252,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
             pending = []
             cyc, ep, _ = run_episode(t, rc, fcfg, scfg, robot, poly,
                                      on_cycle=(lambda *a: pending.append(a)) if probed else None)
-            probe.start_episode()
+            probe.start_episode(t.family)
             for args in pending:
                 probe(*args)
             cyc_all += cyc
@@ -201,6 +264,8 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
         log(f"{key:12s} episodes {s['episodes_succeeded']}/{s['episodes']}  cycles {s['cycles_succeeded']}/"
             f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
             f"it {s['iterations_median']:.0f}  ({s['wall_s']:.0f} s)")
+    if oracle_dir is not None:
+        results["cases"].update(_lg_trained(terrains, Path(oracle_dir), cycles, fcfg, scfg, robot, poly, log))
     for k, v in probe.results().items():
         if not v["solves"]:
             continue
@@ -276,7 +341,10 @@ def throughput(jobs=(1, 2), experiment: str = "demo", overrides=(), repeats: int
 LABELS = {"baseline_ps1": "baseline, 1 prediction step", "baseline_ps2": "baseline, 2 prediction steps",
           "baseline_ps3": "baseline, 3 prediction steps (ground truth)", "mf1_ps1": "mf1 (linear CoM)",
           "mf2_ps1": "mf2 (convex, rectangle feet)", "mf3_ps1": "mf3 (convex, point feet)",
+          "mf1-L0_ps1": "ours: mf1-L0 (mf1, execution horizon ends at L = 0)",
+          "mf2-L_ps1": "ours: mf2-L (mf2 + relaxed L, psi weight 1000)", "mf3-L_ps1": "ours: mf3-L (mf3 + relaxed L)",
           "ps0_cold": "execution horizon, far goal, cold", "ps0_warm_resolve": "execution horizon, far goal, warm re-solve",
+          "lg_trained": "LG-RHP, trained oracle (the `lg` loop)", "lg-fallback_trained": "ours: LG-fallback, trained oracle",
           "guided_ps0": "locally-guided execution horizon (eq. 25-26), warm", "guided_ps0_cold": "locally-guided execution horizon, cold"}
 
 
@@ -291,6 +359,10 @@ def summary_markdown(res: dict) -> str:
             c = r["cases"][key]
             if "episodes" in c:
                 ok = f"{c['episodes_succeeded']}/{c['episodes']} episodes, {c['cycles_succeeded']}/{c['cycles_planned']} cycles"
+                w = c.get("large_slope_window")
+                if w and w["window_success"] is not None:
+                    ok += (f"; large-slope windows {round(w['window_success'] * w['reached_window'])}/"
+                           f"{w['reached_window']} ({w['episodes'] - w['reached_window']} failed before)")
             else:
                 ok = f"{round(c['solve_success'] * c['solves'])}/{c['solves']} solves verified"
             st = c["solve_time"]
@@ -322,6 +394,9 @@ def main(argv=None) -> int:
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
     ap.add_argument("--throughput-repeats", type=int, default=5,
                     help="interleaved 1/2-worker pairs (median reported; on a 2-core VM a pair moves by +-0.15x)")
+    ap.add_argument("--oracle", default=None,
+                    help="folder with oracle_<family>.safetensors for the trained-oracle LG rows "
+                         "(default: the latest augment artifact's final/; 'none' skips them)")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
                     help="config overrides of the throughput run, e.g. terrain.counts.moderate=6")
     args = ap.parse_args(argv)
@@ -329,7 +404,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for nk in ([] if args.throughput_only else args.nk):
         print(f"--- N_k = {nk}")
-        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk)
+        oracle = None if args.oracle == "none" else (Path(args.oracle) if args.oracle else default_oracle_dir())
+        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle)
     if not args.no_throughput:
         res["throughput"] = throughput(experiment="smoke" if args.quick else "demo",
                                        overrides=args.throughput_overrides,

@@ -4,29 +4,80 @@ Definitions (thesis ch. 7.3): an episode succeeds offline if every cycle converg
 verification; online if, in addition, every cycle solved within its time budget (the duration of
 the motion being executed, i.e. the previous cycle's execution horizon). The first cycle has no
 budget (nothing is being executed yet) and is left out of the online counts.
+
+Large slopes (ch. 7.4): "each episode starts from the cycle when the large slope is captured
+inside the lookahead horizon and ends at the cycle when the robot gets off the large slope". So
+for the `large` family the episode is its window (episodes.window_start .. window_end): episodic
+rates count the episodes that reached the window, cycle-wise rates the window's cycles only;
+episodes that failed in the approach (before the window) are counted apart.
 """
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
-KEYS = ["family", "method", "prediction_steps"]
+KEYS = ["family", "method", "prediction_steps", "evaluated_on"]
+GUIDED = ("lg", "lg-fallback")
+BUDGET_FACTORS = (1.0, 0.25, 0.1)  # online under budget f x the previous execution duration
+
+
+def with_evaluated_on(df: pd.DataFrame) -> pd.DataFrame:
+    """`evaluated_on`: the terrain split for the learned methods (train terrains as the thesis
+    reports, held-out test terrains), "all" for the methods that learn nothing."""
+    return df.assign(evaluated_on=np.where(df.method.isin(GUIDED), df.split, "all"))
 
 
 def _pct(x) -> float:
     return float(100.0 * np.mean(x)) if len(x) else float("nan")
 
 
+# Thesis Tables 2 (moderate) and 5 (large), in %: (episodic offline, episodic online, cycle-wise
+# offline, cycle-wise online) per (family, method, prediction steps). None: not reported.
+THESIS = {
+    ("moderate", "baseline", 1): (100.0, 0.0, 100.0, 51.31),
+    ("moderate", "mf1", 1): (0.0, None, None, None), ("moderate", "mf1", 2): (0.0, None, None, None),
+    ("moderate", "mf1", 3): (0.0, None, None, None),
+    ("moderate", "mf2", 1): (72.50, 0.0, 98.83, 69.22), ("moderate", "mf2", 2): (76.32, 0.0, 99.05, 44.88),
+    ("moderate", "mf2", 3): (97.37, 0.0, 99.91, 5.66),
+    ("moderate", "mf3", 1): (79.49, 0.0, 99.16, 75.11), ("moderate", "mf3", 2): (83.78, 0.0, 99.38, 67.08),
+    ("moderate", "mf3", 3): (97.5, 0.0, 99.91, 49.78),
+    ("moderate", "lg", 0): (75.68, 67.57, 99.05, 98.63),
+    ("large", "baseline", 1): (78.47, 0.25, 94.37, 22.93), ("large", "baseline", 2): (100.0, 0.0, 100.0, 7.99),
+    ("large", "mf1", 1): (0.0, None, None, None), ("large", "mf1", 2): (0.0, None, None, None),
+    ("large", "mf1", 3): (0.0, None, None, None),
+    ("large", "mf2", 1): (40.13, 2.36, 83.0, 43.63), ("large", "mf2", 2): (52.66, 0.27, 89.90, 26.58),
+    ("large", "mf2", 3): (53.38, 0.0, 91.81, 8.00),
+    ("large", "mf3", 1): (36.51, 4.89, 81.98, 52.50), ("large", "mf3", 2): (57.27, 0.77, 90.92, 37.54),
+    ("large", "mf3", 3): (58.19, 0.0, 92.64, 20.65),
+    ("large", "lg", 0): (79.9, 76.1, 95.99, 95.0),
+}
+
+
 def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
-    """Thesis Table 2 (moderate) / Table 5 (large): episodic and cycle-wise rates in %."""
+    """Thesis Table 2 (moderate) / Table 5 (large): episodic and cycle-wise rates in %, with the
+    thesis's numbers beside. Large slopes are scored over their window (module docstring)."""
     rows = []
+    episodes, cycles = with_evaluated_on(episodes), with_evaluated_on(cycles)
     for key, ep in episodes.groupby(KEYS, sort=True):
         cy = cycles.merge(ep[["terrain_id", "method", "prediction_steps"]], on=["terrain_id", "method", "prediction_steps"])
+        windowed = key[0] == "large"
+        n_approach_failed = 0
+        if windowed:  # thesis ch. 7.4: the episode is the large-slope window
+            reached = ep.window_reached.fillna(False).astype(bool)
+            n_approach_failed = int((~reached).sum())
+            ep = ep[reached]
+            ep = ep.assign(success=ep.window_success.astype(bool), online_success=ep.window_online_success.astype(bool))
+            cy = cy[cy.in_window.fillna(False).astype(bool)]
         timed = cy[cy.online.notna()]
         online = timed.online.astype(bool)
+        th = THESIS.get(tuple(key[:3]), (None,) * 4)
+        tighter = {f"cy_online_f{int(100 * f):03d}": _pct(timed.success & (timed.solve_time < f * timed.time_budget))
+                   for f in BUDGET_FACTORS}
         rows.append({
             **dict(zip(KEYS, key)),
+            "scope": "large-slope window (ch. 7.4)" if windowed else "whole episode",
             "episodes": len(ep),
+            "failed_before_window": n_approach_failed,
             "ep_success_offline": _pct(ep.success),
             "ep_success_online": _pct(ep.online_success),
             "ep_time_out": _pct(ep.success & ~ep.online_success),
@@ -37,6 +88,9 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
             "cy_time_out": _pct(timed.success & ~online),
             "cy_fail_to_converge": _pct(~cy.success),
             "cy_solver_ok_but_unverified": int((cy.solver_success & ~cy.verified).sum()),
+            **tighter,
+            "thesis_ep_success_offline": th[0], "thesis_ep_success_online": th[1],
+            "thesis_cy_success_offline": th[2], "thesis_cy_success_online": th[3],
         })
     return pd.DataFrame(rows)
 
@@ -44,7 +98,7 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
 def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
     """Thesis Table 3: mean +- std solve time and time budget of the converged, budgeted cycles."""
     rows = []
-    for key, cy in cycles.groupby(KEYS, sort=True):
+    for key, cy in with_evaluated_on(cycles).groupby(KEYS, sort=True):
         ok = cy[cy.success & cy.time_budget.notna()]
         rows.append({**dict(zip(KEYS, key)), "cycles": len(ok),
                      "solve_time_mean": ok.solve_time.mean(), "solve_time_std": ok.solve_time.std(ddof=0),
@@ -53,33 +107,78 @@ def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def to_markdown(success: pd.DataFrame, timing: pd.DataFrame) -> str:
+def lg_timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
+    """Thesis Table 4: LG-RHP computation time vs time budget of the cycles that converged online."""
+    cy = with_evaluated_on(cycles)
+    cy = cy[cy.method.isin(GUIDED) & cy.online.fillna(False).astype(bool)]
+    rows = []
+    for key, g in cy.groupby(["family", "method", "evaluated_on"], sort=True):
+        rows.append({**dict(zip(["family", "method", "evaluated_on"], key)), "cycles": len(g),
+                     "solve_time_mean": g.solve_time.mean(), "solve_time_std": g.solve_time.std(ddof=0),
+                     "solve_time_median": g.solve_time.median(), "solve_time_p90": g.solve_time.quantile(0.9),
+                     "oracle_time_median": g.oracle_time.median(),
+                     "time_budget_mean": g.time_budget.mean(), "time_budget_std": g.time_budget.std(ddof=0),
+                     "budget_used_mean": (g.solve_time / g.time_budget).mean()})
+    return pd.DataFrame(rows)
+
+
+THESIS_TABLE4 = {"moderate": (0.37, 0.19, 1.97, 0.23), "large": (0.36, 0.23, 2.01, 0.48)}
+
+
+def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataFrame | None = None,
+                table6: str = "") -> str:
     def f(x):
         return "-" if pd.isna(x) else f"{x:.2f}%"
 
     out = ["# RHP computation performance", "",
            "Episodic and cycle-wise success (thesis Table 2: moderate slopes, Table 5: large slopes). "
            "Offline: every cycle converged and verified. Online: also solved within the time budget "
-           "(the first cycle has no budget and is not counted online).", ""]
+           "(the first cycle has no budget and is not counted online). Large slopes: each episode is "
+           "its window, from the cycle whose horizon first holds the large slope to the cycle that "
+           "takes the foot off it (thesis ch. 7.4); episodes that failed before it are counted apart. "
+           "Thesis numbers in brackets. Methods mf1-L0, mf2-L, mf3-L are our extensions "
+           "(not the thesis's mf1-3).", ""]
     for fam, tab in success.groupby("family", sort=True):
-        out += [f"## {fam} terrains", "",
-                "| method | PH steps | episodes | ep. success offline | ep. success online | ep. time out | "
-                "ep. fail to converge | cycles | cycle success offline | cycle success online | cycle time out | "
-                "cycle fail to converge |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        out += [f"## {fam} terrains ({tab['scope'].iloc[0]})", "",
+                "| method | PH steps | terrains | episodes | failed before window | ep. success offline [thesis] | "
+                "ep. success online [thesis] | ep. time out | ep. fail to converge | cycles | "
+                "cycle success offline [thesis] | cycle success online [thesis] | cycle time out | "
+                "cycle fail to converge | cycles online, budget x0.25 | x0.1 |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in tab.itertuples():
-            out.append(f"| {r.method} | {r.prediction_steps} | {r.episodes} | {f(r.ep_success_offline)} | "
-                       f"{f(r.ep_success_online)} | {f(r.ep_time_out)} | {f(r.ep_fail_to_converge)} | {r.cycles} | "
-                       f"{f(r.cy_success_offline)} | {f(r.cy_success_online)} | {f(r.cy_time_out)} | "
-                       f"{f(r.cy_fail_to_converge)} |")
+            th = lambda v: "" if v is None or pd.isna(v) else f" [{v:.2f}%]"  # noqa: E731
+            out.append(f"| {r.method} | {r.prediction_steps} | {r.evaluated_on} | {r.episodes} | {r.failed_before_window} | "
+                       f"{f(r.ep_success_offline)}{th(r.thesis_ep_success_offline)} | "
+                       f"{f(r.ep_success_online)}{th(r.thesis_ep_success_online)} | {f(r.ep_time_out)} | "
+                       f"{f(r.ep_fail_to_converge)} | {r.cycles} | "
+                       f"{f(r.cy_success_offline)}{th(r.thesis_cy_success_offline)} | "
+                       f"{f(r.cy_success_online)}{th(r.thesis_cy_success_online)} | {f(r.cy_time_out)} | "
+                       f"{f(r.cy_fail_to_converge)} | {f(r.cy_online_f025)} | {f(r.cy_online_f010)} |")
         out.append("")
+    out += ["Tighter budgets (last two columns): a cycle is online if it solves within f x the previous "
+            "execution duration (replanning 4 or 10 times per step); at f = 1 this is the thesis's online "
+            "rate.", ""]
     out += ["## Computation time vs time budget (thesis Table 3)", "",
-            "| terrain | method | PH steps | cycles | solve time [s] | median [s] | time budget [s] |",
-            "|---|---|---|---|---|---|---|"]
+            "| terrain | method | PH steps | terrains | cycles | solve time [s] | median [s] | time budget [s] |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in timing.itertuples():
-        out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.cycles} | "
+        out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.evaluated_on} | {r.cycles} | "
                    f"{r.solve_time_mean:.3f} +/- {r.solve_time_std:.3f} | {r.solve_time_median:.3f} | "
                    f"{r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f} |")
+    if lg_timing is not None and len(lg_timing):
+        out += ["", "## LG-RHP computation time vs time budget, cycles converged online (thesis Table 4)", "",
+                "| terrain | method | terrains | cycles | solve time [s] [thesis] | median / p90 [s] | oracle call median [ms] | "
+                "time budget [s] [thesis] | budget used |", "|---|---|---|---|---|---|---|---|---|"]
+        for r in lg_timing.itertuples():
+            t = THESIS_TABLE4.get(r.family)
+            ts = f" [{t[0]:.2f} +/- {t[1]:.2f}]" if t else ""
+            tb = f" [{t[2]:.2f} +/- {t[3]:.2f}]" if t else ""
+            out.append(f"| {r.family} | {r.method} | {r.evaluated_on} | {r.cycles} | {r.solve_time_mean:.3f} +/- "
+                       f"{r.solve_time_std:.3f}{ts} | {r.solve_time_median:.3f} / {r.solve_time_p90:.3f} | "
+                       f"{1000 * r.oracle_time_median:.3f} | {r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f}{tb} | "
+                       f"{100 * r.budget_used_mean:.1f}% |")
+    if table6:
+        out += ["", table6.replace("# Incremental", "## Incremental")]
     return "\n".join(out) + "\n"
 
 
@@ -129,7 +228,7 @@ def plot_solve_time_vs_budget(cycles: pd.DataFrame):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = list(cycles.groupby(KEYS, sort=True))
+    groups = list(with_evaluated_on(cycles).groupby(KEYS, sort=True))
     n = max(len(groups), 1)
     fig, axes = plt.subplots(n, 2, figsize=(12, 2.6 * n), squeeze=False, layout="constrained",
                              width_ratios=[2, 1])
