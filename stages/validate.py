@@ -24,9 +24,7 @@ def compute(ctx: StageContext) -> dict:
     vcfg: ValidateConfig = ctx.config["validate"]
     ro = ctx.inputs["rollouts"]
     patches = ctx.inputs["terrains"].read_table("patches")
-    mass = _mass(ro)
-    raw = episode_tasks(ro.read_table("episodes"), ro.read_table("trajectories"), ro.read_table("cycles"),
-                        patches, vcfg, mass)
+    raw = episode_tasks(ro.read_table("episodes"), ro.read_table("trajectories"), patches, vcfg)
     if not raw:
         raise RuntimeError("validate: the rollouts artifact has no executed cycle to simulate")
     tasks = [Task.of(t, task_id=f"{t['method']}-ps{t['prediction_steps']}-{t['terrain_id']}-{t['variant']}",
@@ -67,13 +65,6 @@ def compute(ctx: StageContext) -> dict:
             "real_time_factor_median": float(episodes.real_time_factor.median()),
             "infeasible_called_failure": bool((~episodes[episodes.variant != "plan"].success).all()),
             "pictures": pictures}
-
-
-def _mass(ro) -> float:
-    """The planner's mass: the URDF's (talos_robot_model), as the rollouts used."""
-    from pipeline.robots.talos import talos_robot_model
-
-    return float(talos_robot_model().mass)
 
 
 def run(cfg):

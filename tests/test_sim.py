@@ -23,7 +23,8 @@ def test_scene_box_tops_pass_through_the_sampled_vertices():
     from scipy.spatial.transform import Rotation
 
     for fam, seed in (("moderate", 1), ("large", 2)):
-        terr = sample_terrain(TerrainConfig(counts={fam: 1}, n_steps=8), fam, f"{fam}-s", np.random.default_rng(seed))
+        terr = sample_terrain(TerrainConfig(counts={fam: 1}, n_steps=8, large_last_step=6), fam, f"{fam}-s",
+                              np.random.default_rng(seed))
         scene = build_scene(terr)
         try:
             for p, bid in zip(terr.patches, scene.patch_ids):
@@ -65,7 +66,7 @@ SMOKE = SimConfig(settle_time=0.3)
 
 def test_smoke_flat_two_steps_is_walked():
     terr, cyc, trajs = _flat_plan()
-    plan = plan_from_rows(trajs, cyc, terr, talos_robot_model().mass)
+    plan = plan_from_rows(trajs, terr)
     assert len(plan.swings) == 2
     m, log, _ = simulate_episode(plan, terr, SMOKE)
     assert not m["fell"], m["fall_reason"]
@@ -76,7 +77,7 @@ def test_smoke_flat_two_steps_is_walked():
 
 def test_infeasible_plan_is_a_failure():
     terr, cyc, trajs = _flat_plan()
-    plan = plan_from_rows(trajs, cyc, terr, talos_robot_model().mass, force_scale=0.5)
+    plan = plan_from_rows(trajs, terr, force_scale=0.5)
     m, _, _ = simulate_episode(plan, terr, SMOKE)
     assert not m["success"]
     assert m["fell"] or m["com_rms"] > SMOKE.thresholds.com_rms_max

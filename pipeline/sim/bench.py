@@ -27,7 +27,7 @@ def _plans(family: str, n: int, cycles: int, seed: int):
 
     out = []
     for i in range(n):
-        terr = sample_terrain(TerrainConfig(counts={family: 1}, n_steps=cycles + 2), family, f"{family}-b{i}",
+        terr = sample_terrain(TerrainConfig(counts={family: 1}, n_steps=cycles + 2, large_last_step=min(cycles, 25)), family, f"{family}-b{i}",
                               np.random.default_rng(seed + i))
         cyc, ep, trajs = run_episode(terr, RHPConfig(method="baseline", prediction_steps=1, max_cycles=cycles),
                                      FormulationConfig(knots_per_phase=6), SolverConfig(), talos_robot_model(),
@@ -38,7 +38,6 @@ def _plans(family: str, n: int, cycles: int, seed: int):
 
 
 def main(argv=None) -> int:
-    from pipeline.robots import talos_robot_model
     from pipeline.sim.episode import SimConfig, simulate_episode
     from pipeline.sim.plan import plan_from_rows
 
@@ -49,14 +48,13 @@ def main(argv=None) -> int:
     ap.add_argument("--control-rate", type=float, default=1000.0)
     ap.add_argument("--families", default="flat,moderate,large")
     args = ap.parse_args(argv)
-    mass = talos_robot_model().mass
     cfg = SimConfig(control_rate_hz=args.control_rate)
     results = {"control_rate_hz": args.control_rate, "sim_rate_hz": cfg.sim_rate_hz, "cycles": args.cycles,
                "families": {}}
     for fam in args.families.split(","):
         rows = []
         for terr, cyc, trajs in _plans(fam, args.terrains, args.cycles, seed=100):
-            plan = plan_from_rows(trajs, cyc, terr, mass)
+            plan = plan_from_rows(trajs, terr)
             t0 = time.perf_counter()
             m, _, _ = simulate_episode(plan, terr, cfg)
             m["wall_total"] = time.perf_counter() - t0

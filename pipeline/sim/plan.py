@@ -1,15 +1,15 @@
 """A planned episode as a time-continuous reference for the whole-body controller.
 
-Built from the rollouts stage's rows of one episode: per executed cycle, the execution-horizon
-knots of `trajectories.parquet` (`time`, `com`, `com_vel`, `L` (K+1, 3), world frame; `active`
-(K, 8): contact slots L0..L3, R0..R3) and the cycle's row of `cycles.parquet` (swing side, swing
-foot position before lift-off, `footstep`, `landing_patch_index`). Cycles are concatenated in time
-(each cycle's knot times start at 0; cycle i+1 starts where cycle i's execution horizon ends).
+Built from the rollouts stage's `trajectories.parquet` rows of one episode (pipeline/rhp/rollout.py
+TRAJECTORY_SCHEMA): per executed cycle the execution-horizon knots `time`, `com`, `com_vel`, `L`
+(K+1, 3), world frame, and per interval and contact slot (L0..L3, R0..R3) `forces_world` and
+`contact_patch_index`. Cycles are concatenated in time (each cycle's knot times start at 0;
+cycle i+1 starts where cycle i's execution horizon ends).
 
 The CoM reference between knots follows the planner's explicit Euler integration (thesis eq. 7-9:
 c_{k+1} = c_k + tau * c_dot_k, c_dot_{k+1} = c_dot_k + tau * c_ddot_k), so the feed-forward CoM
-acceleration of interval k is the planner's (sum_i f_i)/m - g, recovered from the velocity knots
-(or, with `force_scale` != 1, recomputed from scaled contact forces: a deliberately infeasible plan).
+acceleration of interval k is the planner's (sum_i f_i)/m - g from the world-frame forces (with
+`force_scale` != 1 the forces are scaled first: a deliberately infeasible plan).
 
 Swing feet (thesis assumption: the swing trajectory is generated after planning) follow quintic
 splines from the lift-off position to the planned footstep over an apex `swing_height` above the
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from pipeline.terrain.geometry import Patch, Terrain
+from pipeline.terrain.geometry import Terrain
 
 SIDES = ("L", "R")
 SLOTS = {"L": slice(0, 4), "R": slice(4, 8)}
@@ -101,42 +101,42 @@ class Plan:
         return bool(c[0]), bool(c[1])
 
 
-def _rotation_of(vertices) -> np.ndarray:
-    return Patch(vertices=np.asarray(vertices, float).reshape(4, 3), tilt_axis="flat", tilt_angle=0.0,
-                 side="L", index=-1).rotation
-
-
-def plan_from_rows(trajs: list[dict], cycles: list[dict], terrain: Terrain, mass: float,
-                   gravity: float = 9.80665, swing_height: float = 0.08, force_scale: float = 1.0,
+def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.08, force_scale: float = 1.0,
                    com_offset=(0.0, 0.0, 0.0)) -> Plan:
-    """Concatenate an episode's executed cycles (rows sorted by cycle) into one Plan.
+    """Concatenate an episode's executed cycles (`trajectories.parquet` rows) into one Plan.
 
-    force_scale / com_offset perturb the plan (validator tests): forces scaled by `force_scale`
-    change the feed-forward CoM acceleration to force_scale * (c_ddot + g) - g; `com_offset` shifts
-    the CoM reference (world, m)."""
+    Uses the self-describing columns: `mass`, `gravity`, `forces_world` (K, 8, 3) for the
+    feed-forward c_ddot = sum f / m - g (eq. 8), `contact_patch_index` (K, 8) for the schedule and
+    the lift-off / landing patches, `swing_foot_start`, `stance_foot`, `footstep`.
+    force_scale / com_offset perturb the plan (the validator's must-fail checks): the forces are
+    scaled before the feed-forward is formed; `com_offset` shifts the CoM reference (world, m)."""
     trajs = sorted(trajs, key=lambda r: int(r["cycle"]))
-    by_cycle = {int(c["cycle"]): c for c in cycles}
-    g = np.array([0.0, 0.0, -gravity])
     T, C, V, A, Ls, act = [], [], [], [], [], []
     swings, steps = [], []
     t_off = 0.0
-    first = by_cycle[int(trajs[0]["cycle"])]
-    sw0 = first["swing_side"]
-    st0 = "R" if sw0 == "L" else "L"
-    init = {sw0: (np.asarray(first["swing_foot"], float), _rotation_of(first["swing_patch_vertices"])),
-            st0: (np.asarray(first["stance_foot"], float), _rotation_of(first["stance_patch_vertices"]))}
+    init = {}
     for tr in trajs:
-        cy = by_cycle[int(tr["cycle"])]
         t = np.asarray(tr["time"], float)
         K = len(t) - 1
         c = np.asarray(tr["com"], float).reshape(K + 1, 3)
         v = np.asarray(tr["com_vel"], float).reshape(K + 1, 3)
         L = np.asarray(tr["L"], float).reshape(K + 1, 3)
-        active = np.asarray(tr["active"], bool).reshape(K, 8)
-        tau = np.diff(t)[:, None]
-        acc = np.diff(v, axis=0) / tau  # eq. 8: c_ddot_k = sum f / m - g
-        acc = force_scale * (acc - g) + g
-        feet = np.column_stack([active[:, SLOTS["L"]].any(axis=1), active[:, SLOTS["R"]].any(axis=1)])
+        fw = np.asarray(tr["forces_world"], float).reshape(K, 8, 3)
+        pidx = np.asarray(tr["contact_patch_index"], int).reshape(K, 8)
+        g = np.array([0.0, 0.0, -float(tr["gravity"])])
+        acc = force_scale * fw.sum(axis=1) / float(tr["mass"]) + g  # eq. 8
+        feet = np.column_stack([(pidx[:, SLOTS[s]] >= 0).any(axis=1) for s in SIDES])
+        side = tr["swing_side"]
+        stance = "R" if side == "L" else "L"
+        j = SIDES.index(side)
+
+        def patch_of(k, s):
+            idx = pidx[k, SLOTS[s]]
+            return int(idx[idx >= 0][0])
+
+        if not init:  # both feet are down at the first knot of the first cycle
+            init = {side: (np.asarray(tr["swing_foot_start"], float), terrain.patches[patch_of(0, side)].rotation),
+                    stance: (np.asarray(tr["stance_foot"], float), terrain.patches[patch_of(0, stance)].rotation)}
         start = 0 if not T else 1  # the first knot repeats the previous cycle's last one
         T.append(t[start:] + t_off)
         C.append(c[start:])
@@ -144,18 +144,15 @@ def plan_from_rows(trajs: list[dict], cycles: list[dict], terrain: Terrain, mass
         Ls.append(L[start:])
         A.append(acc)
         act.append(feet)
-        side = tr["swing_side"]
-        j = SIDES.index(side)
         off = ~feet[:, j]
+        landing = patch_of(K - 1, side)
         if off.any():
             k0, k1 = int(np.argmax(off)), int(len(off) - np.argmax(off[::-1]))
-            landing = int(cy["landing_patch_index"])
             swings.append(Swing(side=side, t0=t_off + t[k0], t1=t_off + t[k1],
-                                p0=np.asarray(cy["swing_foot"], float), p1=np.asarray(tr["footstep"], float),
-                                R0=_rotation_of(cy["swing_patch_vertices"]),
-                                R1=terrain.patches[landing].rotation, landing_patch=landing,
-                                height=swing_height))
-        steps.append((side, np.asarray(tr["footstep"], float), int(cy["landing_patch_index"])))
+                                p0=np.asarray(tr["swing_foot_start"], float), p1=np.asarray(tr["footstep"], float),
+                                R0=terrain.patches[patch_of(0, side)].rotation,
+                                R1=terrain.patches[landing].rotation, landing_patch=landing, height=swing_height))
+        steps.append((side, np.asarray(tr["footstep"], float), landing))
         t_off += t[-1]
     com = np.vstack(C) + np.asarray(com_offset, float)
     return Plan(time=np.concatenate(T), com=com, com_vel=np.vstack(V), com_acc=np.vstack(A),

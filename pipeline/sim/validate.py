@@ -1,8 +1,8 @@
 """Validation tasks and tables: planned episodes simulated on Talos (issue 13, item 3).
 
 `validate_episode_task(task, seed)` is the shard worker (module level, picklable). `task` holds
-plain values: terrain patches (PATCH_SCHEMA rows), the episode's trajectory and cycle rows (the
-rollouts stage's), the robot mass, the `SimConfig` fields, and an optional perturbation
+plain values: terrain patches (PATCH_SCHEMA rows), the episode's `trajectories.parquet` rows (the
+rollouts stage's, self-describing: mass, gravity, world forces, patch ids), the `SimConfig` fields, and an optional perturbation
 (`force_scale`, `com_offset`) that makes a deliberately infeasible plan.
 """
 from __future__ import annotations
@@ -84,7 +84,7 @@ def sim_config_from_dict(d: dict) -> SimConfig:
 
 def build_plan(task: dict):
     terrain = terrain_from_rows(task["patches"])
-    plan = plan_from_rows(task["trajectories"], task["cycles"], terrain, mass=float(task["mass"]),
+    plan = plan_from_rows(task["trajectories"], terrain,
                           swing_height=float(task["sim"].get("swing_height", 0.08)),
                           force_scale=float(task.get("force_scale", 1.0)),
                           com_offset=task.get("com_offset", (0.0, 0.0, 0.0)))
@@ -100,12 +100,11 @@ def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     return {"episodes": [row]}
 
 
-def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, cycles: pd.DataFrame,
-                  patches: pd.DataFrame, vcfg: ValidateConfig, mass: float) -> list[dict]:
+def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, patches: pd.DataFrame,
+                  vcfg: ValidateConfig) -> list[dict]:
     """One task per selected planned episode (the first n_episodes with executed cycles per
     method / prediction steps / family, by terrain id), plus one perturbed copy per family."""
     sim = asdict(vcfg.sim_config())
-    keys = ["terrain_id", "method", "prediction_steps"]
     tasks, perturbed = [], set()
     for (method, ps, fam), group in episodes.sort_values("terrain_id").groupby(
             ["method", "prediction_steps", "family"], sort=True):
@@ -118,13 +117,10 @@ def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, cycles: pd
                 tr = tr[tr.cycle < vcfg.max_cycles]
             if tr.empty:
                 continue
-            csel = ((cycles.terrain_id == ep.terrain_id) & (cycles.method == method)
-                    & (cycles.prediction_steps == ps) & cycles.cycle.isin(tr.cycle))
             base = {"terrain_id": ep.terrain_id, "family": fam, "method": method, "prediction_steps": int(ps),
                     "plan_success": bool(ep.success),
                     "patches": patches[patches.terrain_id == ep.terrain_id].to_dict("records"),
-                    "trajectories": tr.to_dict("records"), "cycles": cycles[csel].to_dict("records"),
-                    "mass": mass, "sim": sim}
+                    "trajectories": tr.to_dict("records"), "sim": sim}
             tasks.append({**base, "variant": "plan"})
             if vcfg.infeasible_force_scale < 1.0 and fam not in perturbed:
                 perturbed.add(fam)
