@@ -26,4 +26,5 @@ gait_search:
 augment:
   iterations: 3
 validate:
-  n_episodes: 1
+  n_episodes: 1      # per method / family: ~14 episodes + 2 infeasible copies + 2 picture runs
+  max_cycles: 6      # the first 6 executed cycles (~13 s simulated) of each planned episode
