@@ -41,6 +41,8 @@ class ControllerGains:
     torque_cost: float = 1e-6
     weight_moments: float = 1e-3
     weight_tangentials: float = 0.0
+    sole_length: float = 0.21  # the box sole; smaller values keep the QP's CoP off the edges
+    sole_width: float = 0.13
     # placo bounds |f_x|, |f_y| <= mu f_z separately (a pyramid); 0.3 / sqrt(2) keeps the resultant
     # inside the simulator's mu = 0.3 in every direction
     mu: float = 0.212
@@ -117,7 +119,7 @@ class TalosController:
             ft.position().kp = ft.orientation().kp = g.foot_kp
             ft.position().kd = ft.orientation().kd = 2 * np.sqrt(g.foot_kp)
             c = s.add_planar_contact(ft)
-            c.length, c.width, c.mu = 0.21, 0.13, g.mu
+            c.length, c.width, c.mu = g.sole_length, g.sole_width, g.mu
             c.weight_moments = g.weight_moments
             c.weight_tangentials = g.weight_tangentials
             self.feet[side], self.contacts[side] = ft, c
