@@ -27,4 +27,4 @@ augment:
   iterations: 3
 validate:
   n_episodes: 1      # per method / family: ~14 episodes + 2 infeasible copies + 2 picture runs
-  max_cycles: 6      # the first 6 executed cycles (~13 s simulated) of each planned episode
+  max_cycles: 4      # the first 4 executed cycles (~9 s simulated) of each planned episode

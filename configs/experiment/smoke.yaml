@@ -48,7 +48,7 @@ lg_rollouts:
   max_terrains_per_family: 1
 validate:
   n_episodes: 1
-  max_cycles: 2
+  max_cycles: 1      # one step per episode (~2.5 s simulated); tests/test_sim.py walks 2
   settle_time: 0.3
   gif: false
-  gif_fps: 4.0
+  snapshots: false
