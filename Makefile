@@ -98,3 +98,11 @@ bench-feasibility: setup ## benchmark: REFERENCE bounds, polytope margin and fri
 .PHONY: bench-plain
 bench-plain: setup ## benchmark: the project's RHP vs the plain CasADi Opti peer, same terrains, one run (BENCH_ARGS=--cycles 3)
 	$(PY) -m pipeline.rhp.plain_bench --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)
+
+.PHONY: validate
+validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo torque control): falls, tracking, pictures
+	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-sim
+bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)
+	$(PY) -m pipeline.sim.bench --out artifacts/bench/sim.json $(BENCH_ARGS)

@@ -94,3 +94,16 @@ lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch
   families: [moderate, large]
   split: all                 # train (as the thesis reports) and test (held out) rows apart
   max_terrains_per_family: -1
+validate:                    # Talos whole-body validation in PyBullet (pipeline/sim, issue 13)
+  n_episodes: 2              # per method / prediction steps / family; -1 = all
+  sim_rate_hz: 1000.0
+  control_rate_hz: 1000.0    # placo DynamicsSolver QP rate (torques held between solves)
+  settle_time: 1.0           # s standing after the plan's last knot
+  swing_height: 0.08
+  max_cycles: -1             # cycles of each planned episode simulated; -1 = all
+  gui: false
+  infeasible_force_scale: 0.5   # one copy per family with the plan's forces x0.5: must be a failure
+  gif: true
+  gif_fps: 10.0
+  snapshots: true
+  thresholds: {fall_base_height: 0.45, fall_tilt_deg: 45.0, com_rms_max: 0.05, landing_error_max: 0.05, mu: 0.3}

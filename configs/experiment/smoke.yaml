@@ -46,3 +46,9 @@ augment:
 lg_rollouts:
   split: all
   max_terrains_per_family: 1
+validate:
+  n_episodes: 1
+  max_cycles: 1      # one step per episode (~2.5 s simulated); tests/test_sim.py walks 2
+  settle_time: 0.3
+  gif: false
+  snapshots: false

@@ -1,0 +1,159 @@
+"""A planned episode as a time-continuous reference for the whole-body controller.
+
+Built from the rollouts stage's `trajectories.parquet` rows of one episode (pipeline/rhp/rollout.py
+TRAJECTORY_SCHEMA): per executed cycle the execution-horizon knots `time`, `com`, `com_vel`, `L`
+(K+1, 3), world frame, and per interval and contact slot (L0..L3, R0..R3) `forces_world` and
+`contact_patch_index`. Cycles are concatenated in time (each cycle's knot times start at 0;
+cycle i+1 starts where cycle i's execution horizon ends).
+
+The CoM reference between knots follows the planner's explicit Euler integration (thesis eq. 7-9:
+c_{k+1} = c_k + tau * c_dot_k, c_dot_{k+1} = c_dot_k + tau * c_ddot_k), so the feed-forward CoM
+acceleration of interval k is the planner's (sum_i f_i)/m - g from the world-frame forces (with
+`force_scale` != 1 the forces are scaled first: a deliberately infeasible plan).
+
+Swing feet (thesis assumption: the swing trajectory is generated after planning) follow quintic
+splines from the lift-off position to the planned footstep over an apex `swing_height` above the
+higher end (`Swing.pose`), orientation blended from the lift-off patch frame to the landing one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from pipeline.terrain.geometry import Terrain
+
+SIDES = ("L", "R")
+SLOTS = {"L": slice(0, 4), "R": slice(4, 8)}
+LAG = 0.05  # fraction of the swing spent rising before moving (and after, landing)
+
+
+@dataclass
+class Swing:
+    side: str
+    t0: float  # lift-off
+    t1: float  # touchdown
+    p0: np.ndarray  # sole position at lift-off (world)
+    p1: np.ndarray  # planned footstep (world)
+    R0: np.ndarray  # lift-off patch frame
+    R1: np.ndarray  # landing patch frame
+    landing_patch: int
+    height: float
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sole position and orientation at t. Vertical: quintic up from the lift-off height to an
+        apex `height` above the higher of both ends, then quintic down; horizontal: quintic over
+        the swing less `LAG` at each end, so the sole rises before it moves and moves before it lands
+        (it clears the raised edge of a tilted landing patch instead of stubbing its toe)."""
+        s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
+        blend = lambda u: u ** 3 * (10 - 15 * u + 6 * u * u)  # noqa: E731  zero vel/acc at both ends
+        b = blend(float(np.clip((s - LAG) / (1 - 2 * LAG), 0.0, 1.0)))
+        apex = max(self.p0[2], self.p1[2]) + self.height
+        z = (self.p0[2] + (apex - self.p0[2]) * blend(2 * s) if s < 0.5
+             else apex + (self.p1[2] - apex) * blend(2 * s - 1))
+        p = self.p0 + (self.p1 - self.p0) * b
+        p[2] = z
+        so = min(1.0, 1.5 * b)  # reach the landing orientation before touchdown
+        rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.R0, self.R1])))([so])[0]
+        return p, rot.as_matrix()
+
+
+@dataclass
+class Plan:
+    time: np.ndarray  # (N+1,) knot times, s
+    com: np.ndarray  # (N+1, 3) m, world
+    com_vel: np.ndarray  # (N+1, 3)
+    com_acc: np.ndarray  # (N, 3) feed-forward per interval (eq. 8)
+    L: np.ndarray  # (N+1, 3) centroidal angular momentum, world
+    contact: np.ndarray  # (N, 2) bool: foot L, R in contact during interval k
+    swings: list[Swing]
+    initial_feet: dict  # side -> (position, rotation)
+    footsteps: list[tuple[str, np.ndarray, int]] = field(default_factory=list)  # (side, planned pos, patch)
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1])
+
+    def interval(self, t: float) -> int:
+        return int(np.clip(np.searchsorted(self.time, t, side="right") - 1, 0, len(self.time) - 2))
+
+    def com_ref(self, t: float):
+        """(position, velocity, acceleration) of the CoM reference at t (eq. 7-9 between knots)."""
+        if t >= self.duration:
+            return self.com[-1].copy(), np.zeros(3), np.zeros(3)
+        k = self.interval(t)
+        dt = t - self.time[k]
+        tau = self.time[k + 1] - self.time[k]
+        a = self.com_acc[k]
+        # position interpolated linearly between knots (explicit Euler moves c with c_dot_k)
+        c = self.com[k] + (self.com[k + 1] - self.com[k]) * (dt / tau)
+        v = self.com_vel[k] + a * dt
+        return c, v, a
+
+    def L_ref(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, self.time, self.L[:, i]) for i in range(3)])
+
+    def in_contact(self, t: float) -> tuple[bool, bool]:
+        if t >= self.duration:
+            return True, True
+        c = self.contact[self.interval(t)]
+        return bool(c[0]), bool(c[1])
+
+
+def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.08, force_scale: float = 1.0,
+                   com_offset=(0.0, 0.0, 0.0)) -> Plan:
+    """Concatenate an episode's executed cycles (`trajectories.parquet` rows) into one Plan.
+
+    Uses the self-describing columns: `mass`, `gravity`, `forces_world` (K, 8, 3) for the
+    feed-forward c_ddot = sum f / m - g (eq. 8), `contact_patch_index` (K, 8) for the schedule and
+    the lift-off / landing patches, `swing_foot_start`, `stance_foot`, `footstep`.
+    force_scale / com_offset perturb the plan (the validator's must-fail checks): the forces are
+    scaled before the feed-forward is formed; `com_offset` shifts the CoM reference (world, m)."""
+    trajs = sorted(trajs, key=lambda r: int(r["cycle"]))
+    T, C, V, A, Ls, act = [], [], [], [], [], []
+    swings, steps = [], []
+    t_off = 0.0
+    init = {}
+    for tr in trajs:
+        t = np.asarray(tr["time"], float)
+        K = len(t) - 1
+        c = np.asarray(tr["com"], float).reshape(K + 1, 3)
+        v = np.asarray(tr["com_vel"], float).reshape(K + 1, 3)
+        L = np.asarray(tr["L"], float).reshape(K + 1, 3)
+        fw = np.asarray(tr["forces_world"], float).reshape(K, 8, 3)
+        pidx = np.asarray(tr["contact_patch_index"], int).reshape(K, 8)
+        g = np.array([0.0, 0.0, -float(tr["gravity"])])
+        acc = force_scale * fw.sum(axis=1) / float(tr["mass"]) + g  # eq. 8
+        feet = np.column_stack([(pidx[:, SLOTS[s]] >= 0).any(axis=1) for s in SIDES])
+        side = tr["swing_side"]
+        stance = "R" if side == "L" else "L"
+        j = SIDES.index(side)
+
+        def patch_of(k, s):
+            idx = pidx[k, SLOTS[s]]
+            return int(idx[idx >= 0][0])
+
+        if not init:  # both feet are down at the first knot of the first cycle
+            init = {side: (np.asarray(tr["swing_foot_start"], float), terrain.patches[patch_of(0, side)].rotation),
+                    stance: (np.asarray(tr["stance_foot"], float), terrain.patches[patch_of(0, stance)].rotation)}
+        start = 0 if not T else 1  # the first knot repeats the previous cycle's last one
+        T.append(t[start:] + t_off)
+        C.append(c[start:])
+        V.append(v[start:])
+        Ls.append(L[start:])
+        A.append(acc)
+        act.append(feet)
+        off = ~feet[:, j]
+        landing = patch_of(K - 1, side)
+        if off.any():
+            k0, k1 = int(np.argmax(off)), int(len(off) - np.argmax(off[::-1]))
+            swings.append(Swing(side=side, t0=t_off + t[k0], t1=t_off + t[k1],
+                                p0=np.asarray(tr["swing_foot_start"], float), p1=np.asarray(tr["footstep"], float),
+                                R0=terrain.patches[patch_of(0, side)].rotation,
+                                R1=terrain.patches[landing].rotation, landing_patch=landing, height=swing_height))
+        steps.append((side, np.asarray(tr["footstep"], float), landing))
+        t_off += t[-1]
+    com = np.vstack(C) + np.asarray(com_offset, float)
+    return Plan(time=np.concatenate(T), com=com, com_vel=np.vstack(V), com_acc=np.vstack(A),
+                L=np.vstack(Ls), contact=np.vstack(act), swings=swings, initial_feet=init, footsteps=steps)
