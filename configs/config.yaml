@@ -51,3 +51,4 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+verify: full       # every read of a published artifact (inputs, cache hits) checks sizes and sha256; fast: sizes only

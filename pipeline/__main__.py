@@ -17,6 +17,23 @@ def _split(argv):
     return names, overrides
 
 
+def os_error_line(e: OSError, overrides: list[str]) -> str:
+    """One line naming the path and what to do, instead of a raw OS traceback."""
+    import errno
+
+    where = e.filename or "the artifact store"
+    store = next((o.split("=", 1)[1] for o in overrides if o.startswith("paths.artifacts=")), None)
+    hint = {errno.ENOSPC: "free some space or point paths.artifacts at a larger disk",
+            errno.EDQUOT: "free some space or point paths.artifacts at a larger disk",
+            errno.EROFS: "point paths.artifacts at a writable folder",
+            errno.EACCES: "point paths.artifacts at a folder you can write",
+            errno.EPERM: "point paths.artifacts at a folder you can write",
+            errno.ENOTDIR: "a parent of this path is a file: point paths.artifacts at a folder",
+            errno.EEXIST: "a file is in the way: point paths.artifacts at a folder"}.get(
+        e.errno, "check paths.artifacts and the file system")
+    return f"{where}: {e.strerror or e}; {hint}" + (f" (paths.artifacts={store})" if store else "")
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "help"):
@@ -48,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(art.path)
         elif cmd == "show":
             store = st.store_of(cfg)
+            store.check_root()
             mods = st.registry()
             shown = names or [n for n in st.topological_order(mods)]
             for n in shown:
@@ -61,9 +79,11 @@ def main(argv: list[str] | None = None) -> int:
                     tag = " LATEST" if a.version == latest else ""
                     print(f"  {a.version}  {a.manifest['created_at'][:19]}  rows={rows}  "
                           f"git={str(a.manifest['git'].get('commit'))[:8]}{'+dirty' if a.manifest['git'].get('dirty') else ''}{tag}")
+            for why in store.broken.values():
+                print(f"warning: skipped {why}", file=sys.stderr)
         elif cmd == "verify":
             store = st.store_of(cfg)
-            problems = st.verify_store(store)
+            problems = st.verify_store(store)  # (an absent store is an error, not "0 OK")
             n = sum(len(store.versions(s)) for s in store.stages())
             if problems:
                 for p in problems:
@@ -75,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"unknown command {cmd!r}; commands: run, all, show, verify, stages")
     except (ConfigError, ArtifactError, StageFailure) as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # read-only store, a file where a folder should be, a full disk, ...
+        print(f"error: {os_error_line(e, overrides)}", file=sys.stderr)
         return 2
     return 0
 

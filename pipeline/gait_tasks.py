@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyarrow as pa
 
-from pipeline.checks import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range, check_unique
 
 MODELS = ("half_cheetah", "anymal")
 OBJECTIVES = ("J1", "J2", "J3")  # eq. 36, 37, 38
@@ -65,6 +65,19 @@ class GaitTasksConfig:
         if self.duration_min > self.duration_max:
             raise ConfigError(f"gait_tasks.duration_min ({self.duration_min}) must be <= "
                               f"gait_tasks.duration_max ({self.duration_max})")
+        check_range("gait_tasks.speed_max", self.speed_max, lo=self.speed_min)
+        check_range("gait_tasks.duration_max", self.duration_max, lo=self.duration_min)
+        # repeated values would give the same task ids (found only after inputs were built)
+        check_unique("gait_tasks.models", self.models)
+        check_unique("gait_tasks.objectives", self.objectives)
+        check_unique("gait_tasks.slopes_deg", [f"{s:g}" for s in self.slopes_deg])
+        if self.sampling == "grid":  # ids keep 4 decimals of v and T: grid points must differ there
+            for name, lo, hi, n in (("speed", self.speed_min, self.speed_max, self.n_speeds),
+                                    ("duration", self.duration_min, self.duration_max, self.n_durations)):
+                if n > 1 and (hi - lo) / (n - 1) < 1e-4:
+                    raise ConfigError(f"gait_tasks.n_{name}s: {n} grid points between gait_tasks.{name}_min "
+                                      f"{lo} and gait_tasks.{name}_max {hi} are closer than 1e-4 (the same "
+                                      f"task ids); use n_{name}s=1 or widen the range")
 
 
 def task_descriptors(cfg: GaitTasksConfig, rng: np.random.Generator) -> np.ndarray:

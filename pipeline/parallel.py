@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 import threading
 import time
 import uuid
@@ -31,7 +32,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.artifacts.store import atomic_write_text
+from pipeline.artifacts.store import atomic_write_text, fsync_file, sha256_file
 
 TASK_ID_FIELD = pa.field("task_id", pa.string())
 FAILURE_SCHEMA = pa.schema([("task_id", pa.string()), ("exception", pa.string()),
@@ -90,11 +91,16 @@ def _with_task_id(schema: pa.Schema) -> pa.Schema:
     return schema if "task_id" in schema.names else pa.schema([TASK_ID_FIELD, *schema])
 
 
-def _write_parquet_atomic(table: pa.Table, path: Path) -> None:
+def _write_parquet_atomic(table: pa.Table, path: Path) -> dict:
+    """Temp file, fsync, rename: the bytes are on disk before the `_done` marker vouches for
+    them (a crash after the marker can then never leave a marked, truncated shard). Returns the
+    shard's size and sha256 for the marker."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     pq.write_table(table, tmp)
+    fsync_file(tmp)
     os.replace(tmp, path)
+    return {"size": path.stat().st_size, "sha256": sha256_file(path)}
 
 
 def _run_one(fn: TaskFn, task: Task, seed: np.random.SeedSequence, shard_dir: str,
@@ -107,14 +113,14 @@ def _run_one(fn: TaskFn, task: Task, seed: np.random.SeedSequence, shard_dir: st
         unknown = set(result) - set(schemas)
         if unknown:
             raise KeyError(f"task returned tables {sorted(unknown)} not declared in schemas {sorted(schemas)}")
-        rows_out = {}
+        rows_out, shards = {}, {}
         for name, schema in schemas.items():
             full = _with_task_id(schema)
             rows = [dict(r, task_id=task.task_id) for r in result.get(name, [])]
             table = pa.Table.from_pylist(rows, schema=full)
-            _write_parquet_atomic(table, shard_dir / name / f"{task.task_id}.parquet")
+            shards[name] = _write_parquet_atomic(table, shard_dir / name / f"{task.task_id}.parquet")
             rows_out[name] = table.num_rows
-        status = {"task_id": task.task_id, "ok": True, "rows": rows_out,
+        status = {"task_id": task.task_id, "ok": True, "rows": rows_out, "shards": shards,
                   "wall_s": time.perf_counter() - t0}
         atomic_write_text(shard_dir / "_done" / f"{task.task_id}.json", json.dumps(status))
         failed = shard_dir / "_failed" / f"{task.task_id}.json"
@@ -132,6 +138,38 @@ def _run_one(fn: TaskFn, task: Task, seed: np.random.SeedSequence, shard_dir: st
 def done_ids(shard_dir: Path) -> set[str]:
     d = Path(shard_dir) / "_done"
     return {p.stem for p in d.glob("*.json")} if d.is_dir() else set()
+
+
+def shard_problem(shard_dir: Path, task_id: str, schemas: dict[str, pa.Schema]) -> str | None:
+    """Why the finished task's shards cannot be reused (None: intact). The `_done` marker holds
+    each shard's size and sha256; markers written before it had them get a parquet read."""
+    shard_dir = Path(shard_dir)
+    try:
+        marker = json.loads((shard_dir / "_done" / f"{task_id}.json").read_text())
+    except (OSError, ValueError) as e:
+        return f"unreadable _done marker ({type(e).__name__})"
+    for name, schema in schemas.items():
+        f = shard_dir / name / f"{task_id}.parquet"
+        if not f.is_file():
+            return f"{name} shard missing"
+        meta = (marker.get("shards") or {}).get(name)
+        if meta is not None:
+            if f.stat().st_size != meta["size"]:
+                return f"{name} shard size {f.stat().st_size} != {meta['size']}"
+            if sha256_file(f) != meta["sha256"]:
+                return f"{name} shard sha256 mismatch"
+        else:
+            try:
+                pq.read_table(f, schema=_with_task_id(schema))
+            except Exception as e:  # noqa: BLE001 - any read failure means damaged
+                return f"{name} shard unreadable ({type(e).__name__})"
+    return None
+
+
+def _discard(shard_dir: Path, task_id: str, schemas: dict[str, pa.Schema]) -> None:
+    (Path(shard_dir) / "_done" / f"{task_id}.json").unlink(missing_ok=True)
+    for name in schemas:
+        (Path(shard_dir) / name / f"{task_id}.parquet").unlink(missing_ok=True)
 
 
 # --- affinity scheduling -------------------------------------------------------------------------
@@ -242,6 +280,14 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
     shard_dir = Path(shard_dir)
     shard_dir.mkdir(parents=True, exist_ok=True)
     finished = done_ids(shard_dir) & set(ids)
+    damaged = {tid: why for tid in sorted(finished) if (why := shard_problem(shard_dir, tid, schemas))}
+    if damaged:  # re-run them: a finished shard is reused only when its bytes are the ones written
+        for tid in damaged:
+            _discard(shard_dir, tid, schemas)
+        finished -= set(damaged)
+        shown = ", ".join(f"{t} ({w})" for t, w in list(damaged.items())[:10])
+        print(f"[pipeline] {stage}: {len(damaged)} damaged finished task(s) will be re-run: {shown}"
+              + (" ..." if len(damaged) > 10 else ""), file=sys.stderr, flush=True)
     todo = sorted((t for t in tasks if t.task_id not in finished), key=lambda t: -t.cost)  # stable
     result = MapResult(n_tasks=len(tasks), n_reused=len(finished), n_ran=0)
     bar = tqdm(total=len(tasks), initial=len(finished), desc=desc or stage, unit="task",
@@ -296,11 +342,12 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
     finally:
         bar.close()
         shutil.rmtree(claim_dir, ignore_errors=True)
-    if tasks and result.n_failed / len(tasks) > max_failure_fraction:
+    if tasks and (result.n_failed / len(tasks) > max_failure_fraction or result.n_failed == len(tasks)):
         lines = [f"  {f['task_id']}: {f['exception']}: {f['message'][:200]}" for f in result.failures[:10]]
         raise StageFailure(
             f"stage {stage!r}: {result.n_failed}/{len(tasks)} tasks failed (allowed fraction "
-            f"{max_failure_fraction}); finished shards are kept, fix and re-run to resume.\n"
+            f"{max_failure_fraction}{'; every task failing is never allowed' if result.n_failed == len(tasks) else ''}"
+            f"); finished shards are kept, fix and re-run to resume.\n"
             + "\n".join(lines))
     return result
 
@@ -314,6 +361,29 @@ def collect_table(shard_dir: Path, name: str, schema: pa.Schema, task_ids: list[
         if f.is_file() and (Path(shard_dir) / "_done" / f"{tid}.json").is_file():
             parts.append(pq.read_table(f, schema=full))
     return pa.concat_tables(parts) if parts else full.empty_table()
+
+
+TASK_TIMES_SCHEMA = pa.schema([
+    ("task_id", pa.string()), ("ok", pa.bool_()),
+    ("wall_s", pa.float64()),  # the task's wall time in its worker [s], shard writing included
+    ("affinity", pa.string()), ("cost", pa.float64())])  # the scheduling hints it ran with
+
+
+def task_times_table(shard_dir: Path, tasks: list[Task]) -> pa.Table:
+    """Per-task wall time of every finished or failed task, from its marker (reused tasks keep
+    the time of the run that did them): what the cluster dry run estimates core-hours from."""
+    rows = []
+    for t in tasks:
+        for kind, ok in (("_done", True), ("_failed", False)):
+            f = Path(shard_dir) / kind / f"{t.task_id}.json"
+            try:
+                wall = float(json.loads(f.read_text()).get("wall_s", float("nan")))
+            except (OSError, ValueError):
+                continue
+            rows.append({"task_id": t.task_id, "ok": ok, "wall_s": wall, "affinity": t.affinity,
+                         "cost": float(t.cost)})
+            break
+    return pa.Table.from_pylist(rows, schema=TASK_TIMES_SCHEMA)
 
 
 def failures_table(result: MapResult) -> pa.Table:

@@ -34,12 +34,14 @@ from omegaconf import DictConfig
 
 from pipeline.artifacts.store import Artifact, ArtifactError, ArtifactStore
 from pipeline.config import ConfigError, check_range, section, to_container
-from pipeline.parallel import (MapResult, Task, TaskFn, collect_table, failures_table, map_shards)
+from pipeline.parallel import (MapResult, StageFailure, Task, TaskFn, collect_table, failures_table,
+                               map_shards, task_times_table)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TRACKED_PACKAGES = ("casadi", "numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "torch", "joblib",
                     "hydra-core", "pybullet", "pin", "example-robot-data", "matplotlib", "tqdm")
-BASE_KEYS = {"seed", "force", "paths", "parallel", "progress"}
+BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra"}
+VERIFY_MODES = ("full", "fast")  # every read of an artifact: size + sha256, or size only
 
 
 @dataclass
@@ -77,6 +79,11 @@ class PartitionDone(Exception):
 class PathsConfig:
     artifacts: str = "artifacts"  # relative paths are relative to the repository root
 
+    def __post_init__(self):
+        if not str(self.artifacts).strip():
+            raise ConfigError("paths.artifacts: empty; give the store folder (relative to the repository "
+                              "root or absolute), e.g. paths.artifacts=artifacts")
+
 
 @dataclass(frozen=True)
 class Stage:
@@ -85,6 +92,9 @@ class Stage:
     config: dict[str, type] = field(default_factory=dict)  # section name -> dataclass
     outputs: tuple[str, ...] = ()  # files it publishes (documentation + check)
     description: str = ""
+    # checks across config sections (the stage's and its inputs'), run with the rest of the
+    # config validation before any input is built: `check(typed_sections_by_key)`
+    check: Callable[[dict[str, Any]], None] | None = None
 
     @property
     def module_name(self) -> str:
@@ -145,6 +155,8 @@ class StageContext:
                 self.write_table(t, table)
             fail_name = "failures.parquet" if name == "tasks" else f"failures_{name}.parquet"
             pq.write_table(failures_table(res), self.out_dir / fail_name)
+            times_name = "task_times.parquet" if name == "tasks" else f"task_times_{name}.parquet"
+            pq.write_table(task_times_table(self.shard_root / name, tasks), self.out_dir / times_name)
         return tables
 
     def write_table(self, name: str, table) -> Path:
@@ -219,23 +231,38 @@ def validate(cfg: DictConfig, stages: Iterable[Stage], mods: dict[str, Any] | No
     """Check the whole config before any work: top-level keys, then each section used."""
     mods = mods if mods is not None else registry()
     stages = list(stages)
+    inputs = [d for s in stages for d in s.inputs]  # their inputs' sections are checked too
+    stages = [mods[n].STAGE for n in topological_order(mods, inputs) if all(n != s.name for s in stages)] + stages
     known = set(BASE_KEYS)
     for st in [m.STAGE for m in mods.values()] + stages:
         known |= set(st.config)
     for key in cfg:
         if key not in known:
             raise ConfigError(f"unknown config key {key!r}; allowed top-level keys: {sorted(known)}")
-    if not isinstance(cfg.get("seed"), int) or cfg.seed < 0:
-        raise ConfigError(f"seed: got {cfg.get('seed')!r}; must be a non-negative integer")
+    seed = cfg.get("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed: got {seed!r}; must be a non-negative integer")
+    for key in ("force", "progress"):  # `force=no` or `force='false'` are strings, and truthy
+        if key in cfg and not isinstance(cfg.get(key), bool):
+            raise ConfigError(f"{key}: got {cfg.get(key)!r}; allowed: true, false")
+    check_range("verify", cfg.get("verify", "full"), choices=VERIFY_MODES)
     typed = {"parallel": section(cfg, "parallel", ParallelConfig), "paths": section(cfg, "paths", PathsConfig)}
     for st in stages:
         for key, cls in st.config.items():
             if key not in typed:
                 typed[key] = section(cfg, key, cls)
+    for st in stages:
+        if st.check is not None:
+            st.check(typed)
     return typed
 
 
+def verify_mode(cfg: DictConfig) -> str:
+    return str(cfg.get("verify", "full"))
+
+
 def store_of(cfg: DictConfig) -> ArtifactStore:
+    section(cfg, "paths", PathsConfig)  # an empty path would make the repository the store
     root = Path(str(cfg.paths.artifacts))
     return ArtifactStore(root if root.is_absolute() else REPO_ROOT / root)
 
@@ -297,9 +324,15 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
     store = store_of(cfg)
     version = version_of(stage, cfg, mods)
 
+    mode = verify_mode(cfg)
     if store.exists(stage.name, version) and not force:
-        say(f"{stage.name}: cache hit {version} ({store.path(stage.name, version)})")
-        return store.load(stage.name, version)
+        try:  # a cache hit is a read like any other: it verifies (size, and sha256 unless fast)
+            art = store.load(stage.name, version, verify=mode)
+        except ArtifactError as e:
+            raise ArtifactError(f"{stage.name}: the cached {version} is damaged: {e}. Re-run with "
+                                f"force=true to rebuild it.") from None
+        say(f"{stage.name}: cache hit {version} ({art.path}, verified{' (sizes only)' if mode == 'fast' else ''})")
+        return art
 
     inputs = {}
     for dep in stage.inputs:
@@ -312,7 +345,7 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
             dep_mod = mods[dep]
             execute(dep_mod.STAGE, dep_mod.compute, cfg, force=False, _mods=mods)
         try:
-            inputs[dep] = store.load(dep, dep_version, verify=True)
+            inputs[dep] = store.load(dep, dep_version, verify=mode)
         except ArtifactError as e:
             raise ArtifactError(f"{stage.name}: refusing input {dep}/{dep_version}: {e}. "
                                 f"Re-run `make {dep} ARGS=force=true` to rebuild it.") from None
@@ -333,8 +366,9 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
             shutil.rmtree(out_dir)
         out_dir.mkdir()
         shard_root = staging / "shards"
-        resumed = shard_root.exists() and any(shard_root.iterdir())
-        say(f"{stage.name}: computing {version}" + (" (resuming from finished shards)" if resumed else ""))
+        n_done = sum(1 for _ in shard_root.glob("*/_done/*.json")) if shard_root.exists() else 0
+        say(f"{stage.name}: computing {version}" + (f" (resuming: {n_done} finished task(s) kept, each "
+                                                     f"checked before reuse)" if n_done else ""))
         ctx = StageContext(stage=stage, cfg=cfg, store=store, version=version, inputs=inputs,
                            out_dir=out_dir, shard_root=shard_root, root_seed=int(cfg.seed),
                            parallel=typed["parallel"], progress=bool(cfg.get("progress", True)),
@@ -350,6 +384,11 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
         missing = [o for o in stage.outputs if not (out_dir / o).exists()]
         if missing:
             raise ArtifactError(f"stage {stage.name} did not write its declared outputs {missing}")
+        rows = _row_counts(out_dir)
+        data_rows = {k: v for k, v in rows.items() if not k.startswith(("failures", "task_times"))}
+        if data_rows and not any(data_rows.values()):  # never publish an empty result as a success
+            raise StageFailure(f"stage {stage.name} produced no rows ({', '.join(sorted(data_rows))} are "
+                               f"empty): nothing to publish; check the config that selects its tasks")
         manifest = {
             "stage": stage.name,
             "version": version,
@@ -359,7 +398,7 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
             "inputs": {k: a.version for k, a in inputs.items()},
             "git": _git_info(),
             "packages": _package_versions(),
-            "row_counts": _row_counts(out_dir),
+            "row_counts": rows,
             "tasks": ctx.task_stats,
             "wall_s": round(wall, 3),
             "metrics": json.loads(json.dumps(metrics, default=_json_default)),
@@ -397,10 +436,12 @@ def run_all(cfg: DictConfig, names: list[str] | None = None) -> list[Artifact]:
 def verify_store(store: ArtifactStore) -> list[str]:
     """Problems across every published artifact (empty = all good)."""
     problems = []
+    store.check_root()
     for st in store.stages():
         for art in store.versions(st):
             problems += store.verify(art)
         latest = store.latest(st)
         if latest and not store.exists(st, latest):
             problems.append(f"{st}/LATEST points to {latest}, which is not a complete artifact")
+    problems += [why for _, why in sorted(store.broken.items())]
     return problems

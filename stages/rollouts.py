@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.config import ConfigError, check_range, to_container
+from pipeline.config import ConfigError, check_range, check_unique, to_container
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.parallel import Task
@@ -11,7 +11,7 @@ from pipeline.formulations.centroidal import METHODS
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
 from pipeline.solvers.nlp import SolverConfig
-from pipeline.terrain import FAMILIES
+from pipeline.terrain import FAMILIES, split_of, terrain_ids
 from pipeline.stage import Stage, StageContext, execute
 
 
@@ -38,6 +38,14 @@ class RolloutsConfig:
             check_range(f"rollouts.runs[{i}].prediction_steps", r.prediction_steps, lo=0, hi=5)
             for f in r.families:
                 check_range(f"rollouts.runs[{i}].families", f, choices=FAMILIES)
+            if not r.families:
+                raise ConfigError(f"rollouts.runs[{i}].families: empty; name at least one of {list(FAMILIES)}")
+            check_unique(f"rollouts.runs[{i}].families", r.families)
+            same = [j for j in range(i) if (self.runs[j].method, self.runs[j].prediction_steps)
+                    == (r.method, r.prediction_steps)]  # the same task ids: list its families once
+            if same:
+                raise ConfigError(f"rollouts.runs[{i}]: repeats {r.method} with prediction_steps "
+                                  f"{r.prediction_steps} of rollouts.runs[{same[0]}]; merge their families")
         check_range("rollouts.split", self.split, choices=("train", "test", "all"))
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"rollouts.max_terrains_per_family: got {self.max_terrains_per_family}; "
@@ -54,6 +62,21 @@ def episode_cost(method: str, prediction_steps: int) -> float:
     return _METHOD_COST.get(method, 1.0) * ((1 + prediction_steps) / 2) ** 1.5
 
 
+def check_terrains_match(typed: dict) -> None:
+    """Before any input is built: every run's families have terrains in `rollouts.split`."""
+    rcfg, tcfg = typed["rollouts"], typed["terrain"]
+    for i, r in enumerate(rcfg.runs):
+        for f in r.families:
+            ids = [t for fam, t in terrain_ids(tcfg.counts) if fam == f]
+            if not ids:
+                raise ConfigError(f"rollouts.runs[{i}].families: no {f!r} terrains are sampled (terrain.counts: "
+                                  f"{dict(tcfg.counts)}); give terrain.counts.{f} a positive count or drop {f!r}")
+            if rcfg.split != "all" and not any(split_of(t, tcfg.test_fraction) == rcfg.split for t in ids):
+                raise ConfigError(f"rollouts.split: none of the {len(ids)} {f!r} terrains is in split "
+                                  f"{rcfg.split!r} (terrain.test_fraction {tcfg.test_fraction}); sample more or "
+                                  f"use rollouts.split=all")
+
+
 STAGE = Stage(
     name="rollouts",
     inputs=("terrains", "kinematics"),
@@ -61,6 +84,7 @@ STAGE = Stage(
             "solver": SolverConfig},
     outputs=("cycles.parquet", "episodes.parquet", "trajectories.parquet", "failures.parquet"),
     description="RHP episodes (baseline / mf1-3 x prediction steps): per-cycle, per-episode, trajectories",
+    check=check_terrains_match,
 )
 
 

@@ -5,7 +5,7 @@ import numpy as np
 
 from pipeline.parallel import Task
 from pipeline.stage import Stage, StageContext, execute
-from pipeline.terrain import PATCH_SCHEMA, TerrainConfig, sample_terrain, terrain_rows, terrains_from_table
+from pipeline.terrain import PATCH_SCHEMA, TerrainConfig, sample_terrain, terrain_ids, terrain_rows, terrains_from_table
 
 STAGE = Stage(
     name="terrains",
@@ -27,8 +27,7 @@ def compute(ctx: StageContext) -> dict:
     from pipeline.config import to_container
 
     tcfg = to_container(cfg)
-    tasks = [Task(f"{fam}-{i:05d}", {"family": fam, "terrain_id": f"{fam}-{i:05d}", "terrain": tcfg})
-             for fam, n in sorted(cfg.counts.items()) for i in range(n)]
+    tasks = [Task(tid, {"family": fam, "terrain_id": tid, "terrain": tcfg}) for fam, tid in terrain_ids(cfg.counts)]
     tables = ctx.map_tasks(sample_task, tasks, {"patches": PATCH_SCHEMA})
     df = tables["patches"].to_pandas()
     terrains = terrains_from_table(df)

@@ -71,6 +71,7 @@ class GaitSearchConfig:
         check_range("gait_search.exhaustive_refine_top", self.exhaustive_refine_top, lo=0)
         check_range("gait_search.exhaustive_refine_inits", self.exhaustive_refine_inits, lo=1)
         check_range("gait_search.tie_tolerance", self.tie_tolerance, lo=0.0, hi=0.1)
+        check_range("gait_search.verify_tol", self.verify_tol, lo=1e-12, hi=1.0)
 
     def formulation(self) -> GaitFormulationConfig:
         return GaitFormulationConfig(n_phases=self.n_phases, knots_per_phase=self.knots_per_phase,

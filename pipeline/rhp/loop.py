@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from pipeline.checks import check_range
+from pipeline.checks import ConfigError, check_range
 from pipeline.formulations.centroidal import (METHODS, CycleProblem, FormulationConfig, HorizonShape,
                                               build_nlp, initial_guess, other, pack_parameters, unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes
@@ -50,6 +50,10 @@ class RHPConfig:
         check_range("rhp.max_cycles", self.max_cycles, lo=1)
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
         check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
+        if len(self.initial_com) != 3:
+            raise ConfigError(f"rhp.initial_com: got {list(self.initial_com)}; give [x, y, z] (3 numbers, m)")
+        for j, c in enumerate(self.initial_com):
+            check_range(f"rhp.initial_com[{j}]", c, lo=-1e3, hi=1e3)
 
 
 # --- per-process cache of built NLPs (built once per horizon shape) ----------------------------

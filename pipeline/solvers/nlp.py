@@ -6,13 +6,18 @@ A solver failure (or an exception inside CasADi) is a recorded outcome, never an
 """
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from pipeline.checks import check_range
+from pipeline.checks import ConfigError, check_range
 
 SOLVERS = ("ipopt", "fatrop")
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Succeeded")
@@ -53,6 +58,74 @@ class SolverConfig:
                     choices=("none", "gradient-based"))  # equilibration-based needs HSL's MC19
         check_range("solver.max_wall_time", self.max_wall_time, lo=0.0)
         check_range("solver.print_level", self.print_level, lo=0, hi=12)
+        if not isinstance(self.extra, dict):
+            raise ConfigError(f"solver.extra: got {self.extra!r}; give a mapping of solver options")
+        if self.name == "ipopt":
+            check_ipopt_options(self)
+
+
+def _ipopt_rejects(opts_repr: str, ipopt: dict) -> str | None:
+    """IPOPT's own complaint about `ipopt` (None: accepted), from building a one-variable NLP
+    with them: casadi checks every name against IPOPT's registered options (and IPOPT each
+    value against the option's valid settings) when the solver is built, in about 5 ms."""
+    if opts_repr in _OPTION_VERDICTS:
+        return _OPTION_VERDICTS[opts_repr]
+    x = ca.SX.sym("x")
+    out = tempfile.TemporaryFile(mode="w+b")
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(out.fileno(), 1)  # IPOPT prints the reason (valid settings) to stdout, not into the error
+    said_py = io.StringIO()  # casadi's python build prints IPOPT's messages through sys.stdout
+    try:
+        with contextlib.redirect_stdout(said_py):
+            ca.nlpsol("option_check", "ipopt", {"x": x, "f": x ** 2}, {"ipopt": ipopt, "print_time": False})
+        verdict = None
+    except RuntimeError as e:
+        verdict = str(e)
+    finally:
+        sys.stdout.flush()
+        _fflush_c_stdout()  # IPOPT writes through C stdio: its buffer must reach `out` first
+        os.dup2(saved, 1)
+        os.close(saved)
+    if verdict is not None:
+        out.seek(0)
+        text = said_py.getvalue() + out.read().decode(errors="replace")
+        said = " ".join(line.strip() for line in text.splitlines()
+                        if line.strip() and not line.startswith("#"))
+        reason = verdict.strip().splitlines()[-1].split(": ", 1)[-1] if "No such" in verdict else ""
+        verdict = "; ".join(p for p in (reason, said[:400]) if p) or verdict.strip().splitlines()[-1]
+    out.close()
+    _OPTION_VERDICTS[opts_repr] = verdict
+    return verdict
+
+
+_OPTION_VERDICTS: dict[str, str | None] = {}
+
+
+def _fflush_c_stdout() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+def check_ipopt_options(cfg: "SolverConfig") -> None:
+    """Every option handed to IPOPT (ours and `solver.extra`), cold and warm, is one IPOPT knows,
+    with a valid value: checked before work, so a misspelt option does not turn every solve into
+    a `build_error` row of a run that exits 0."""
+    for warm in (False, True):
+        ipopt = dict(_options(cfg, warm)["ipopt"], sb="yes", print_level=0)
+        if _ipopt_rejects(repr(sorted(ipopt.items(), key=lambda t: t[0])), ipopt) is None:
+            continue
+        base = {k: v for k, v in ipopt.items() if k not in cfg.extra}
+        for k, v in cfg.extra.items():  # name the offending key
+            why = _ipopt_rejects(repr(sorted(dict(base, **{k: v}).items())), dict(base, **{k: v}))
+            if why is not None:
+                raise ConfigError(f"solver.extra.{k}: got {v!r}; IPOPT rejects it: {why}")
+        why = _ipopt_rejects(repr(sorted(ipopt.items(), key=lambda t: t[0])), ipopt)
+        raise ConfigError(f"solver: IPOPT rejects the option set{' (warm start)' if warm else ''}: {why}")
 
 
 @dataclass

@@ -39,6 +39,8 @@ class TerrainConfig:
             check_range(f"terrain.counts.{f}", self.counts[f], lo=0)
         if not fams:
             raise ConfigError(f"terrain.counts: must name at least one of {list(FAMILIES)}")
+        if not any(self.counts.values()):
+            raise ConfigError(f"terrain.counts: got {dict(self.counts)}; give at least one family a positive count")
         check_range("terrain.n_steps", self.n_steps, lo=1)
         check_range("terrain.patch_length", self.patch_length, lo=0.05)
         check_range("terrain.patch_width", self.patch_width, lo=0.05)
@@ -53,6 +55,11 @@ class TerrainConfig:
             raise ConfigError("terrain.init_x_min must be < terrain.init_x_max")
         if "large" in fams and self.counts["large"] > 0:
             check_range("terrain.large_first_step", self.large_first_step, lo=0, hi=self.n_steps - 1)
+
+
+def terrain_ids(counts: dict[str, int]) -> list[tuple[str, str]]:
+    """(family, terrain id) of every terrain the `terrains` stage samples, in its order."""
+    return [(fam, f"{fam}-{i:05d}") for fam, n in sorted(counts.items()) for i in range(n)]
 
 
 def split_of(terrain_id: str, test_fraction: float) -> str:
