@@ -69,3 +69,11 @@ bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, rando
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +
+
+.PHONY: cluster
+cluster: ## run STAGE as JOBS SLURM array jobs + collect (LAUNCHER=local for this machine; rerun resumes): make cluster STAGE=rollouts JOBS=64 ARGS="..."
+	.venv/bin/python -m pipeline.cluster submit $(STAGE) $(JOBS) launcher=$(or $(LAUNCHER),slurm) $(ARGS)
+
+.PHONY: cluster-dry
+cluster-dry: ## print the jobs `make cluster` would submit and the estimated core-hours per stage
+	.venv/bin/python -m pipeline.cluster submit $(STAGE) $(JOBS) launcher=$(or $(LAUNCHER),slurm) dry_run=true $(ARGS)

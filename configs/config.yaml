@@ -52,3 +52,8 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   test_fraction: 0.2
   seed: 0
 verify: full       # every read of a published artifact (inputs, cache hits) checks sizes and sha256; fast: sizes only
+cluster:           # pipeline.cluster (make cluster): which stage, which step, which partition of how many
+  stage: ""
+  step: part       # inputs | part | collect
+  part: 0
+  jobs: 1

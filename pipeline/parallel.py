@@ -191,6 +191,42 @@ def choose_affinity(remaining: dict[str, float], held: set[str], active_elsewher
     return None
 
 
+def partition_tasks(tasks: list[Task], i: int, n: int) -> list[Task]:
+    """Tasks of partition `i` of `n` (cluster array jobs), by affinity key: with fewer keys than
+    partitions each key gets partitions in proportion to its cost (largest remainders, at least
+    one) and its tasks are dealt over them; otherwise whole keys go to the least loaded partition
+    (costliest first). So a job builds the per-key caches (one variant's NLPs) of few keys.
+    Deterministic: every job and the collect run agree without talking to each other."""
+    groups: dict[str, list[Task]] = {}
+    for t in tasks:
+        groups.setdefault(t.affinity, []).append(t)
+    cost = {k: sum(t.cost for t in g) for k, g in groups.items()}
+    keys = sorted(groups, key=lambda k: (-cost[k], list(groups).index(k)))
+    owner: dict[str, int] = {}
+    if n >= len(keys):
+        total = sum(cost.values()) or 1.0
+        share = {k: max(1, int(n * cost[k] / total)) for k in keys}
+        while sum(share.values()) > n:  # a key never gets fewer than one partition
+            k = max((k for k in keys if share[k] > 1), key=lambda k: share[k] - n * cost[k] / total)
+            share[k] -= 1
+        rest = sorted(keys, key=lambda k: -(n * cost[k] / total - share[k]))
+        for j in range(n - sum(share.values())):
+            share[rest[j % len(rest)]] += 1
+        first, mine = 0, []
+        for k in keys:
+            parts = list(range(first, first + share[k]))
+            first += share[k]
+            mine += [t for j, t in enumerate(groups[k]) if parts[j % len(parts)] == i]
+        mine_ids = {t.task_id for t in mine}
+        return [t for t in tasks if t.task_id in mine_ids]
+    load = [0.0] * n
+    for k in keys:
+        p = min(range(n), key=lambda j: (load[j], j))
+        owner[k] = p
+        load[p] += cost[k]
+    return [t for t in tasks if owner[t.affinity] == i]
+
+
 def _claim(claim_dir: Path, task_id: str) -> bool:
     try:
         os.close(os.open(claim_dir / f"{task_id}.claim", os.O_CREAT | os.O_EXCL | os.O_WRONLY))

@@ -35,12 +35,12 @@ from omegaconf import DictConfig
 from pipeline.artifacts.store import Artifact, ArtifactError, ArtifactStore
 from pipeline.config import ConfigError, check_range, section, to_container
 from pipeline.parallel import (MapResult, StageFailure, Task, TaskFn, collect_table, failures_table,
-                               map_shards, task_times_table)
+                               map_shards, partition_tasks, task_times_table)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TRACKED_PACKAGES = ("casadi", "numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "torch", "joblib",
                     "hydra-core", "pybullet", "pin", "example-robot-data", "matplotlib", "tqdm")
-BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra"}
+BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra", "cluster"}
 VERIFY_MODES = ("full", "fast")  # every read of an artifact: size + sha256, or size only
 
 
@@ -135,7 +135,7 @@ class StageContext:
         part = self.parallel.partition_index
         if part is not None:
             i, n = part
-            res = map_shards(fn, tasks[i::n], self.shard_root / name, schemas, root_seed=self.root_seed,
+            res = map_shards(fn, partition_tasks(tasks, i, n), self.shard_root / name, schemas, root_seed=self.root_seed,
                              stage=f"{self.stage.name}:{name}", n_jobs=self.parallel.n_jobs,
                              max_failure_fraction=self.parallel.max_failure_fraction,
                              desc=f"{self.stage.name}:{name} [{i}/{n}]", progress=self.progress)
