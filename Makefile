@@ -77,3 +77,7 @@ cluster: ## run STAGE as JOBS SLURM array jobs + collect (LAUNCHER=local for thi
 .PHONY: cluster-dry
 cluster-dry: ## print the jobs `make cluster` would submit and the estimated core-hours per stage
 	.venv/bin/python -m pipeline.cluster submit $(STAGE) $(JOBS) launcher=$(or $(LAUNCHER),slurm) dry_run=true $(ARGS)
+
+.PHONY: chaos
+chaos: ## reliability figures: 20 kill -9 + rerun, 100 random bad configs, every artifact file corrupted (CHAOS_ARGS=--kills 5)
+	.venv/bin/python -m pipeline.chaos --out artifacts/bench/chaos.json $(CHAOS_ARGS)

@@ -440,6 +440,10 @@ def verify_store(store: ArtifactStore) -> list[str]:
     for st in store.stages():
         for art in store.versions(st):
             problems += store.verify(art)
+        for d in sorted(store.stage_dir(st).iterdir()):  # publishing renames a folder with its
+            #   manifest inside: a version folder without one was damaged afterwards
+            if d.is_dir() and not d.name.startswith(".") and not (d / "manifest.json").exists():
+                problems.append(f"{st}/{d.name}: no manifest.json (damaged; rebuild with force=true)")
         latest = store.latest(st)
         if latest and not store.exists(st, latest):
             problems.append(f"{st}/LATEST points to {latest}, which is not a complete artifact")
