@@ -65,7 +65,6 @@ def main(argv: list[str] | None = None) -> int:
                 print(art.path)
         elif cmd == "show":
             store = st.store_of(cfg)
-            store.check_root()
             mods = st.registry()
             shown = names or [n for n in st.topological_order(mods)]
             for n in shown:

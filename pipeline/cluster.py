@@ -38,6 +38,14 @@ def run_job(cfg) -> str:
 
     from pipeline import stage as st
 
+    try:  # the same config as `compose` gives the driver: a dict override replaces, not merges
+        from hydra.core.hydra_config import HydraConfig
+
+        from pipeline.config import _replace_dict_overrides
+
+        _replace_dict_overrides(cfg, list(HydraConfig.get().overrides.task))
+    except ValueError:  # HydraConfig not set: called directly
+        pass
     c = cfg.cluster
     mods = st.registry()
     if c.stage not in mods:
@@ -186,7 +194,8 @@ def submit(stage: str, jobs: int, args: list[str], launcher: str = "slurm", dry_
         for r in estimate(stage, info):
             s_task = f"{r['measured_s_per_task']:.3f}" if r["measured_s_per_task"] is not None else "-"
             print(f"{r['stage']:14s} {'published' if r['published'] else 'to run':10s} "
-                  f"{r['tasks'] if r['tasks'] is not None else '?':>7} {s_task:>8s} {r['core_hours']:>8.3f}")
+                  f"{'-' if r['published'] else (r['tasks'] if r['tasks'] is not None else '?'):>7} {s_task:>8s} "
+                  f"{r['core_hours']:>8.3f}")
         print("(tasks '?': its inputs are not built yet; s/task: mean of the store's task_times tables)")
         return 0
     for name, cmd in steps:
