@@ -248,3 +248,23 @@ def test_override_merge_errors_give_the_reason(tmp_path, capsys):
     assert cli(["run", "terrains", f"paths.artifacts={tmp_path}", "terrain.counts=[1,2]"]) == 2
     err = capsys.readouterr().err
     assert "terrain.counts" in err and len(err.strip()) > len("error: Error merging override terrain.counts=[1,2]")
+
+
+# --- concurrent runs on one store ------------------------------------------------------------------
+def test_concurrent_runs_of_the_same_and_other_stages_stay_consistent(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    args = ["experiment=smoke", "progress=false", "parallel.n_jobs=1", f"paths.artifacts={tmp_path}",
+            "terrain.counts={moderate:15,large:15}"]
+    run = lambda stage: subprocess.Popen([sys.executable, "-m", "pipeline", "run", stage, *args],  # noqa: E731
+                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = run("terrains")
+    time.sleep(1.0)
+    same, other = run("terrains"), run("gait-tasks")
+    outs = [(lambda o: (p.returncode, o))(p.communicate()) for p in (first, same, other)]
+    assert outs[0][0] == 0 and outs[2][0] == 0
+    rc, (_, err) = outs[1]
+    assert rc == 0 or (rc == 2 and "being produced by another process" in err), err
+    assert cli(["verify", f"paths.artifacts={tmp_path}"]) == 0
