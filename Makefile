@@ -106,3 +106,15 @@ validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo to
 .PHONY: bench-sim
 bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)
 	$(PY) -m pipeline.sim.bench --out artifacts/bench/sim.json $(BENCH_ARGS)
+
+.PHONY: cluster
+cluster: ## run STAGE as JOBS SLURM array jobs + collect (LAUNCHER=local for this machine; rerun resumes): make cluster STAGE=rollouts JOBS=64 ARGS="..."
+	.venv/bin/python -m pipeline.cluster submit $(STAGE) $(JOBS) launcher=$(or $(LAUNCHER),slurm) $(ARGS)
+
+.PHONY: cluster-dry
+cluster-dry: ## print the jobs `make cluster` would submit and the estimated core-hours per stage
+	.venv/bin/python -m pipeline.cluster submit $(STAGE) $(JOBS) launcher=$(or $(LAUNCHER),slurm) dry_run=true $(ARGS)
+
+.PHONY: chaos
+chaos: ## reliability figures: 20 kill -9 + rerun, 100 random bad configs, every artifact file corrupted (CHAOS_ARGS=--kills 5)
+	.venv/bin/python -m pipeline.chaos --out artifacts/bench/chaos.json $(CHAOS_ARGS)

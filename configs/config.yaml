@@ -107,3 +107,9 @@ validate:                    # Talos whole-body validation in PyBullet (pipeline
   gif_fps: 10.0
   snapshots: true
   thresholds: {fall_base_height: 0.45, fall_tilt_deg: 45.0, com_rms_max: 0.05, landing_error_max: 0.05, mu: 0.3}
+verify: full       # every read of a published artifact (inputs, cache hits) checks sizes and sha256; fast: sizes only
+cluster:           # pipeline.cluster (make cluster): which stage, which step, which partition of how many
+  stage: ""
+  step: part       # inputs | part | collect
+  part: 0
+  jobs: 1
