@@ -40,8 +40,7 @@ import numpy as np
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
 from pipeline.gait.patterns import canonical, gait_name, pattern_key
 from pipeline.gait.search import (GaitSearchConfig, exhaustive_search, gait_model,
-                                  gait_search_task, tie_broken)
-from pipeline.gait.verify import verify_gait_trajectory
+                                  gait_search_task, tie_broken, verify_result)
 from pipeline.gait.warmstart import (NT_FIELDS, align_to, fixed_gait_to, knn_region_data,
                                      mean_trajectories)
 
@@ -83,8 +82,8 @@ def reference_search(model_name, objective, v, T, slope_rad, cfg, seed, patterns
     res, wall = exhaustive_search(model_name, objective, v, T, slope_rad, cfg, seed=seed,
                                   patterns=patterns)
     model = gait_model(model_name)
-    verified = [r for _, r in res if r.success and verify_gait_trajectory(
-        r.trajectory, model, v, T, slope_rad, cfg.knots_per_phase, tol=cfg.verify_tol)["ok"]]
+    verified = [r for _, r in res if r.success and verify_result(
+        r, model, objective, v, T, slope_rad, cfg)["ok"]]
     best = tie_broken(verified, model, cfg.tie_tolerance)  # as gait-search answers a task
     if best is not None:
         best.argmin_cost = min(r.cost for r in verified)
@@ -204,8 +203,7 @@ def run_case(model_name, objective, slope_deg, n_tasks, train_v, train_T, v_rang
                 continue
             r = fixed_gait_to(model, objective, v, T, slope, G, init, mean=mean,
                               rng=np.random.default_rng(seed * 7 + t), cfg=fcfg, nlp=nlp)
-            ok = r.success and verify_gait_trajectory(r.trajectory, model, v, T, slope,
-                                                      cfg.knots_per_phase, tol=cfg.verify_tol)["ok"]
+            ok = r.success and verify_result(r, model, objective, v, T, slope, cfg, fcfg)["ok"]
             cons = bool(ok and pattern_key(G, mirror) == ref_key
                         and r.cost <= ref.cost * (1 + cost_rtol))
             results[label] = (r, ok)
@@ -261,8 +259,7 @@ def _runner_up(row, first, clf, means, model, objective, v, T, slope, ref, ref_k
     mean2 = means.get(key2) if key2 is not None else None
     if mean2 is not None and "X" in mean2:
         r2 = fixed_gait_to(model, objective, v, T, slope, mean2["gait_pattern"], "knn", mean=mean2, cfg=fcfg)
-        ok2 = r2.success and verify_gait_trajectory(r2.trajectory, model, v, T, slope, cfg.knots_per_phase,
-                                                    tol=cfg.verify_tol)["ok"]
+        ok2 = r2.success and verify_result(r2, model, objective, v, T, slope, cfg, fcfg)["ok"]
         second = (r2, ok2)
     for label, use in (("knn_top2", True), ("knn_hedged", p2 >= HEDGE_PROB)):
         runs = [(r1, ok1)] + ([second] if use and second is not None else [])

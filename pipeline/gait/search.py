@@ -23,7 +23,7 @@ from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_gait
                                               cached_problem, random_initial_guess, solve)
 from pipeline.gait.patterns import (all_patterns, candidate_patterns, contact_fraction,
                                     gait_name, minlp_pattern_cuts, pattern_key)
-from pipeline.gait.verify import verify_gait_trajectory
+from pipeline.gait.verify import CostWeights, verify_gait_trajectory
 
 MODELS = ("half_cheetah", "anymal")
 METHODS = ("bonmin", "exhaustive")
@@ -124,6 +124,17 @@ SOLUTION_SCHEMA = pa.schema([
 ] + [(k, pa.list_(pa.float64())) for k in TRAJ_FIELDS])
 
 SCHEMAS = {"restarts": RESTART_SCHEMA, "solutions": SOLUTION_SCHEMA}
+
+
+def verify_result(res, model, objective: str, v: float, T: float, slope_rad: float,
+                  cfg: "GaitSearchConfig", fcfg: GaitFormulationConfig | None = None) -> dict:
+    """The independent numpy check of one solve: constraints (eq. 30-35, bounds) and the
+    reported cost against eq. 36-38 recomputed from the trajectory (1e-6 relative)."""
+    fcfg = fcfg or cfg.formulation()
+    return verify_gait_trajectory(res.trajectory, model, v, T, slope_rad, cfg.knots_per_phase,
+                                  tol=cfg.verify_tol, min_phase_fraction=fcfg.min_phase_fraction,
+                                  objective=objective, reported_cost=res.cost,
+                                  weights=CostWeights.of(fcfg))
 
 
 def robot_model(name: str):
@@ -256,8 +267,7 @@ def run_bonmin_restarts(task: dict, restarts, cfg: GaitSearchConfig, seed: np.ra
         res = solve(prob, v, T, slope, x0)
         verified = False
         if res.gait_pattern is not None and res.trajectory:
-            chk = verify_gait_trajectory(res.trajectory, model, v, T, slope, cfg.knots_per_phase,
-                                         tol=cfg.verify_tol, min_phase_fraction=prob.cfg.min_phase_fraction)
+            chk = verify_result(res, model, task["objective"], v, T, slope, cfg, prob.cfg)
             verified = chk["ok"]
             # a time/node limit returns Bonmin's incumbent: keep it when it passes the check
             if not res.success and "LIMIT" in res.status and verified:
@@ -341,8 +351,8 @@ def run_exhaustive(task: dict, cfg: GaitSearchConfig, seed: np.random.SeedSequen
                                       seed=int(seed.generate_state(1)[0]))
     # every converged pattern goes through the independent numpy check (a few ms each): the
     # answer is the cheapest verified one, and only verified costs enter the per-class costs
-    verified = [r for _, r in results if r.success and verify_gait_trajectory(
-        r.trajectory, model, v, T, slope, cfg.knots_per_phase, tol=cfg.verify_tol)["ok"]]
+    verified = [r for _, r in results if r.success and verify_result(
+        r, model, task["objective"], v, T, slope, cfg)["ok"]]
     best = tie_broken(verified, model, cfg.tie_tolerance)
     res_like = best if best is not None else results[0][1]
     row = _restart_row(str(task["task_id"]), 0, "exhaustive", res_like, model, best is not None, len(results))
