@@ -12,6 +12,15 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "gait-map-mlp/1"
+ACTIVATIONS = ("relu", "tanh", "logistic", "identity")
+OUT_ACTIVATIONS = ("softmax", "logistic")
+
+
+def _finite(name: str, a: np.ndarray) -> None:
+    if not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a))[0].tolist()
+        raise ValueError(f"gait map: {name} holds a non-finite value (first at index {bad}); "
+                         "the published map is damaged: re-run gait-map")
 
 
 def _act(name: str, z: np.ndarray) -> np.ndarray:
@@ -32,8 +41,16 @@ class NumpyGaitMap:
     def __init__(self, meta: dict, weights: dict):
         if meta.get("format") != FORMAT:
             raise ValueError(f"not a {FORMAT} gait map: {meta.get('format')!r}")
+        for k in ("n_layers", "classes", "input_mean", "input_scale", "activation", "out_activation"):
+            if k not in meta:
+                raise ValueError(f"gait map: gait_map.json lacks {k!r}")
         self.meta = meta
-        n = int(meta["n_layers"])
+        n = meta["n_layers"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"gait map: n_layers must be an integer >= 1, got {n!r}")
+        missing = [k for i in range(n) for k in (f"coefs_{i}", f"intercepts_{i}") if k not in weights]
+        if missing:
+            raise ValueError(f"gait map: gait_map_weights.npz lacks {missing} (n_layers = {n})")
         self.coefs = [np.asarray(weights[f"coefs_{i}"], float) for i in range(n)]
         self.intercepts = [np.asarray(weights[f"intercepts_{i}"], float) for i in range(n)]
         self.classes = list(meta["classes"])
@@ -41,9 +58,62 @@ class NumpyGaitMap:
         self.scale = np.asarray(meta["input_scale"], float)
         self.activation = meta["activation"]
         self.out_activation = meta["out_activation"]
+        self._validate()
+
+    def _validate(self) -> None:
+        """Shapes chain layer to layer, the output has one unit per class (or one logistic unit
+        for two classes), every weight and the input scaling are finite, the scale positive."""
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"gait map: activation {self.activation!r}; allowed: {list(ACTIVATIONS)}")
+        if self.out_activation not in OUT_ACTIVATIONS:
+            raise ValueError(f"gait map: out_activation {self.out_activation!r}; "
+                             f"allowed: {list(OUT_ACTIVATIONS)}")
+        if self.mean.ndim != 1 or self.scale.shape != self.mean.shape or self.mean.size < 1:
+            raise ValueError(f"gait map: input_mean {self.mean.shape} and input_scale "
+                             f"{self.scale.shape} must be vectors of the same length")
+        _finite("input_mean", self.mean)
+        _finite("input_scale", self.scale)
+        if (self.scale <= 0).any():
+            raise ValueError(f"gait map: input_scale must be > 0 per input, got {self.scale.tolist()}")
+        width = self.mean.size
+        for i, (W, b) in enumerate(zip(self.coefs, self.intercepts)):
+            if W.ndim != 2 or W.shape[0] != width:
+                raise ValueError(f"gait map: coefs_{i} has shape {W.shape}, expected ({width}, n): "
+                                 f"layer {i} takes {width} inputs (a transposed or misplaced layer?)")
+            if b.shape != (W.shape[1],):
+                raise ValueError(f"gait map: intercepts_{i} has shape {b.shape}, expected "
+                                 f"({W.shape[1]},) to match coefs_{i} {W.shape}")
+            _finite(f"coefs_{i}", W)
+            _finite(f"intercepts_{i}", b)
+            width = W.shape[1]
+        n_cls = len(self.classes)
+        if n_cls < 1 or not all(isinstance(c, str) for c in self.classes):
+            raise ValueError(f"gait map: classes must be a non-empty list of gait keys, got {self.classes!r}")
+        binary = width == 1 and n_cls == 2 and self.out_activation == "logistic"
+        if not binary and width != n_cls:
+            raise ValueError(f"gait map: the last layer has {width} outputs for {n_cls} classes "
+                             f"(out_activation {self.out_activation!r}); expected {n_cls}"
+                             + (" or 1 logistic output" if n_cls == 2 else ""))
+
+    @property
+    def n_inputs(self) -> int:
+        return int(self.mean.size)
+
+    def _inputs(self, X) -> np.ndarray:
+        X = np.asarray(X, float)
+        if X.ndim == 1 and X.size == self.n_inputs:
+            X = X[None, :]
+        names = self.meta.get("inputs", [f"x{i}" for i in range(self.n_inputs)])
+        if X.ndim != 2 or X.shape[1] != self.n_inputs:
+            raise ValueError(f"gait map: inputs of shape {X.shape}; expected (n, {self.n_inputs}) "
+                             f"rows of {names}")
+        if not np.isfinite(X).all():
+            rows = np.flatnonzero(~np.isfinite(X).all(axis=1)).tolist()
+            raise ValueError(f"gait map: non-finite task descriptor {names} in rows {rows[:10]}")
+        return X
 
     def decision(self, X) -> np.ndarray:
-        a = (np.atleast_2d(np.asarray(X, float)) - self.mean) / self.scale
+        a = (self._inputs(X) - self.mean) / self.scale
         for i, (W, b) in enumerate(zip(self.coefs, self.intercepts)):
             a = a @ W + b
             if i < len(self.coefs) - 1:
@@ -87,8 +157,14 @@ class NumpyGaitMap:
 
 
 def load_gait_map(directory) -> NumpyGaitMap:
+    """Read and validate a published gait map (ValueError naming the file or the array)."""
     d = Path(directory)
-    meta = json.loads((d / "gait_map.json").read_text())
+    try:
+        meta = json.loads((d / "gait_map.json").read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"gait map: {d / 'gait_map.json'} is not valid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"gait map: {d / 'gait_map.json'} must hold a JSON object")
     with np.load(d / "gait_map_weights.npz", allow_pickle=False) as z:
         weights = {k: z[k] for k in z.files}
     return NumpyGaitMap(meta, weights)
