@@ -1,7 +1,8 @@
 """Stage `gait-search`: optimal gait pattern per gait task (thesis ch. 9.3.2), MINLP restarts.
 
 One shard task per (gait task, restart) with Bonmin, or per gait task with the exhaustive IPOPT
-enumeration (`gait_search.method: exhaustive`, 2-D). Outputs: every restart's raw outcome
+enumeration (`gait_search.method: exhaustive`, 2-D) or the non-enumerating local search
+(`gait_search.method: local`: seeds, neighbourhood moves, restarts; pipeline.gait.local_search). Outputs: every restart's raw outcome
 (restarts.parquet), the best of each shard (solutions.parquet) and the best per gait task
 (best.parquet: gait pattern, cost, phase durations, trajectories).
 """
@@ -22,7 +23,7 @@ STAGE = Stage(
     inputs=("gait-tasks",),
     config={"gait_search": GaitSearchConfig},
     outputs=("restarts.parquet", "solutions.parquet", "best.parquet"),
-    description="MINLP gait search (Bonmin B-BB restarts or exhaustive IPOPT): best gait per task",
+    description="MINLP gait search (Bonmin B-BB restarts, exhaustive IPOPT or local search): best gait per task",
 )
 
 
@@ -34,8 +35,8 @@ def compute(ctx: StageContext) -> dict:
     for row in tasks_df.to_dict("records"):
         base = {k: row[k] for k in ("task_id", "model", "v", "T", "slope_deg", "objective")}
         base["search"] = scfg
-        if cfg.method == "exhaustive":
-            tid = f"{row['task_id']}-x"
+        if cfg.method in ("exhaustive", "local"):
+            tid = f"{row['task_id']}-{'x' if cfg.method == 'exhaustive' else 'l'}"
             tasks.append(Task(tid, base))
             owner[tid] = row["task_id"]
         else:
@@ -53,7 +54,7 @@ def compute(ctx: StageContext) -> dict:
     found = [b for b in best if b["found"]]
     return {
         "n_tasks": int(len(tasks_df)), "n_found": len(found), "method": cfg.method,
-        "restarts_per_task": 1 if cfg.method == "exhaustive" else cfg.n_restarts,
+        "restarts_per_task": 1 if cfg.method in ("exhaustive", "local") else cfg.n_restarts,
         "restart_success_rate": float(rs.success.mean()) if len(rs) else 0.0,
         "restart_verified_rate": float(rs.verified.mean()) if len(rs) else 0.0,
         "restart_time_median_s": float(np.median(rs.wall_time)) if len(rs) else 0.0,

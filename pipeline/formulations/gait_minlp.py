@@ -963,6 +963,17 @@ def cached_problem(model: SingleRigidBodyModel, objective: str, mode: str,
     return _CACHE[key]
 
 
+def parametric_gait_nlp(model: SingleRigidBodyModel, objective: str,
+                        cfg: GaitFormulationConfig | None = None,
+                        solver_opts: dict | None = None) -> GaitProblem:
+    """One NLP per robot, objective and phase count with the contact pattern as a parameter:
+    the full transcription of eq. 30-38 where Lambda enters only through variable and row bounds
+    (GaitProblem.bounds_for_gait: f = 0 on a swinging foot, p_dot = 0 and sigma = 0 on a stance
+    foot, the swing-speed rows relaxed), so every pattern re-solves the same IPOPT instance.
+    Built once per process (cached); the gait searches (pipeline.gait.local_search) use it."""
+    return cached_problem(model, objective, "fixed", cfg, solver_opts)
+
+
 def cached_gait_nlp(model: SingleRigidBodyModel, objective: str, gait_pattern,
                     cfg: GaitFormulationConfig | None = None,
                     solver_opts: dict | None = None) -> GaitNLP:

@@ -25,6 +25,18 @@ HALF_CHEETAH_GAITS = {
 HALF_CHEETAH_GAITS["gallop-pronk"] = [[0, 1, 0], [1, 1, 0]]
 
 
+# 3-D ANYmal, thesis Fig. 47 (rows LF, LH, RF, RH after re-ordering the figure's LH, LF, RF, RH)
+ANYMAL_GAITS = {
+    "gait1": [[1, 1, 0], [1, 0, 1], [1, 0, 1], [0, 1, 1]],
+    "gait2": [[0, 1, 1], [1, 1, 0], [1, 1, 0], [0, 1, 1]],
+    "gait3": [[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]],
+    "gait4": [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 0]],
+    "gait5": [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 0, 1]],
+    "gait6": [[1, 0, 0], [0, 0, 1], [0, 0, 1], [1, 0, 0]],
+    "gait7": [[0, 0, 1], [0, 0, 1], [1, 0, 0], [1, 0, 0]],
+}
+
+
 def as_matrix(pattern) -> np.ndarray:
     return np.asarray(pattern, dtype=int)
 
@@ -211,3 +223,58 @@ def minlp_pattern_cuts(n_legs: int, n_phases: int, v: float | None = None, T: fl
             c[l, :] = 1.0
             cuts.append((c, -np.inf, n_phases - 1.0))
     return cuts
+
+
+def _compositions(total: int, parts: int):
+    """Tuples of `parts` positive integers summing to `total`."""
+    if parts == 1:
+        yield (total,)
+        return
+    for first in range(1, total - parts + 2):
+        for rest in _compositions(total - first, parts - 1):
+            yield (first,) + rest
+
+
+def as_n_phases(pattern, n_phases: int, mirror: bool = False) -> list:
+    """Every distinct canonical n_phases-phase pattern of the same gait: each phase repeated
+    r_q >= 1 times (sum r_q = n_phases; a repeated phase is the same contact state held longer,
+    the same gait with free durations), and the gait tiled when it divides n_phases (two strides
+    per cycle, e.g. the double-pronk). Empty when the gait has more phases than n_phases."""
+    P = as_matrix(pattern)
+    m = P.shape[1]
+    out, seen = [], set()
+    cands = []
+    if m <= n_phases:
+        for reps in _compositions(n_phases, m):
+            cands.append(np.repeat(P, reps, axis=1))
+        if n_phases % m == 0:
+            cands.append(np.tile(P, (1, n_phases // m)))
+    for C in cands:
+        C = canonical(C, mirror=mirror)
+        k = tuple(C.ravel())
+        if k not in seen:
+            seen.add(k)
+            out.append(C)
+    return out
+
+
+def thesis_gaits(model_name: str, n_phases: int, all_expansions: bool = True) -> list:
+    """The thesis's discovered gaits (Fig. 41 half-cheetah, Fig. 47 ANYmal) as n_phases-phase
+    patterns (as_n_phases): the seeds of the local gait search. all_expansions=False keeps one
+    expansion per gait (the first phase held longer) plus its tiling (two strides per cycle)."""
+    gaits = HALF_CHEETAH_GAITS if model_name == "half_cheetah" else ANYMAL_GAITS
+    mirror = model_name != "half_cheetah"
+    out, seen = [], set()
+    for G in gaits.values():
+        ex = as_n_phases(G, n_phases, mirror)
+        if not all_expansions and ex:
+            P = as_matrix(G)
+            tiled = [canonical(np.tile(P, (1, n_phases // P.shape[1])), mirror=mirror)] \
+                if n_phases % P.shape[1] == 0 and P.shape[1] < n_phases else []
+            ex = [ex[0]] + tiled
+        for C in ex:
+            k = tuple(C.ravel())
+            if k not in seen:
+                seen.add(k)
+                out.append(C)
+    return out

@@ -26,7 +26,7 @@ from pipeline.gait.patterns import (all_patterns, candidate_patterns, contact_fr
 from pipeline.gait.verify import CostWeights, verify_gait_trajectory
 
 MODELS = ("half_cheetah", "anymal")
-METHODS = ("bonmin", "exhaustive")
+METHODS = ("bonmin", "exhaustive", "local")
 TRAJ_FIELDS = ("c", "c_dot", "Theta", "Theta_dot", "p", "p_dot", "f")
 
 
@@ -51,6 +51,23 @@ class GaitSearchConfig:
     # are re-solved from `exhaustive_refine_inits` further random guesses each (0: off)
     exhaustive_refine_top: int = 0
     exhaustive_refine_inits: int = 2
+    # method "local" (pipeline.gait.local_search, not in the thesis): seeds, steepest descent
+    # over one-contact flips / leg shifts / leg swaps from the `local_beam` best seeds, then
+    # `local_restarts` random feasible patterns; at most `local_max_evals` NLP solves and
+    # `local_time_limit` s per task. `seed_map`: a published gait map directory whose two most
+    # likely gaits for the task are seeded too ("" = none)
+    local_beam: int = 2
+    local_restarts: int = 1
+    local_max_evals: int = 400
+    local_time_limit: float = 600.0
+    seed_map: str = ""
+    # IPOPT iteration cap per pattern in the local search: feasible patterns converged in <= 90
+    # iterations from a random guess in the measurements; infeasible ones ran to 200-400
+    local_max_iter: int = 150
+    # initial guess of a neighbour: "random" (as the seeds) or "incumbent" (the solution of the
+    # pattern it was moved from, clipped to the new contact bounds)
+    local_init: str = "incumbent"
+    local_all_expansions: bool = False  # seed every N_ph-phase expansion of the thesis gaits
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
     # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
@@ -71,6 +88,13 @@ class GaitSearchConfig:
         check_range("gait_search.exhaustive_refine_top", self.exhaustive_refine_top, lo=0)
         check_range("gait_search.exhaustive_refine_inits", self.exhaustive_refine_inits, lo=1)
         check_range("gait_search.tie_tolerance", self.tie_tolerance, lo=0.0, hi=0.1)
+        check_range("gait_search.local_beam", self.local_beam, lo=1)
+        check_range("gait_search.local_restarts", self.local_restarts, lo=0)
+        check_range("gait_search.local_max_evals", self.local_max_evals, lo=1)
+        check_range("gait_search.local_max_iter", self.local_max_iter, lo=10)
+        check_range("gait_search.local_init", self.local_init, choices=("random", "incumbent"))
+        check_range("gait_search.local_time_limit", self.local_time_limit, lo=0.1)
+        check_range("gait_search.verify_tol", self.verify_tol, lo=1e-12, hi=1.0)
 
     def formulation(self) -> GaitFormulationConfig:
         return GaitFormulationConfig(n_phases=self.n_phases, knots_per_phase=self.knots_per_phase,
@@ -361,6 +385,42 @@ def run_exhaustive(task: dict, cfg: GaitSearchConfig, seed: np.random.SeedSequen
     return [row], best, 0, verified
 
 
+_SEED_MAPS: dict = {}
+
+
+def map_seed_patterns(directory: str, model, v: float, T: float, k: int = 2) -> list:
+    """The published gait map's k most likely gaits for (v, T), as n_phases patterns."""
+    if not directory:
+        return []
+    from pipeline.gait.export import load_gait_map
+    from pipeline.gait.patterns import key_to_matrix
+    if directory not in _SEED_MAPS:
+        _SEED_MAPS[directory] = load_gait_map(directory)
+    return [key_to_matrix(key) for key, _ in _SEED_MAPS[directory].predict_ranked([[v, T]], k)[0]]
+
+
+def run_local(task: dict, cfg: GaitSearchConfig, seed: np.random.SeedSequence):
+    """The non-enumerating search (pipeline.gait.local_search) on one task."""
+    from pipeline.gait.local_search import local_search
+    from pipeline.gait.patterns import as_n_phases
+    model = gait_model(task["model"])
+    v, T = float(task["v"]), float(task["T"])
+    slope = np.deg2rad(float(task.get("slope_deg", 0.0)))
+    seeds = [C for G in map_seed_patterns(cfg.seed_map, model, v, T)
+             for C in as_n_phases(G, cfg.n_phases, model.n_legs == 4)]
+    out = local_search(model, task["objective"], v, T, slope, cfg,
+                       seed=int(seed.generate_state(1)[0]), seed_patterns=seeds)
+    verified = out["scorer"].verified()  # verified in the scorer (constraints and cost)
+    best = tie_broken(verified, model, cfg.tie_tolerance)
+    any_res = next(iter(out["scorer"].results.values()))[1] if out["scorer"].results else None
+    res_like = best if best is not None else any_res
+    row = _restart_row(str(task["task_id"]), 0, "local", res_like, model, best is not None,
+                       out["stats"]["n_evals"])
+    row["wall_time"] = float(out["wall_time"])
+    row["iterations"] = int(sum(r.iterations for _, r, _ in out["scorer"].results.values()))
+    return [row], best, 0, verified
+
+
 def gait_search_task(task: dict, seed: np.random.SeedSequence) -> dict[str, list[dict]]:
     """Stage worker for `gait-search`: one gait task (x restarts).
 
@@ -371,8 +431,9 @@ def gait_search_task(task: dict, seed: np.random.SeedSequence) -> dict[str, list
     cfg = _cfg_from_task(task)
     t0 = time.perf_counter()
     model = gait_model(task["model"])
-    if cfg.method == "exhaustive":
-        rows, best, best_i, results = run_exhaustive(task, cfg, seed)  # results: verified ones
+    if cfg.method in ("exhaustive", "local"):
+        run = run_exhaustive if cfg.method == "exhaustive" else run_local
+        rows, best, best_i, results = run(task, cfg, seed)  # results: verified ones
         n_restarts = 1
     else:
         restarts = list(task.get("restarts") or range(cfg.n_restarts))

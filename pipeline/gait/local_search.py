@@ -1,0 +1,200 @@
+"""A gait search that does not enumerate: seeds, neighbourhood moves, random restarts (not in
+the thesis, which solves the MINLP with 50 random restarts of KNITRO's branch and bound).
+
+Every contact pattern is scored by one solve of the parametric NLP
+(gait_minlp.parametric_gait_nlp: one IPOPT instance per robot, objective and phase count, the
+pattern entering through bounds), and only solutions that pass the independent numpy check
+(verify.py, constraints and recomputed cost) count. Patterns are compared up to cyclic phase
+shift (and the quadruped's left-right mirror): each class is solved once.
+
+1. Seeds: the thesis's discovered gaits as N_ph-phase patterns (Fig. 41 / 47,
+   patterns.thesis_gaits) and, when given, the gait map's most likely gaits for the task.
+2. Descent: from each of the `local_beam` cheapest verified seeds, steepest descent over the
+   neighbourhood of the incumbent: flip one leg's contact in one phase, shift one leg's contact
+   sequence by one phase (either way), swap two legs' sequences; move while a neighbour is
+   cheaper.
+3. Restarts: `local_restarts` random feasible patterns (not yet solved), each followed by a
+   descent.
+The answer is the search's tie-broken cheapest verified pattern (search.tie_broken), as for the
+exhaustive search; a budget of NLP solves (`local_max_evals`) and of wall time bounds the work.
+"""
+from __future__ import annotations
+
+import itertools
+import time
+import zlib
+
+import numpy as np
+
+from pipeline.formulations.gait_minlp import parametric_gait_nlp, random_initial_guess, solve
+from pipeline.gait.patterns import canonical, prune_reasons, thesis_gaits
+
+
+def _key(P, mirror):
+    return tuple(canonical(P, mirror=mirror).ravel())
+
+
+def feasible_by_rule(P, v, T) -> bool:
+    """The pruning rules of patterns.prune_reasons that need no solve (no contact at all; a foot
+    in stance the whole cycle while the task moves)."""
+    return not [r for r in prune_reasons(P, v, T, 0.0) if r != "duplicate"]
+
+
+def neighbours(P) -> list:
+    """Flip one contact, shift one leg's sequence by +-1 phase, swap two legs' sequences."""
+    P = np.asarray(P, int)
+    L, Nph = P.shape
+    out = []
+    for l, q in itertools.product(range(L), range(Nph)):
+        Q = P.copy()
+        Q[l, q] ^= 1
+        out.append(Q)
+    for l in range(L):
+        for s in (1, -1):
+            Q = P.copy()
+            Q[l] = np.roll(P[l], s)
+            out.append(Q)
+    for a, b in itertools.combinations(range(L), 2):
+        if not np.array_equal(P[a], P[b]):
+            Q = P.copy()
+            Q[[a, b]] = P[[b, a]]
+            out.append(Q)
+    return out
+
+
+class PatternScorer:
+    """Solves (once per pattern class) the parametric NLP for a task and verifies the result."""
+
+    def __init__(self, model, objective, v, T, slope_rad, cfg, seed=0):
+        from pipeline.gait.search import verify_result  # search imports this module
+        self.model, self.objective, self.cfg = model, objective, cfg
+        self.v, self.T, self.slope = v, T, slope_rad
+        self.mirror = model.n_legs == 4
+        self.fcfg = cfg.formulation()
+        self.prob = parametric_gait_nlp(model, objective, self.fcfg,
+                                        {"ipopt": {"max_iter": int(cfg.local_max_iter)}})
+        self.seed = int(seed)
+        self._verify = verify_result
+        self.results: dict = {}  # key -> (pattern, result, verified)
+        self.order: list = []  # keys in evaluation order
+
+    def score(self, P, warm_from=None) -> float:
+        """Verified cost of the pattern's class (inf: not converged or not verified).
+
+        warm_from: the key of a solved class whose solution is the first initial guess (clipped
+        to this pattern's bounds: forces of new swing feet and velocities of new stance feet
+        zeroed); P must then be written in that solution's phase order (a neighbour of its
+        solved pattern). Otherwise a random guess that depends on the task seed and the class
+        only (not on the visit order). The pattern is solved as given and stored under its
+        class key with the solved phase order (`solved_pattern`)."""
+        P = np.asarray(P, int)
+        k = _key(P, self.mirror)
+        if k not in self.results:
+            C = canonical(P, mirror=self.mirror)
+            rng = np.random.default_rng([self.seed, zlib.crc32(bytes(C.ravel().astype(np.uint8)))])
+            warm = None
+            if warm_from is not None and self.results[warm_from][2]:
+                warm = self.results[warm_from][1].x
+            else:
+                P = C
+            best, ok_best = None, False
+            for i in range(self.cfg.exhaustive_inits):
+                x0 = warm if (warm is not None and i == 0) else \
+                    random_initial_guess(self.prob, self.v, self.T, self.slope, rng)
+                r = solve(self.prob, self.v, self.T, self.slope, x0, gait_pattern=P)
+                ok = bool(r.success and self._verify(r, self.model, self.objective, self.v,
+                                                     self.T, self.slope, self.cfg, self.fcfg)["ok"])
+                if not ok:
+                    r.cost = float("inf")
+                if best is None or (ok and (not ok_best or r.cost < best.cost)):
+                    best, ok_best = r, ok
+            self.results[k] = (P, best, ok_best)
+            self.order.append(k)
+        return self.results[k][1].cost if self.results[k][2] else float("inf")
+
+    def solved_pattern(self, P) -> np.ndarray:
+        return self.results[_key(P, self.mirror)][0]
+
+    @property
+    def n_evals(self) -> int:
+        return len(self.results)
+
+    def verified(self) -> list:
+        return [r for _, r, ok in self.results.values() if ok]
+
+
+def local_search(model, objective: str, v: float, T: float, slope_rad: float, cfg,
+                 seed: int = 0, seed_patterns=(), scorer: PatternScorer | None = None) -> dict:
+    """Run the search of the module docstring; returns {'scorer', 'wall_time', 'stats'}."""
+    t0 = time.perf_counter()
+    sc = scorer or PatternScorer(model, objective, v, T, slope_rad, cfg, seed)
+    mirror = sc.mirror
+    rng = np.random.default_rng([int(seed), 104729])
+    budget = int(cfg.local_max_evals)
+    deadline = t0 + float(cfg.local_time_limit)
+    stats = {"n_seeds": 0, "n_moves": 0, "n_descents": 0, "n_restarts": 0, "stopped": "converged"}
+
+    def out_of_budget():
+        if sc.n_evals >= budget:
+            stats["stopped"] = "max_evals"
+            return True
+        if time.perf_counter() > deadline:
+            stats["stopped"] = "time_limit"
+            return True
+        return False
+
+    warm = cfg.local_init == "incumbent"
+
+    def descend(P):
+        stats["n_descents"] += 1
+        cur_cost = sc.score(P)
+        cur = sc.solved_pattern(P)
+        while not out_of_budget():
+            best_q, best_c = None, cur_cost
+            ck = _key(cur, mirror)
+            for Q in neighbours(cur):
+                if not feasible_by_rule(Q, v, T):
+                    continue
+                if out_of_budget():
+                    break
+                c = sc.score(Q, warm_from=ck if warm else None)
+                if c < best_c * (1 - 1e-9):
+                    best_q, best_c = Q, c
+            if best_q is None:
+                return
+            cur, cur_cost = sc.solved_pattern(best_q), best_c
+            stats["n_moves"] += 1
+
+    seeds = [np.asarray(P, int) for P in seed_patterns] + thesis_gaits(model.name, cfg.n_phases,
+                                                                      cfg.local_all_expansions)
+    seen = set()
+    uniq = []
+    for P in seeds:
+        k = _key(P, mirror)
+        if P.shape == (model.n_legs, cfg.n_phases) and k not in seen and feasible_by_rule(P, v, T):
+            seen.add(k)
+            uniq.append(P)
+    stats["n_seeds"] = len(uniq)
+    for P in uniq:
+        if out_of_budget():
+            break
+        sc.score(P)
+    ranked = sorted((sc.score(P), i) for i, P in enumerate(uniq) if _key(P, mirror) in sc.results)
+    starts = [uniq[i] for c, i in ranked if np.isfinite(c)][:int(cfg.local_beam)]
+    for P in starts:
+        if out_of_budget():
+            break
+        descend(P)
+    for _ in range(int(cfg.local_restarts)):
+        if out_of_budget():
+            break
+        for _try in range(200):  # a random pattern of a class not solved yet
+            P = (rng.random((model.n_legs, cfg.n_phases)) < 0.5).astype(int)
+            if feasible_by_rule(P, v, T) and _key(P, mirror) not in sc.results:
+                break
+        else:
+            break
+        stats["n_restarts"] += 1
+        descend(P)
+    stats["n_evals"] = sc.n_evals
+    return {"scorer": sc, "wall_time": time.perf_counter() - t0, "stats": stats}

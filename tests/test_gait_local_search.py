@@ -1,0 +1,99 @@
+"""The parametric gait NLP (one per robot and phase count, the contact pattern as bounds) and the
+non-enumerating local gait search (pipeline.gait.local_search)."""
+import numpy as np
+import pytest
+
+from pipeline.formulations import gait_minlp
+from pipeline.formulations.gait_minlp import (GaitFormulationConfig, build_gait_nlp,
+                                              parametric_gait_nlp, random_initial_guess, solve)
+from pipeline.gait.local_search import PatternScorer, feasible_by_rule, local_search, neighbours
+from pipeline.gait.patterns import (HALF_CHEETAH_GAITS, as_n_phases, canonical, pattern_key,
+                                    thesis_gaits)
+from pipeline.gait.search import (GaitSearchConfig, exhaustive_search, gait_model,
+                                  gait_search_task, tie_broken, verify_result)
+from pipeline.robots.half_cheetah import half_cheetah
+
+TIGHT = {"ipopt": {"tol": 1e-10}}
+
+
+@pytest.mark.parametrize("gait", ["gallop", "bound", "pronk"])
+def test_parametric_nlp_reaches_the_per_pattern_optimum(gait):
+    """Same problem, same guess: the parametric NLP (pattern through bounds) and the NLP built
+    for the pattern agree on the optimal cost to 1e-6 relative."""
+    model = half_cheetah()
+    cfg = GaitFormulationConfig(n_phases=4, knots_per_phase=5)
+    G = as_n_phases(HALF_CHEETAH_GAITS[gait], 4)[0]
+    par = parametric_gait_nlp(model, "J1", cfg, TIGHT)
+    red = build_gait_nlp(model, "J1", G, cfg, TIGHT)
+    v, T = 1.3, 0.7
+    for s in range(4):
+        x0 = random_initial_guess(par, v, T, 0.0, np.random.default_rng(s))
+        a = solve(par, v, T, 0.0, x0, gait_pattern=G)
+        b = solve(red, v, T, 0.0, red.pack(par.unpack(x0), 0.0))
+        if a.success and b.success:
+            break
+    assert a.success and b.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-6)
+    scfg = GaitSearchConfig(n_phases=4, knots_per_phase=5)
+    assert verify_result(a, model, "J1", v, T, 0.0, scfg, cfg)["ok"]
+
+
+def test_parametric_nlp_is_built_once_per_process():
+    model = half_cheetah()
+    cfg = GaitFormulationConfig(n_phases=3, knots_per_phase=3)
+    a = parametric_gait_nlp(model, "J1", cfg)
+    n = len(gait_minlp._CACHE)
+    for G in thesis_gaits("half_cheetah", 3)[:3]:
+        assert parametric_gait_nlp(model, "J1", cfg) is a
+        solve(a, 1.0, 0.6, 0.0, random_initial_guess(a, 1.0, 0.6, 0.0, np.random.default_rng(0)),
+              gait_pattern=G)
+    assert len(gait_minlp._CACHE) == n
+
+
+def test_seeds_and_neighbourhood():
+    # pronk (2 phases) in 4: three held-longer expansions and the double-pronk
+    ex = as_n_phases(HALF_CHEETAH_GAITS["pronk"], 4)
+    assert len(ex) == 4 and any(np.array_equal(C, canonical([[0, 1, 0, 1], [0, 1, 0, 1]])) for C in ex)
+    assert all(pattern_key(C) in (pattern_key(HALF_CHEETAH_GAITS["pronk"]), "0101|0101") for C in ex)
+    assert len(thesis_gaits("half_cheetah", 4, all_expansions=False)) == 8
+    P = np.array([[0, 1, 1, 0], [1, 1, 0, 0]])
+    nb = neighbours(P)
+    assert len(nb) == 8 + 4 + 1  # flips, leg shifts by +-1, one swap
+    assert all(np.abs(Q - P).sum() in (1, 2, 4) for Q in nb)
+    assert not feasible_by_rule(np.zeros((2, 4), int), 1.0, 0.6)
+    assert not feasible_by_rule(np.array([[1, 1, 1, 1], [0, 1, 0, 1]]), 1.0, 0.6)
+
+
+def test_local_search_matches_exhaustive_on_a_tiny_space():
+    """3 phases x 3 knots (16 pattern classes): the local search finds the enumeration's gait
+    while solving fewer patterns; every answer it keeps passes the verifier."""
+    cfg = GaitSearchConfig(method="local", n_phases=3, knots_per_phase=3, local_restarts=1,
+                           exhaustive_inits=1)
+    model = gait_model("half_cheetah")
+    agree = 0
+    for v, T in ((0.4, 0.7), (1.6, 0.6)):
+        out = local_search(model, "J1", v, T, 0.0, cfg, seed=1)
+        sc = out["scorer"]
+        assert isinstance(sc, PatternScorer) and out["stats"]["n_evals"] == sc.n_evals
+        best = tie_broken(sc.verified(), model, cfg.tie_tolerance)
+        assert best is not None
+        assert verify_result(best, model, "J1", v, T, 0.0, cfg)["ok"]
+        res, _ = exhaustive_search("half_cheetah", "J1", v, T, 0.0, cfg, seed=1)
+        assert sc.n_evals < len(res)
+        ver = [r for _, r in res if r.success and verify_result(r, model, "J1", v, T, 0.0, cfg)["ok"]]
+        ref = tie_broken(ver, model, cfg.tie_tolerance)
+        agree += pattern_key(ref.gait_pattern) == pattern_key(best.gait_pattern)
+        assert best.cost <= ref.cost * 1.02
+    assert agree == 2
+
+
+def test_local_search_budget_and_stage_worker():
+    cfg = dict(method="local", n_phases=3, knots_per_phase=3, local_max_evals=5)
+    out = gait_search_task(dict(task_id="t", model="half_cheetah", v=1.0, T=0.6, slope_deg=0.0,
+                                objective="J1", search=cfg), np.random.SeedSequence(0))
+    (row,) = out["restarts"]
+    assert row["method"] == "local" and row["n_nlp"] == 5
+    sol = out["solutions"][0]
+    assert sol["found"] and sol["method"] == "local"
+    with pytest.raises(Exception, match="gait_search.local_init"):
+        GaitSearchConfig(local_init="warm")
