@@ -69,3 +69,11 @@ bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, rando
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +
+
+.PHONY: bench-gait-search
+bench-gait-search: setup ## benchmark: local gait search vs enumeration only (2-D 30 tasks, 3-D), artifacts/bench/gait_search.json
+	$(PY) -m pipeline.gait.bench artifacts/bench/gait_search.json --search-only $(BENCH_ARGS)
+
+.PHONY: gait-heldout
+gait-heldout: setup ## held-out gait-map accuracy, confusion, reliability, k-NN warm start (BENCH_ARGS="--objective J1 --n-test 50")
+	$(PY) -m pipeline.gait.heldout artifacts/bench/gait_heldout.json $(BENCH_ARGS)

@@ -331,8 +331,24 @@ def main(argv=None):
     ap.add_argument("--skip-3d", action="store_true")
     ap.add_argument("--cases", default=",".join(CASES_2D))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--search-tasks-2d", type=int, default=10,
+                    help="per 2-D case: local search vs enumeration (0: skip)")
+    ap.add_argument("--search-tasks-3d", type=int, default=2, help="3-D 4-phase local search tasks")
+    ap.add_argument("--search-tasks-3d-3phase", type=int, default=1,
+                    help="3-D 3-phase tasks: local search vs full enumeration")
+    ap.add_argument("--search-only", action="store_true", help="only the search benchmark")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
+    search = None
+    if a.search_tasks_2d or a.search_tasks_3d or a.search_tasks_3d_3phase:
+        from pipeline.gait.bench_search import search_benchmark
+        search = search_benchmark(a.search_tasks_2d, a.search_tasks_3d, a.search_tasks_3d_3phase,
+                                  seed=a.seed + 77, cases=a.cases.split(","))
+    if a.search_only:
+        out = Path(a.out)
+        write_bench(out.stem, json.loads(json.dumps({"search": search}, default=float)), out.parent)
+        print(json.dumps({k: v for k, v in search.items() if k.endswith("pooled")}, indent=1, default=float))
+        return {"search": search}
     # the reference search as the demo `gait-search` runs it (second pass on the 4 cheapest)
     cfg = GaitSearchConfig(method="exhaustive", exhaustive_workers=a.workers, time_limit=300,
                            exhaustive_refine_top=4, exhaustive_refine_inits=2)
@@ -371,6 +387,7 @@ def main(argv=None):
                                 f"{len(pats)} 4-phase patterns; not the full MINLP")
         result["table8"] = c3
         result["table8_pooled"] = _pool([c3], KEYS)
+    result["search"] = search
     result["wall_time_s"] = time.perf_counter() - t0
     out = Path(a.out)
     write_bench(out.stem, json.loads(json.dumps(result, default=float)), out.parent)

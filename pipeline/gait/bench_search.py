@@ -1,0 +1,178 @@
+"""Benchmark of the gait searches (issue 16): the local search (pipeline.gait.local_search) against
+the exhaustive enumeration, on random tasks, in one run (ratios measured side by side).
+
+2-D half-cheetah (J1 flat, J2 flat, J2 20 deg): per task the local search (parametric NLP, one
+process) and the enumeration of the pruned patterns as `gait-search` runs it (per-pattern NLPs,
+one process, second pass on the 4 cheapest); same best gait class = the tie-broken answers'
+classes are equal; cost ratio local / enumeration.
+3-D ANYmal (J3 flat): the 4-phase enumeration (6396 pattern classes) is out of reach here; the
+local search's 4-phase answer is compared with the enumeration of the thesis's 7 gaits (21
+patterns), and, as an enumeration reference the machine affords, local vs full enumeration in
+the 3-phase space (408 classes, both through the parametric NLP).
+Optionally one Bonmin (B-BB) restart per case as a cross-check.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pipeline.gait.local_search import PatternScorer, feasible_by_rule, local_search
+from pipeline.gait.patterns import candidate_patterns, gait_name, pattern_key
+from pipeline.gait.search import (GaitSearchConfig, exhaustive_search, gait_model,
+                                  gait_search_task, tie_broken, verify_result)
+
+CASES_2D = {"J1_flat": ("J1", 0.0), "J2_flat": ("J2", 0.0), "J2_20deg": ("J2", 20.0)}
+# thesis ranges: half-cheetah v 0.1-2.3 m/s, T 0.4-1.6 s (Fig. 40-43)
+RANGE_2D = ((0.1, 2.3), (0.4, 1.6))
+RANGE_3D = ((0.2, 0.8), (0.6, 0.9))
+
+
+def _answer(results, model, tol):
+    best = tie_broken(results, model, tol)
+    if best is None:
+        return None, None, float("inf")
+    return best, pattern_key(best.gait_pattern, model.n_legs == 4), float(best.cost)
+
+
+def enumerate_parametric(model, objective, v, T, slope, cfg, seed, n_phases=None):
+    """Every pruned pattern class through the parametric NLP (PatternScorer), random guesses."""
+    sc = PatternScorer(model, objective, v, T, slope, cfg, seed)
+    pats = candidate_patterns(model.n_legs, n_phases or cfg.n_phases, v, T, 0.0,
+                              mirror=model.n_legs == 4)
+    t0 = time.perf_counter()
+    for P in pats:
+        sc.score(P)
+    return sc, time.perf_counter() - t0
+
+
+def run_2d(case, n_tasks, seed, log=print, n_bonmin=0):
+    objective, slope_deg = CASES_2D[case]
+    slope = np.deg2rad(slope_deg)
+    model = gait_model("half_cheetah")
+    lcfg = GaitSearchConfig(method="local")
+    xcfg = GaitSearchConfig(method="exhaustive", exhaustive_refine_top=4, exhaustive_refine_inits=2)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for t in range(n_tasks):
+        v, T = float(rng.uniform(*RANGE_2D[0])), float(rng.uniform(*RANGE_2D[1]))
+        out = local_search(model, objective, v, T, slope, lcfg, seed=seed * 1000 + t)
+        lb, lk, lc = _answer(out["scorer"].verified(), model, lcfg.tie_tolerance)
+        res, xw = exhaustive_search("half_cheetah", objective, v, T, slope, xcfg, seed=seed * 1000 + t)
+        ver = [r for _, r in res if r.success and verify_result(r, model, objective, v, T, slope, xcfg)["ok"]]
+        xb, xk, xc = _answer(ver, model, xcfg.tie_tolerance)
+        row = dict(v=v, T=T, local_time_s=out["wall_time"], local_evals=out["stats"]["n_evals"],
+                   local_gait=lk, local_cost=lc, exhaustive_time_s=xw, exhaustive_evals=len(res),
+                   exhaustive_gait=xk, exhaustive_cost=xc,
+                   local_gait_name=gait_name(lb.gait_pattern) if lb else None,
+                   exhaustive_gait_name=gait_name(xb.gait_pattern) if xb else None,
+                   same_gait=bool(lk is not None and lk == xk),
+                   cost_ratio=lc / xc if np.isfinite(xc) and np.isfinite(lc) else None,
+                   stats=out["stats"])
+        if t < n_bonmin:
+            task = dict(task_id=f"b{t}", model="half_cheetah", v=v, T=T, slope_deg=slope_deg,
+                        objective=objective, search=dict(n_restarts=1, time_limit=300))
+            o = gait_search_task(task, np.random.SeedSequence(seed + t))
+            s = o["solutions"][0]
+            row.update(bonmin_time_s=o["restarts"][0]["wall_time"], bonmin_gait=s["gait_key"],
+                       bonmin_cost=s["cost"], bonmin_found=bool(s["found"]))
+        rows.append(row)
+        log(f"[2-D {case}] v {v:.2f} T {T:.2f}: local {row['local_time_s']:.1f} s "
+            f"({row['local_evals']} NLPs) {row['local_gait_name']} {lc:.6g} | enumeration "
+            f"{xw:.1f} s ({len(res)}) {row['exhaustive_gait_name']} {xc:.6g} same {row['same_gait']}")
+    return rows
+
+
+def run_3d(n_tasks, seed, log=print, n_tasks_3phase=0):
+    from pipeline.gait.bench import THESIS_3D_GAITS, _to4
+    model = gait_model("anymal")
+    lcfg = GaitSearchConfig(method="local")
+    rng = np.random.default_rng(seed)
+    rows = []
+    for t in range(n_tasks):
+        v, T = float(rng.uniform(*RANGE_3D[0])), float(rng.uniform(*RANGE_3D[1]))
+        out = local_search(model, "J3", v, T, 0.0, lcfg, seed=seed * 1000 + t)
+        lb, lk, lc = _answer(out["scorer"].verified(), model, lcfg.tie_tolerance)
+        # the thesis's 7 gaits' 21 four-phase patterns, same parametric NLP and guesses
+        sc7 = PatternScorer(model, "J3", v, T, 0.0, lcfg, seed * 1000 + t)
+        t0 = time.perf_counter()
+        for P in [G for g in THESIS_3D_GAITS.values() for G in _to4(g)]:
+            if feasible_by_rule(P, v, T):
+                sc7.score(P)
+        w7 = time.perf_counter() - t0
+        b7, k7, c7 = _answer(sc7.verified(), model, lcfg.tie_tolerance)
+        row = dict(v=v, T=T, n_phases=4, local_time_s=out["wall_time"],
+                   local_evals=out["stats"]["n_evals"], local_gait=lk, local_cost=lc,
+                   local_gait_name=gait_name(lb.gait_pattern, "anymal") if lb else None,
+                   thesis7_time_s=w7, thesis7_gait=k7, thesis7_cost=c7,
+                   local_vs_thesis7_cost=lc / c7 if np.isfinite(c7) else None,
+                   stats=out["stats"])
+        rows.append(row)
+        log(f"[3-D J3 4 phases] v {v:.2f} T {T:.2f}: local {row['local_time_s']:.0f} s "
+            f"({row['local_evals']} NLPs) {row['local_gait_name']} {lc:.6g} | thesis-7 "
+            f"enumeration {w7:.0f} s {k7} {c7:.6g}")
+    rows3 = []
+    cfg3 = GaitSearchConfig(method="local", n_phases=3)
+    for t in range(n_tasks_3phase):
+        v, T = float(rng.uniform(*RANGE_3D[0])), float(rng.uniform(*RANGE_3D[1]))
+        out = local_search(model, "J3", v, T, 0.0, cfg3, seed=seed * 1000 + 500 + t)
+        lb, lk, lc = _answer(out["scorer"].verified(), model, cfg3.tie_tolerance)
+        sc, w = enumerate_parametric(model, "J3", v, T, 0.0, cfg3, seed * 1000 + 500 + t)
+        xb, xk, xc = _answer(sc.verified(), model, cfg3.tie_tolerance)
+        row = dict(v=v, T=T, n_phases=3, local_time_s=out["wall_time"],
+                   local_evals=out["stats"]["n_evals"], local_gait=lk, local_cost=lc,
+                   exhaustive_time_s=w, exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
+                   exhaustive_cost=xc, same_gait=bool(lk is not None and lk == xk),
+                   cost_ratio=lc / xc if np.isfinite(xc) else None, stats=out["stats"])
+        rows3.append(row)
+        log(f"[3-D J3 3 phases] v {v:.2f} T {T:.2f}: local {out['wall_time']:.0f} s "
+            f"({row['local_evals']} NLPs) {lk} {lc:.6g} | enumeration {w:.0f} s ({sc.n_evals}) "
+            f"{xk} {xc:.6g} same {row['same_gait']}")
+    return rows, rows3
+
+
+def summarise(rows) -> dict:
+    if not rows:
+        return {}
+    out = {"n_tasks": len(rows),
+           "local_time_median_s": float(np.median([r["local_time_s"] for r in rows])),
+           "local_time_max_s": float(np.max([r["local_time_s"] for r in rows])),
+           "local_evals_median": float(np.median([r["local_evals"] for r in rows]))}
+    if "exhaustive_time_s" in rows[0]:
+        out.update(
+            exhaustive_time_median_s=float(np.median([r["exhaustive_time_s"] for r in rows])),
+            exhaustive_evals_median=float(np.median([r["exhaustive_evals"] for r in rows])),
+            same_gait=int(sum(r["same_gait"] for r in rows)),
+            speedup_median=float(np.median([r["exhaustive_time_s"] / r["local_time_s"] for r in rows])),
+            cost_ratio_max=float(np.nanmax([r["cost_ratio"] or np.nan for r in rows])),
+            within_1pct=int(sum((r["cost_ratio"] or np.inf) <= 1.01 for r in rows)),
+            local_at_most_5s=int(sum(r["local_time_s"] <= 5.0 for r in rows)))
+    if "thesis7_cost" in rows[0]:
+        out.update(local_at_most_600s=int(sum(r["local_time_s"] <= 600 for r in rows)),
+                   local_not_worse_than_thesis7=int(sum((r["local_vs_thesis7_cost"] or np.inf) <= 1 + 1e-6
+                                                        for r in rows)))
+    return out
+
+
+def search_benchmark(n_2d: int, n_3d: int, n_3d_3phase: int, seed: int = 0, cases=None,
+                     n_bonmin: int = 0, log=print) -> dict:
+    t0 = time.perf_counter()
+    res = {"2d": {}, "settings": {
+        "local": "seeds: thesis gaits (one expansion each + tiling), steepest descent from the "
+                 "2 best over flip/shift/swap moves, 1 random restart; parametric NLP, IPOPT "
+                 "max_iter 150; neighbours warm-started from the incumbent",
+        "exhaustive_2d": "pruned patterns, per-pattern NLPs, max_iter 400, 4 cheapest re-solved "
+                         "from 2 more guesses (as the demo gait-search)",
+        "ranges_2d": RANGE_2D, "ranges_3d": RANGE_3D, "processes": 1}}
+    rows_all = []
+    for case in (cases or list(CASES_2D)):
+        rows = run_2d(case, n_2d, seed + len(res["2d"]), log, n_bonmin)
+        res["2d"][case] = {"rows": rows, "summary": summarise(rows)}
+        rows_all += rows
+    res["2d_pooled"] = summarise(rows_all)
+    if n_3d or n_3d_3phase:
+        r4, r3 = run_3d(n_3d, seed + 10, log, n_3d_3phase)
+        res["3d_4phase"] = {"rows": r4, "summary": summarise(r4)}
+        res["3d_3phase"] = {"rows": r3, "summary": summarise(r3)}
+    res["wall_time_s"] = time.perf_counter() - t0
+    return res
