@@ -97,3 +97,24 @@ def test_local_search_budget_and_stage_worker():
     assert sol["found"] and sol["method"] == "local"
     with pytest.raises(Exception, match="gait_search.local_init"):
         GaitSearchConfig(local_init="warm")
+
+
+def test_map_prediction_is_seeded(tmp_path):
+    """seed_map: the published map's likely gaits join the thesis gaits as seeds."""
+    from pipeline.gait.learning import GaitMapClassifier
+    from pipeline.gait.search import map_seed_patterns
+    key = "0011|0110"  # not one of the thesis gaits' expansions with 3 phases
+    GaitMapClassifier().fit([[1.0, 0.6], [1.2, 0.7]], [key, key]).export(tmp_path / "m")
+    model = gait_model("half_cheetah")
+    seeds = map_seed_patterns(str(tmp_path / "m"), model, 1.0, 0.6)
+    assert [pattern_key(S) for S in seeds][0] == pattern_key(np.array([[0, 0, 1, 1], [0, 1, 1, 0]]))
+    base = dict(task_id="t", model="half_cheetah", v=1.0, T=0.6, slope_deg=0.0, objective="J1")
+    cfg = dict(method="local", n_phases=4, knots_per_phase=3, local_max_evals=1)
+    out = gait_search_task(dict(base, search=dict(cfg, seed_map=str(tmp_path / "m"))),
+                           np.random.SeedSequence(0))
+    assert out["restarts"][0]["n_nlp"] == 1
+    # with one solve allowed, the solved pattern is the map's (its seeds come first)
+    lcfg = GaitSearchConfig(**cfg)
+    res = local_search(model, "J1", 1.0, 0.6, 0.0, lcfg, seed=0, seed_patterns=seeds)
+    (P, _, _), = res["scorer"].results.values()
+    assert pattern_key(P) == pattern_key(seeds[0])
