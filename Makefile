@@ -118,3 +118,11 @@ cluster-dry: ## print the jobs `make cluster` would submit and the estimated cor
 .PHONY: chaos
 chaos: ## reliability figures: 20 kill -9 + rerun, 100 random bad configs, every artifact file corrupted (CHAOS_ARGS=--kills 5)
 	.venv/bin/python -m pipeline.chaos --out artifacts/bench/chaos.json $(CHAOS_ARGS)
+
+.PHONY: bench-gait-search
+bench-gait-search: setup ## benchmark: local gait search vs enumeration only (2-D 30 tasks, 3-D), artifacts/bench/gait_search.json
+	$(PY) -m pipeline.gait.bench artifacts/bench/gait_search.json --search-only $(BENCH_ARGS)
+
+.PHONY: gait-heldout
+gait-heldout: setup ## held-out gait-map accuracy, confusion, reliability, k-NN warm start (BENCH_ARGS="--objective J1 --n-test 50")
+	$(PY) -m pipeline.gait.heldout artifacts/bench/gait_heldout.json $(BENCH_ARGS)
