@@ -110,18 +110,27 @@ def _vertices(v) -> np.ndarray:
     return v
 
 
+def _cross(a, b) -> list:
+    # np.cross costs ~15 us per call on 3-vectors; this runs once per planning cycle
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 def patch_frame_rotation(vertices) -> np.ndarray:
     """Rotation world <- patch [t_x t_y n] from a patch's 4 vertices (see the module docstring)."""
-    v = _vertices(vertices)
-    n = np.cross(v[1] - v[0], v[3] - v[0])  # same normal as Patch.normal
-    n = n / np.linalg.norm(n)
-    if n[2] < 0:
-        n = -n
-    tx = v[0] - v[1]  # front edge, +x for an unrotated terrain
-    tx = tx - (tx @ n) * n  # already in the plane; guards rounding
-    tx = tx / np.linalg.norm(tx)
-    ty = np.cross(n, tx)
-    return np.column_stack([tx, ty, n])
+    v = _vertices(vertices).tolist()
+    e1 = [v[1][i] - v[0][i] for i in range(3)]
+    e3 = [v[3][i] - v[0][i] for i in range(3)]
+    n = _cross(e1, e3)  # same normal as Patch.normal
+    s = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) ** 0.5
+    s = s if n[2] >= 0 else -s  # upward
+    n = [c / s for c in n]
+    tx = [v[0][i] - v[1][i] for i in range(3)]  # front edge, +x for an unrotated terrain
+    d = tx[0] * n[0] + tx[1] * n[1] + tx[2] * n[2]
+    tx = [tx[i] - d * n[i] for i in range(3)]  # already in the plane; guards rounding
+    s = (tx[0] * tx[0] + tx[1] * tx[1] + tx[2] * tx[2]) ** 0.5
+    tx = [c / s for c in tx]
+    ty = _cross(n, tx)
+    return np.array([tx, ty, n]).T
 
 
 def contact_frame(stance_foot, stance_patch_vertices) -> tuple[np.ndarray, np.ndarray]:

@@ -165,7 +165,7 @@ class OracleRegressor:
                 if vl < best:
                     best, best_epoch = vl, epoch
                     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-                bar.set_postfix(train=f"{total / n:.4f}", val=f"{vl:.4f}", best=best_epoch)
+                bar.set_postfix(train=f"{total / n:.4f}", val=f"{vl:.4f}", best=best_epoch, refresh=False)
                 if epoch - best_epoch >= self.patience:
                     break
             bar.close()
