@@ -82,3 +82,7 @@ oracle-dataset: setup ## stage: oracle dataset, 85 inputs / 14 outputs per verif
 .PHONY: train-oracle
 train-oracle: setup ## stage: torch MLP oracle per terrain family (safetensors + JSON, learning curves, RMSE)
 	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-oracle
+bench-oracle: setup ## benchmark: numpy oracle inference per call (BENCH_ARGS="--oracle artifacts/train-oracle/<v>/oracle_moderate.json")
+	$(PY) -m pipeline.oracle.bench --out artifacts/bench/oracle.json $(BENCH_ARGS)

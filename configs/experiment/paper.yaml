@@ -12,3 +12,6 @@ gait_tasks:
 gait_search:
   method: bonmin
   n_restarts: 50
+oracle:
+  batch_size: 256   # ~83k (moderate) / ~135k (large) rows per family; 64-row float64 steps (~3 ms on the dev VM) would be ~4-7 s per epoch
+  patience: 50
