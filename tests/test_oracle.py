@@ -251,3 +251,14 @@ def test_bad_config_names_the_field(tmp_path, override, field):
     mods = st.registry()
     with pytest.raises(ConfigError, match=field.replace("[", r"\[")):
         st.validate(cfg, [mods[n].STAGE for n in ("ground-truth", "oracle-dataset", "train-oracle")], mods)
+
+
+def test_ground_truth_rolls_out_only_its_split(chain):
+    # the smoke terrains are all train terrains: asking for the test split finds none and says so
+    cfg = compose(["experiment=smoke", f"paths.artifacts={chain['cfg'].paths.artifacts}", "progress=false",
+                   "parallel.n_jobs=1", "ground_truth.split=test"])
+    with pytest.raises(ConfigError, match="no test terrain"):
+        st.run_by_name("ground-truth", cfg)
+    patches = st.store_of(cfg).load("terrains", chain["ground_truth"].manifest["inputs"]["terrains"]).read_table("patches")
+    train = set(patches[patches.split == "train"].terrain_id)
+    assert set(chain["cycles"].terrain_id) <= train
