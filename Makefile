@@ -126,3 +126,7 @@ bench-gait-search: setup ## benchmark: local gait search vs enumeration only (2-
 .PHONY: gait-heldout
 gait-heldout: setup ## held-out gait-map accuracy, confusion, reliability, k-NN warm start (BENCH_ARGS="--objective J1 --n-test 50")
 	$(PY) -m pipeline.gait.heldout artifacts/bench/gait_heldout.json $(BENCH_ARGS)
+
+.PHONY: bench-oracle
+bench-oracle: setup ## benchmark: numpy oracle inference per call (BENCH_ARGS="--oracle artifacts/train-oracle/<v>/oracle_moderate.json")
+	$(PY) -m pipeline.oracle.bench --out artifacts/bench/oracle.json $(BENCH_ARGS)
