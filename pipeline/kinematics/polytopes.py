@@ -21,16 +21,24 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow as pa
 from scipy.spatial import ConvexHull
 
 from pipeline.checks import check_range
 
 POLYTOPE_NAMES = ("com_in_left", "com_in_right", "right_in_left", "left_in_right")
 
-# table layout of KinematicPolytopes.to_rows(): one row per inequality a.x <= b
-POLYTOPE_SCHEMA = pa.schema([("polytope", pa.string()), ("row", pa.int32()),
-                             ("a", pa.list_(pa.float64(), 3)), ("b", pa.float64())])
+
+
+# table layout of KinematicPolytopes.to_rows(): one row per inequality a.x <= b; built on first
+# use (module __getattr__) so that the slim planner imports the polytopes without pyarrow
+def __getattr__(name):
+    if name == "POLYTOPE_SCHEMA":
+        import pyarrow as pa
+
+        globals()[name] = pa.schema([("polytope", pa.string()), ("row", pa.int32()),
+                                     ("a", pa.list_(pa.float64(), 3)), ("b", pa.float64())])
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass

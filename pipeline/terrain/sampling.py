@@ -5,7 +5,6 @@ import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
-import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.terrain.geometry import Patch, Terrain, make_patch
@@ -92,7 +91,11 @@ def sample_terrain(cfg: TerrainConfig, family: str, terrain_id: str, rng: np.ran
 
 
 # --- table layout: one row per patch ---------------------------------------------------------
-PATCH_SCHEMA = pa.schema([
+# built on first use (module __getattr__): the slim planner imports this package without pyarrow
+def _patch_schema():
+    import pyarrow as pa
+
+    return pa.schema([
     ("terrain_id", pa.string()),
     ("family", pa.string()),
     ("split", pa.string()),
@@ -103,7 +106,14 @@ PATCH_SCHEMA = pa.schema([
     ("tilt_angle", pa.float64()),  # rad
     ("vertices", pa.list_(pa.float64(), 12)),  # 4 x 3, row-major
     ("normal", pa.list_(pa.float64(), 3)),
-])
+    ])
+
+
+def __getattr__(name):
+    if name == "PATCH_SCHEMA":
+        globals()[name] = _patch_schema()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def terrain_rows(t: Terrain) -> list[dict]:
