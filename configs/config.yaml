@@ -51,3 +51,10 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+publish:                     # planner release (stage publish; pipeline.planner loads it)
+  name: dev                  # human tag of the release
+  method: baseline           # the planner's RHP without an oracle (and mode=baseline)
+  prediction_steps: 1
+  fallback_method: baseline  # LG-fallback: solved after a failed locally-guided cycle
+  fallback_prediction_steps: 1
+  duration_slack: 0.15       # eq. 26 epsilon of the LG cycle

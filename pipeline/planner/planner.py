@@ -1,0 +1,255 @@
+"""`Planner`: a published release loaded for online use (numpy, casadi, safetensors only).
+
+    from pipeline.planner import Planner
+    planner = Planner.load("artifacts/publish")           # the LATEST release, hashes verified
+    for cycle in planner.rhp("pipeline/planner/sample_terrain.json", n_cycles=4):
+        print(cycle.summary())
+
+Modes of a cycle: "lg-fallback" (default when the release has an oracle): the locally-guided
+1-step NLP (thesis ch. 6.2.3, eq. 25-26) towards the oracle's local objective, and on a failed
+solve or verification the baseline RHP with `fallback_prediction_steps` prediction steps;
+"lg": the LG cycle alone; "baseline" (default without an oracle): the baseline RHP as the offline
+rollouts run it (method / prediction steps from planner.json, or the arguments).
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.formulations.centroidal import FormulationConfig, HorizonShape, METHODS
+from pipeline.kinematics.polytopes import KinematicPolytopes
+from pipeline.planner import cycle as cyc
+from pipeline.planner.gait import GaitGroup, WARM_STARTS, check_task, find_group, model_from_json, select
+from pipeline.planner.inputs import (InputShapeError, PlannerInputError, PlannerState, Reach, check_state,
+                                     parse_terrain)
+from pipeline.planner.oracle import ReleaseOracle, cycle_inputs
+from pipeline.planner.release import ReleaseError, load_json, load_npz, resolve_release, verify_release
+from pipeline.robots.talos import RobotModel
+from pipeline.solvers.nlp import SolverConfig
+
+MODES = ("lg-fallback", "lg", "baseline")
+
+
+def _tuples(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+class Planner:
+    def __init__(self, folder: Path, manifest: dict, robot: RobotModel, polytopes: KinematicPolytopes,
+                 fcfg: FormulationConfig, scfg: SolverConfig, rhp: dict, gait_groups: list, gait_models: dict,
+                 oracle=None):
+        self.folder, self.manifest = folder, manifest
+        self.robot, self.polytopes, self.fcfg, self.scfg, self.rhp_cfg = robot, polytopes, fcfg, scfg, rhp
+        self.gait_groups, self.gait_models = gait_groups, gait_models
+        self.oracle = oracle  # anything with local_objective(CycleInputs) -> dict (see planner.oracle)
+        self.reach = Reach.from_polytopes(polytopes, (robot.foot_length, robot.foot_width))
+        self.nlps = cyc.NLPCache(fcfg, robot, polytopes)
+        self._memory = cyc.Memory()
+
+    # --- loading ------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path) -> "Planner":
+        """Load a release (a release folder, a publish artifact, or a folder with LATEST): every
+        file's sha256 and the schema version are checked first (ReleaseError names the file)."""
+        folder = resolve_release(path)
+        man = verify_release(folder)
+        robot = RobotModel(**load_json(folder / "robot.json"))
+        polytopes = KinematicPolytopes.from_arrays(load_npz(folder / "polytopes.npz"))
+        pj = load_json(folder / "planner.json")
+        try:
+            fcfg = FormulationConfig(**_tuples(pj["formulation"]))
+            scfg = SolverConfig(**pj["solver"])
+            rhp = dict(pj["rhp"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ReleaseError(f"{folder / 'planner.json'}: unusable settings ({e})") from None
+        groups, models = [], {}
+        gi = folder / "gait" / "index.json"
+        if gi.is_file():
+            for g in load_json(gi)["groups"]:
+                groups.append(GaitGroup(name=g["name"], model=g["model"], objective=g["objective"],
+                                        slope_deg=float(g["slope_deg"]), v_range=tuple(g["v_range"]),
+                                        T_range=tuple(g["T_range"]),
+                                        formulation=_gait_formulation(g["formulation"]),
+                                        folder=folder / "gait" / g["name"], verify_tol=float(g.get("verify_tol", 1e-4))))
+                if g["model"] not in models:
+                    models[g["model"]] = model_from_json(load_json(folder / "gait" / "models" / f"{g['model']}.json"))
+        oracle = None
+        fams = man.get("oracle_families") or []
+        if fams:
+            oracle = ReleaseOracle.load(folder / "oracle", list(fams))
+        return cls(folder, man, robot, polytopes, fcfg, scfg, rhp, groups, models, oracle)
+
+    @property
+    def name(self) -> str:
+        return str(self.manifest.get("name", ""))
+
+    # --- inputs -------------------------------------------------------------------------------
+    def check_terrain(self, terrain):
+        """The checked Terrain (PlannerInputError subclasses on bad input; see planner.inputs)."""
+        return parse_terrain(terrain, self.reach)
+
+    def initial_state(self, terrain) -> PlannerState:
+        """The RHP's start (as run_episode): CoM initial_com above the feet at (0, +-initial_foot_y)."""
+        t = self.check_terrain(terrain)
+        y = float(self.rhp_cfg["initial_foot_y"])
+        pl, pr = t.initial_left, t.initial_right
+        feet = {"L": np.array([0.0, y, pl.height_at(0.0, y)]), "R": np.array([0.0, -y, pr.height_at(0.0, -y)])}
+        x = np.r_[np.asarray(self.rhp_cfg["initial_com"], float), np.zeros(6)]
+        x[2] += 0.5 * (feet["L"][2] + feet["R"][2])
+        return PlannerState(x=x, feet=feet, foot_patch={"L": 0, "R": 1}, step=0)
+
+    def _mode(self, mode):
+        mode = mode or ("lg-fallback" if self.oracle is not None else "baseline")
+        if mode not in MODES:
+            raise InputShapeError(f"mode: got {mode!r}; allowed: {list(MODES)}")
+        if mode != "baseline" and self.oracle is None:
+            raise InputShapeError(f"mode {mode!r} needs an oracle; release {self.name!r} has none "
+                                  f"(mode='baseline' plans without one)")
+        return mode
+
+    # --- planning -----------------------------------------------------------------------------
+    def plan_cycle(self, state, terrain, mode: str | None = None, method: str | None = None,
+                   prediction_steps: int | None = None) -> cyc.CycleResult:
+        """One RHP cycle from `state` on `terrain` (validated first). Consecutive calls on the same
+        terrain warm-start like the offline loop (solve two cycles back, same swing foot)."""
+        t = self.check_terrain(terrain)
+        st = check_state(state, t, self.reach)
+        mode = self._mode(mode)
+        method, ps = self._baseline_shape(method, prediction_steps)
+        key = (t.terrain_id, tuple(np.round(np.concatenate([p.vertices.ravel() for p in t.patches]), 9)))
+        if self._memory.terrain_key != key or self._memory.last_step != st.step - 1:
+            self._memory = cyc.Memory(terrain_key=key)
+        return self._cycle(st, t, mode, method, ps, self._memory)
+
+    def rhp(self, terrain, n_cycles: int | None = None, mode: str | None = None, method: str | None = None,
+            prediction_steps: int | None = None, state=None):
+        """Run the RHP loop from the initial state (or `state`); yields each CycleResult, stops
+        after n_cycles (default: as many as the terrain has patches for) or at a failed cycle."""
+        t = self.check_terrain(terrain)
+        mode = self._mode(mode)
+        method, ps = self._baseline_shape(method, prediction_steps)
+        st = self.initial_state(t) if state is None else check_state(state, t, self.reach)
+        n_avail = t.n_steps - st.step - (ps if mode == "baseline" else 0)
+        if n_cycles is not None and (isinstance(n_cycles, bool) or not isinstance(n_cycles, (int, np.integer))
+                                     or n_cycles < 1):
+            raise InputShapeError(f"rhp(n_cycles={n_cycles!r}): expected a positive integer")
+        n = n_avail if n_cycles is None else min(int(n_cycles), n_avail)
+        memory = cyc.Memory()
+        for _ in range(max(0, n)):
+            r = self._cycle(st, t, mode, method, ps, memory)
+            yield r
+            if not r.success:
+                return
+            st = r.next_state
+
+    def _baseline_shape(self, method, prediction_steps):
+        method = self.rhp_cfg["method"] if method is None else method
+        ps = self.rhp_cfg["prediction_steps"] if prediction_steps is None else prediction_steps
+        if method not in METHODS:
+            raise InputShapeError(f"method: got {method!r}; allowed: {list(METHODS)}")
+        if isinstance(ps, bool) or not isinstance(ps, (int, np.integer)) or not 0 <= ps <= 5:
+            raise InputShapeError(f"prediction_steps: got {ps!r}; allowed: 0..5")
+        return method, int(ps)
+
+    def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
+        i, swing = st.step, st.swing
+        feet = {s: st.feet[s].copy() for s in ("L", "R")}
+        foot_patch = {s: t.patches[st.foot_patch[s]] for s in ("L", "R")}
+        Nk = self.fcfg.knots_per_phase
+        lo_dict, lo, lg_status = None, None, ""
+        out = None
+        used_mode = mode
+        t_extra, it_extra = 0.0, 0
+        if mode in ("lg", "lg-fallback"):
+            lo_dict = self.oracle.local_objective(cycle_inputs(st.x, feet, foot_patch, swing, t, i))
+            lo = cyc.make_local_objective(lo_dict["x_terminal"], lo_dict["footstep"], lo_dict["switching_times"],
+                                          float(self.rhp_cfg["duration_slack"]))
+            shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
+            out = cyc.solve_cycle(self.nlps, self.scfg, self.rhp_cfg, shape, t, i, st.x, feet, foot_patch,
+                                  memory, lo)
+            used_mode = "lg"
+            if not out["ok"] and mode == "lg-fallback":
+                lg_status = out["res"].status if not out["res"].success else f"verification: {out['rep'].summary()}"
+                t_extra, it_extra = out["time"], out["iterations"]
+                fps = int(self.rhp_cfg["fallback_prediction_steps"])
+                fps = min(fps, t.n_steps - i - 1)  # the terrain's last patches allow fewer
+                shape = HorizonShape(self.rhp_cfg["fallback_method"], fps, Nk, swing)
+                out = cyc.solve_cycle(self.nlps, self.scfg, self.rhp_cfg, shape, t, i, st.x, feet, foot_patch,
+                                      memory)
+                used_mode = "fallback"
+        else:
+            shape = HorizonShape(method, ps, Nk, swing)
+            out = cyc.solve_cycle(self.nlps, self.scfg, self.rhp_cfg, shape, t, i, st.x, feet, foot_patch, memory)
+            used_mode = "baseline"
+        res, sol, rep, ok = out["res"], out["sol"], out["rep"], out["ok"]
+        status = res.status
+        K = 3 * Nk
+        nan3 = np.full(3, np.nan)
+        if ok:
+            ex = sol.execution_states
+            tg = sol.time_grid()[: ex.shape[0]]
+            com, vel, L = ex[:, :3].copy(), ex[:, 3:6].copy(), ex[:, 6:9].copy()
+            forces, active = sol.forces_patch[:K].copy(), sol.active[:K].copy()
+            step, T = sol.footsteps[0].copy(), sol.phase_durations[0].copy()
+            new_feet, new_patch = dict(feet), dict(st.foot_patch)
+            new_feet[swing] = step.copy()
+            new_patch[swing] = 2 + i
+            nxt = PlannerState(x=sol.execution_terminal_state, feet=new_feet, foot_patch=new_patch, step=i + 1) \
+                if i + 1 < t.n_steps else None
+            # the offline loop's bookkeeping: this solve warm-starts the cycle two ahead
+            memory.previous, memory.prev_built = sol, out["built"]
+            memory.same_side[(out["kind"], swing)] = (sol, sol.initial_feet)
+            memory.last_step = i
+            memory.budget = sol.execution_duration
+        else:
+            tg = np.full(K + 1, np.nan)
+            com = vel = L = np.full((K + 1, 3), np.nan)
+            forces, active = np.full((K, 8, 3), np.nan), np.zeros((K, 8), bool)
+            step, T, nxt = nan3, nan3, None
+        return cyc.CycleResult(
+            step=i, swing_side=swing, mode=used_mode, method=out["built"].shape.method,
+            prediction_steps=out["built"].shape.prediction_steps, status=status, success=ok,
+            verified=out["verified"], verification="no solution" if rep is None else rep.summary(),
+            solve_time=float(out["time"] + t_extra), iterations=int(out["iterations"] + it_extra), time=tg,
+            com=com, com_vel=vel, angular_momentum=L, forces=forces, active=active, footstep=step,
+            phase_durations=T, cost=float(res.f) if np.isfinite(res.f) else math.nan,
+            local_objective=None if lo_dict is None else {k: np.asarray(v, float).tolist() for k, v in lo_dict.items()},
+            lg_status=lg_status, fallback_used=used_mode == "fallback", warm_start=out["warm"],
+            retried_cold=out["retried"], next_state=nxt, solution=sol if ok else None)
+
+    # --- gait selection -----------------------------------------------------------------------
+    def gait_tasks_range(self) -> list[dict]:
+        return [{"robot": g.model, "objective": g.objective, "slope_deg": g.slope_deg, "v_range": list(g.v_range),
+                 "T_range": list(g.T_range)} for g in self.gait_groups]
+
+    def select_gait(self, robot: str, objective: str, slope: float, v: float, T: float,
+                    warm_start: str = "knn"):
+        """Gait pattern + class probabilities from the gait map, and the warm-started periodic TO
+        (thesis ch. 9.4.3). slope in degrees; v in m/s; T (gait cycle) in s."""
+        if not self.gait_groups:
+            raise PlannerInputError(f"release {self.name!r} has no gait maps")
+        if warm_start not in WARM_STARTS:
+            raise InputShapeError(f"select_gait(warm_start={warm_start!r}): allowed {list(WARM_STARTS)}")
+        g = find_group(self.gait_groups, robot, objective, slope)
+        v, T = check_task(g, v, T)
+        return select(g, self.gait_models[g.model], v, T, warm_start)
+
+    def warm_up(self) -> float:
+        """Build the default cycle NLPs now (first plan_cycle otherwise pays it); returns seconds."""
+        t0 = time.perf_counter()
+        Nk = self.fcfg.knots_per_phase
+        if self.oracle is not None:
+            self.nlps.get(HorizonShape("baseline", 0, Nk, "L", terminal="local_objective"))
+        else:
+            m, ps = self._baseline_shape(None, None)
+            self.nlps.get(HorizonShape(m, ps, Nk, "L"))
+        return time.perf_counter() - t0
+
+
+def _gait_formulation(d: dict):
+    from pipeline.formulations.gait_minlp import GaitFormulationConfig
+
+    return GaitFormulationConfig(**d)
