@@ -229,13 +229,18 @@ class Planner:
                     warm_start: str = "knn"):
         """Gait pattern + class probabilities from the gait map, and the warm-started periodic TO
         (thesis ch. 9.4.3). slope in degrees; v in m/s; T (gait cycle) in s."""
+        g, v, T = self.check_gait_task(robot, objective, slope, v, T, warm_start)
+        return select(g, self.gait_models[g.model], v, T, warm_start)
+
+    def check_gait_task(self, robot, objective, slope, v, T, warm_start: str = "knn"):
+        """select_gait's input checks alone: (gait group, v, T) or a PlannerInputError subclass."""
         if not self.gait_groups:
             raise PlannerInputError(f"release {self.name!r} has no gait maps")
-        if warm_start not in WARM_STARTS:
+        if not isinstance(warm_start, str) or warm_start not in WARM_STARTS:
             raise InputShapeError(f"select_gait(warm_start={warm_start!r}): allowed {list(WARM_STARTS)}")
         g = find_group(self.gait_groups, robot, objective, slope)
         v, T = check_task(g, v, T)
-        return select(g, self.gait_models[g.model], v, T, warm_start)
+        return g, v, T
 
     def warm_up(self) -> float:
         """Build the default cycle NLPs now (first plan_cycle otherwise pays it); returns seconds."""

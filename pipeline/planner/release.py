@@ -74,7 +74,8 @@ def read_manifest(folder: Path) -> dict:
     if not f.is_file():
         raise ReleaseError(f"{f}: missing (not a release folder)")
     try:
-        man = json.loads(f.read_text())
+        text = f.read_bytes().decode("utf-8")
+        man = json.loads(text)
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise ReleaseError(f"{f}: not readable JSON ({e})") from None
     if not isinstance(man, dict):
@@ -83,9 +84,23 @@ def read_manifest(folder: Path) -> dict:
     if got != SCHEMA_VERSION:
         raise ReleaseError(f"{f}: schema_version {got!r}; this planner reads {SCHEMA_VERSION!r} "
                            f"(publish the release again with this code, or use the matching planner)")
+    # the manifest is not in its own file table: it carries the sha256 of its canonical text
+    # without that field, and must be exactly that canonical text (one changed byte is refused)
+    body = {k: v for k, v in man.items() if k != "manifest_sha256"}
+    if man.get("manifest_sha256") != _canonical_sha(body) or text != canonical_text(man):
+        raise ReleaseError(f"{f}: changed since it was published (its manifest_sha256 / canonical form "
+                           f"does not match)")
     if not isinstance(man.get("files"), dict) or not man["files"]:
         raise ReleaseError(f"{f}: no 'files' table")
     return man
+
+
+def canonical_text(man: dict) -> str:
+    return json.dumps(man, indent=2, sort_keys=True, ensure_ascii=True) + "\n"
+
+
+def _canonical_sha(body: dict) -> str:
+    return hashlib.sha256(canonical_text(body).encode()).hexdigest()
 
 
 def verify_release(folder) -> dict:
@@ -139,10 +154,12 @@ def write_release(src: Path, dest: Path, manifest: dict) -> Path:
         if f.suffix not in ALLOWED_SUFFIXES:
             raise ReleaseError(f"{rel}: file type {f.suffix!r} not allowed in a release ({ALLOWED_SUFFIXES})")
         files[rel] = {"sha256": sha256_file(f), "size": f.stat().st_size}
-    man = dict(manifest, schema_version=SCHEMA_VERSION, files=files)
+    man = json.loads(json.dumps(dict(manifest, schema_version=SCHEMA_VERSION, files=files)))
+    man.pop("manifest_sha256", None)
+    man["manifest_sha256"] = _canonical_sha(man)
     fd, tmp = tempfile.mkstemp(dir=src, prefix=".manifest.", suffix=".tmp")
     with os.fdopen(fd, "w") as fh:
-        fh.write(json.dumps(man, indent=2, sort_keys=True))
+        fh.write(canonical_text(man))
     os.replace(tmp, src / MANIFEST)
     if src != dest:
         if dest.exists():

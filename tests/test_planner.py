@@ -1,0 +1,243 @@
+"""Planner releases (stage publish) and the slim online planner (pipeline.planner): round trip,
+tamper detection, import isolation, the same plans as the offline loop, LG cycles with a stand-in
+oracle and their fallback, the CLI."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline import stage as st
+from pipeline.planner import (InputShapeError, NonFiniteInputError, OutOfReachError, PatchGeometryError, Planner,
+                              ReleaseError, TaskRangeError)
+from pipeline.planner.release import MANIFEST, SCHEMA_VERSION, canonical_text
+
+REPO = Path(__file__).resolve().parent.parent
+SAMPLE = REPO / "pipeline" / "planner" / "sample_terrain.json"
+BLOCKED = ("pandas", "pyarrow", "torch", "sklearn", "hydra", "omegaconf", "joblib", "pinocchio")
+
+
+@pytest.fixture(scope="module")
+def release(tmp_path_factory):
+    """The smoke release (publish and everything upstream of it), built once for this module."""
+    from pipeline.config import compose
+
+    root = tmp_path_factory.mktemp("planner") / "artifacts"
+    cfg = compose(["experiment=smoke", f"paths.artifacts={root}", "progress=false", "parallel.n_jobs=2",
+                   "publish.name=test-release"])
+    art = st.run_by_name("publish", cfg)
+    return {"cfg": cfg, "art": art, "root": root, "folder": art.path / "release"}
+
+
+def test_release_round_trip(release):
+    folder, art, cfg = release["folder"], release["art"], release["cfg"]
+    man = json.loads((folder / MANIFEST).read_text())
+    assert man["schema_version"] == SCHEMA_VERSION and man["name"] == "test-release"
+    store = st.store_of(cfg)
+    for stage_name in ("kinematics", "gait-tasks", "gait-search", "gait-map"):  # lineage to every input
+        assert man["lineage"][stage_name]["version"] == art.manifest["inputs"][stage_name]
+        assert store.exists(stage_name, man["lineage"][stage_name]["version"])
+    on_disk = {f.relative_to(folder).as_posix() for f in folder.rglob("*") if f.is_file()} - {MANIFEST}
+    assert set(man["files"]) == on_disk and "README.md" in on_disk
+    assert {Path(f).suffix for f in on_disk} <= {".json", ".md", ".npz", ".safetensors"}
+    assert "Held-out results" in (folder / "README.md").read_text()
+    assert (release["root"] / "publish" / "LATEST").read_text().strip() == art.version
+    # every way of naming it loads the same release
+    for path in (folder, art.path, release["root"] / "publish", release["root"]):
+        assert Planner.load(path).folder == folder
+    p = Planner.load(folder)
+    kin = store.load("kinematics", man["lineage"]["kinematics"]["version"])
+    from pipeline.kinematics.polytopes import KinematicPolytopes
+
+    ref = KinematicPolytopes.from_rows(kin.read_table("polytopes").to_dict("records")).to_arrays()
+    for k, v in p.polytopes.to_arrays().items():
+        np.testing.assert_array_equal(v, ref[k])
+    assert p.fcfg.knots_per_phase == cfg.formulation.knots_per_phase
+    assert p.robot.mass == pytest.approx(kin.read_json("robot.json")["mass"])
+    assert p.oracle is None  # no train-oracle stage yet: baseline mode
+    g = p.select_gait("half_cheetah", "J1", 0.0, 1.0, 0.8)
+    assert g.success and g.verified and abs(sum(g.probabilities.values()) - 1) < 1e-9
+    assert g.gait_key in g.probabilities and g.probabilities[g.gait_key] == max(g.probabilities.values())
+
+
+def _copy(folder, tmp_path):
+    dst = tmp_path / "release"
+    shutil.copytree(folder, dst)
+    return dst
+
+
+def test_tamper_detection(release, tmp_path):
+    folder = release["folder"]
+    names = sorted(f.relative_to(folder).as_posix() for f in folder.rglob("*") if f.is_file())
+    assert MANIFEST in names and len(names) >= 8
+    for name in names:  # one flipped byte in any file is refused, naming the file
+        for frac in ((0.0, 0.5, 0.999) if name == MANIFEST else (0.5,)):
+            dst = _copy(folder, tmp_path / f"{name.replace('/', '_')}-{frac}")
+            f = dst / name
+            b = bytearray(f.read_bytes())
+            b[int(frac * (len(b) - 1))] ^= 0xFF
+            f.write_bytes(bytes(b))
+            with pytest.raises(ReleaseError, match=name.split("/")[-1].replace(".", r"\.")):
+                Planner.load(dst)
+    dst = _copy(folder, tmp_path / "missing")
+    (dst / "polytopes.npz").unlink()
+    with pytest.raises(ReleaseError, match=r"polytopes\.npz: missing"):
+        Planner.load(dst)
+    dst = _copy(folder, tmp_path / "foreign")
+    (dst / "gait" / "extra.json").write_text("{}")
+    with pytest.raises(ReleaseError, match=r"gait/extra\.json: foreign file"):
+        Planner.load(dst)
+    dst = _copy(folder, tmp_path / "schema")  # another schema version (manifest otherwise intact)
+    man = json.loads((dst / MANIFEST).read_text())
+    man["schema_version"] = "mclearn-release/0"
+    (dst / MANIFEST).write_text(canonical_text(man))
+    with pytest.raises(ReleaseError, match=r"schema_version 'mclearn-release/0'"):
+        Planner.load(dst)
+
+
+def test_import_isolation_and_plan(release):
+    """Import and plan in a fresh interpreter where the heavy modules cannot be imported."""
+    code = f"""
+import sys, importlib.abc
+BLOCKED = {BLOCKED!r}
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"blocked: {{name}}")
+sys.meta_path.insert(0, Block())
+from pipeline.planner import Planner
+p = Planner.load({str(release["folder"])!r})
+cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2))
+assert len(cycles) == 2 and all(c.success and c.verified for c in cycles), [c.summary() for c in cycles]
+g = p.select_gait("half_cheetah", "J1", 0.0, 1.2, 1.0)
+assert g.success, g.summary()
+bad = [m for m in sys.modules if m.split(".")[0] in BLOCKED]
+assert not bad, bad
+print("OK", cycles[1].footstep.tolist())
+"""
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert r.returncode == 0 and "OK" in r.stdout, r.stdout + r.stderr
+
+
+def test_same_plans_as_the_offline_loop(release):
+    """planner.rhp in baseline mode = pipeline.rhp.loop.run_episode on the same inputs (1e-6)."""
+    from pipeline.rhp.loop import RHPConfig, run_episode
+
+    p = Planner.load(release["folder"])
+    t = p.check_terrain(SAMPLE)
+    cycles = list(p.rhp(t, n_cycles=4))
+    rc = RHPConfig(method="baseline", prediction_steps=1, max_cycles=4)
+    rows, ep, _ = run_episode(t, rc, p.fcfg, p.scfg, p.robot, p.polytopes)
+    assert ep["success"] and len(rows) == len(cycles) == 4
+    for c, r in zip(cycles, rows):
+        assert c.success and c.mode == "baseline" and c.swing_side == r["swing_side"]
+        np.testing.assert_allclose(c.footstep, r["footstep"], atol=1e-6)
+        np.testing.assert_allclose(c.phase_durations, r["phase_durations"], atol=1e-6)
+        np.testing.assert_allclose(c.com[-1], r["x_terminal"][:3], atol=1e-6)
+    # plan_cycle step by step (warm starts kept between consecutive calls) gives the same plan
+    st_ = p.initial_state(t)
+    for r in rows:
+        c = p.plan_cycle(st_, t)
+        np.testing.assert_allclose(c.footstep, r["footstep"], atol=1e-6)
+        st_ = c.next_state
+
+
+class GroundTruthOracle:
+    """Stand-in oracle (tests only): the local objective of the baseline 2-step solve of the
+    same cycle, i.e. a perfect oracle; `bad_durations` makes it predict infeasible phases."""
+
+    def __init__(self, planner, bad_durations=False):
+        self.p, self.bad = planner, bad_durations
+
+    def local_objective(self, cy):
+        from pipeline.planner.cycle import Memory, solve_cycle
+        from pipeline.formulations.centroidal import HorizonShape
+
+        t = self.t
+        step = next(i for i in range(t.n_steps) if np.allclose(t.step_patch(i).vertices, cy.landing_patch_vertices))
+        fp = {"L": _patch_of(t, cy.left_patch_vertices), "R": _patch_of(t, cy.right_patch_vertices)}
+        feet = {cy.swing_side: cy.swing_foot, ("R" if cy.swing_side == "L" else "L"): cy.stance_foot}
+        out = solve_cycle(self.p.nlps, self.p.scfg, self.p.rhp_cfg,
+                          HorizonShape("baseline", 1, self.p.fcfg.knots_per_phase, cy.swing_side),
+                          t, step, cy.x_init, feet, fp, Memory())
+        sol = out["sol"]
+        T = np.array([3.0, 3.0, 3.0]) if self.bad else sol.phase_durations[0]
+        return {"x_terminal": sol.execution_terminal_state, "footstep": sol.footsteps[0],
+                "switching_times": np.cumsum(T)}
+
+
+def _patch_of(t, vertices):
+    return next(p for p in t.patches if np.allclose(p.vertices, vertices))
+
+
+def test_lg_cycles_and_fallback(release):
+    p = Planner.load(release["folder"])
+    t = p.check_terrain(SAMPLE)
+    p.oracle = GroundTruthOracle(p)
+    p.oracle.t = t
+    lg = list(p.rhp(t, n_cycles=3))  # default mode with an oracle: lg-fallback
+    assert all(c.success and c.verified for c in lg) and len(lg) == 3
+    assert all(c.mode == "lg" and not c.fallback_used for c in lg), [c.summary() for c in lg]
+    # perfect oracle: the LG footstep is the ground truth's (eq. 25 weight 1e4)
+    for c in lg:
+        assert np.linalg.norm(c.footstep - np.asarray(c.local_objective["footstep"])) < 0.02
+    p.oracle = GroundTruthOracle(p, bad_durations=True)  # eq. 26 bounds outside the phase bounds
+    p.oracle.t = t
+    fb = list(p.rhp(t, n_cycles=2))
+    assert all(c.success and c.fallback_used and c.mode == "fallback" and c.lg_status for c in fb)
+    only = list(p.rhp(t, n_cycles=2, mode="lg"))
+    assert len(only) == 1 and not only[0].success and only[0].mode == "lg"
+
+
+def test_input_errors_name_what_and_where(release):
+    p = Planner.load(release["folder"])
+    d = json.loads(SAMPLE.read_text())
+
+    def bad(mutate, err, match):
+        dd = json.loads(json.dumps(d))
+        mutate(dd)
+        with pytest.raises(err, match=match):
+            p.check_terrain(dd)
+
+    bad(lambda x: x["patches"][3][1].__setitem__(2, float("nan")), NonFiniteInputError, r"patches\[3\]\.vertices\[1, 2\]")
+    bad(lambda x: x["patches"][4].pop(), InputShapeError, r"patches\[4\]\.vertices: expected shape \(4, 3\)")
+    bad(lambda x: x["patches"][2][0].__setitem__(2, 0.3), PatchGeometryError, r"patches\[2\]: not planar")
+    bad(lambda x: x["patches"][2].reverse(), PatchGeometryError, r"patches\[2\]: .*counter-clockwise")
+    bad(lambda x: [v.__setitem__(0, v[0] + 3.0) for v in x["patches"][5]], OutOfReachError, r"patches\[5\]")
+    bad(lambda x: x.__setitem__("patches", x["patches"][:2]), InputShapeError, "at least one stepping patch")
+    tiny = [[0.30, 0.05, 0.0], [0.25, 0.05, 0.0], [0.25, 0.0, 0.0], [0.30, 0.0, 0.0]]
+    bad(lambda x: x["patches"].__setitem__(2, tiny), PatchGeometryError, "smaller than the foot")
+    t = p.check_terrain(d)
+    s = p.initial_state(t)
+    s.x = np.r_[s.x[:8], np.inf]
+    with pytest.raises(NonFiniteInputError, match=r"state\.x\[8\]"):
+        p.plan_cycle(s, t)
+    s = p.initial_state(t)
+    s.feet["L"] = s.feet["L"] + [0, 0, 0.2]
+    with pytest.raises(OutOfReachError, match=r"state\.feet\['L'\]"):
+        p.plan_cycle(s, t)
+    for kw, match in ((dict(v=5.0), r"v=5"), (dict(T=0.1), r"T=0.1"), (dict(slope=7.0), "slope=7"),
+                      (dict(robot="dog"), "robot='dog'"), (dict(v=float("nan")), "not finite")):
+        a = dict(robot="half_cheetah", objective="J1", slope=0.0, v=1.0, T=0.8, **kw)
+        with pytest.raises((TaskRangeError, NonFiniteInputError), match=match):
+            p.select_gait(**a)
+
+
+def test_cli_plan_writes_plot(release, tmp_path):
+    png = tmp_path / "plan.png"
+    r = subprocess.run([sys.executable, "-m", "pipeline.planner", "plan", "--release", str(release["folder"]),
+                        "--terrain", str(SAMPLE), "--cycles", "2", "--plot", str(png)], cwd=REPO,
+                       capture_output=True, text=True, timeout=300, env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2/2 cycles planned and verified" in r.stdout and png.stat().st_size > 1000
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"patches": [[[0, 0, 0]] * 4] * 3}))
+    r = subprocess.run([sys.executable, "-m", "pipeline.planner", "plan", "--release", str(release["folder"]),
+                        "--terrain", str(bad)], cwd=REPO, capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert r.returncode == 2 and "degenerate" in r.stderr
