@@ -28,6 +28,7 @@ kinematics:                  # reachability polytopes from sampled Talos configu
   max_facets_com: 24
   max_facets_foot: 16
   max_tries_factor: 50
+  foot_margin: 0.0         # m, relative-footstep polytopes shrunk on every facet (REFERENCE "side margin" 0.05: infeasible first step, off)
 rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   max_cycles: 28
   initial_com: [0.0, 0.0, 0.75]
@@ -51,6 +52,26 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): traditional RHP, 3-step PH
+  method: baseline
+  prediction_steps: 3
+  families: [moderate, large]
+  split: train
+  max_terrains_per_family: -1
+oracle_dataset:              # REFERENCE outlier limits, contact frame, on x_0 and x*
+  drop_outliers: true
+  outlier_limits: {vx: 0.5, vy: 0.5, vz: 0.225, Lx: 0.75, Ly: 0.75, Lz: 0.35}
+oracle:                      # the oracle MLP (REFERENCE: 4 x 256 ReLU, MSE, Adam lr 1e-4, 20 % validation)
+  hidden: [256, 256, 256, 256]
+  learning_rate: 1.0e-4
+  epochs: 2000
+  batch_size: 64
+  patience: 100
+  validation_fraction: 0.2
+  weight_decay: 0.0
+  seed: 0
+  dtype: float64
+  min_terrains: 2
 publish:                     # planner release (stage publish; pipeline.planner loads it)
   name: dev                  # human tag of the release
   method: baseline           # the planner's RHP without an oracle (and mode=baseline)
