@@ -82,3 +82,15 @@ oracle-dataset: setup ## stage: oracle dataset, 85 inputs / 14 outputs per verif
 .PHONY: train-oracle
 train-oracle: setup ## stage: torch MLP oracle per terrain family (safetensors + JSON, learning curves, RMSE)
 	$(RUN) $@ $(ARGS)
+
+.PHONY: publish
+publish: setup ## stage: planner release (oracle, gait maps + warm starts, polytopes, settings; manifest + model card)
+	$(RUN) $@ $(ARGS)
+
+.PHONY: evaluate
+evaluate: setup ## stage: held-out gait tasks (Tables 7/8) and terrains (Tables 2/4/5) through the published planner
+	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-planner
+bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets (BENCH_ARGS pass through)
+	$(PY) -m pipeline.planner.bench --out artifacts/bench/planner.json $(BENCH_ARGS)

@@ -78,4 +78,11 @@ publish:                     # planner release (stage publish; pipeline.planner 
   prediction_steps: 1
   fallback_method: baseline  # LG-fallback: solved after a failed locally-guided cycle
   fallback_prediction_steps: 1
-  duration_slack: 0.15       # eq. 26 epsilon of the LG cycle
+evaluate:                    # held-out evaluation through the published planner (stage evaluate)
+  gait_warm_starts: [knn, mean, none]
+  gait_split: test
+  cost_rtol: 0.01
+  rhp_variants: [baseline-ps1, mf2-ps1, mf3-ps1, lg, lg-fallback]
+  terrain_split: test
+  max_terrains_per_family: 2
+  max_cycles: 10

@@ -33,7 +33,6 @@ class PublishConfig:
     prediction_steps: int = 1
     fallback_method: str = "baseline"  # LG-fallback: the RHP solved after a failed LG cycle
     fallback_prediction_steps: int = 1
-    duration_slack: float = 0.15  # eq. 26 epsilon of the LG cycle (REFERENCE: 0.15 large slopes)
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name or any(c in self.name for c in "/\\\n"):
@@ -42,7 +41,6 @@ class PublishConfig:
         check_range("publish.fallback_method", self.fallback_method, choices=METHODS)
         check_range("publish.prediction_steps", self.prediction_steps, lo=0, hi=5)
         check_range("publish.fallback_prediction_steps", self.fallback_prediction_steps, lo=0, hi=5)
-        check_range("publish.duration_slack", self.duration_slack, lo=0.0, hi=1.0)
 
 
 def _json(path: Path, obj) -> None:
@@ -147,9 +145,8 @@ def build_release(ctx, cfg: PublishConfig) -> dict:
         "solver": dataclasses.asdict(ctx.config["solver"]),
         "rhp": {"method": cfg.method, "prediction_steps": cfg.prediction_steps,
                 "fallback_method": cfg.fallback_method, "fallback_prediction_steps": cfg.fallback_prediction_steps,
-                "duration_slack": cfg.duration_slack,
                 **{k: rhp[k] for k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source",
-                                       "verify_steps")}}})
+                                       "verify_steps", "lg_slack")}}})
     groups, gait_metrics = _gait_part(ctx, stage_dir)
     fams, oracle_metrics = _oracle_part(ctx, stage_dir)
     held = {"gait_maps": gait_metrics, "oracle": oracle_metrics or None,
@@ -170,7 +167,7 @@ CONTENTS = {
     "polytopes.npz": "kinematic polytopes A x <= b (eq. 15-16): com_in_left/right (CoM in the sole frame), "
                      "right_in_left / left_in_right (one sole in the other's frame), arrays <name>_A (m, 3), <name>_b (m,), m",
     "planner.json": "formulation (pipeline.formulations.centroidal.FormulationConfig), solver (SolverConfig), "
-                    "rhp (baseline / fallback horizon, eq. 26 slack, initial state)",
+                    "rhp (baseline / fallback horizon, eq. 26 slack per terrain family, initial state)",
     "gait/index.json": "gait-map groups: model, objective, slope [deg], v range [m/s], T range [s], "
                        "fixed-gait formulation, held-out accuracy",
     "gait/models/<model>.json": "single-rigid-body model (mass kg, inertia kg m^2 body frame, nominal feet m, box m)",

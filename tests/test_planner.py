@@ -58,7 +58,10 @@ def test_release_round_trip(release):
         np.testing.assert_array_equal(v, ref[k])
     assert p.fcfg.knots_per_phase == cfg.formulation.knots_per_phase
     assert p.robot.mass == pytest.approx(kin.read_json("robot.json")["mass"])
-    assert p.oracle is None  # no train-oracle stage yet: baseline mode
+    assert (p.oracle is None) == (not man["oracle_families"])
+    if man["oracle_families"]:  # the published oracle(s) and their held-out metrics
+        assert man["lineage"]["train-oracle"]["version"] == art.manifest["inputs"]["train-oracle"]
+        assert man["heldout_metrics"]["oracle"]
     g = p.select_gait("half_cheetah", "J1", 0.0, 1.0, 0.8)
     assert g.success and g.verified and abs(sum(g.probabilities.values()) - 1) < 1e-9
     assert g.gait_key in g.probabilities and g.probabilities[g.gait_key] == max(g.probabilities.values())
@@ -111,7 +114,7 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 from pipeline.planner import Planner
 p = Planner.load({str(release["folder"])!r})
-cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2))
+cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2))  # lg-fallback when the release has an oracle
 assert len(cycles) == 2 and all(c.success and c.verified for c in cycles), [c.summary() for c in cycles]
 g = p.select_gait("half_cheetah", "J1", 0.0, 1.2, 1.0)
 assert g.success, g.summary()
@@ -130,7 +133,7 @@ def test_same_plans_as_the_offline_loop(release):
 
     p = Planner.load(release["folder"])
     t = p.check_terrain(SAMPLE)
-    cycles = list(p.rhp(t, n_cycles=4))
+    cycles = list(p.rhp(t, n_cycles=4, mode="baseline"))
     rc = RHPConfig(method="baseline", prediction_steps=1, max_cycles=4)
     rows, ep, _ = run_episode(t, rc, p.fcfg, p.scfg, p.robot, p.polytopes)
     assert ep["success"] and len(rows) == len(cycles) == 4
@@ -142,54 +145,62 @@ def test_same_plans_as_the_offline_loop(release):
     # plan_cycle step by step (warm starts kept between consecutive calls) gives the same plan
     st_ = p.initial_state(t)
     for r in rows:
-        c = p.plan_cycle(st_, t)
+        c = p.plan_cycle(st_, t, mode="baseline")
         np.testing.assert_allclose(c.footstep, r["footstep"], atol=1e-6)
         st_ = c.next_state
 
 
-class GroundTruthOracle:
-    """Stand-in oracle (tests only): the local objective of the baseline 2-step solve of the
-    same cycle, i.e. a perfect oracle; `bad_durations` makes it predict infeasible phases."""
+class ReplayOracle:
+    """Stand-in oracle (tests only): replays the 14 outputs of the offline baseline rollout's
+    cycles in order (a near-perfect oracle); `bad_durations` predicts 3 s phases, outside the
+    phase-duration bounds, so eq. 26 makes the LG cycle infeasible."""
 
-    def __init__(self, planner, bad_durations=False):
-        self.p, self.bad = planner, bad_durations
+    def __init__(self, rows, bad_durations=False):
+        from pipeline.oracle.features import oracle_targets
 
-    def local_objective(self, cy):
-        from pipeline.planner.cycle import Memory, solve_cycle
-        from pipeline.formulations.centroidal import HorizonShape
+        self.ys = [oracle_targets(r["x_terminal"], r["footstep"], r["phase_durations"], r["stance_foot"],
+                                  np.reshape(r["stance_patch_vertices"], (4, 3)),
+                                  self._landing(r)) for r in rows]
+        if bad_durations:
+            for y in self.ys:
+                y[-3:] = [3.0, 6.0, 9.0]
+        self.k = 0
 
-        t = self.t
-        step = next(i for i in range(t.n_steps) if np.allclose(t.step_patch(i).vertices, cy.landing_patch_vertices))
-        fp = {"L": _patch_of(t, cy.left_patch_vertices), "R": _patch_of(t, cy.right_patch_vertices)}
-        feet = {cy.swing_side: cy.swing_foot, ("R" if cy.swing_side == "L" else "L"): cy.stance_foot}
-        out = solve_cycle(self.p.nlps, self.p.scfg, self.p.rhp_cfg,
-                          HorizonShape("baseline", 1, self.p.fcfg.knots_per_phase, cy.swing_side),
-                          t, step, cy.x_init, feet, fp, Memory())
-        sol = out["sol"]
-        T = np.array([3.0, 3.0, 3.0]) if self.bad else sol.phase_durations[0]
-        return {"x_terminal": sol.execution_terminal_state, "footstep": sol.footsteps[0],
-                "switching_times": np.cumsum(T)}
+    landing = {}
+
+    def _landing(self, r):
+        return self.landing[r["cycle"]]
+
+    def predict(self, X):
+        assert np.shape(X) == (85,)
+        y = self.ys[self.k % len(self.ys)]
+        self.k += 1
+        return y
 
 
-def _patch_of(t, vertices):
-    return next(p for p in t.patches if np.allclose(p.vertices, vertices))
+def _replay(p, t, n, bad=False):
+    from pipeline.rhp.loop import RHPConfig, run_episode
+
+    rows, ep, _ = run_episode(t, RHPConfig(method="baseline", prediction_steps=1, max_cycles=n), p.fcfg, p.scfg,
+                              p.robot, p.polytopes)
+    assert ep["success"]
+    ReplayOracle.landing = {i: t.step_patch(i).vertices for i in range(n)}
+    return ReplayOracle(rows, bad)
 
 
 def test_lg_cycles_and_fallback(release):
     p = Planner.load(release["folder"])
     t = p.check_terrain(SAMPLE)
-    p.oracle = GroundTruthOracle(p)
-    p.oracle.t = t
-    lg = list(p.rhp(t, n_cycles=3))  # default mode with an oracle: lg-fallback
-    assert all(c.success and c.verified for c in lg) and len(lg) == 3
+    p.oracle = _replay(p, t, 3)
+    lg = list(p.rhp(t, n_cycles=3, mode="lg-fallback"))
+    assert len(lg) == 3 and all(c.success and c.verified for c in lg), [c.summary() for c in lg]
     assert all(c.mode == "lg" and not c.fallback_used for c in lg), [c.summary() for c in lg]
-    # perfect oracle: the LG footstep is the ground truth's (eq. 25 weight 1e4)
-    for c in lg:
+    for c in lg:  # the replayed ground truth is tracked (eq. 25 weight 1e4)
         assert np.linalg.norm(c.footstep - np.asarray(c.local_objective["footstep"])) < 0.02
-    p.oracle = GroundTruthOracle(p, bad_durations=True)  # eq. 26 bounds outside the phase bounds
-    p.oracle.t = t
-    fb = list(p.rhp(t, n_cycles=2))
-    assert all(c.success and c.fallback_used and c.mode == "fallback" and c.lg_status for c in fb)
+    p.oracle = _replay(p, t, 2, bad=True)
+    fb = list(p.rhp(t, n_cycles=2, mode="lg-fallback"))
+    assert len(fb) == 2 and all(c.success and c.fallback_used and c.mode == "fallback" and c.lg_status for c in fb)
+    p.oracle.k = 0
     only = list(p.rhp(t, n_cycles=2, mode="lg"))
     assert len(only) == 1 and not only[0].success and only[0].mode == "lg"
 

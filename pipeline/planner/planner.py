@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from pipeline.planner import cycle as cyc
 from pipeline.planner.gait import GaitGroup, WARM_STARTS, check_task, find_group, model_from_json, select
 from pipeline.planner.inputs import (InputShapeError, PlannerInputError, PlannerState, Reach, check_state,
                                      parse_terrain)
-from pipeline.planner.oracle import ReleaseOracle, cycle_inputs
+from pipeline.planner.oracle import ReleaseOracle
 from pipeline.planner.release import ReleaseError, load_json, load_npz, resolve_release, verify_release
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig
@@ -46,7 +47,11 @@ class Planner:
         self.gait_groups, self.gait_models = gait_groups, gait_models
         self.oracle = oracle  # anything with local_objective(CycleInputs) -> dict (see planner.oracle)
         self.reach = Reach.from_polytopes(polytopes, (robot.foot_length, robot.foot_width))
-        self.nlps = cyc.NLPCache(fcfg, robot, polytopes)
+        from pipeline.rhp.loop import RHPConfig  # numpy + casadi (the loop the rollouts run)
+
+        self.rcfg = RHPConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in rhp.items()
+                                 if k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source",
+                                          "verify_steps", "lg_slack")})
         self._memory = cyc.Memory()
 
     # --- loading ------------------------------------------------------------------------------
@@ -132,7 +137,9 @@ class Planner:
         mode = self._mode(mode)
         method, ps = self._baseline_shape(method, prediction_steps)
         st = self.initial_state(t) if state is None else check_state(state, t, self.reach)
-        n_avail = t.n_steps - st.step - (ps if mode == "baseline" else 0)
+        from pipeline.rhp.loop import N_PREVIEW
+
+        n_avail = t.n_steps - st.step - (ps if mode == "baseline" else N_PREVIEW - 1)
         if n_cycles is not None and (isinstance(n_cycles, bool) or not isinstance(n_cycles, (int, np.integer))
                                      or n_cycles < 1):
             raise InputShapeError(f"rhp(n_cycles={n_cycles!r}): expected a positive integer")
@@ -155,39 +162,44 @@ class Planner:
         return method, int(ps)
 
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
+        """run_episode's loop body for one cycle (same calls, same order)."""
+        from pipeline.rhp.loop import GUIDED_SOLVER, N_PREVIEW, _local_objective, _plan_cycle
+
         i, swing = st.step, st.swing
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
         foot_patch = {s: t.patches[st.foot_patch[s]] for s in ("L", "R")}
-        Nk = self.fcfg.knots_per_phase
-        lo_dict, lo, lg_status = None, None, ""
-        out = None
-        used_mode = mode
-        t_extra, it_extra = 0.0, 0
+        Nk, rc = self.fcfg.knots_per_phase, self.rcfg
+        common = (t, i, st.x, feet, foot_patch, rc, self.fcfg)
+        lo, oracle_time, lg_status, fallback_used, first = None, 0.0, "", False, None
         if mode in ("lg", "lg-fallback"):
-            lo_dict = self.oracle.local_objective(cycle_inputs(st.x, feet, foot_patch, swing, t, i))
-            lo = cyc.make_local_objective(lo_dict["x_terminal"], lo_dict["footstep"], lo_dict["switching_times"],
-                                          float(self.rhp_cfg["duration_slack"]))
+            if 2 + i + N_PREVIEW > len(t.patches):
+                raise InputShapeError(f"state.step: {i}; the oracle needs {N_PREVIEW} patches from the landing "
+                                      f"patch on (terrain.patches[{2 + i}..{1 + i + N_PREVIEW}]), the terrain has "
+                                      f"{len(t.patches)}")
+            net = self.oracle.network_for(t.family) if hasattr(self.oracle, "network_for") else self.oracle
+            lo, oracle_time = _local_objective(net, t, i, st.x, swing, feet, foot_patch, rc)
             shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
-            out = cyc.solve_cycle(self.nlps, self.scfg, self.rhp_cfg, shape, t, i, st.x, feet, foot_patch,
-                                  memory, lo)
-            used_mode = "lg"
-            if not out["ok"] and mode == "lg-fallback":
-                lg_status = out["res"].status if not out["res"].success else f"verification: {out['rep'].summary()}"
-                t_extra, it_extra = out["time"], out["iterations"]
-                fps = int(self.rhp_cfg["fallback_prediction_steps"])
-                fps = min(fps, t.n_steps - i - 1)  # the terrain's last patches allow fewer
-                shape = HorizonShape(self.rhp_cfg["fallback_method"], fps, Nk, swing)
-                out = cyc.solve_cycle(self.nlps, self.scfg, self.rhp_cfg, shape, t, i, st.x, feet, foot_patch,
-                                      memory)
-                used_mode = "fallback"
+            att = _plan_cycle(shape, *common, replace(self.scfg, **GUIDED_SOLVER), self.robot, self.polytopes,
+                              memory.same_side, memory.previous, memory.prev_built, local_objective=lo)
+            spent, used = oracle_time + att.time, "lg"
+            if not att.ok and mode == "lg-fallback" and i + 1 < t.n_steps:
+                lg_status, first = att.failure(), att
+                fb = HorizonShape(self.rhp_cfg["fallback_method"], int(self.rhp_cfg["fallback_prediction_steps"]),
+                                  Nk, swing)
+                att = _plan_cycle(fb, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
+                                  memory.previous, memory.prev_built)
+                att.iterations += first.iterations
+                spent += att.time
+                fallback_used, used = True, "fallback"
         else:
             shape = HorizonShape(method, ps, Nk, swing)
-            out = cyc.solve_cycle(self.nlps, self.scfg, self.rhp_cfg, shape, t, i, st.x, feet, foot_patch, memory)
-            used_mode = "baseline"
-        res, sol, rep, ok = out["res"], out["sol"], out["rep"], out["ok"]
-        status = res.status
+            att = _plan_cycle(shape, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
+                              memory.previous, memory.prev_built)
+            spent, used = att.time, "baseline"
+        res, sol, rep, ok = att.res, att.sol, att.rep, att.ok
         K = 3 * Nk
         nan3 = np.full(3, np.nan)
+        nxt = None
         if ok:
             ex = sol.execution_states
             tg = sol.time_grid()[: ex.shape[0]]
@@ -197,28 +209,28 @@ class Planner:
             new_feet, new_patch = dict(feet), dict(st.foot_patch)
             new_feet[swing] = step.copy()
             new_patch[swing] = 2 + i
-            nxt = PlannerState(x=sol.execution_terminal_state, feet=new_feet, foot_patch=new_patch, step=i + 1) \
-                if i + 1 < t.n_steps else None
-            # the offline loop's bookkeeping: this solve warm-starts the cycle two ahead
-            memory.previous, memory.prev_built = sol, out["built"]
-            memory.same_side[(out["kind"], swing)] = (sol, sol.initial_feet)
-            memory.last_step = i
-            memory.budget = sol.execution_duration
+            if i + 1 < t.n_steps:
+                nxt = PlannerState(x=sol.execution_terminal_state, feet=new_feet, foot_patch=new_patch, step=i + 1)
+            sh = att.built.shape  # the offline loop's bookkeeping: this solve warm-starts later cycles
+            memory.same_side[(swing, sh.method, sh.prediction_steps, sh.terminal)] = (sol, sol.initial_feet)
+            memory.previous, memory.prev_built, memory.last_step = sol, att.built, i
         else:
             tg = np.full(K + 1, np.nan)
             com = vel = L = np.full((K + 1, 3), np.nan)
             forces, active = np.full((K, 8, 3), np.nan), np.zeros((K, 8), bool)
-            step, T, nxt = nan3, nan3, None
+            step, T = nan3, nan3
+        lo_d = None if lo is None else {"x_terminal": lo.x_terminal.tolist(), "footstep": lo.footstep.tolist(),
+                                        "switching_times": np.asarray(lo.switching_times).tolist(),
+                                        "duration_slack": float(lo.duration_slack)}
         return cyc.CycleResult(
-            step=i, swing_side=swing, mode=used_mode, method=out["built"].shape.method,
-            prediction_steps=out["built"].shape.prediction_steps, status=status, success=ok,
-            verified=out["verified"], verification="no solution" if rep is None else rep.summary(),
-            solve_time=float(out["time"] + t_extra), iterations=int(out["iterations"] + it_extra), time=tg,
-            com=com, com_vel=vel, angular_momentum=L, forces=forces, active=active, footstep=step,
-            phase_durations=T, cost=float(res.f) if np.isfinite(res.f) else math.nan,
-            local_objective=None if lo_dict is None else {k: np.asarray(v, float).tolist() for k, v in lo_dict.items()},
-            lg_status=lg_status, fallback_used=used_mode == "fallback", warm_start=out["warm"],
-            retried_cold=out["retried"], next_state=nxt, solution=sol if ok else None)
+            step=i, swing_side=swing, mode=used, method=att.built.shape.method,
+            prediction_steps=att.built.shape.prediction_steps, status=res.status, success=ok,
+            verified=bool(rep is not None and rep.passed), verification="no solution" if rep is None else rep.summary(),
+            solve_time=float(spent), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
+            angular_momentum=L, forces=forces, active=active, footstep=step, phase_durations=T,
+            cost=float(res.f) if np.isfinite(res.f) else math.nan, local_objective=lo_d, lg_status=lg_status,
+            fallback_used=fallback_used, warm_start=bool(att.warm), retried_cold=bool(att.retried),
+            next_state=nxt, solution=sol if ok else None)
 
     # --- gait selection -----------------------------------------------------------------------
     def gait_tasks_range(self) -> list[dict]:
@@ -243,14 +255,22 @@ class Planner:
         return g, v, T
 
     def warm_up(self) -> float:
-        """Build the default cycle NLPs now (first plan_cycle otherwise pays it); returns seconds."""
+        """Build the default cycle NLP and its IPOPT instances now (the first plan_cycle otherwise
+        pays it); returns seconds."""
+        from pipeline.rhp.loop import GUIDED_SOLVER, get_nlp
+        from pipeline.solvers.nlp import get_solver
+
         t0 = time.perf_counter()
         Nk = self.fcfg.knots_per_phase
         if self.oracle is not None:
-            self.nlps.get(HorizonShape("baseline", 0, Nk, "L", terminal="local_objective"))
+            shape, scfg = HorizonShape("baseline", 0, Nk, "L", terminal="local_objective"), \
+                replace(self.scfg, **GUIDED_SOLVER)
         else:
             m, ps = self._baseline_shape(None, None)
-            self.nlps.get(HorizonShape(m, ps, Nk, "L"))
+            shape, scfg = HorizonShape(m, ps, Nk, "L"), self.scfg
+        built = get_nlp(shape, self.fcfg, self.robot, self.polytopes)
+        for warm in (False, True):
+            get_solver(built, scfg, warm)
         return time.perf_counter() - t0
 
 
