@@ -114,8 +114,11 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 from pipeline.planner import Planner
 p = Planner.load({str(release["folder"])!r})
-cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2))  # lg-fallback when the release has an oracle
+cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2, mode="baseline"))
 assert len(cycles) == 2 and all(c.success and c.verified for c in cycles), [c.summary() for c in cycles]
+if p.oracle is not None:  # the published oracle runs too (its quality is the smoke model's)
+    lg = p.plan_cycle(p.initial_state({str(SAMPLE)!r}), {str(SAMPLE)!r})
+    assert lg.mode in ("lg", "fallback") and lg.local_objective is not None
 g = p.select_gait("half_cheetah", "J1", 0.0, 1.2, 1.0)
 assert g.success, g.summary()
 bad = [m for m in sys.modules if m.split(".")[0] in BLOCKED]
@@ -142,6 +145,17 @@ def test_same_plans_as_the_offline_loop(release):
         np.testing.assert_allclose(c.footstep, r["footstep"], atol=1e-6)
         np.testing.assert_allclose(c.phase_durations, r["phase_durations"], atol=1e-6)
         np.testing.assert_allclose(c.com[-1], r["x_terminal"][:3], atol=1e-6)
+    if p.oracle is not None:  # the published oracle: LG-fallback as the offline loop runs it
+        net = p.oracle.network_for(t.family)
+        rows_lg, _, _ = run_episode(t, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=4), p.fcfg,
+                                    p.scfg, p.robot, p.polytopes, oracle=net)
+        lg = list(p.rhp(t, n_cycles=4, mode="lg-fallback"))
+        assert len(lg) == len(rows_lg) >= 1
+        for c, r in zip(lg, rows_lg):
+            assert c.success == r["success"] and c.fallback_used == r["fallback_used"]
+            np.testing.assert_allclose(c.footstep, r["footstep"], atol=1e-6)
+            np.testing.assert_allclose(c.phase_durations, r["phase_durations"], atol=1e-6)
+            np.testing.assert_allclose(c.local_objective["footstep"], r["local_objective"][9:12], atol=1e-9)
     # plan_cycle step by step (warm starts kept between consecutive calls) gives the same plan
     st_ = p.initial_state(t)
     for r in rows:
@@ -234,7 +248,7 @@ def test_input_errors_name_what_and_where(release):
         p.plan_cycle(s, t)
     for kw, match in ((dict(v=5.0), r"v=5"), (dict(T=0.1), r"T=0.1"), (dict(slope=7.0), "slope=7"),
                       (dict(robot="dog"), "robot='dog'"), (dict(v=float("nan")), "not finite")):
-        a = dict(robot="half_cheetah", objective="J1", slope=0.0, v=1.0, T=0.8, **kw)
+        a = {**dict(robot="half_cheetah", objective="J1", slope=0.0, v=1.0, T=0.8), **kw}
         with pytest.raises((TaskRangeError, NonFiniteInputError), match=match):
             p.select_gait(**a)
 
@@ -252,3 +266,126 @@ def test_cli_plan_writes_plot(release, tmp_path):
                         "--terrain", str(bad)], cwd=REPO, capture_output=True, text=True, timeout=300,
                        env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert r.returncode == 2 and "degenerate" in r.stderr
+
+
+# --- fuzzing the input checks (hypothesis): thousands of malformed inputs, no other exception ----
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as hs  # noqa: E402
+
+_JUNK = hs.recursive(hs.none() | hs.booleans() | hs.floats(allow_nan=True, allow_infinity=True)
+                     | hs.integers(-10 ** 30, 10 ** 30) | hs.text(max_size=4),
+                     lambda c: hs.lists(c, max_size=5) | hs.dictionaries(hs.text(max_size=3), c, max_size=3),
+                     max_leaves=16)
+_NUM = hs.floats(allow_nan=True, allow_infinity=True) | hs.floats(-3, 3)
+_MUTATIONS = ("junk_patch", "junk_vertex", "junk_coord", "perturb", "shift", "scale", "permute", "drop",
+              "junk_field", "junk_top", "extra_vertex")
+
+
+@hs.composite
+def _terrain_inputs(draw):
+    d = json.loads(SAMPLE.read_text())
+    for _ in range(draw(hs.integers(1, 3))):
+        if not isinstance(d, dict) or not isinstance(d.get("patches"), list) or not d["patches"]:
+            break
+        P = d["patches"]
+        i = draw(hs.integers(0, len(P) - 1))
+        kind = draw(hs.sampled_from(_MUTATIONS))
+        ok_patch = isinstance(P[i], list) and len(P[i]) == 4 and all(isinstance(v, list) and len(v) == 3 for v in P[i])
+        if kind == "junk_patch":
+            P[i] = draw(_JUNK)
+        elif kind == "junk_vertex" and isinstance(P[i], list) and P[i]:
+            P[i][draw(hs.integers(0, len(P[i]) - 1))] = draw(_JUNK)
+        elif kind == "junk_coord" and ok_patch:
+            P[i][draw(hs.integers(0, 3))][draw(hs.integers(0, 2))] = draw(_NUM | _JUNK)
+        elif kind == "perturb" and ok_patch:
+            P[i][draw(hs.integers(0, 3))][draw(hs.integers(0, 2))] += draw(hs.floats(-2, 2))
+        elif kind == "shift" and ok_patch:
+            off = [draw(hs.floats(-20, 20)) for _ in range(3)]
+            P[i] = [[a + o for a, o in zip(v, off)] for v in P[i]]
+        elif kind == "scale" and ok_patch:
+            s = draw(hs.floats(0, 3))
+            c = np.mean(P[i], axis=0)
+            P[i] = (c + s * (np.asarray(P[i]) - c)).tolist()
+        elif kind == "permute" and ok_patch:
+            P[i] = [P[i][j] for j in draw(hs.permutations(range(4)))]
+        elif kind == "drop":
+            d["patches"] = P[:draw(hs.integers(0, len(P)))]
+        elif kind == "junk_field":
+            d[draw(hs.sampled_from(["format", "patches", "terrain_id", "family"]))] = draw(_JUNK)
+        elif kind == "junk_top":
+            d = draw(_JUNK)
+        elif kind == "extra_vertex" and ok_patch:
+            P[i] = P[i] + [P[i][0]]
+    return d
+
+
+def _only_input_errors(fn, *args, **kw):
+    from pipeline.planner import PlannerInputError
+
+    try:
+        fn(*args, **kw)
+        return "ok"
+    except PlannerInputError as e:
+        assert str(e), "an input error must say what and where"
+        return type(e).__name__
+
+
+@pytest.fixture(scope="module")
+def planner(release):
+    return Planner.load(release["folder"])
+
+
+_FUZZ = settings(max_examples=2500, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+
+
+@_FUZZ
+@given(data=hs.data())
+def test_fuzz_terrain(planner, data):
+    d = data.draw(_terrain_inputs())
+    _only_input_errors(planner.check_terrain, d)
+
+
+@hs.composite
+def _state_inputs(draw):
+    s = {"x": [0.0, 0.0, 0.75, 0, 0, 0, 0, 0, 0], "feet": {"L": [0.0, 0.1, 0.0], "R": [0.0, -0.1, 0.0]},
+         "foot_patch": {"L": 0, "R": 1}, "step": 0}
+    for _ in range(draw(hs.integers(1, 3))):
+        kind = draw(hs.sampled_from(["x", "x_entry", "feet", "foot", "foot_entry", "foot_patch", "step", "key", "top"]))
+        if not isinstance(s, dict):
+            break
+        if kind == "x":
+            s["x"] = draw(_JUNK)
+        elif kind == "x_entry" and isinstance(s.get("x"), list) and s["x"]:
+            s["x"][draw(hs.integers(0, len(s["x"]) - 1))] = draw(_NUM | _JUNK)
+        elif kind == "feet":
+            s["feet"] = draw(_JUNK)
+        elif kind == "foot" and isinstance(s.get("feet"), dict):
+            s["feet"][draw(hs.sampled_from(["L", "R", "X"]))] = draw(_JUNK | hs.lists(hs.floats(-3, 3), min_size=3, max_size=3))
+        elif kind == "foot_entry" and isinstance(s.get("feet"), dict) and isinstance(s["feet"].get("L"), list) and s["feet"]["L"]:
+            s["feet"]["L"][draw(hs.integers(0, len(s["feet"]["L"]) - 1))] = draw(_NUM)
+        elif kind == "foot_patch":
+            s["foot_patch"] = draw(_JUNK | hs.fixed_dictionaries({"L": hs.integers(-3, 12), "R": hs.integers(-3, 12)}))
+        elif kind == "step":
+            s["step"] = draw(_JUNK | hs.integers(-5, 20))
+        elif kind == "key":
+            s.pop(draw(hs.sampled_from(["x", "feet", "foot_patch"])), None)
+        elif kind == "top":
+            s = draw(_JUNK)
+    return s
+
+
+@_FUZZ
+@given(data=hs.data())
+def test_fuzz_state(planner, data):
+    from pipeline.planner.inputs import check_state
+
+    t = planner.check_terrain(SAMPLE)
+    _only_input_errors(check_state, data.draw(_state_inputs()), t, planner.reach)
+
+
+@_FUZZ
+@given(robot=hs.sampled_from(["half_cheetah", "anymal"]) | _JUNK, objective=hs.sampled_from(["J1", "J2"]) | _JUNK,
+       slope=hs.sampled_from([0.0, 20.0]) | _NUM | _JUNK, v=_NUM | hs.floats(-1, 4) | _JUNK,
+       T=_NUM | hs.floats(0, 3) | _JUNK, ws=hs.sampled_from(["knn", "mean", "none"]) | _JUNK)
+def test_fuzz_gait_task(planner, robot, objective, slope, v, T, ws):
+    _only_input_errors(planner.check_gait_task, robot, objective, slope, v, T, ws)
