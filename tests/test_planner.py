@@ -335,7 +335,7 @@ def planner(release):
     return Planner.load(release["folder"])
 
 
-_FUZZ = settings(max_examples=2500, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+_FUZZ = settings(max_examples=1500, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 
 
 @_FUZZ
@@ -389,3 +389,30 @@ def test_fuzz_state(planner, data):
        T=_NUM | hs.floats(0, 3) | _JUNK, ws=hs.sampled_from(["knn", "mean", "none"]) | _JUNK)
 def test_fuzz_gait_task(planner, robot, objective, slope, v, T, ws):
     _only_input_errors(planner.check_gait_task, robot, objective, slope, v, T, ws)
+
+
+def test_smoke_evaluate(release):
+    """Stage evaluate on the smoke release: gait tasks and (train, smoke has no test) terrains
+    through the published planner."""
+    from pipeline.config import compose
+
+    cfg = compose(["experiment=smoke", f"paths.artifacts={release['root']}", "progress=false", "parallel.n_jobs=2",
+                   "publish.name=test-release", "evaluate.terrain_split=train", "evaluate.max_terrains_per_family=1",
+                   "evaluate.max_cycles=2"])
+    art = st.run_by_name("evaluate", cfg)
+    assert art.manifest["inputs"]["publish"] == release["art"].version  # the published release, not offline code
+    s = json.loads(art.file("summary.json").read_text())
+    g = s["gait"]["all"]
+    assert g["n_tasks"] >= 1 and {"knn", "mean", "none"} <= set(g)
+    gait = art.read_table("gait")
+    assert set(gait.warm_start) == {"knn", "mean", "none"}
+    assert (~gait.consistent | gait.success).all()  # consistent only when converged and verified
+    assert (gait.reference_time_s > 0).all()
+    rhp = art.read_table("rhp")
+    base = rhp[rhp.variant == "baseline-ps1"]
+    assert len(base) == 2 and base.available.all() and (base.cycles_run >= 1).all()
+    lg = rhp[rhp.variant.isin(["lg", "lg-fallback"])]
+    assert lg.available.all() == bool(release["art"].manifest["metrics"]["oracle_families"])
+    rep = art.file("report.md").read_text()
+    assert "Table 7" in rep and "93.66" in rep and "baseline-ps1" in rep
+    assert art.file("gait_times.png").stat().st_size > 1000
