@@ -60,16 +60,24 @@ def _default(o):
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 
-def lineage(inputs: dict) -> dict:
-    """stage -> version, manifest sha256, config, created_at, git, its own inputs' versions."""
-    out = {}
-    for name, art in sorted(inputs.items()):
-        mf = art.path / "manifest.json"
+def lineage(inputs: dict, store=None) -> dict:
+    """Every stage upstream of the release (inputs, their inputs, ...): version, manifest sha256,
+    config, created_at, git, and its own inputs' versions."""
+    out, todo = {}, sorted(inputs.items())
+    while todo:
+        name, art = todo.pop(0)
+        if name in out:
+            continue
         m = art.manifest
-        out[name] = {"version": art.version, "manifest_sha256": hashlib.sha256(mf.read_bytes()).hexdigest(),
+        out[name] = {"version": art.version,
+                     "manifest_sha256": hashlib.sha256((art.path / "manifest.json").read_bytes()).hexdigest(),
                      "created_at": m.get("created_at"), "config": m.get("config"), "git": m.get("git"),
-                     "inputs": m.get("inputs", {})}
-    return out
+                     "inputs": m.get("inputs", {}), "direct_input": name in inputs}
+        if store is not None:
+            for dep, ver in sorted((m.get("inputs") or {}).items()):
+                if dep not in out and store.exists(dep, ver):
+                    todo.append((dep, store.load(dep, ver)))
+    return dict(sorted(out.items()))
 
 
 def _gait_part(ctx, out: Path) -> tuple[list, dict]:
@@ -152,7 +160,7 @@ def build_release(ctx, cfg: PublishConfig) -> dict:
     held = {"gait_maps": gait_metrics, "oracle": oracle_metrics or None,
             "kinematics": {k: kin.metrics.get(k) for k in ("fraction_samples_inside", "facets", "n_samples")}}
     man = {"name": cfg.name, "created_at": datetime.now(timezone.utc).isoformat(),
-           "lineage": lineage(ctx.inputs), "packages": _package_versions(), "heldout_metrics": held,
+           "lineage": lineage(ctx.inputs, ctx.store), "packages": _package_versions(), "heldout_metrics": held,
            "oracle_families": fams, "gait_groups": [g["name"] for g in groups],
            "contents": CONTENTS}
     (stage_dir / "README.md").write_text(model_card(man, robot, groups, fams, ctx))
@@ -188,7 +196,7 @@ def model_card(man: dict, robot: dict, groups: list, fams: list, ctx) -> str:
              "cycles = list(planner.rhp(\"pipeline/planner/sample_terrain.json\", n_cycles=4))", "```", "",
              "or `python -m pipeline.planner plan --release <this folder> --terrain terrain.json`.", "",
              "## What it was built from", ""]
-    for st, d in lin.items():
+    for st, d in lin.items():  # every upstream stage (direct inputs and theirs)
         lines.append(f"- `{st}` {d['version']} (created {d['created_at']}, git {((d.get('git') or {}).get('commit') or '')[:10]})")
     lines += ["", f"Robot: {robot.get('name')} {robot.get('mass'):.3f} kg, foot {robot.get('foot_length')} x "
               f"{robot.get('foot_width')} m ({robot.get('source')}).", "",
