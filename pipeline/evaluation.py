@@ -197,7 +197,8 @@ def plot_gait_times(rows, path):
     ref = {r["task_id"]: r["reference_time_s"] for r in rows}
     data = [list(ref.values())] + [[r["solve_time_s"] for r in rows if r["warm_start"] == ws and r.get("solve_time_s")]
                                    for ws in ("none", "mean", "knn")]
-    ax.boxplot([d if d else [np.nan] for d in data], labels=["search", "no warm", "mean", "k-NN"])
+    ax.boxplot([d if d else [np.nan] for d in data])
+    ax.set_xticks([1, 2, 3, 4], ["search", "no warm start", "region mean", "k-NN"])
     ax.set_yscale("log")
     ax.set_ylabel("time [s]")
     ax.set_title("gait selection on held-out tasks (published planner)")

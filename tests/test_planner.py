@@ -256,7 +256,7 @@ def test_input_errors_name_what_and_where(release):
 def test_cli_plan_writes_plot(release, tmp_path):
     png = tmp_path / "plan.png"
     r = subprocess.run([sys.executable, "-m", "pipeline.planner", "plan", "--release", str(release["folder"]),
-                        "--terrain", str(SAMPLE), "--cycles", "2", "--plot", str(png)], cwd=REPO,
+                        "--terrain", str(SAMPLE), "--cycles", "2", "--mode", "baseline", "--plot", str(png)], cwd=REPO,
                        capture_output=True, text=True, timeout=300, env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "2/2 cycles planned and verified" in r.stdout and png.stat().st_size > 1000
@@ -290,7 +290,8 @@ def _terrain_inputs(draw):
         P = d["patches"]
         i = draw(hs.integers(0, len(P) - 1))
         kind = draw(hs.sampled_from(_MUTATIONS))
-        ok_patch = isinstance(P[i], list) and len(P[i]) == 4 and all(isinstance(v, list) and len(v) == 3 for v in P[i])
+        ok_patch = isinstance(P[i], list) and len(P[i]) == 4 and all(
+            isinstance(v, list) and len(v) == 3 and all(type(a) in (int, float) for a in v) for v in P[i])
         if kind == "junk_patch":
             P[i] = draw(_JUNK)
         elif kind == "junk_vertex" and isinstance(P[i], list) and P[i]:
