@@ -7,7 +7,7 @@ planner.json, gait/ (maps, warm starts, models) and oracle/ when stage `train-or
 """
 from __future__ import annotations
 
-import importlib.util
+from pathlib import Path
 
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.publish import PublishConfig, build_release
@@ -16,7 +16,8 @@ from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 
 # the oracle joins the release as soon as its stage is registered (stages/train_oracle.py)
-_ORACLE = ("train-oracle",) if importlib.util.find_spec("stages.train_oracle") is not None else ()
+# (looked up beside this file: the registry scans this folder, not whatever `stages` the path finds first)
+_ORACLE = ("train-oracle",) if Path(__file__).with_name("train_oracle.py").is_file() else ()
 
 STAGE = Stage(
     name="publish",
