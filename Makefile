@@ -130,3 +130,15 @@ gait-heldout: setup ## held-out gait-map accuracy, confusion, reliability, k-NN 
 .PHONY: bench-oracle
 bench-oracle: setup ## benchmark: numpy oracle inference per call (BENCH_ARGS="--oracle artifacts/train-oracle/<v>/oracle_moderate.json")
 	$(PY) -m pipeline.oracle.bench --out artifacts/bench/oracle.json $(BENCH_ARGS)
+
+.PHONY: publish
+publish: setup ## stage: planner release (oracle, gait maps + warm starts, polytopes, settings; manifest + model card)
+	$(RUN) $@ $(ARGS)
+
+.PHONY: evaluate
+evaluate: setup ## stage: held-out gait tasks (Tables 7/8) and terrains (Tables 2/4/5) through the published planner
+	$(RUN) $@ $(ARGS)
+
+.PHONY: bench-planner
+bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets (BENCH_ARGS pass through)
+	$(PY) -m pipeline.planner.bench --out artifacts/bench/planner.json $(BENCH_ARGS)

@@ -113,3 +113,17 @@ cluster:           # pipeline.cluster (make cluster): which stage, which step, w
   step: part       # inputs | part | collect
   part: 0
   jobs: 1
+publish:                     # planner release (stage publish; pipeline.planner loads it)
+  name: dev                  # human tag of the release
+  method: baseline           # the planner's RHP without an oracle (and mode=baseline)
+  prediction_steps: 1
+  fallback_method: baseline  # LG-fallback: solved after a failed locally-guided cycle
+  fallback_prediction_steps: 1
+evaluate:                    # held-out evaluation through the published planner (stage evaluate)
+  gait_warm_starts: [knn, mean, none]
+  gait_split: test
+  cost_rtol: 0.01
+  rhp_variants: [baseline-ps1, mf2-ps1, mf3-ps1, lg, lg-fallback]
+  terrain_split: test
+  max_terrains_per_family: 2
+  max_cycles: 10

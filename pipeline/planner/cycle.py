@@ -1,0 +1,70 @@
+"""One RHP cycle as the online planner runs it: the offline loop's own pieces
+(pipeline.rhp.loop: `_plan_cycle` builds/caches the NLP, warm-starts from the solve two cycles
+back with the same swing foot and shape, retries cold, verifies with pipeline.verification;
+`_local_objective` turns the oracle's outputs into eq. 25-26 targets), so the same inputs give
+the same plan as the rollouts, with no copy of the formulation."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def switching_times_of(phase_durations) -> np.ndarray:
+    return np.cumsum(np.asarray(phase_durations, float))
+
+
+@dataclass
+class CycleResult:
+    """One planned cycle (world frame; SI units). `mode`: "lg" (locally guided, oracle),
+    "fallback" (baseline RHP after a failed LG cycle) or "baseline" (no oracle asked)."""
+
+    step: int
+    swing_side: str
+    mode: str
+    method: str
+    prediction_steps: int
+    status: str
+    success: bool  # solver success and verified
+    verified: bool
+    verification: str
+    solve_time: float  # s, every solve of the cycle (warm, cold retry, fallback)
+    iterations: int
+    time: np.ndarray  # (K+1,) knot times of the execution step, s
+    com: np.ndarray  # (K+1, 3) m
+    com_vel: np.ndarray  # (K+1, 3) m/s
+    angular_momentum: np.ndarray  # (K+1, 3) kg m^2/s
+    forces: np.ndarray  # (K, 8, 3) contact forces per point (L0..L3, R0..R3), patch frame, N
+    active: np.ndarray  # (K, 8) bool
+    footstep: np.ndarray  # (3,) landing position of the swing foot, m
+    phase_durations: np.ndarray  # (3,) s
+    cost: float
+    local_objective: dict | None = None  # the oracle's targets (LG / fallback cycles)
+    lg_status: str = ""  # status of the failed LG solve of a fallback cycle
+    fallback_used: bool = False
+    warm_start: bool = False
+    retried_cold: bool = False
+    next_state: object = None  # PlannerState after executing this cycle (None if failed)
+    solution: object = field(default=None, repr=False)  # CentroidalSolution
+
+    @property
+    def switching_times(self) -> np.ndarray:
+        return switching_times_of(self.phase_durations)
+
+    def summary(self) -> dict:
+        return {"step": self.step, "swing": self.swing_side, "mode": self.mode, "status": self.status,
+                "success": self.success, "verified": self.verified, "solve_time_s": round(self.solve_time, 4),
+                "iterations": self.iterations, "footstep": np.round(self.footstep, 4).tolist(),
+                "phase_durations": np.round(self.phase_durations, 4).tolist(),
+                "fallback_used": self.fallback_used}
+
+
+@dataclass
+class Memory:
+    """Warm-start memory of one episode, as run_episode keeps it."""
+
+    terrain_key: tuple = ()
+    last_step: int = -1
+    previous: object = None
+    prev_built: object = None
+    same_side: dict = field(default_factory=dict)  # (swing, method, prediction steps, terminal) -> (sol, feet)
