@@ -27,7 +27,10 @@ class GaitMapConfig:
     seed: int = 0
 
     def __post_init__(self):
-        hl = tuple(int(h) for h in self.hidden_layers)
+        try:
+            hl = tuple(int(h) for h in self.hidden_layers)
+        except (TypeError, ValueError):
+            raise ConfigError(f"gait_map.hidden_layers: got {self.hidden_layers!r}; need 3 positive integer sizes") from None
         if len(hl) != 3 or min(hl) < 1:
             raise ConfigError(f"gait_map.hidden_layers: got {list(hl)}; need 3 positive sizes")
         self.hidden_layers = hl

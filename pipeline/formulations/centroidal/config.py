@@ -62,13 +62,16 @@ class FormulationConfig:
     def __post_init__(self):
         check_range("formulation.knots_per_phase", self.knots_per_phase, lo=1, hi=50)
         check_range("formulation.mu", self.mu, lo=0.01, hi=2.0)
-        check_range("formulation.force_max", self.force_max, lo=1.0)
-        check_range("formulation.L_max", self.L_max, lo=0.0)
-        check_range("formulation.psi_max", self.psi_max, lo=0.0)
-        check_range("formulation.psi_weight", self.psi_weight, lo=0.0)
-        check_range("formulation.ext_psi_weight", self.ext_psi_weight, lo=0.0)
-        check_range("formulation.L_rate_max", self.L_rate_max, lo=0.0)
-        check_range("formulation.local_objective_weight", self.local_objective_weight, lo=0.0)
+        check_range("formulation.force_max", self.force_max, lo=1.0, hi=1e5)
+        check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)
+        check_range("formulation.psi_max", self.psi_max, lo=0.0, hi=10.0)
+        # cost weights far beyond these make IPOPT's problem badly scaled (no solve converges)
+        check_range("formulation.psi_weight", self.psi_weight, lo=0.0, hi=1e6)
+        check_range("formulation.ext_psi_weight", self.ext_psi_weight, lo=0.0, hi=1e6)
+        check_range("formulation.L_rate_max", self.L_rate_max, lo=0.0, hi=1e3)
+        check_range("formulation.local_objective_weight", self.local_objective_weight, lo=0.0, hi=1e8)
+        check_range("formulation.lever_scale", self.lever_scale, lo=0.1, hi=10.0)
+        check_range("formulation.force_scale", self.force_scale, lo=1.0, hi=1e5)
         for key in ("double_support", "single_support", "com_vel_x", "mf_com_height", "ext_com_height", "com_height"):
             v = tuple(getattr(self, key))
             if len(v) != 2 or v[0] > v[1]:
