@@ -22,7 +22,7 @@ mf_com_height: [0.65, 0.75]   # mf1-3 prediction steps: CoM above the stance foo
 psi_max: 0.55                 # trust region of eq. 21b-c
 lever_scale: 1.5
 force_scale: 400.0
-psi_weight: 1.0               # mf2/mf3: weight of the psi+/psi- squares in the running cost (ch. 5.2.2)
+psi_weight: 1000.0            # mf2/mf3: psi+/psi- squares in the running cost (ch. 5.2.2 gives no weight; 1 fails every episode, README)
 # our extensions mf1-L0, mf2-L, mf3-L (named apart from the thesis's mf1-3):
 ext_com_height: [0.5, 0.9]    # with bound_com_height on, set it to com_height (0.5-0.9 then fails 4/4 moderate episodes)
 ext_psi_weight: 1000.0        # keeps eq. 21b-c tight (psi+ - psi- ~ a*b)
