@@ -19,14 +19,12 @@ import shutil
 
 import pandas as pd
 
-from pipeline.config import to_container
-from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.oracle.dagger import AugmentConfig, noisy_copies, recovery_starts, rejoin_reference, rejoined
 from pipeline.oracle.dataset import OracleDatasetConfig, dataset_from_cycles, design_matrices, drop_outliers
 from pipeline.oracle.training import OracleConfig, OracleRegressor
 from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
@@ -81,12 +79,7 @@ def compute(ctx: StageContext) -> dict:
         by_terrain = {t: by_terrain[t] for t in keep}
     if not by_terrain:
         raise RuntimeError(f"augment: no {acfg.split} terrain of the dataset's families {families}")
-    polytopes = KinematicPolytopes.from_rows(ctx.inputs["kinematics"].read_table("polytopes").to_dict("records"))
-    shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
-              "solver": to_container(ctx.config["solver"]),
-              "polytopes": {k: v.tolist() for k, v in polytopes.to_arrays().items()},
-              "robot": ctx.inputs["kinematics"].read_json("robot.json"),
-              "root_seed": ctx.root_seed, "terrains_version": ctx.inputs["terrains"].version}
+    shared = shared_task_params(ctx)
     ref = rejoin_reference(gt_cycles, acfg)
     rows, lg_cy, lg_ep, recs = [], [], [], []
     best = {}  # family -> (success, iteration)

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.config import ConfigError, check_range, to_container
+from pipeline.config import ConfigError, check_range
 from pipeline.formulations.centroidal import METHODS, FormulationConfig
-from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import FAMILIES
@@ -59,12 +58,7 @@ def compute(ctx: StageContext) -> dict:
     patches = ctx.inputs["terrains"].read_table("patches")
     if gcfg.split != "all":
         patches = patches[patches.split == gcfg.split]
-    polytopes = KinematicPolytopes.from_rows(ctx.inputs["kinematics"].read_table("polytopes").to_dict("records"))
-    shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
-              "solver": to_container(ctx.config["solver"]),
-              "polytopes": {k: v.tolist() for k, v in polytopes.to_arrays().items()},
-              "robot": ctx.inputs["kinematics"].read_json("robot.json"),
-              "method": gcfg.method, "prediction_steps": gcfg.prediction_steps}
+    shared = dict(shared_task_params(ctx), method=gcfg.method, prediction_steps=gcfg.prediction_steps)
     by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
     variant = f"{gcfg.method}-ps{gcfg.prediction_steps}"
     tasks, per_family = [], {}

@@ -7,12 +7,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.config import ConfigError, check_range, to_container
+from pipeline.config import ConfigError, check_range
 from pipeline.formulations.centroidal import FormulationConfig
-from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.parallel import Task
 from pipeline.rhp.loop import GUIDED_METHODS, RHPConfig
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import FAMILIES
@@ -58,12 +57,7 @@ def compute(ctx: StageContext) -> dict:
     if cfg.split != "all":
         patches = patches[patches.split == cfg.split]
     final = ctx.inputs["augment"].path / "final"
-    polytopes = KinematicPolytopes.from_rows(ctx.inputs["kinematics"].read_table("polytopes").to_dict("records"))
-    shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
-              "solver": to_container(ctx.config["solver"]),
-              "polytopes": {k: v.tolist() for k, v in polytopes.to_arrays().items()},
-              "robot": ctx.inputs["kinematics"].read_json("robot.json"),
-              "root_seed": ctx.root_seed, "terrains_version": ctx.inputs["terrains"].version}
+    shared = shared_task_params(ctx)
     tasks = []
     for fam in cfg.families:
         oracle = final / f"oracle_{fam}.safetensors"

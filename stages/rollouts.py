@@ -3,14 +3,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.config import ConfigError, check_range, check_unique, to_container
+from pipeline.config import ConfigError, check_range, check_unique
 from pipeline.formulations.centroidal import FormulationConfig
-from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.parallel import Task
 from pipeline.formulations.centroidal import METHODS
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.records import large_slope_window
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.terrain import FAMILIES, split_of, terrain_from_rows, terrain_ids
 from pipeline.stage import Stage, StageContext, execute
@@ -116,12 +115,7 @@ def compute(ctx: StageContext) -> dict:
     patches = ctx.inputs["terrains"].read_table("patches")
     if rcfg.split != "all":
         patches = patches[patches.split == rcfg.split]
-    polytopes = KinematicPolytopes.from_rows(ctx.inputs["kinematics"].read_table("polytopes").to_dict("records"))
-    poly_arrays = {k: v.tolist() for k, v in polytopes.to_arrays().items()}
-    robot = ctx.inputs["kinematics"].read_json("robot.json")
-    shared = {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
-              "solver": to_container(ctx.config["solver"]), "polytopes": poly_arrays, "robot": robot,
-              "root_seed": ctx.root_seed, "terrains_version": ctx.inputs["terrains"].version}
+    shared = shared_task_params(ctx)
     by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
     check_large_slope_reached(by_terrain, rcfg, ctx.config["rhp"])
     tasks = []

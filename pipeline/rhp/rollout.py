@@ -105,6 +105,20 @@ def _polytopes(v) -> KinematicPolytopes:
     return KinematicPolytopes.from_arrays({k: np.asarray(a, float) for k, a in v.items()})
 
 
+def shared_task_params(ctx) -> dict:
+    """The parameters every episode task of a stage shares (see the module docstring): the rhp,
+    formulation and solver sections, the kinematics artifact's polytopes and robot, provenance."""
+    from pipeline.config import to_container
+
+    kin = ctx.inputs["kinematics"]
+    poly = KinematicPolytopes.from_rows(kin.read_table("polytopes").to_dict("records"))
+    return {"rhp": to_container(ctx.config["rhp"]), "formulation": to_container(ctx.config["formulation"]),
+            "solver": to_container(ctx.config["solver"]),
+            "polytopes": {k: v.tolist() for k, v in poly.to_arrays().items()},
+            "robot": kin.read_json("robot.json"),
+            "root_seed": ctx.root_seed, "terrains_version": ctx.inputs["terrains"].version}
+
+
 _ORACLES: dict = {}
 
 
