@@ -31,6 +31,14 @@ class Thresholds:
     landing_error_max: float = 0.05  # m
     mu: float = 0.3
 
+    def __post_init__(self):
+        from pipeline.checks import check_range
+        check_range("validate.thresholds.fall_base_height", self.fall_base_height, lo=0.0, hi=2.0)
+        check_range("validate.thresholds.fall_tilt_deg", self.fall_tilt_deg, lo=1.0, hi=90.0)
+        check_range("validate.thresholds.com_rms_max", self.com_rms_max, lo=1e-4, hi=1.0)
+        check_range("validate.thresholds.landing_error_max", self.landing_error_max, lo=1e-4, hi=1.0)
+        check_range("validate.thresholds.mu", self.mu, lo=0.01, hi=2.0)
+
 
 def fall_reason(base_height: float, tilt_deg: float, body_contact: bool, th: Thresholds) -> str:
     if base_height < th.fall_base_height:
