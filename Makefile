@@ -48,7 +48,7 @@ kinematics: setup ## stage: Talos kinematic polytopes from sampled URDF configur
 rollouts: setup ## stage: RHP episodes, baseline and multi-fidelity x prediction steps (cycles/episodes/trajectories)
 	$(RUN) $@ $(ARGS)
 
-rhp-report: setup ## stage: thesis Tables 2/5 and 3 + figures from the rollouts
+rhp-report: setup ## stage: thesis Tables 2-6 (baseline, mf, LG-RHP, augmentation) with the thesis numbers beside, figures
 	$(RUN) $@ $(ARGS)
 
 gait-search: setup ## stage: MINLP gait search per gait task (Bonmin restarts or exhaustive IPOPT)
