@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
-from pipeline.gait.patterns import canonical, gait_name, pattern_key
+from pipeline.gait.patterns import ANYMAL_GAITS, canonical, gait_name, pattern_key
 from pipeline.gait.search import (GaitSearchConfig, exhaustive_search, gait_model,
                                   gait_search_task, tie_broken, verify_result)
 from pipeline.gait.warmstart import (NT_FIELDS, align_to, fixed_gait_to, knn_region_data,
@@ -46,16 +46,8 @@ from pipeline.gait.warmstart import (NT_FIELDS, align_to, fixed_gait_to, knn_reg
 
 CASES_2D = {"J1_flat": ("J1", 0.0), "J2_flat": ("J2", 0.0), "J2_20deg": ("J2", 20.0)}
 
-# thesis Fig. 47 (rows LF, LH, RF, RH after re-ordering the figure's LH, LF, RF, RH rows)
-THESIS_3D_GAITS = {
-    "gait1": [[1, 1, 0], [1, 0, 1], [1, 0, 1], [0, 1, 1]],
-    "gait2": [[0, 1, 1], [1, 1, 0], [1, 1, 0], [0, 1, 1]],
-    "gait3": [[1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]],
-    "gait4": [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 0]],
-    "gait5": [[0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 0, 1]],
-    "gait6": [[1, 0, 0], [0, 0, 1], [0, 0, 1], [1, 0, 0]],
-    "gait7": [[0, 0, 1], [0, 0, 1], [1, 0, 0], [1, 0, 0]],
-}
+# thesis Fig. 47, as pipeline.gait.patterns holds it (one copy)
+THESIS_3D_GAITS = ANYMAL_GAITS
 
 
 def _to4(G3):
