@@ -74,6 +74,7 @@ oracle:                      # the oracle MLP (REFERENCE: 4 x 256 ReLU, MSE, Ada
   seed: 0
   dtype: float64
   min_terrains: 2
+  target_std_floor: 0.01     # floor on each target's std in its unit (m, m/s, kg m^2/s, 1, s)
 augment:                     # the oracle's incremental training (thesis ch. 6.2.2, Table 6)
   iterations: 5              # thesis: 5 (the last one is only evaluated)
   strategy: targeted         # targeted (thesis Fig. 21-d) | dagger (Fig. 21-c) | noise (Fig. 21-b)

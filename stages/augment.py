@@ -10,13 +10,14 @@ Outputs: iterations.parquet + table6.md (episodic LG success per iteration and f
 size, points added, recovery lengths), lg_cycles / lg_episodes / recoveries.parquet (with an
 `iteration` column), dataset.parquet (D of the last iteration, rows tagged by origin),
 iter_<i>/oracle_<family>.{safetensors,json} for every iteration and final/ = the iteration with
-the best episodic success per family (later iterations win ties; the thesis uses "the oracle with
-the best prediction accuracy"), success_per_iteration.png.
+the best episodic success per family, large slopes over their window (later iterations win ties;
+the thesis uses "the oracle with the best prediction accuracy"), success_per_iteration.png.
 """
 from __future__ import annotations
 
 import shutil
 
+import numpy as np
 import pandas as pd
 
 from pipeline.oracle.dagger import AugmentConfig, noisy_copies, recovery_starts, rejoin_reference, rejoined
@@ -24,6 +25,7 @@ from pipeline.oracle.dataset import OracleDatasetConfig, dataset_from_cycles, de
 from pipeline.oracle.training import OracleConfig, OracleRegressor
 from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.report import scored_episodes
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.solvers.nlp import SolverConfig
@@ -94,12 +96,15 @@ def compute(ctx: StageContext) -> dict:
         lg_ep.append(ep), lg_cy.append(cy)
         row = {"iteration": it, "strategy": acfg.strategy, "dataset_rows": int(len(dataset))}
         for fam in families:
-            e = ep[ep.family == fam]
+            whole = ep[ep.family == fam]
+            e, n_approach = scored_episodes(whole, fam)  # large: over the large-slope window (ch. 7.4)
             row[f"success_{fam}"] = float(e.success.mean()) if len(e) else float("nan")
             row[f"episodes_{fam}"] = int(len(e))
+            row[f"approach_failed_{fam}"] = n_approach
+            row[f"whole_episode_success_{fam}"] = float(whole.success.mean()) if len(whole) else float("nan")
             if len(e) and (fam not in best or row[f"success_{fam}"] >= best[fam][0]):
                 best[fam] = (row[f"success_{fam}"], it)
-        mean_success = float(ep.success.mean())
+        mean_success = float(np.nanmean([row[f"success_{fam}"] for fam in families]))
         improved = not rows or mean_success > max(r["mean_success"] for r in rows)
         stale = 0 if improved else stale + 1
         row["mean_success"] = mean_success
@@ -172,7 +177,9 @@ def table6_markdown(table: pd.DataFrame, families, best) -> str:
     out = ["# Incremental training of the oracle (thesis Table 6)", "",
            "LG-RHP episodic success on the training terrains with the oracle of each iteration "
            f"(strategy {table.strategy.iloc[0]}); thesis numbers in brackets (3852 moderate / 6245 large "
-           "training terrains; ours: the counts in the columns).", "",
+           "training terrains; ours: the counts in the columns). Large slopes are scored over their "
+           "window (ch. 7.4: the episodes that reached it; whole-episode success in parentheses), "
+           "and each family's published oracle is its best iteration on this score.", "",
            "| iteration | " + " | ".join(f"{f} success [thesis] | {f} episodes" for f in families)
            + " | dataset rows | points added | recoveries (rejoined) | recovery cycles (median) |",
            "|---|" + "---|---|" * len(families) + "---|---|---|---|"]
@@ -181,7 +188,9 @@ def table6_markdown(table: pd.DataFrame, families, best) -> str:
         for f in families:
             th = THESIS_TABLE6.get(f, [])
             t = f" [{th[r['iteration'] - 1]:.1f}%]" if r["iteration"] <= len(th) else ""
-            cells.append(f"{100 * r[f'success_{f}']:.1f}%{t} | {r[f'episodes_{f}']}")
+            whole = r.get(f"whole_episode_success_{f}")
+            extra = f" ({100 * whole:.1f}% whole)" if f == "large" and whole is not None else ""
+            cells.append(f"{100 * r[f'success_{f}']:.1f}%{t}{extra} | {r[f'episodes_{f}']}")
         out.append(f"| {r['iteration']} | " + " | ".join(cells)
                    + f" | {r['dataset_rows']} | {r['points_added']} | {r['recoveries']} ({r['recoveries_rejoined']}) | "
                    f"{r['recovery_cycles_median']:.1f} |")

@@ -200,6 +200,20 @@ def test_seeded_fits_give_identical_weights(chain):
     assert not all(np.array_equal(u, v) for u, v in zip(a.net_.weights, c.net_.weights))
 
 
+def test_near_constant_targets_are_standardised_by_the_floor(chain):
+    """A target that barely varies (terminal L, t^1 at its bound) is divided by the configured
+    floor, not by its own ~0 std; a varying target keeps its std."""
+    df = chain["df"].copy()
+    out = np.stack([np.asarray(o, float) for o in df.outputs])
+    out[:, 6] = 1e-7 * np.arange(len(out))  # terminal_L_x: ~1e-7 kg m^2/s spread
+    df["outputs"] = [o.tolist() for o in out]
+    a, _ = _fit(df, target_std_floor=0.01)
+    b, _ = _fit(df, target_std_floor=0.05)
+    assert a.net_.output_std[6] == 0.01 and b.net_.output_std[6] == 0.05
+    j = int(np.argmax(out.std(axis=0)))
+    assert out.std(axis=0)[j] > 0.05 and a.net_.output_std[j] == b.net_.output_std[j] > 0.05
+
+
 def test_validation_split_holds_out_whole_terrains(chain):
     reg, _ = _fit(chain["df"])
     df = chain["df"]
@@ -246,6 +260,7 @@ def test_layout_mismatch_and_bad_files_are_refused(chain, tmp_path):
     ("ground_truth.split=dev", "ground_truth.split"),
     ("oracle.dtype=float16", "oracle.dtype"),
     ("oracle.hidden=[]", "oracle.hidden"),
+    ("oracle.target_std_floor=0", "oracle.target_std_floor"),
     ("oracle_dataset.outlier_limits.vx=-1", "oracle_dataset.outlier_limits.vx"),
 ])
 def test_bad_config_names_the_field(tmp_path, override, field):

@@ -38,6 +38,12 @@ class OracleConfig:
     seed: int = 0
     dtype: str = "float64"  # float64: the numpy planner's forward pass matches torch exactly
     min_terrains: int = 2  # a family needs this many terrains (>= 1 train + 1 validation)
+    # Floor on each TARGET's training std, in the target's own unit (m, m/s, kg m^2/s, 1, s).
+    # Near-constant targets (terminal L ~1e-7, t^1 at its bound) would otherwise be divided by
+    # ~1e-3 and a few held-out terrains' 3 cm / 0.05 s deviations would dominate the MSE and the
+    # early stopping (measured: large-family validation loss 87 vs 0.07 moderate at 1e-3).
+    # 0.01 (1 cm, 1 cm/s, 10 ms) is an order below what LG-RHP resolves (eq. 26 slack 0.15 s).
+    target_std_floor: float = 0.01
 
     def __post_init__(self):
         if not self.hidden:
@@ -53,12 +59,13 @@ class OracleConfig:
         check_range("oracle.seed", self.seed, lo=0)
         check_range("oracle.dtype", self.dtype, choices=DTYPES)
         check_range("oracle.min_terrains", self.min_terrains, lo=2)
+        check_range("oracle.target_std_floor", self.target_std_floor, lo=1e-6, hi=1.0)
 
     def regressor_kwargs(self) -> dict:
         return {"hidden": tuple(self.hidden), "lr": self.learning_rate, "epochs": self.epochs,
                 "batch_size": self.batch_size, "patience": self.patience,
                 "validation_fraction": self.validation_fraction, "weight_decay": self.weight_decay,
-                "seed": self.seed, "dtype": self.dtype}
+                "seed": self.seed, "dtype": self.dtype, "target_std_floor": self.target_std_floor}
 
 
 def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
@@ -74,15 +81,15 @@ def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
     return np.isin(groups, list(val))
 
 
-STD_FLOOR = 1e-3  # physical units of each column (m, m/s, kg m^2/s, s, 1)
+INPUT_STD_FLOOR = 1e-3  # physical units of each input column (m, m/s, kg m^2/s, 1)
 
 
-def _standardiser(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Column mean and std, the std floored at STD_FLOOR: a quantity that barely varies (the
+def _standardiser(A: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Column mean and std, the std floored at `floor`: a quantity that barely varies (the
     terminal L, ~1e-7 kg m^2/s since the eq. 12 cost keeps L near 0; a phase duration at its
     bound) would otherwise be amplified into noise that dominates the standardised MSE."""
     mu = A.mean(axis=0)
-    sd = np.maximum(A.std(axis=0), STD_FLOOR)
+    sd = np.maximum(A.std(axis=0), floor)
     return mu, sd
 
 
@@ -91,14 +98,15 @@ class OracleRegressor:
 
     def __init__(self, hidden=(256, 256, 256, 256), lr: float = 1e-4, epochs: int = 2000,
                  batch_size: int = 64, patience: int = 100, validation_fraction: float = 0.2,
-                 weight_decay: float = 0.0, seed: int = 0, dtype: str = "float64", progress: bool = True,
-                 desc: str = "oracle"):
+                 weight_decay: float = 0.0, seed: int = 0, dtype: str = "float64",
+                 target_std_floor: float = 0.01, progress: bool = True, desc: str = "oracle"):
         OracleConfig(hidden=list(hidden), learning_rate=lr, epochs=epochs, batch_size=batch_size,
                      patience=patience, validation_fraction=validation_fraction, weight_decay=weight_decay,
-                     seed=seed, dtype=dtype)  # validates
+                     seed=seed, dtype=dtype, target_std_floor=target_std_floor)  # validates
         self.hidden, self.lr, self.epochs, self.batch_size = tuple(int(h) for h in hidden), lr, epochs, batch_size
         self.patience, self.validation_fraction, self.weight_decay = patience, validation_fraction, weight_decay
         self.seed, self.dtype, self.progress, self.desc = seed, dtype, progress, desc
+        self.target_std_floor = target_std_floor
         self.net_: OracleNetwork | None = None
         self.history_: dict = {}
         self.metrics_: dict = {}
@@ -126,8 +134,8 @@ class OracleRegressor:
             raise ValueError("fit: non-finite inputs or targets")
         val = split_by_group(groups, self.validation_fraction, self.seed)
         tr = ~val
-        mu_x, sd_x = _standardiser(X[tr])
-        mu_y, sd_y = _standardiser(y[tr])
+        mu_x, sd_x = _standardiser(X[tr], INPUT_STD_FLOOR)
+        mu_y, sd_y = _standardiser(y[tr], self.target_std_floor)
         tdt = torch.float64 if self.dtype == "float64" else torch.float32
         Xs, ys = (X - mu_x) / sd_x, (y - mu_y) / sd_y
         Xt, yt = torch.tensor(Xs[tr], dtype=tdt), torch.tensor(ys[tr], dtype=tdt)
@@ -218,6 +226,7 @@ class OracleRegressor:
                              "batch_size": self.batch_size, "patience": self.patience,
                              "validation_fraction": self.validation_fraction,
                              "weight_decay": self.weight_decay, "seed": self.seed, "dtype": self.dtype,
+                             "target_std_floor": self.target_std_floor,
                              "loss": "MSE on standardised targets", "optimizer": "Adam",
                              "validation_terrains": self.validation_terrains_},
                 "learning_curve": self.history_}

@@ -1,7 +1,7 @@
 """One RHP cycle as the online planner runs it: the offline loop's own pieces
-(pipeline.rhp.loop: `_plan_cycle` builds/caches the NLP, warm-starts from the solve two cycles
+(pipeline.rhp.loop: `plan_cycle` builds/caches the NLP, warm-starts from the solve two cycles
 back with the same swing foot and shape, retries cold, verifies with pipeline.verification;
-`_local_objective` turns the oracle's outputs into eq. 25-26 targets), so the same inputs give
+`predict_local_objective` turns the oracle's outputs into eq. 25-26 targets), so the same inputs give
 the same plan as the rollouts, with no copy of the formulation."""
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The oracle of the locally-guided RHP (thesis ch. 6): the release's networks, one per terrain
 family (`oracle/oracle_<family>.safetensors` + `.json`, read by pipeline.oracle.network, numpy +
 safetensors; a feature-layout mismatch is refused there with OracleLayoutError). The planner
-hands the family's network to pipeline.rhp.loop._local_objective, which builds the 85 inputs
+hands the family's network to pipeline.rhp.loop.predict_local_objective, which builds the 85 inputs
 (pipeline.oracle.features, contact frame), calls `predict` and maps the 14 outputs back to the
 world frame; anything with `predict(inputs (85,)) -> (14,)` can stand in for a network."""
 from __future__ import annotations

@@ -163,7 +163,7 @@ class Planner:
 
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
         """run_episode's loop body for one cycle (same calls, same order)."""
-        from pipeline.rhp.loop import GUIDED_SOLVER, N_PREVIEW, _local_objective, _plan_cycle
+        from pipeline.rhp.loop import GUIDED_SOLVER, N_PREVIEW, predict_local_objective, plan_cycle
 
         i, swing = st.step, st.swing
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
@@ -177,23 +177,23 @@ class Planner:
                                       f"patch on (terrain.patches[{2 + i}..{1 + i + N_PREVIEW}]), the terrain has "
                                       f"{len(t.patches)}")
             net = self.oracle.network_for(t.family) if hasattr(self.oracle, "network_for") else self.oracle
-            lo, oracle_time = _local_objective(net, t, i, st.x, swing, feet, foot_patch, rc)
+            lo, oracle_time = predict_local_objective(net, t, i, st.x, swing, feet, foot_patch, rc)
             shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
-            att = _plan_cycle(shape, *common, replace(self.scfg, **GUIDED_SOLVER), self.robot, self.polytopes,
+            att = plan_cycle(shape, *common, replace(self.scfg, **GUIDED_SOLVER), self.robot, self.polytopes,
                               memory.same_side, memory.previous, memory.prev_built, local_objective=lo)
             spent, used = oracle_time + att.time, "lg"
             if not att.ok and mode == "lg-fallback" and i + 1 < t.n_steps:
                 lg_status, first = att.failure(), att
                 fb = HorizonShape(self.rhp_cfg["fallback_method"], int(self.rhp_cfg["fallback_prediction_steps"]),
                                   Nk, swing)
-                att = _plan_cycle(fb, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
+                att = plan_cycle(fb, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
                                   memory.previous, memory.prev_built)
                 att.iterations += first.iterations
                 spent += att.time
                 fallback_used, used = True, "fallback"
         else:
             shape = HorizonShape(method, ps, Nk, swing)
-            att = _plan_cycle(shape, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
+            att = plan_cycle(shape, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
                               memory.previous, memory.prev_built)
             spent, used = att.time, "baseline"
         res, sol, rep, ok = att.res, att.sol, att.rep, att.ok

@@ -115,7 +115,7 @@ GUIDED_SOLVER = {"warm_mu_init": 1e-5, "warm_bound_push": 1e-6, "nlp_scaling_met
 
 
 @dataclass
-class _Attempt:
+class CycleAttempt:
     """One planned cycle: the solve (with its cold retry), the plan and its verification."""
 
     built: object
@@ -140,8 +140,8 @@ class _Attempt:
         return f"verification: {self.rep.summary() if self.rep is not None else 'no solution'}"
 
 
-def _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
-                same_side: dict, previous, prev_built, local_objective=None) -> _Attempt:
+def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
+                same_side: dict, previous, prev_built, local_objective=None) -> CycleAttempt:
     """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
     built = get_nlp(shape, fcfg, robot, polytopes)
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
@@ -180,10 +180,10 @@ def _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, ro
         steps = None if rcfg.verify_steps == "all" else 1
         rep = verify_solution(sol, landing, foot_pos, foot_patch, robot, polytopes, fcfg,
                               x_init=x, steps=steps, local_objective=local_objective)
-    return _Attempt(built, prob, P, landing, res, sol, rep, total_time, total_iter, warm, retried)
+    return CycleAttempt(built, prob, P, landing, res, sol, rep, total_time, total_iter, warm, retried)
 
 
-def _local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -> tuple:
+def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -> tuple:
     """The oracle's local objective for cycle i (eq. 22-23, contact-frame features), and the
     time it took (features + forward pass + back to the world frame)."""
     from pipeline.oracle.features import local_objective_from_outputs, oracle_inputs
@@ -243,23 +243,23 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         swing = "L" if i % 2 == 0 else "R"
         oracle_time, fallback_used, lo = 0.0, False, None
         if guided:
-            lo, oracle_time = _local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
+            lo, oracle_time = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
             shape = HorizonShape("baseline", 0, fcfg.knots_per_phase, swing, terminal="local_objective")
-            att = _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, lg_scfg, robot, polytopes,
+            att = plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, lg_scfg, robot, polytopes,
                               same_side, previous, prev_built, local_objective=lo)
             spent = oracle_time + att.time
             if not att.ok and rcfg.method == "lg-fallback" and i + 1 < terrain.n_steps:
                 # ours: re-plan the cycle with the traditional 1-step-prediction RHP, warm-started
                 fb_shape = HorizonShape("baseline", 1, fcfg.knots_per_phase, swing)
                 first = att
-                att = _plan_cycle(fb_shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
+                att = plan_cycle(fb_shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
                                   polytopes, same_side, previous, prev_built)
                 att.iterations += first.iterations
                 spent += att.time
                 fallback_used = True
         else:
             shape = HorizonShape(rcfg.method, rcfg.prediction_steps, fcfg.knots_per_phase, swing)
-            att = _plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
+            att = plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
                               same_side, previous, prev_built)
             spent = att.time
         res, sol, rep, landing, ok = att.res, att.sol, att.rep, att.landing, att.ok

@@ -27,6 +27,18 @@ def with_evaluated_on(df: pd.DataFrame) -> pd.DataFrame:
     return df.assign(evaluated_on=np.where(df.method.isin(GUIDED), df.split, "all"))
 
 
+def scored_episodes(ep: pd.DataFrame, family: str) -> tuple[pd.DataFrame, int]:
+    """The episodes of one family as the thesis scores them (module docstring): for `large`, the
+    episodes that reached their window with success = window success; also the number that
+    failed in the approach. Other families: unchanged, 0."""
+    if family != "large":
+        return ep, 0
+    reached = ep.window_reached.fillna(False).astype(bool)
+    ep = ep[reached]
+    return (ep.assign(success=ep.window_success.astype(bool), online_success=ep.window_online_success.astype(bool)),
+            int((~reached).sum()))
+
+
 def _pct(x) -> float:
     return float(100.0 * np.mean(x)) if len(x) else float("nan")
 
@@ -61,12 +73,8 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
     for key, ep in episodes.groupby(KEYS, sort=True):
         cy = cycles.merge(ep[["terrain_id", "method", "prediction_steps"]], on=["terrain_id", "method", "prediction_steps"])
         windowed = key[0] == "large"
-        n_approach_failed = 0
-        if windowed:  # thesis ch. 7.4: the episode is the large-slope window
-            reached = ep.window_reached.fillna(False).astype(bool)
-            n_approach_failed = int((~reached).sum())
-            ep = ep[reached]
-            ep = ep.assign(success=ep.window_success.astype(bool), online_success=ep.window_online_success.astype(bool))
+        ep, n_approach_failed = scored_episodes(ep, key[0])  # thesis ch. 7.4: large = its window
+        if windowed:
             cy = cy[cy.in_window.fillna(False).astype(bool)]
         timed = cy[cy.online.notna()]
         online = timed.online.astype(bool)
