@@ -306,7 +306,7 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
     import shutil
 
     from joblib import Parallel, delayed, effective_n_jobs
-    from tqdm.auto import tqdm
+    from pipeline.progress import progress_bar
 
     tasks = list(tasks)
     ids = [t.task_id for t in tasks]
@@ -326,7 +326,7 @@ def map_shards(fn: TaskFn, tasks: Iterable[Task], shard_dir: Path, schemas: dict
               + (" ..." if len(damaged) > 10 else ""), file=sys.stderr, flush=True)
     todo = sorted((t for t in tasks if t.task_id not in finished), key=lambda t: -t.cost)  # stable
     result = MapResult(n_tasks=len(tasks), n_reused=len(finished), n_ran=0)
-    bar = tqdm(total=len(tasks), initial=len(finished), desc=desc or stage, unit="task",
+    bar = progress_bar(total=len(tasks), initial=len(finished), desc=desc or stage, unit="task",
                disable=not progress, dynamic_ncols=True)
     # claims of this call only: a killed call's folder is stale and ignored, and partitions of
     # one stage running at once on a shared file system never share a task

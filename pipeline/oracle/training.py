@@ -125,7 +125,7 @@ class OracleRegressor:
     def fit(self, X, y, groups) -> "OracleRegressor":
         """Train on X (n, 85), y (n, 14) in physical units; `groups` (n,) the terrain id of each row."""
         import torch
-        from tqdm.auto import tqdm
+        from pipeline.progress import progress_bar
 
         X, y = np.asarray(X, dtype=np.float64), np.asarray(y, dtype=np.float64)
         if X.ndim != 2 or y.ndim != 2 or len(X) != len(y) or len(X) != len(groups):
@@ -153,7 +153,7 @@ class OracleRegressor:
             best, best_epoch, best_state = np.inf, -1, None
             train_curve, val_curve = [], []
             n = len(Xt)
-            bar = tqdm(range(self.epochs), desc=self.desc, disable=not self.progress, leave=False)
+            bar = progress_bar(range(self.epochs), desc=self.desc, disable=not self.progress, leave=False)
             for epoch in bar:
                 model.train()
                 perm = torch.randperm(n, generator=gen)
