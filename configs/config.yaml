@@ -36,6 +36,7 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   retry_cold: true
   warm_start_source: same_side
   verify_steps: all
+  lg_slack: {moderate: 0.6, large: 0.15, flat: 0.6}   # eq. 26 epsilon per family (thesis ch. 7.3 / 7.4)
 rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
   split: test                # the held-out terrains (the learned methods run in lg-rollouts)
   max_terrains_per_family: -1
