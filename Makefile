@@ -142,3 +142,7 @@ evaluate: setup ## stage: held-out gait tasks (Tables 7/8) and terrains (Tables 
 .PHONY: bench-planner
 bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets (BENCH_ARGS pass through)
 	$(PY) -m pipeline.planner.bench --out artifacts/bench/planner.json $(BENCH_ARGS)
+
+.PHONY: validate-gait
+validate-gait: setup ## stage: ANYmal executes the release's map-selected gaits in PyBullet (placo torque control): falls, base tracking, GIF
+	$(RUN) $@ $(ARGS)

@@ -127,3 +127,23 @@ evaluate:                    # held-out evaluation through the published planner
   terrain_split: test
   max_terrains_per_family: 2
   max_cycles: 10
+validate_gait:               # ANYmal executes map-selected gaits in PyBullet (pipeline/sim/anymal, issue 13 item 4)
+  robot: anymal
+  objective: J3
+  points:                    # (v m/s, T s, slope deg); each slope needs a map in the release (or slope_fallback)
+    - {v: 0.45, T: 0.75, slope_deg: 0.0}
+    - {v: 0.3, T: 0.9, slope_deg: 0.0}
+    - {v: 0.45, T: 0.75, slope_deg: 20.0}
+  slope_fallback: ""         # "": a slope without a map fails before work; flat_map (ours): gait from the flat map, TO at the slope
+  warm_start: knn
+  n_cycles: 3
+  swing_height: 0.05
+  infeasible_force_scale: 0.5   # point 0's plan with forces x0.5: must be a failure
+  controller_check: true     # ours: one synthetic nominal trot (not a plan) through the same controller
+  sim_rate_hz: 1000.0
+  control_rate_hz: 1000.0
+  mu: 0.6                    # the gait model's friction (robot/anymal)
+  gif: true
+  gif_fps: 12.0
+  snapshots: true
+  thresholds: {fall_base_height: 0.25, fall_tilt_deg: 45.0, com_rms_max: 0.05, orientation_rms_max_deg: 10.0}

@@ -1,0 +1,59 @@
+"""Leg reach of a gait plan: are the planned footholds inside the URDF legs' workspace?
+
+The SRB model's kinematics (eq. 34) is a box (REFERENCE: 0.5 x 0.2 x 0.14 m) around each nominal
+foot in the base frame; the real leg reaches a hip-centred ball. For every stance knot of the plan:
+hip (HFE joint) in the world = c + R(Theta) (hip_b - com_b), with hip_b, com_b the HFE joint
+and the CoM in the base frame in the SRDF standing posture (the posture the SRB model's nominal
+feet come from); reach ratio = |foothold + lift n - hip| / the leg's length with a straight
+knee (|HFE -> FOOT| at KFE = 0). A ratio > 1 is a foothold no posture reaches.
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from pipeline.formulations.gait_minlp import rotation
+from pipeline.sim.anymal.plan import LEGS, GaitPlan
+
+
+@functools.lru_cache(maxsize=1)
+def leg_geometry() -> dict:
+    import pinocchio as pin
+
+    from pipeline.robots.quadruped import STANDING
+    from pipeline.sim.scene import anymal_urdf
+
+    model = pin.buildModelFromUrdf(anymal_urdf(), pin.JointModelFreeFlyer())
+    data = model.createData()
+    q = pin.neutral(model)
+    for leg, vals in STANDING.items():
+        for jn, val in zip(("HAA", "HFE", "KFE"), vals):
+            q[model.joints[model.getJointId(f"{leg}_{jn}")].idx_q] = val
+    pin.forwardKinematics(model, data, q)
+    com = np.array(pin.centerOfMass(model, data, q))
+    hips = np.array([data.oMi[model.getJointId(f"{l}_HFE")].translation for l in LEGS]) - com
+    q0 = pin.neutral(model)  # straight knees
+    pin.forwardKinematics(model, data, q0)
+    pin.updateFramePlacements(model, data)
+    lengths = np.array([np.linalg.norm(data.oMf[model.getFrameId(f"{l}_FOOT")].translation
+                                       - data.oMi[model.getJointId(f"{l}_HFE")].translation) for l in LEGS])
+    return {"hips": hips, "lengths": lengths}
+
+
+def plan_reach(plan: GaitPlan) -> dict:
+    """Largest reach ratio over the stance knots of cycle 0, with its leg."""
+    geo = leg_geometry()
+    worst, leg_w = 0.0, ""
+    K = len(plan.t) - 1
+    for k in range(K):
+        st = plan.in_contact(0.5 * (plan.t[k] + plan.t[k + 1]))
+        R = rotation(plan.Theta[k], 3, np)
+        for l in range(4):
+            if not st[l]:
+                continue
+            hip = plan.c[k] + R @ geo["hips"][l]
+            r = float(np.linalg.norm(plan.p[k, l] + plan.lift - hip) / geo["lengths"][l])
+            if r > worst:
+                worst, leg_w = r, LEGS[l]
+    return {"reach_ratio_max": worst, "reach_leg": leg_w}

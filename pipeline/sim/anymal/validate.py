@@ -1,0 +1,250 @@
+"""Stage `validate-gait` science: map-selected ANYmal gaits executed in PyBullet (issue 13 items 4-5).
+
+Per configured point (v, T, slope_deg): `Planner.select_gait('anymal', objective, slope, v, T)` of
+the release (gait map -> gait pattern; warm-started periodic SRB TO), the N-cycle reference
+(pipeline.sim.anymal.plan), the whole-body torque controller (pipeline.sim.anymal.controller) and
+the episode metrics (pipeline.sim.anymal.episode). Plus one copy of the first point's plan with
+its forces scaled (`infeasible_force_scale`): the validator must call it a failure.
+
+`slope_fallback: flat_map` (ours, not the thesis): a slope without a map in the release takes the
+gait selected on the flat (0 deg) map and solves the periodic TO at the requested slope, warm-
+started from the flat map's region (the thesis has one map per slope).
+`controller_check` (ours): one extra episode on a synthetic trot (nominal footholds, 25 % swing
+phases, not a plan) separating controller failures from plan properties.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import pyarrow as pa
+
+from pipeline.checks import ConfigError, check_range
+from pipeline.sim.anymal.controller import AnymalGains
+from pipeline.sim.anymal.episode import AnymalSimConfig, AnymalThresholds, simulate_gait
+from pipeline.sim.anymal.plan import GaitPlan, gait_plan, nominal_trot
+
+FALLBACKS = ("", "flat_map")
+F64 = pa.float64()
+EPISODE_SCHEMA = pa.schema([
+    ("point", pa.int32()), ("v", F64), ("T", F64), ("slope_deg", F64),  # m/s, s, deg
+    ("variant", pa.string()),  # "plan", "forces_x<scale>" (must fail), "controller-check"
+    ("map", pa.string()), ("selected_on", pa.string()),  # the release map used; "flat_map fallback (ours)"
+    ("gait_name", pa.string()), ("gait_key", pa.string()), ("gait_probability", F64),
+    ("plan_success", pa.bool_()), ("plan_status", pa.string()), ("plan_cost", F64), ("solve_time", F64),
+    ("phase_durations", pa.list_(F64)), ("swing_min", F64),  # s: the shortest swing of the plan
+    ("n_cycles", pa.int32()), ("success", pa.bool_()), ("fell", pa.bool_()), ("fall_time", F64),
+    ("fall_reason", pa.string()), ("sim_time", F64), ("plan_duration", F64),
+    ("com_rms", F64), ("com_max", F64), ("com_rms_x", F64), ("com_rms_z", F64),  # m
+    ("orientation_rms_deg", F64), ("orientation_max_deg", F64),
+    ("slip_max", F64), ("torque_ratio_max", F64), ("torque_ratio_joint", pa.string()),
+    ("qp_failures", pa.int32()), ("wall_time", F64), ("real_time_factor", F64), ("control_rate_hz", F64),
+    ("force_scale", F64),
+])
+SCHEMAS = {"episodes": EPISODE_SCHEMA}
+
+
+@dataclass
+class GaitPoint:
+    v: float = 0.45  # m/s
+    T: float = 0.75  # s, gait cycle
+    slope_deg: float = 0.0
+
+
+@dataclass
+class ValidateGaitConfig:
+    robot: str = "anymal"
+    objective: str = "J3"
+    points: list[GaitPoint] = field(default_factory=lambda: [GaitPoint(0.45, 0.75, 0.0), GaitPoint(0.45, 0.75, 20.0)])
+    slope_fallback: str = ""  # "" (fail before work) or "flat_map" (ours, see the module docstring)
+    warm_start: str = "knn"
+    n_cycles: int = 3
+    swing_height: float = 0.05  # m
+    infeasible_force_scale: float = 0.5  # one copy of point 0's plan with forces x this; 1: none
+    controller_check: bool = True
+    sim_rate_hz: float = 1000.0
+    control_rate_hz: float = 1000.0
+    mu: float = 0.6  # ground friction = the gait model's mu (robot/anymal)
+    gif: bool = True
+    gif_fps: float = 12.0
+    snapshots: bool = True
+    thresholds: AnymalThresholds = field(default_factory=AnymalThresholds)
+    gains: AnymalGains = field(default_factory=AnymalGains)
+
+    def __post_init__(self):
+        if isinstance(self.thresholds, dict):
+            self.thresholds = AnymalThresholds(**self.thresholds)
+        if isinstance(self.gains, dict):
+            self.gains = AnymalGains(**self.gains)
+        self.points = [GaitPoint(**p) if isinstance(p, dict) else p for p in self.points]
+        check_range("validate_gait.robot", self.robot, choices=("anymal",))
+        check_range("validate_gait.objective", self.objective, choices=("J1", "J2", "J3"))
+        if not self.points:
+            raise ConfigError("validate_gait.points: give at least one (v, T, slope_deg) point")
+        for i, p in enumerate(self.points):
+            check_range(f"validate_gait.points[{i}].v", p.v, lo=1e-3, hi=5.0)
+            check_range(f"validate_gait.points[{i}].T", p.T, lo=0.05, hi=5.0)
+            check_range(f"validate_gait.points[{i}].slope_deg", p.slope_deg, lo=-45.0, hi=45.0)
+        check_range("validate_gait.slope_fallback", self.slope_fallback, choices=FALLBACKS)
+        check_range("validate_gait.warm_start", self.warm_start, choices=("knn", "mean", "none"))
+        check_range("validate_gait.n_cycles", self.n_cycles, lo=1, hi=50)
+        check_range("validate_gait.swing_height", self.swing_height, lo=0.0, hi=0.3)
+        check_range("validate_gait.infeasible_force_scale", self.infeasible_force_scale, lo=0.0, hi=1.0)
+        check_range("validate_gait.gif_fps", self.gif_fps, lo=1.0, hi=60.0)
+        self.sim_config()
+
+    def sim_config(self) -> AnymalSimConfig:
+        return AnymalSimConfig(sim_rate_hz=self.sim_rate_hz, control_rate_hz=self.control_rate_hz, mu=self.mu,
+                               thresholds=self.thresholds, gains=self.gains)
+
+
+# --- selection ---------------------------------------------------------------------------------
+def check_points(planner, cfg: ValidateGaitConfig) -> list[dict]:
+    """Before any work: per point the release map it uses, or ConfigError naming the field, the
+    missing (robot, objective, slope) and the maps the release holds."""
+    from pipeline.planner.inputs import PlannerInputError
+
+    held = [(g.model, g.objective, g.slope_deg) for g in planner.gait_groups]
+    out = []
+    for i, p in enumerate(cfg.points):
+        want = (cfg.robot, cfg.objective, float(p.slope_deg))
+        group = next((g for g in planner.gait_groups if (g.model, g.objective) == want[:2]
+                      and abs(g.slope_deg - p.slope_deg) <= 1e-6), None)
+        via = "map"
+        if group is None and cfg.slope_fallback == "flat_map":
+            group = next((g for g in planner.gait_groups if (g.model, g.objective) == want[:2]
+                          and abs(g.slope_deg) <= 1e-6), None)
+            via = "flat_map fallback (ours)"
+        if group is None:
+            hint = "" if cfg.slope_fallback else " (validate_gait.slope_fallback=flat_map solves it on the flat map)"
+            raise ConfigError(f"validate_gait.points[{i}].slope_deg: release {planner.name!r} has no gait map for "
+                              f"(robot={want[0]}, objective={want[1]}, slope={want[2]:g} deg)"
+                              f"{'' if via == 'map' else ' nor a flat one'}; it holds {held}{hint}")
+        try:
+            planner.check_gait_task(cfg.robot, cfg.objective, group.slope_deg, p.v, p.T, cfg.warm_start)
+        except PlannerInputError as e:
+            field_ = "v" if "(v=" in str(e) else ("T" if "(T=" in str(e) else "slope_deg")
+            raise ConfigError(f"validate_gait.points[{i}].{field_}: {e}") from None
+        out.append({"point": i, "v": float(p.v), "T": float(p.T), "slope_deg": float(p.slope_deg),
+                    "map": group.name, "selected_on": via})
+    return out
+
+
+def select_at_slope(planner, cfg_robot: str, objective: str, map_slope: float, slope_deg: float, v: float, T: float,
+                    warm_start: str = "knn"):
+    """GaitSelection on the map of `map_slope`; with slope_deg != map_slope (the flat_map fallback)
+    the periodic TO is solved at slope_deg, warm-started from that map's gait region."""
+    from dataclasses import replace
+
+    from pipeline.planner.gait import select
+
+    g, v, T = planner.check_gait_task(cfg_robot, objective, map_slope, v, T, warm_start)
+    if abs(map_slope - slope_deg) <= 1e-9:
+        return select(g, planner.gait_models[g.model], v, T, warm_start)
+    return select(replace(g, slope_deg=float(slope_deg), _map=g._map, _regions=g._regions),
+                  planner.gait_models[g.model], v, T, warm_start)
+
+
+@functools.lru_cache(maxsize=2)
+def _planner(path: str):
+    from pipeline.planner import Planner
+
+    return Planner.load(path)
+
+
+def swing_min(plan: GaitPlan) -> float:
+    return float(min((w.t1 - w.t0) for w in plan.swings)) if plan.swings else float("nan")
+
+
+def build(task: dict):
+    """(selection or None, plan) of one task (plain values, see episode_tasks)."""
+    vc = task["cfg"]
+    if task["variant"] == "controller-check":
+        from pipeline.gait.search import gait_model
+
+        m = gait_model(vc["robot"])
+        return None, nominal_trot(m, task["v"], task["T"], math.radians(task["slope_deg"]), n_cycles=vc["n_cycles"],
+                                  swing_height=vc["swing_height"])
+    planner = _planner(task["release"])
+    map_slope = planner.gait_groups[[g.name for g in planner.gait_groups].index(task["map"])].slope_deg
+    sel = select_at_slope(planner, vc["robot"], vc["objective"], map_slope, task["slope_deg"], task["v"], task["T"],
+                          vc["warm_start"])
+    if not sel.success:
+        return sel, None
+    mass = planner.gait_models[vc["robot"]].mass
+    plan = gait_plan(sel.trajectory, sel.gait_pattern, sel.v, sel.T, math.radians(task["slope_deg"]), mass,
+                     n_cycles=vc["n_cycles"], swing_height=vc["swing_height"],
+                     force_scale=float(task.get("force_scale", 1.0)))
+    return sel, plan
+
+
+def validate_gait_task(task: dict, seed=None) -> dict[str, list[dict]]:
+    vc = task["cfg"]
+    sel, plan = build(task)
+    row = {k: task[k] for k in ("point", "v", "T", "slope_deg", "variant", "map", "selected_on")}
+    row["force_scale"] = float(task.get("force_scale", 1.0))
+    row["n_cycles"] = int(vc["n_cycles"])
+    if sel is not None:
+        row.update(gait_name=sel.gait_name, gait_key=sel.gait_key,
+                   gait_probability=float(sel.probabilities.get(sel.gait_key, np.nan)), plan_success=bool(sel.success),
+                   plan_status=sel.status, plan_cost=float(sel.cost), solve_time=float(sel.solve_time),
+                   phase_durations=[float(x) for x in np.asarray(sel.trajectory["phase_durations"])])
+    else:
+        row.update(gait_name="walking-trot (synthetic)", gait_key="", gait_probability=np.nan, plan_success=True,
+                   plan_status="synthetic reference (not a plan)", plan_cost=np.nan, solve_time=0.0,
+                   phase_durations=[float(x) for x in plan.phase_durations])
+    if plan is None:  # the TO failed or was not verified: not executed, a failure
+        row.update(success=False, fell=False, fall_reason="plan not verified: not executed", swing_min=np.nan)
+        return {"episodes": [row]}
+    row["swing_min"] = swing_min(plan)
+    metrics, _, _ = simulate_gait(plan, _sim_config(vc))
+    row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics and k not in row})
+    row["success"], row["fell"] = metrics["success"], metrics["fell"]
+    return {"episodes": [row]}
+
+
+def _sim_config(vc: dict) -> AnymalSimConfig:
+    return AnymalSimConfig(sim_rate_hz=vc["sim_rate_hz"], control_rate_hz=vc["control_rate_hz"], mu=vc["mu"],
+                           thresholds=AnymalThresholds(**vc["thresholds"]), gains=AnymalGains(**vc["gains"]))
+
+
+def episode_tasks(release: str, checked: list[dict], cfg: ValidateGaitConfig) -> list[dict]:
+    vc = asdict(cfg)
+    vc.pop("points")
+    tasks = [{**p, "release": str(release), "variant": "plan", "cfg": vc} for p in checked]
+    if cfg.infeasible_force_scale < 1.0:
+        tasks.append({**checked[0], "release": str(release), "variant": f"forces_x{cfg.infeasible_force_scale:g}",
+                      "force_scale": cfg.infeasible_force_scale, "cfg": vc})
+    if cfg.controller_check:
+        p = checked[0]
+        tasks.append({**p, "release": str(release), "variant": "controller-check", "map": "",
+                      "selected_on": "synthetic nominal trot (ours)", "cfg": vc})
+    return tasks
+
+
+def to_markdown(df, notes: str = "") -> str:
+    def fmt(v, nd=3):
+        if isinstance(v, (float, np.floating)):
+            return "-" if np.isnan(v) else f"{v:.{nd}g}"
+        return str(v)
+
+    out = ["# ANYmal gait validation (PyBullet, placo whole-body torque control)", "",
+           "One row per (v, T, slope) point: the gait the release's map selects, the warm-started periodic SRB TO, "
+           "executed for `n_cycles` cycles from the plan's t = 0 state. `forces_x...`: the first point's plan with its "
+           "forces scaled (deliberately infeasible: must be a failure). `controller-check` (ours): a synthetic trot "
+           "with nominal footholds and 25 % swing phases, not a plan. `selected_on` `flat_map fallback (ours)`: gait "
+           "from the flat map, TO solved at the slope. Definitions in `pipeline/sim/anymal/episode.py`; lengths m, "
+           "angles deg, times s.", "",
+           "| point | v | T | slope | variant | gait | selected on | swing min | success | fell | reason | CoM RMS | "
+           "CoM max | ori RMS | slip max | torque/limit | RTF |",
+           "|" + "---|" * 17]
+    for r in df.itertuples():
+        out.append(f"| {r.point} | {fmt(r.v)} | {fmt(r.T)} | {fmt(r.slope_deg)} | {r.variant} | {r.gait_name} | "
+                   f"{r.selected_on} | {fmt(r.swing_min)} | {r.success} | {r.fell} | {r.fall_reason or '-'} | "
+                   f"{fmt(r.com_rms)} | {fmt(r.com_max)} | {fmt(r.orientation_rms_deg)} | {fmt(r.slip_max)} | "
+                   f"{fmt(r.torque_ratio_max)} | {fmt(r.real_time_factor)} |")
+    if notes:
+        out += ["", notes]
+    return "\n".join(out) + "\n"
