@@ -146,4 +146,4 @@ validate_gait:               # ANYmal executes map-selected gaits in PyBullet (p
   gif: true
   gif_fps: 12.0
   snapshots: true
-  thresholds: {fall_base_height: 0.25, fall_tilt_deg: 45.0, com_rms_max: 0.05, orientation_rms_max_deg: 10.0}
+  thresholds: {fall_base_height: 0.25, fall_tilt_deg: 45.0, com_rms_max: 0.05, orientation_rms_max_deg: 10.0, force_rms_max: 0.25, force_window: 0.1}

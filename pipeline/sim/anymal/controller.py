@@ -43,7 +43,7 @@ class AnymalGains:
     torque_cost: float = 1e-5
     # placo bounds |f_t1|, |f_t2| <= mu f_n separately (a pyramid): mu / sqrt(2) keeps the
     # resultant inside the simulator's friction cone of the gait model's mu (0.6)
-    mu: float = 0.6 / np.sqrt(2)
+    mu: float = 0.6 / 2 ** 0.5
 
     def __post_init__(self):
         from pipeline.checks import check_range

@@ -14,7 +14,11 @@ Metrics (world frame, m / deg; `fell` stops the episode):
 - foot slip: largest tangential travel of a foot during one contact period (from 50 ms after
   touchdown to lift-off).
 - torque: peak |tau| / URDF limit over the joints (the QP's torques, before the simulator's clip).
-- success: not fell, CoM RMS <= `com_rms_max`, orientation RMS <= `orientation_rms_max_deg`.
+- contact force error: |sum of the simulator's ground contact forces - sum_l f_l of the plan| / (m g),
+  averaged over `force_window` (0.1 s), RMS over the samples: the plan's forces are what the robot must push with to follow its motion
+  (eq. 32a), so a dynamically inconsistent plan (forces x0.5) shows here even when positions track.
+- success: not fell, CoM RMS <= `com_rms_max`, orientation RMS <= `orientation_rms_max_deg`,
+  force error RMS <= `force_rms_max`.
 """
 from __future__ import annotations
 
@@ -37,12 +41,16 @@ class AnymalThresholds:
     fall_tilt_deg: float = 45.0
     com_rms_max: float = 0.05  # m
     orientation_rms_max_deg: float = 10.0
+    force_rms_max: float = 0.25  # x m g
+    force_window: float = 0.1  # s, moving average of the force error
 
     def __post_init__(self):
         check_range("validate_gait.thresholds.fall_base_height", self.fall_base_height, lo=0.0, hi=1.0)
         check_range("validate_gait.thresholds.fall_tilt_deg", self.fall_tilt_deg, lo=1.0, hi=90.0)
         check_range("validate_gait.thresholds.com_rms_max", self.com_rms_max, lo=1e-4, hi=1.0)
         check_range("validate_gait.thresholds.orientation_rms_max_deg", self.orientation_rms_max_deg, lo=0.1, hi=90.0)
+        check_range("validate_gait.thresholds.force_rms_max", self.force_rms_max, lo=1e-3, hi=10.0)
+        check_range("validate_gait.thresholds.force_window", self.force_window, lo=0.0, hi=1.0)
 
 
 @dataclass
@@ -119,7 +127,8 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
             if name in FEET or name == f"{leg}_ADAPTER":  # the adapter is the shank end holding the foot
                 foot_links[j] = FEET.index(f"{leg}_FOOT")
         n, tan = plan.normal, plan.tangent
-        log = {k: [] for k in ("t", "com", "com_ref", "ori_err_deg", "base_height", "tilt_deg", "feet")}
+        log = {k: [] for k in ("t", "com", "com_ref", "ori_err_deg", "base_height", "tilt_deg", "feet", "force_err")}
+        mg = plan.mass * 9.80665
         slip_max, torque_ratio, torque_joint = 0.0, 0.0, ""
         touch = [None] * 4
         fell, fall_t, reason = False, np.nan, ""
@@ -155,8 +164,12 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
                 log["base_height"].append(bh)
                 log["tilt_deg"].append(tilt)
                 log["feet"].append(feet)
-                others = sorted({c[3] for c in pb.getContactPoints(bodyA=rid, bodyB=ground, physicsClientId=cid)
-                                 if c[3] not in foot_links})
+                pts = pb.getContactPoints(bodyA=rid, bodyB=ground, physicsClientId=cid)
+                others = sorted({c[3] for c in pts if c[3] not in foot_links})
+                # force on the robot: normal on B (ground -> robot) and the two friction directions
+                F = sum((c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13]) for c in pts),
+                        np.zeros(3))
+                log["force_err"].append((F - plan.force_sum(t)) / mg)
                 body = bool(others)
                 contact = plan.in_contact(t)
                 for leg in range(4):
@@ -190,9 +203,18 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
         ori = np.asarray(log["ori_err_deg"])
         com_rms = float(np.sqrt(np.mean(err ** 2)))
         ori_rms = float(np.sqrt(np.mean(ori ** 2)))
+        # averaged over `force_window` s first: impacts and the soft contact make single samples noisy
+        ferr = np.asarray(log["force_err"]).reshape(-1, 3)
+        w = max(1, int(round(th.force_window * cfg.log_rate_hz)))
+        if len(ferr) >= w:
+            kern = np.ones(w) / w
+            ferr = np.column_stack([np.convolve(ferr[:, i], kern, mode="valid") for i in range(3)])
+        force_rms = float(np.sqrt(np.mean(np.sum(ferr ** 2, axis=1))))
         sim_t = (k + 1) * dt
         metrics = {
-            "success": bool(not fell and com_rms <= th.com_rms_max and ori_rms <= th.orientation_rms_max_deg),
+            "success": bool(not fell and com_rms <= th.com_rms_max and ori_rms <= th.orientation_rms_max_deg
+                            and force_rms <= th.force_rms_max),
+            "force_rms": force_rms,
             "fell": fell, "fall_time": float(fall_t), "fall_reason": reason,
             "sim_time": float(sim_t), "plan_duration": float(plan.duration), "n_cycles": int(plan.n_cycles),
             "com_rms": com_rms, "com_max": float(err.max()),

@@ -110,6 +110,11 @@ class GaitPlan:
         a = self.f[k].sum(axis=0) / self.mass + np.array([0.0, 0.0, -9.80665])
         return c, v, a
 
+    def force_sum(self, t: float) -> np.ndarray:
+        """sum_l f_l of the plan (world, N) on the knot interval of t."""
+        _, _, k = self._cycle(t)
+        return self.f[k].sum(axis=0)
+
     def orientation_ref(self, t: float):
         """(R base->world, omega world, omega_dot world) at t, from Theta (ZYX) and its rates."""
         j, tau, k = self._cycle(t)

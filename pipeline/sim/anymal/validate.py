@@ -25,6 +25,7 @@ from pipeline.checks import ConfigError, check_range
 from pipeline.sim.anymal.controller import AnymalGains
 from pipeline.sim.anymal.episode import AnymalSimConfig, AnymalThresholds, simulate_gait
 from pipeline.sim.anymal.plan import GaitPlan, gait_plan, nominal_trot
+from pipeline.sim.anymal.reach import plan_reach
 
 FALLBACKS = ("", "flat_map")
 F64 = pa.float64()
@@ -35,10 +36,12 @@ EPISODE_SCHEMA = pa.schema([
     ("gait_name", pa.string()), ("gait_key", pa.string()), ("gait_probability", F64),
     ("plan_success", pa.bool_()), ("plan_status", pa.string()), ("plan_cost", F64), ("solve_time", F64),
     ("phase_durations", pa.list_(F64)), ("swing_min", F64),  # s: the shortest swing of the plan
+    ("reach_ratio_max", F64), ("reach_leg", pa.string()),  # planned hip-foothold distance / leg length (reach.py)
     ("n_cycles", pa.int32()), ("success", pa.bool_()), ("fell", pa.bool_()), ("fall_time", F64),
     ("fall_reason", pa.string()), ("sim_time", F64), ("plan_duration", F64),
     ("com_rms", F64), ("com_max", F64), ("com_rms_x", F64), ("com_rms_z", F64),  # m
     ("orientation_rms_deg", F64), ("orientation_max_deg", F64),
+    ("force_rms", F64),  # |sum f_sim - sum f_plan| / (m g), RMS
     ("slip_max", F64), ("torque_ratio_max", F64), ("torque_ratio_joint", pa.string()),
     ("qp_failures", pa.int32()), ("wall_time", F64), ("real_time_factor", F64), ("control_rate_hz", F64),
     ("force_scale", F64),
@@ -199,6 +202,7 @@ def validate_gait_task(task: dict, seed=None) -> dict[str, list[dict]]:
         row.update(success=False, fell=False, fall_reason="plan not verified: not executed", swing_min=np.nan)
         return {"episodes": [row]}
     row["swing_min"] = swing_min(plan)
+    row.update(plan_reach(plan))
     metrics, _, _ = simulate_gait(plan, _sim_config(vc))
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics and k not in row})
     row["success"], row["fell"] = metrics["success"], metrics["fell"]
@@ -236,14 +240,15 @@ def to_markdown(df, notes: str = "") -> str:
            "forces scaled (deliberately infeasible: must be a failure). `controller-check` (ours): a synthetic trot "
            "with nominal footholds and 25 % swing phases, not a plan. `selected_on` `flat_map fallback (ours)`: gait "
            "from the flat map, TO solved at the slope. Definitions in `pipeline/sim/anymal/episode.py`; lengths m, "
-           "angles deg, times s.", "",
-           "| point | v | T | slope | variant | gait | selected on | swing min | success | fell | reason | CoM RMS | "
-           "CoM max | ori RMS | slip max | torque/limit | RTF |",
-           "|" + "---|" * 17]
+           "angles deg, times s. `reach`: the largest planned hip-to-foothold distance over the leg's "
+           "straight-knee length (> 1: a foothold no posture reaches; `pipeline/sim/anymal/reach.py`).", "",
+           "| point | v | T | slope | variant | gait | selected on | swing min | reach | success | fell | reason | "
+           "CoM RMS | CoM max | ori RMS | force err | slip max | torque/limit | RTF |",
+           "|" + "---|" * 19]
     for r in df.itertuples():
         out.append(f"| {r.point} | {fmt(r.v)} | {fmt(r.T)} | {fmt(r.slope_deg)} | {r.variant} | {r.gait_name} | "
-                   f"{r.selected_on} | {fmt(r.swing_min)} | {r.success} | {r.fell} | {r.fall_reason or '-'} | "
-                   f"{fmt(r.com_rms)} | {fmt(r.com_max)} | {fmt(r.orientation_rms_deg)} | {fmt(r.slip_max)} | "
+                   f"{r.selected_on} | {fmt(r.swing_min)} | {fmt(r.reach_ratio_max)} {r.reach_leg or ''} | {r.success} | {r.fell} | {r.fall_reason or '-'} | "
+                   f"{fmt(r.com_rms)} | {fmt(r.com_max)} | {fmt(r.orientation_rms_deg)} | {fmt(r.force_rms)} | {fmt(r.slip_max)} | "
                    f"{fmt(r.torque_ratio_max)} | {fmt(r.real_time_factor)} |")
     if notes:
         out += ["", notes]
