@@ -139,7 +139,8 @@ validate_gait:               # ANYmal executes map-selected gaits in PyBullet (p
   n_cycles: 3
   swing_height: 0.05
   infeasible_force_scale: 0.5   # point 0's plan with forces x0.5: must be a failure
-  controller_check: true     # ours: one synthetic nominal trot (not a plan) through the same controller
+  controller_check: true     # ours: per slope one synthetic nominal trot (not a plan) through the same controller
+  com_drop: 0.07             # ours, diagnostic: each plan again with its CoM 7 cm lower (leg reach); 0 = off
   sim_rate_hz: 1000.0
   control_rate_hz: 1000.0
   mu: 0.6                    # the gait model's friction (robot/anymal)

@@ -254,7 +254,7 @@ def nominal_trot(model, v: float, T: float, slope_rad: float = 0.0, swing_fracti
                  n_cycles: int = 2, swing_height: float = 0.05, knots_per_phase: int = 10) -> GaitPlan:
     """A synthetic walking trot (ours, NOT a plan: the controller check of validate-gait): CoM at
     the model's nominal height above the slope moving at v along it, each foothold the nominal
-    foot position under the CoM at mid-stance, phases (0.5 - s, s, 0.5 - s, s) T with the
+    foot position under the CoM at mid-stance (on a slope: shifted downhill by h tan(gamma)), phases (0.5 - s, s, 0.5 - s, s) T with the
     diagonal pairs swinging in turn, forces mg shared by the stance feet (no moments)."""
     G = np.array([[1, 1, 1, 0], [1, 0, 1, 1], [1, 0, 1, 1], [1, 1, 1, 0]])
     d = np.array([0.5 - swing_fraction, swing_fraction, 0.5 - swing_fraction, swing_fraction]) * T
@@ -266,7 +266,9 @@ def nominal_trot(model, v: float, T: float, slope_rad: float = 0.0, swing_fracti
     h = float(-np.mean(model.nominal_feet[:, 2]))
     R = rotation([0.0, -slope_rad, 0.0], 3, np)
     c = (v * t)[:, None] * tan + h * n
-    feet = np.array([R @ np.r_[model.nominal_feet[l, :2], -h] for l in range(4)])  # relative to the CoM
+    # relative to the CoM; on a slope shifted downhill by h tan(gamma) so that the foot centroid is
+    # under the CoM along gravity (else a diagonal support line does not carry the CoM)
+    feet = np.array([R @ np.r_[model.nominal_feet[l, :2], -h] - h * np.tan(slope_rad) * tan for l in range(4)])
     p = np.zeros((N + 1, 4, 3))
     for l in range(4):
         for t0, t1, _ in _contact_periods(G, d, l):

@@ -9,8 +9,12 @@ its forces scaled (`infeasible_force_scale`): the validator must call it a failu
 `slope_fallback: flat_map` (ours, not the thesis): a slope without a map in the release takes the
 gait selected on the flat (0 deg) map and solves the periodic TO at the requested slope, warm-
 started from the flat map's region (the thesis has one map per slope).
-`controller_check` (ours): one extra episode on a synthetic trot (nominal footholds, 25 % swing
-phases, not a plan) separating controller failures from plan properties.
+`com_drop` (ours, diagnostic): each plan once more with its CoM lowered by com_drop along the
+normal (footholds, timing and forces as planned): the flat plans' footholds lie beyond the
+URDF legs' reach at the planned height (reach.py), this variant tests whether that is why they fail.
+`controller_check` (ours): per slope one extra episode on a synthetic trot at that slope's first
+(v, T) (nominal footholds, 25 % swing phases, not a plan): separates controller failures from plan
+properties.
 """
 from __future__ import annotations
 
@@ -67,6 +71,9 @@ class ValidateGaitConfig:
     swing_height: float = 0.05  # m
     infeasible_force_scale: float = 0.5  # one copy of point 0's plan with forces x this; 1: none
     controller_check: bool = True
+    # ours (diagnostic, not the plan): per point one more episode of the plan with its CoM lowered
+    # by this much along the slope normal (m; 0: off), testing whether the leg reach is why it fails
+    com_drop: float = 0.07
     sim_rate_hz: float = 1000.0
     control_rate_hz: float = 1000.0
     mu: float = 0.6  # ground friction = the gait model's mu (robot/anymal)
@@ -94,6 +101,7 @@ class ValidateGaitConfig:
         check_range("validate_gait.warm_start", self.warm_start, choices=("knn", "mean", "none"))
         check_range("validate_gait.n_cycles", self.n_cycles, lo=1, hi=50)
         check_range("validate_gait.swing_height", self.swing_height, lo=0.0, hi=0.3)
+        check_range("validate_gait.com_drop", self.com_drop, lo=0.0, hi=0.2)
         check_range("validate_gait.infeasible_force_scale", self.infeasible_force_scale, lo=0.0, hi=1.0)
         check_range("validate_gait.gif_fps", self.gif_fps, lo=1.0, hi=60.0)
         self.sim_config()
@@ -177,7 +185,11 @@ def build(task: dict):
     if not sel.success:
         return sel, None
     mass = planner.gait_models[vc["robot"]].mass
-    plan = gait_plan(sel.trajectory, sel.gait_pattern, sel.v, sel.T, math.radians(task["slope_deg"]), mass,
+    traj = sel.trajectory
+    if task.get("com_drop"):  # the diagnostic variant (ours): CoM lowered along the normal
+        n = np.array([-math.sin(math.radians(task["slope_deg"])), 0.0, math.cos(math.radians(task["slope_deg"]))])
+        traj = dict(traj, c=np.asarray(traj["c"]) - float(task["com_drop"]) * n)
+    plan = gait_plan(traj, sel.gait_pattern, sel.v, sel.T, math.radians(task["slope_deg"]), mass,
                      n_cycles=vc["n_cycles"], swing_height=vc["swing_height"],
                      force_scale=float(task.get("force_scale", 1.0)))
     return sel, plan
@@ -221,10 +233,17 @@ def episode_tasks(release: str, checked: list[dict], cfg: ValidateGaitConfig) ->
     if cfg.infeasible_force_scale < 1.0:
         tasks.append({**checked[0], "release": str(release), "variant": f"forces_x{cfg.infeasible_force_scale:g}",
                       "force_scale": cfg.infeasible_force_scale, "cfg": vc})
-    if cfg.controller_check:
-        p = checked[0]
-        tasks.append({**p, "release": str(release), "variant": "controller-check", "map": "",
-                      "selected_on": "synthetic nominal trot (ours)", "cfg": vc})
+    if cfg.com_drop > 0:
+        tasks += [{**p, "release": str(release), "variant": f"com_lowered_{cfg.com_drop:g}m", "com_drop": cfg.com_drop,
+                   "cfg": vc} for p in checked]
+    if cfg.controller_check:  # one per slope, at the first point of that slope
+        seen = set()
+        for p in checked:
+            if p["slope_deg"] in seen:
+                continue
+            seen.add(p["slope_deg"])
+            tasks.append({**p, "release": str(release), "variant": "controller-check", "map": "",
+                          "selected_on": "synthetic nominal trot (ours)", "cfg": vc})
     return tasks
 
 
@@ -238,7 +257,8 @@ def to_markdown(df, notes: str = "") -> str:
            "One row per (v, T, slope) point: the gait the release's map selects, the warm-started periodic SRB TO, "
            "executed for `n_cycles` cycles from the plan's t = 0 state. `forces_x...`: the first point's plan with its "
            "forces scaled (deliberately infeasible: must be a failure). `controller-check` (ours): a synthetic trot "
-           "with nominal footholds and 25 % swing phases, not a plan. `selected_on` `flat_map fallback (ours)`: gait "
+           "with nominal footholds and 25 % swing phases, not a plan. `com_lowered_...` (ours, diagnostic): the plan with "
+           "its CoM lowered along the normal, footholds/timing/forces unchanged. `selected_on` `flat_map fallback (ours)`: gait "
            "from the flat map, TO solved at the slope. Definitions in `pipeline/sim/anymal/episode.py`; lengths m, "
            "angles deg, times s. `reach`: the largest planned hip-to-foothold distance over the leg's "
            "straight-knee length (> 1: a foothold no posture reaches; `pipeline/sim/anymal/reach.py`).", "",
