@@ -37,22 +37,27 @@ def compute(ctx: StageContext) -> dict:
     if df.empty:
         raise RuntimeError("validate-gait: every episode task failed (see failures.parquet)")
     pictures = []
-    if cfg.gif or cfg.snapshots:  # the first point's planned episode, re-simulated with a camera
-        _, plan = build(raw[0])
-        if plan is not None:
-            cam = Camera(fps=cfg.gif_fps, distance=1.8, yaw=40.0, pitch=-15.0)
+    if cfg.gif or cfg.snapshots:  # point 0's planned episode (and its com_lowered variant), with a camera
+        shown = [raw[0]] + [t for t in raw if t["point"] == 0 and t["variant"].startswith("com_lowered")]
+        cam = Camera(fps=cfg.gif_fps, distance=1.8, yaw=40.0, pitch=-15.0)
+        for t in shown:
+            _, plan = build(t)
+            if plan is None:
+                continue
             _, _, frames = simulate_gait(plan, cfg.sim_config(), camera=cam)
+            tag = "point0" if t["variant"] == "plan" else f"point0_{t['variant']}"
             if cfg.snapshots and frames:
                 picks = [frames[i] for i in np.linspace(0, len(frames) - 1, 4).round().astype(int)]
-                imageio.imwrite(ctx.out_dir / "snapshots_point0.png", np.concatenate(picks, axis=1))
-                pictures.append("snapshots_point0.png")
+                imageio.imwrite(ctx.out_dir / f"snapshots_{tag}.png", np.concatenate(picks, axis=1))
+                pictures.append(f"snapshots_{tag}.png")
             if cfg.gif and frames:
-                imageio.mimsave(ctx.out_dir / "episode_point0.gif", frames, duration=1000.0 / cfg.gif_fps, loop=0)
-                pictures.append("episode_point0.gif")
-    notes = ("Pictures (point 0, planned episode): " + ", ".join(pictures)) if pictures else ""
+                imageio.mimsave(ctx.out_dir / f"episode_{tag}.gif", frames, duration=1000.0 / cfg.gif_fps, loop=0)
+                pictures.append(f"episode_{tag}.gif")
+    notes = ("Pictures (point 0: the planned episode; `_com_lowered_...`: its diagnostic variant): "
+             + ", ".join(pictures)) if pictures else ""
     (ctx.out_dir / "report.md").write_text(to_markdown(df, notes))
     plans = df[df.variant == "plan"]
-    bad = df[df.variant.str.startswith("forces_x")]
+    bad = df[df.variant.str.contains("forces_x")]
     return {"points": len(plans), "falls": int(plans.fell.sum()), "success": int(plans.success.sum()),
             "com_rms": {f"p{r.point}": float(r.com_rms) for r in plans.itertuples()},
             "real_time_factor_median": float(df.real_time_factor.median()),

@@ -172,12 +172,13 @@ def swing_min(plan: GaitPlan) -> float:
 def build(task: dict):
     """(selection or None, plan) of one task (plain values, see episode_tasks)."""
     vc = task["cfg"]
-    if task["variant"] == "controller-check":
+    if task["variant"].startswith("controller-check"):
         from pipeline.gait.search import gait_model
 
         m = gait_model(vc["robot"])
-        return None, nominal_trot(m, task["v"], task["T"], math.radians(task["slope_deg"]), n_cycles=vc["n_cycles"],
-                                  swing_height=vc["swing_height"])
+        plan = nominal_trot(m, task["v"], task["T"], math.radians(task["slope_deg"]), n_cycles=vc["n_cycles"],
+                            swing_height=vc["swing_height"])
+        return None, plan.scaled(float(task.get("force_scale", 1.0)))
     planner = _planner(task["release"])
     map_slope = planner.gait_groups[[g.name for g in planner.gait_groups].index(task["map"])].slope_deg
     sel = select_at_slope(planner, vc["robot"], vc["objective"], map_slope, task["slope_deg"], task["v"], task["T"],
@@ -244,6 +245,11 @@ def episode_tasks(release: str, checked: list[dict], cfg: ValidateGaitConfig) ->
             seen.add(p["slope_deg"])
             tasks.append({**p, "release": str(release), "variant": "controller-check", "map": "",
                           "selected_on": "synthetic nominal trot (ours)", "cfg": vc})
+        if cfg.infeasible_force_scale < 1.0:  # the must-fail copy of a reference that walks
+            p = checked[0]
+            tasks.append({**p, "release": str(release), "variant": f"controller-check_forces_x{cfg.infeasible_force_scale:g}",
+                          "force_scale": cfg.infeasible_force_scale, "map": "",
+                          "selected_on": "synthetic nominal trot (ours)", "cfg": vc})
     return tasks
 
 
@@ -255,8 +261,8 @@ def to_markdown(df, notes: str = "") -> str:
 
     out = ["# ANYmal gait validation (PyBullet, placo whole-body torque control)", "",
            "One row per (v, T, slope) point: the gait the release's map selects, the warm-started periodic SRB TO, "
-           "executed for `n_cycles` cycles from the plan's t = 0 state. `forces_x...`: the first point's plan with its "
-           "forces scaled (deliberately infeasible: must be a failure). `controller-check` (ours): a synthetic trot "
+           "executed for `n_cycles` cycles from the plan's t = 0 state. `forces_x...`: the first point's plan (or the "
+           "controller check) with its forces scaled (deliberately infeasible: must be a failure). `controller-check` (ours): a synthetic trot "
            "with nominal footholds and 25 % swing phases, not a plan. `com_lowered_...` (ours, diagnostic): the plan with "
            "its CoM lowered along the normal, footholds/timing/forces unchanged. `selected_on` `flat_map fallback (ours)`: gait "
            "from the flat map, TO solved at the slope. Definitions in `pipeline/sim/anymal/episode.py`; lengths m, "
