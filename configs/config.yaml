@@ -134,7 +134,7 @@ validate_gait:               # ANYmal executes map-selected gaits in PyBullet (p
     - {v: 0.45, T: 0.75, slope_deg: 0.0}
     - {v: 0.3, T: 0.9, slope_deg: 0.0}
     - {v: 0.45, T: 0.75, slope_deg: 20.0}
-  slope_fallback: ""         # "": a slope without a map fails before work; flat_map (ours): gait from the flat map, TO at the slope
+  slope_fallback: none       # none: a slope without a map fails before work; flat_map (ours): gait from the flat map, TO at the slope
   warm_start: knn
   n_cycles: 3
   swing_height: 0.05

@@ -53,6 +53,7 @@ class AnymalGains:
         for k in ("com_weight", "base_weight", "swing_weight", "stance_weight", "posture_weight"):
             check_range(f"validate_gait.gains.{k}", getattr(self, k), lo=0.0, hi=1e6)
         check_range("validate_gait.gains.mu", self.mu, lo=0.01, hi=2.0)
+        check_range("validate_gait.gains.torque_cost", self.torque_cost, lo=0.0, hi=1.0)
 
 
 def load_placo_anymal():

@@ -31,7 +31,7 @@ from pipeline.sim.anymal.episode import AnymalSimConfig, AnymalThresholds, simul
 from pipeline.sim.anymal.plan import GaitPlan, gait_plan, nominal_trot
 from pipeline.sim.anymal.reach import plan_reach
 
-FALLBACKS = ("", "flat_map")
+FALLBACKS = ("none", "flat_map")
 F64 = pa.float64()
 EPISODE_SCHEMA = pa.schema([
     ("point", pa.int32()), ("v", F64), ("T", F64), ("slope_deg", F64),  # m/s, s, deg
@@ -65,7 +65,7 @@ class ValidateGaitConfig:
     robot: str = "anymal"
     objective: str = "J3"
     points: list[GaitPoint] = field(default_factory=lambda: [GaitPoint(0.45, 0.75, 0.0), GaitPoint(0.45, 0.75, 20.0)])
-    slope_fallback: str = ""  # "" (fail before work) or "flat_map" (ours, see the module docstring)
+    slope_fallback: str = "none"  # "none" (fail before work) or "flat_map" (ours, see the module docstring)
     warm_start: str = "knn"
     n_cycles: int = 3
     swing_height: float = 0.05  # m
@@ -129,7 +129,7 @@ def check_points(planner, cfg: ValidateGaitConfig) -> list[dict]:
                           and abs(g.slope_deg) <= 1e-6), None)
             via = "flat_map fallback (ours)"
         if group is None:
-            hint = "" if cfg.slope_fallback else " (validate_gait.slope_fallback=flat_map solves it on the flat map)"
+            hint = "" if cfg.slope_fallback == "flat_map" else " (validate_gait.slope_fallback=flat_map solves it on the flat map)"
             raise ConfigError(f"validate_gait.points[{i}].slope_deg: release {planner.name!r} has no gait map for "
                               f"(robot={want[0]}, objective={want[1]}, slope={want[2]:g} deg)"
                               f"{'' if via == 'map' else ' nor a flat one'}; it holds {held}{hint}")
