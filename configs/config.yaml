@@ -96,10 +96,13 @@ lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch
   max_terrains_per_family: -1
 validate:                    # Talos whole-body validation in PyBullet (pipeline/sim, issue 13)
   n_episodes: 2              # per method / prediction steps / family; -1 = all
+  sources: [rollouts, lg-rollouts]   # planned episodes from these stages (same trajectories.parquet schema)
+  methods: []                # only these methods (e.g. [baseline, lg, lg-fallback]); [] = every method found
   sim_rate_hz: 1000.0
   control_rate_hz: 1000.0    # placo DynamicsSolver QP rate (torques held between solves)
   settle_time: 1.0           # s standing after the plan's last knot
   swing_height: 0.08
+  landing_margin: 0.01       # m: the 0.21 x 0.13 box sole is sent this far inside the landing patch (plan's foot: 0.22 x 0.12)
   max_cycles: -1             # cycles of each planned episode simulated; -1 = all
   gui: false
   infeasible_force_scale: 0.5   # one copy per family with the plan's forces x0.5: must be a failure

@@ -1,8 +1,14 @@
-"""Stage `validate`: the rolled-out plans walked by Talos in PyBullet (whole-body torque control)."""
+"""Stage `validate`: the planned episodes walked by Talos in PyBullet (whole-body torque control).
+
+Plans come from the stages named in `validate.sources` (`rollouts`: baseline / MF-RHP;
+`lg-rollouts`: LG-RHP, methods `lg` and `lg-fallback`), same `trajectories.parquet` schema; both
+are declared inputs, so a missing one is produced first and its version is part of this stage's."""
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
+from pipeline.checks import ConfigError
 from pipeline.sim.episode import Camera, simulate_episode
 from pipeline.sim.validate import (SCHEMAS, ValidateConfig, build_plan, episode_tasks, sim_config_from_dict,
                                    summary_table, to_markdown, validate_episode_task)
@@ -11,22 +17,42 @@ from pipeline.stage import Stage, StageContext, execute
 
 STAGE = Stage(
     name="validate",
-    inputs=("terrains", "rollouts"),
+    inputs=("terrains", "rollouts", "lg-rollouts"),
     config={"validate": ValidateConfig},
     outputs=("episodes.parquet", "summary.csv", "report.md", "failures.parquet"),
-    description="Talos whole-body validation of the planned episodes: falls, tracking, slip, torque, friction",
+    description="Talos whole-body validation of the planned episodes (baseline and LG-RHP): falls, tracking, "
+                "slip, torque, friction",
 )
+
+
+def _planned(ctx: StageContext, vcfg: ValidateConfig) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Episodes and trajectories of every configured source, filtered to `validate.methods`."""
+    eps, trs = [], []
+    for src in vcfg.sources:
+        art = ctx.inputs[src]
+        e, t = art.read_table("episodes"), art.read_table("trajectories")
+        e, t = e.assign(source=src), t.assign(source=src)
+        eps.append(e)
+        trs.append(t)
+    episodes, trajectories = pd.concat(eps, ignore_index=True), pd.concat(trs, ignore_index=True)
+    if vcfg.methods:
+        found = sorted(set(episodes.method))
+        missing = [m for m in vcfg.methods if m not in found]
+        if missing:
+            raise ConfigError(f"validate.methods: {missing} not in the sources {vcfg.sources} (they hold {found})")
+        episodes = episodes[episodes.method.isin(vcfg.methods)]
+    return episodes, trajectories
 
 
 def compute(ctx: StageContext) -> dict:
     import imageio.v2 as imageio
 
     vcfg: ValidateConfig = ctx.config["validate"]
-    ro = ctx.inputs["rollouts"]
     patches = ctx.inputs["terrains"].read_table("patches")
-    raw = episode_tasks(ro.read_table("episodes"), ro.read_table("trajectories"), patches, vcfg)
+    episodes_in, trajectories = _planned(ctx, vcfg)
+    raw = episode_tasks(episodes_in, trajectories, patches, vcfg)
     if not raw:
-        raise RuntimeError("validate: the rollouts artifact has no executed cycle to simulate")
+        raise RuntimeError(f"validate: the sources {vcfg.sources} have no executed cycle to simulate")
     tasks = [Task.of(t, task_id=f"{t['method']}-ps{t['prediction_steps']}-{t['terrain_id']}-{t['variant']}",
                      cost=float(sum(len(r["time"]) for r in t["trajectories"])))
              for t in raw]
@@ -59,9 +85,12 @@ def compute(ctx: StageContext) -> dict:
     notes = "Pictures: " + ", ".join(pictures) if pictures else ""
     (ctx.out_dir / "report.md").write_text(to_markdown(summary, episodes, notes))
     plan_rows = episodes[episodes.variant == "plan"]
-    return {"episodes": len(episodes), "no_fall_pct_plan": float(100 * (~plan_rows.fell).mean()),
+    by_method = {m: {"episodes": int(len(g)), "no_fall_pct": float(100 * (~g.fell).mean()),
+                     "com_rms_mean": float(g.com_rms.mean())} for m, g in plan_rows.groupby("method")}
+    return {"episodes": len(episodes), "sources": list(vcfg.sources),
+            "no_fall_pct_plan": float(100 * (~plan_rows.fell).mean()),
             "success_pct_plan": float(100 * plan_rows.success.mean()),
-            "com_rms_mean_plan": float(plan_rows.com_rms.mean()),
+            "com_rms_mean_plan": float(plan_rows.com_rms.mean()), "by_method": by_method,
             "real_time_factor_median": float(episodes.real_time_factor.median()),
             "infeasible_called_failure": bool((~episodes[episodes.variant != "plan"].success).all()),
             "pictures": pictures}

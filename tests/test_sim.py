@@ -91,3 +91,29 @@ def test_bad_validate_config_names_the_field():
     with pytest.raises(ConfigError, match="infeasible_force_scale"):
         ValidateConfig(infeasible_force_scale=2.0)
     assert ValidateConfig(thresholds={"mu": 0.3}).thresholds == Thresholds(mu=0.3)
+
+
+def test_landing_fit_keeps_the_box_sole_inside_the_patch():
+    from pipeline.sim.plan import fit_footstep
+
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=6), "moderate", "m-fit",
+                          np.random.default_rng(3))
+    patch = terr.patches[3]
+    R = patch.rotation
+    loc = (patch.vertices - patch.center) @ R
+    edge = patch.center + R @ np.array([loc[:, 0].max() - 0.11, loc[:, 1].min() + 0.06, 0.0])  # plan's foot at the edge
+    q = (fit_footstep(edge, patch, margin=0.01) - patch.center) @ R
+    assert q[0] <= loc[:, 0].max() - 0.105 - 0.01 + 1e-9 and q[1] >= loc[:, 1].min() + 0.065 + 0.01 - 1e-9
+    assert abs(q[2]) < 1e-9  # stays on the patch plane
+    assert np.allclose(fit_footstep(edge, patch, margin=-1.0), edge)  # off: the plan's footstep
+
+
+def test_validate_sources_and_contact_model_are_checked():
+    with pytest.raises(ConfigError, match="validate.sources"):
+        ValidateConfig(sources=["rollouts", "nope"])
+    with pytest.raises(ConfigError, match="validate.sources"):
+        ValidateConfig(sources=[])
+    with pytest.raises(ConfigError, match="contact_model"):
+        ValidateConfig(gains={"contact_model": "magic"})
+    with pytest.raises(ConfigError, match="landing_margin"):
+        ValidateConfig(landing_margin=0.5)

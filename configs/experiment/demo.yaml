@@ -26,5 +26,6 @@ gait_search:
 augment:
   iterations: 3
 validate:
-  n_episodes: 1      # per method / family: ~14 episodes + 2 infeasible copies + 2 picture runs
+  methods: [baseline, lg, lg-fallback]   # the issue's table: baseline vs LG-RHP
+  n_episodes: 1      # per method / family: 6 episodes + 2 infeasible copies + 2 picture runs
   max_cycles: 4      # the first 4 executed cycles (~9 s simulated) of each planned episode

@@ -26,6 +26,7 @@ class SimConfig:
     control_rate_hz: float = 1000.0  # placo QP; torques held between solves
     settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
     swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
+    landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch (plan.fit_footstep); < 0: off
     log_rate_hz: float = 100.0
     gui: bool = False
     thresholds: Thresholds = field(default_factory=Thresholds)
@@ -43,6 +44,7 @@ class SimConfig:
             raise ConfigError(f"sim_rate_hz ({self.sim_rate_hz}) must be a multiple of control_rate_hz "
                               f"({self.control_rate_hz})")
         check_range("settle_time", self.settle_time, lo=0.0)
+        check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
         check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)
 
 
@@ -80,7 +82,7 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
     scene = build_scene(terrain, gui=cfg.gui, dt=dt, mu=th.mu)
     cid = scene.client
     try:
-        robot = load_placo_talos()
+        robot = load_placo_talos(cfg.gains)
         q0 = initial_posture(robot, plan)
         rid = load_robot(scene, talos_urdf())
         jm = build_joint_map(pb, cid, rid, robot)
@@ -90,9 +92,10 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
         write_state(pb, cid, rid, jm, q0)
         ctrl = TalosController(robot, plan, q0, dt * decim, cfg.gains)
         limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in jm.bullet])
-        foot_links = {}
+        foot_links, link_names = {}, {-1: "base_link"}
         for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
             name = pb.getJointInfo(rid, j, physicsClientId=cid)[12].decode()
+            link_names[j] = name
             if name in ("leg_left_6_link", "leg_right_6_link", *SOLES.values()):
                 foot_links[j] = "L" if "left" in name else "R"
         patch_set = set(scene.patch_ids)
@@ -146,7 +149,7 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                         continue
                     side = foot_links.get(c[3])
                     if side is None:
-                        body = True
+                        body = link_names.get(c[3], str(c[3]))
                     else:
                         per_foot[side].append(c)
                 contact = plan.in_contact(t)
@@ -170,7 +173,9 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                     w = swings[next_landing]
                     landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
                     next_landing += 1
-                reason = fall_reason(bh, tilt, body, th)
+                reason = fall_reason(bh, tilt, bool(body), th)
+                if reason and body:
+                    reason += f" ({body})"
                 if reason:
                     fell, fall_t = True, t
                     break

@@ -40,6 +40,7 @@ class Swing:
     R1: np.ndarray  # landing patch frame
     landing_patch: int
     height: float
+    p1_target: np.ndarray | None = None  # where the sole is sent (p1 fitted into the patch); None: p1
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Sole position and orientation at t. Vertical: quintic up from the lift-off height to an
@@ -49,10 +50,11 @@ class Swing:
         s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
         blend = lambda u: u ** 3 * (10 - 15 * u + 6 * u * u)  # noqa: E731  zero vel/acc at both ends
         b = blend(float(np.clip((s - LAG) / (1 - 2 * LAG), 0.0, 1.0)))
-        apex = max(self.p0[2], self.p1[2]) + self.height
+        p1 = self.p1 if self.p1_target is None else self.p1_target
+        apex = max(self.p0[2], p1[2]) + self.height
         z = (self.p0[2] + (apex - self.p0[2]) * blend(2 * s) if s < 0.5
-             else apex + (self.p1[2] - apex) * blend(2 * s - 1))
-        p = self.p0 + (self.p1 - self.p0) * b
+             else apex + (p1[2] - apex) * blend(2 * s - 1))
+        p = self.p0 + (p1 - self.p0) * b
         p[2] = z
         so = min(1.0, 1.5 * b)  # reach the landing orientation before touchdown
         rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.R0, self.R1])))([so])[0]
@@ -101,8 +103,28 @@ class Plan:
         return bool(c[0]), bool(c[1])
 
 
+def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin: float = 0.0) -> np.ndarray:
+    """The footstep moved (in the patch plane) just enough that the simulated sole, a box of
+    half extents `half_sole` facing the patch's t_x, lies `margin` inside the patch's edges.
+
+    Why: the planner's foot is 0.22 x 0.12 m (REFERENCE.md) and may touch a patch edge; the
+    URDF's box sole is 0.21 x 0.13 m, so such a sole overhangs the seam onto the neighbouring
+    patch, which is often centimetres higher there, and lands on its edge (measured: the
+    moderate falls of the first commit). margin < 0 disables it (returns p)."""
+    if margin < 0:
+        return np.asarray(p, float)
+    R = patch.rotation
+    loc = (patch.vertices - patch.center) @ R
+    q = (np.asarray(p, float) - patch.center) @ R
+    for i in range(2):
+        lo, hi = loc[:, i].min() + half_sole[i] + margin, loc[:, i].max() - half_sole[i] - margin
+        q[i] = float(np.clip(q[i], lo, hi)) if lo <= hi else 0.5 * (lo + hi)
+    q[2] = 0.0
+    return patch.center + R @ q
+
+
 def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.08, force_scale: float = 1.0,
-                   com_offset=(0.0, 0.0, 0.0)) -> Plan:
+                   com_offset=(0.0, 0.0, 0.0), landing_margin: float = -1.0) -> Plan:
     """Concatenate an episode's executed cycles (`trajectories.parquet` rows) into one Plan.
 
     Uses the self-describing columns: `mass`, `gravity`, `forces_world` (K, 8, 3) for the
@@ -115,6 +137,7 @@ def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.
     swings, steps = [], []
     t_off = 0.0
     init = {}
+    fitted = {}  # side -> the last swing's fitted landing position
     for tr in trajs:
         t = np.asarray(tr["time"], float)
         K = len(t) - 1
@@ -148,10 +171,14 @@ def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.
         landing = patch_of(K - 1, side)
         if off.any():
             k0, k1 = int(np.argmax(off)), int(len(off) - np.argmax(off[::-1]))
+            p0 = fitted.get(side, np.asarray(tr["swing_foot_start"], float))  # where the sole stands
+            target = fit_footstep(tr["footstep"], terrain.patches[landing], margin=landing_margin)
+            fitted[side] = target
             swings.append(Swing(side=side, t0=t_off + t[k0], t1=t_off + t[k1],
-                                p0=np.asarray(tr["swing_foot_start"], float), p1=np.asarray(tr["footstep"], float),
+                                p0=p0, p1=np.asarray(tr["footstep"], float),
                                 R0=terrain.patches[patch_of(0, side)].rotation,
-                                R1=terrain.patches[landing].rotation, landing_patch=landing, height=swing_height))
+                                R1=terrain.patches[landing].rotation, landing_patch=landing, height=swing_height,
+                                p1_target=target))
         steps.append((side, np.asarray(tr["footstep"], float), landing))
         t_off += t[-1]
     com = np.vstack(C) + np.asarray(com_offset, float)

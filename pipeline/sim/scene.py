@@ -144,3 +144,35 @@ def load_robot(scene: Scene, urdf: str, base_pos=(0, 0, 1.0), base_quat=(0, 0, 0
         pb.setJointMotorControl2(rid, j, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=cid)
     scene.robot_id = rid
     return rid
+
+
+SOLE_CORNER_LINKS = {"L": ("left_sole_link", "left_sole_corner"), "R": ("right_sole_link", "right_sole_corner")}
+
+
+@functools.lru_cache(maxsize=None)
+def talos_placo_urdf(length: float = 0.21, width: float = 0.13) -> str:
+    """`talos_urdf()` plus four massless frames per sole at the corners of the box sole
+    (`left_sole_corner_0..3`, `right_sole_corner_0..3`, in the sole plane): the controller's model
+    only (placo makes fixed joints frames, the configuration is unchanged); PyBullet loads
+    `talos_urdf()`. Corner k is at (+-length/2, +-width/2, 0) in the sole frame."""
+    text = open(talos_urdf()).read()
+    extra = []
+    signs = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+    for parent, stem in SOLE_CORNER_LINKS.values():
+        for k, (sx, sy) in enumerate(signs):
+            name = f"{stem}_{k}"
+            extra.append(
+                f'  <link name="{name}"/>\n'
+                f'  <joint name="{name}_fix_joint" type="fixed">\n'
+                f'    <parent link="{parent}"/>\n    <child link="{name}"/>\n'
+                f'    <origin rpy="0 0 0" xyz="{sx * length / 2:.6f} {sy * width / 2:.6f} 0.0"/>\n'
+                f'  </joint>\n')
+    i = text.rindex("</robot>")
+    text = text[:i] + "".join(extra) + text[i:]
+    d = os.path.join(tempfile.gettempdir(), f"mclearn-urdf-{os.getuid()}")
+    out = os.path.join(d, f"talos_reduced_box_corners_{length:.3f}_{width:.3f}.urdf")
+    tmp = f"{out}.{os.getpid()}.tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, out)
+    return out

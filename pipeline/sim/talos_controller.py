@@ -19,17 +19,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from pipeline.sim.plan import Plan
-from pipeline.sim.scene import talos_urdf
+from pipeline.sim.scene import SOLE_CORNER_LINKS, talos_placo_urdf, talos_urdf
 
 SOLES = {"L": "left_sole_link", "R": "right_sole_link"}
 
 
 @dataclass
 class ControllerGains:
-    com_kp: float = 100.0
-    com_weight: float = 10.0
+    com_kp: float = 200.0
+    com_weight: float = 1000.0
     foot_kp: float = 300.0
     foot_weight: float = 100.0
     trunk_kp: float = 100.0
@@ -47,6 +48,12 @@ class ControllerGains:
     # inside the simulator's mu = 0.3 in every direction
     mu: float = 0.212
     joint_limits: bool = False  # placo's acceleration-level joint limits made the QP infeasible near straight knees
+    # "planar": one placo Contact6D per sole (CoP bounded, yaw moment NOT bounded);
+    # "corners": four unilateral point contacts at the sole's corners, each with its friction
+    # pyramid in the patch frame: CoP, yaw moment and tangential force bounded together
+    contact_model: str = "corners"
+    corner_inset: float = 0.01  # m, corners moved inwards so the QP's CoP keeps a margin from the edges
+    swing_feedforward: bool = True  # swing sole: target velocity and angular velocity of the spline
 
 
 def _T(p, R=np.eye(3)) -> np.ndarray:
@@ -55,10 +62,16 @@ def _T(p, R=np.eye(3)) -> np.ndarray:
     return T
 
 
-def load_placo_talos():
+def load_placo_talos(gains: ControllerGains | None = None):
+    """placo's model of Talos; with the corner contact model, the URDF with sole-corner frames."""
     import placo
 
-    return placo.RobotWrapper(talos_urdf(), placo.Flags.ignore_collisions)
+    g = gains or ControllerGains()
+    if g.contact_model == "corners":
+        urdf = talos_placo_urdf(g.sole_length - 2 * g.corner_inset, g.sole_width - 2 * g.corner_inset)
+    else:
+        urdf = talos_urdf()
+    return placo.RobotWrapper(urdf, placo.Flags.ignore_collisions)
 
 
 def initial_posture(robot, plan: Plan, iterations: int = 150) -> np.ndarray:
@@ -89,12 +102,20 @@ def initial_posture(robot, plan: Plan, iterations: int = 150) -> np.ndarray:
     return robot.state.q.copy()
 
 
+def _check_gains(g: ControllerGains) -> None:
+    from pipeline.checks import ConfigError
+
+    if g.contact_model not in ("planar", "corners"):
+        raise ConfigError(f"validate.gains.contact_model: got {g.contact_model!r}; allowed: 'planar', 'corners'")
+
+
 class TalosController:
     def __init__(self, robot, plan: Plan, q0: np.ndarray, dt: float, gains: ControllerGains | None = None):
         import placo
 
         self.robot, self.plan, self.g = robot, plan, gains or ControllerGains()
         g = self.g
+        _check_gains(g)
         s = placo.DynamicsSolver(robot)
         s.dt = dt
         s.torque_cost = g.torque_cost
@@ -118,11 +139,26 @@ class TalosController:
             ft.configure(name, "hard", 1.0, 1.0)
             ft.position().kp = ft.orientation().kp = g.foot_kp
             ft.position().kd = ft.orientation().kd = 2 * np.sqrt(g.foot_kp)
-            c = s.add_planar_contact(ft)
-            c.length, c.width, c.mu = g.sole_length, g.sole_width, g.mu
-            c.weight_moments = g.weight_moments
-            c.weight_tangentials = g.weight_tangentials
-            self.feet[side], self.contacts[side] = ft, c
+            if g.contact_model == "planar":
+                c = s.add_planar_contact(ft)
+                c.length, c.width, c.mu = g.sole_length, g.sole_width, g.mu
+                c.weight_moments = g.weight_moments
+                c.weight_tangentials = g.weight_tangentials
+                cs = [c]
+            else:
+                cs = []
+                for k in range(4):
+                    frame = f"{SOLE_CORNER_LINKS[side][1]}_{k}"
+                    pt = s.add_position_task(frame, robot.get_T_world_frame(frame)[:3, 3])
+                    # the sole's frame task fixes the corner; this task only supplies the contact's
+                    # Jacobian (placo's point contact needs a position task), so its weight is ~0
+                    pt.configure(frame, "soft", 1e-9)
+                    c = s.add_unilateral_point_contact(pt)
+                    c.mu = g.mu
+                    c.R_world_surface = R
+                    c.weight_tangentials = g.weight_tangentials
+                    cs.append((pt, c))
+            self.feet[side], self.contacts[side] = ft, cs
             self.stance[side] = (p.copy(), R.copy())
         # two posture tasks: the upper body (arms, torso, head, grippers) held firmly so the QP does
         # not move the CoM by swinging the arms (it would create angular momentum the plan lacks);
@@ -149,6 +185,21 @@ class TalosController:
                 return w
         return None
 
+    def _set_contact(self, side: str, active: bool, R_surface: np.ndarray | None = None) -> None:
+        for c in self.contacts[side]:
+            if isinstance(c, tuple):  # corner model: (position task, point contact)
+                pt, pc = c
+                pc.active = active
+                if active:
+                    pt.target_world = self.robot.get_T_world_frame(self._corner(side, c))[:3, 3]
+                    if R_surface is not None:
+                        pc.R_world_surface = R_surface
+            else:
+                c.active = active
+
+    def _corner(self, side: str, c) -> str:
+        return f"{SOLE_CORNER_LINKS[side][1]}_{self.contacts[side].index(c)}"
+
     def set_targets(self, t: float) -> None:
         c, v, a = self.plan.com_ref(t)
         self.com_task.target_world = c
@@ -156,19 +207,23 @@ class TalosController:
         self.com_task.ddtarget_world = a
         contact = self.plan.in_contact(t)
         for j, side in enumerate(("L", "R")):
-            ft, ct = self.feet[side], self.contacts[side]
+            ft = self.feet[side]
             w = self._swing(side, t)
             if w is not None and not contact[j]:
                 p, R = w.pose(t)
-                dt = 1e-3
-                p2, _ = w.pose(t + dt)
-                p1, _ = w.pose(t - dt)
+                h = 1e-3
+                p2, R2 = w.pose(t + h)
+                p1, R1 = w.pose(t - h)
                 ft.position().target_world = p
-                ft.position().dtarget_world = (p2 - p1) / (2 * dt)
                 ft.orientation().R_world_frame = R
+                if self.g.swing_feedforward:
+                    ft.position().dtarget_world = (p2 - p1) / (2 * h)
+                    ft.orientation().omega_world = Rotation.from_matrix(R2 @ R1.T).as_rotvec() / (2 * h)
+                else:
+                    ft.position().dtarget_world = (p2 - p1) / (2 * h)
                 if self._was_contact[side]:  # lift-off: soft, so torque limits never make the QP infeasible
                     ft.configure(SOLES[side], "soft", self.g.swing_weight, self.g.swing_weight)
-                ct.active = False
+                    self._set_contact(side, False)
                 self._was_contact[side] = False
                 self.stance[side] = (w.p1.copy(), w.R1.copy())  # where it will stand after landing
             else:
@@ -176,12 +231,13 @@ class TalosController:
                     ft.configure(SOLES[side], "hard", 1.0, 1.0)
                     T = self.robot.get_T_world_frame(SOLES[side])
                     self.stance[side] = (T[:3, 3].copy(), self.stance[side][1])
+                    self._set_contact(side, True, self.stance[side][1])
                 p, R = self.stance[side]
                 ft.position().target_world = p
                 ft.position().dtarget_world = np.zeros(3)
                 ft.orientation().R_world_frame = R
-                ct.active = True
-            self._was_contact[side] = bool(ct.active)
+                ft.orientation().omega_world = np.zeros(3)
+                self._was_contact[side] = True
 
     def torques(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Joint torques (placo's nv vector; the first 6 entries are the unactuated base)."""
@@ -197,4 +253,12 @@ class TalosController:
         return self._last_tau
 
     def contact_wrenches(self) -> dict:
-        return {side: np.asarray(c.wrench) for side, c in self.contacts.items()}
+        """side -> the QP's contact force (world, summed over the corners) or 6-D wrench (planar)."""
+        out = {}
+        for side, cs in self.contacts.items():
+            if isinstance(cs[0], tuple):
+                out[side] = sum(np.asarray(pc.wrench).ravel() for _, pc in cs if pc.active) if cs[0][1].active \
+                    else np.zeros(3)
+            else:
+                out[side] = np.asarray(cs[0].wrench)
+        return out

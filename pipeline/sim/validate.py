@@ -37,13 +37,21 @@ EPISODE_SCHEMA = pa.schema([
 SCHEMAS = {"episodes": EPISODE_SCHEMA}
 
 
+SOURCES = ("rollouts", "lg-rollouts")  # stages whose trajectories.parquet validate simulates
+
+
 @dataclass
 class ValidateConfig:
     n_episodes: int = 2  # per (method, prediction steps, family); -1: every rolled-out episode
+    # which planned episodes: the stages (same trajectories.parquet schema) and, optionally, only
+    # these methods (empty: every method found, e.g. baseline, mf1..., lg, lg-fallback)
+    sources: list = field(default_factory=lambda: ["rollouts", "lg-rollouts"])
+    methods: list = field(default_factory=list)
     sim_rate_hz: float = 1000.0
     control_rate_hz: float = 1000.0
     settle_time: float = 1.0
     swing_height: float = 0.08
+    landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch; < 0: the plan's footstep as is
     max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
     gui: bool = False
     infeasible_force_scale: float = 0.5  # one perturbed copy per family (plan forces x this); 1: none
@@ -58,6 +66,13 @@ class ValidateConfig:
             self.thresholds = Thresholds(**self.thresholds)
         if isinstance(self.gains, dict):
             self.gains = ControllerGains(**self.gains)
+        from pipeline.sim.talos_controller import _check_gains
+        _check_gains(self.gains)
+        self.sources, self.methods = [str(x) for x in self.sources], [str(x) for x in self.methods]
+        bad = [x for x in self.sources if x not in SOURCES]
+        if bad or not self.sources or len(set(self.sources)) != len(self.sources):
+            raise ConfigError(f"validate.sources: got {self.sources}; allowed: a non-empty list of distinct "
+                              f"names from {list(SOURCES)}")
         if self.n_episodes == 0 or self.n_episodes < -1:
             raise ConfigError(f"validate.n_episodes: got {self.n_episodes}; allowed: a positive count or -1 (all)")
         if self.max_cycles == 0 or self.max_cycles < -1:
@@ -71,7 +86,8 @@ class ValidateConfig:
 
     def sim_config(self) -> SimConfig:
         return SimConfig(sim_rate_hz=self.sim_rate_hz, control_rate_hz=self.control_rate_hz,
-                         settle_time=self.settle_time, swing_height=self.swing_height, gui=self.gui,
+                         settle_time=self.settle_time, swing_height=self.swing_height,
+                         landing_margin=self.landing_margin, gui=self.gui,
                          thresholds=self.thresholds, gains=self.gains)
 
 
@@ -87,7 +103,8 @@ def build_plan(task: dict):
     plan = plan_from_rows(task["trajectories"], terrain,
                           swing_height=float(task["sim"].get("swing_height", 0.08)),
                           force_scale=float(task.get("force_scale", 1.0)),
-                          com_offset=task.get("com_offset", (0.0, 0.0, 0.0)))
+                          com_offset=task.get("com_offset", (0.0, 0.0, 0.0)),
+                          landing_margin=float(task["sim"].get("landing_margin", -1.0)))
     return plan, terrain
 
 
@@ -147,6 +164,30 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _md_table(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(str(r[c]) for c in cols) + " |" for _, r in df.iterrows()]
+    return "\n".join(lines)
+
+
+def side_by_side(summary: pd.DataFrame) -> pd.DataFrame:
+    """One row per family, one column group per method (the issue's baseline vs LG-RHP table)."""
+    s = summary[summary.variant == "plan"]
+    if s.empty:
+        return pd.DataFrame()
+    rows = []
+    for fam, g in s.groupby("family", sort=True):
+        row = {"family": fam}
+        for r in g.itertuples():
+            m = f"{r.method}-ps{r.prediction_steps}"
+            row[f"{m} no-fall %"] = f"{r.no_fall_pct:.0f} ({r.episodes})"
+            row[f"{m} CoM RMS"] = f"{r.com_rms_mean:.3f}"
+            row[f"{m} steps"] = r.steps_landed
+        rows.append(row)
+    return pd.DataFrame(rows).fillna("-")
+
+
 def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") -> str:
     def fmt(v):
         if isinstance(v, float):
@@ -154,7 +195,13 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
         return str(v)
 
     cols = list(summary.columns)
+    side = side_by_side(summary)
     out = ["# Whole-body validation (Talos, PyBullet, placo torque control)", "",
+           "## Side by side (planned episodes, variant `plan`)", "",
+           "Per family and method: episodes walked without a fall (%), CoM tracking RMS (m, mean over "
+           "episodes), steps landed / planned.", "",
+           _md_table(side) if not side.empty else "(no planned episode)", "",
+           "## Per method, prediction steps, family and variant", "",
            "One row per method, prediction steps and terrain family; `variant` `plan` is the planned "
            "episode as published by the rollouts stage, `forces_x...` the same plan with its contact "
            "forces scaled (a deliberately infeasible plan: the validator must call it a failure). "
