@@ -1,14 +1,18 @@
-"""`make bench-sim`: simulation speed vs real time, falls and CoM tracking (issue 13 targets).
+"""`make bench-sim`: falls, tracking and simulation speed of Talos walking planned episodes (issue 13).
 
-Plans come from the real RHP (baseline, 1 prediction step, N_k 6) on freshly sampled flat,
-moderate and large terrains; each is simulated in DIRECT mode at the configured control rate in
-this one process (one core). Writes artifacts/bench/sim.json.
+Plans: baseline (`rollouts`) and LG-RHP (`lg-rollouts`: `lg`, `lg-fallback`) episodes read from a
+published artifact store (`--plans`, e.g. artifacts/ after `make all`), per family the first
+`--episodes` by terrain id; flat plans (the rollouts stage has none) are solved here with the real
+RHP (baseline, 1 prediction step, N_k 6). Each episode is simulated in DIRECT mode, in this one
+process (one core), at every rate of `--control-rates` (same episodes, same run: the 1 kHz vs
+500 Hz comparison). Writes artifacts/bench/sim.json (machine, git commit, packages included).
 
-    python -m pipeline.sim.bench [--out PATH] [--cycles 6] [--terrains 2] [--control-rate 1000]
+    python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles 4] [--control-rates 1000,500]
 """
 from __future__ import annotations
 
 import argparse
+import glob
 import time
 from pathlib import Path
 
@@ -16,8 +20,12 @@ import numpy as np
 
 from pipeline.bench import stats, write_bench
 
+METRICS = ("fell", "fall_reason", "fall_time", "success", "com_rms", "com_max", "L_rms", "steps_landed",
+           "steps_planned", "landing_error_max", "slip_max", "torque_ratio_max", "torque_ratio_joint",
+           "friction_violation_fraction", "real_time_factor", "qp_failures", "sim_time")
 
-def _plans(family: str, n: int, cycles: int, seed: int):
+
+def _flat_plans(n: int, cycles: int, seed: int):
     from pipeline.formulations.centroidal import FormulationConfig
     from pipeline.kinematics import default_polytopes
     from pipeline.rhp.loop import RHPConfig, run_episode
@@ -27,14 +35,55 @@ def _plans(family: str, n: int, cycles: int, seed: int):
 
     out = []
     for i in range(n):
-        terr = sample_terrain(TerrainConfig(counts={family: 1}, n_steps=cycles + 2, large_last_step=min(cycles, 25)), family, f"{family}-b{i}",
+        terr = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=cycles + 2), "flat", f"flat-b{i}",
                               np.random.default_rng(seed + i))
-        cyc, ep, trajs = run_episode(terr, RHPConfig(method="baseline", prediction_steps=1, max_cycles=cycles),
-                                     FormulationConfig(knots_per_phase=6), SolverConfig(), talos_robot_model(),
-                                     default_polytopes())
+        _, _, trajs = run_episode(terr, RHPConfig(method="baseline", prediction_steps=1, max_cycles=cycles),
+                                  FormulationConfig(knots_per_phase=6), SolverConfig(), talos_robot_model(),
+                                  default_polytopes())
         if trajs:
-            out.append((terr, cyc, trajs))
+            out.append(("baseline", "flat", terr, trajs))
     return out
+
+
+def _published_plans(root: str, families, methods, n: int, max_cycles: int):
+    """(method, family, terrain, trajectory rows) from the newest published rollouts / lg-rollouts."""
+    import pandas as pd
+
+    from pipeline.terrain import terrain_from_rows
+
+    def newest(stage):
+        dirs = sorted(glob.glob(f"{root}/{stage}/*/trajectories.parquet") if stage != "terrains" else
+                      glob.glob(f"{root}/{stage}/*/patches.parquet"), key=lambda p: Path(p).stat().st_mtime)
+        return Path(dirs[-1]).parent if dirs else None
+
+    tdir = newest("terrains")
+    if tdir is None:
+        raise SystemExit(f"--plans {root}: no published terrains (run `make all` or pass another store)")
+    patches = pd.read_parquet(tdir / "patches.parquet")
+    out, sources = [], {}
+    for stage in ("rollouts", "lg-rollouts"):
+        d = newest(stage)
+        if d is None:
+            print(f"{stage}: not published under {root}; skipped", flush=True)
+            continue
+        sources[stage] = str(d)
+        eps = pd.read_parquet(d / "episodes.parquet")
+        trs = pd.read_parquet(d / "trajectories.parquet")
+        for (method, fam), g in eps[eps.method.isin(methods) & eps.family.isin(families)].sort_values(
+                "terrain_id").groupby(["method", "family"]):
+            k = 0
+            for tid in g.terrain_id:
+                tr = trs[(trs.terrain_id == tid) & (trs.method == method)].sort_values("cycle")
+                if max_cycles > 0:
+                    tr = tr[tr.cycle < max_cycles]
+                if tr.empty:
+                    continue
+                terr = terrain_from_rows(patches[patches.terrain_id == tid].to_dict("records"))
+                out.append((method, fam, terr, tr.to_dict("records")))
+                k += 1
+                if k >= n:
+                    break
+    return out, sources
 
 
 def main(argv=None) -> int:
@@ -43,36 +92,51 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=None, help="a path ending in sim.json (default artifacts/bench/sim.json)")
-    ap.add_argument("--cycles", type=int, default=6)
-    ap.add_argument("--terrains", type=int, default=2)
-    ap.add_argument("--control-rate", type=float, default=1000.0)
+    ap.add_argument("--plans", default="artifacts", help="artifact store with published rollouts / lg-rollouts")
+    ap.add_argument("--episodes", type=int, default=5, help="per method and family")
+    ap.add_argument("--max-cycles", type=int, default=4, help="executed cycles simulated per episode (-1: all)")
+    ap.add_argument("--flat", type=int, default=2, help="flat episodes solved here (cycles = max-cycles)")
+    ap.add_argument("--control-rates", default="1000,500")
     ap.add_argument("--families", default="flat,moderate,large")
+    ap.add_argument("--methods", default="baseline,lg,lg-fallback")
     args = ap.parse_args(argv)
-    cfg = SimConfig(control_rate_hz=args.control_rate)
-    results = {"control_rate_hz": args.control_rate, "sim_rate_hz": cfg.sim_rate_hz, "cycles": args.cycles,
-               "families": {}}
-    for fam in args.families.split(","):
-        rows = []
-        for terr, cyc, trajs in _plans(fam, args.terrains, args.cycles, seed=100):
-            plan = plan_from_rows(trajs, terr)
+    fams, methods = args.families.split(","), args.methods.split(",")
+    rates = [float(r) for r in args.control_rates.split(",")]
+    plans, sources = _published_plans(args.plans, fams, methods, args.episodes, args.max_cycles)
+    if "flat" in fams and args.flat > 0:
+        plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
+    if not plans:
+        raise SystemExit("bench-sim: no plan to simulate")
+    results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
+               "plans": sources, "groups": {}}
+    rows = {}
+    for method, fam, terr, trajs in plans:
+        for rate in rates:
+            cfg = SimConfig(control_rate_hz=rate)
+            plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margin)
             t0 = time.perf_counter()
             m, _, _ = simulate_episode(plan, terr, cfg)
             m["wall_total"] = time.perf_counter() - t0
-            rows.append(m)
-            print(f"{fam} {terr.terrain_id}: fell={m['fell']} ({m['fall_reason'] or '-'}) steps "
-                  f"{m['steps_landed']}/{m['steps_planned']} CoM RMS {m['com_rms']:.3f} m, "
+            m["terrain_id"] = terr.terrain_id
+            rows.setdefault((method, fam, rate), []).append(m)
+            print(f"{method} {fam} {terr.terrain_id} {rate:.0f} Hz: fell={m['fell']} ({m['fall_reason'] or '-'}) "
+                  f"steps {m['steps_landed']}/{m['steps_planned']} CoM RMS {m['com_rms']:.3f} m, "
                   f"RTF {m['real_time_factor']:.2f}", flush=True)
-        results["families"][fam] = {
-            "episodes": len(rows), "falls": int(sum(r["fell"] for r in rows)),
-            "success": int(sum(r["success"] for r in rows)),
-            "steps_landed": int(sum(r["steps_landed"] for r in rows)),
-            "steps_planned": int(sum(r["steps_planned"] for r in rows)),
-            "com_rms": stats([r["com_rms"] for r in rows]),
-            "real_time_factor": stats([r["real_time_factor"] for r in rows]),
-            "sim_time_s": float(sum(r["sim_time"] for r in rows)),
-            "episodes_detail": [{k: r[k] for k in ("fell", "fall_reason", "fall_time", "com_rms", "steps_landed",
-                                                  "steps_planned", "real_time_factor", "qp_failures")}
-                                for r in rows],
+    for (method, fam, rate), rs in sorted(rows.items()):
+        results["groups"][f"{method}/{fam}/{rate:.0f}Hz"] = {
+            "method": method, "family": fam, "control_rate_hz": rate,
+            "episodes": len(rs), "falls": int(sum(r["fell"] for r in rs)),
+            "no_fall_pct": 100.0 * float(np.mean([not r["fell"] for r in rs])),
+            "success": int(sum(r["success"] for r in rs)),
+            "steps_landed": int(sum(r["steps_landed"] for r in rs)),
+            "steps_planned": int(sum(r["steps_planned"] for r in rs)),
+            "com_rms": stats([r["com_rms"] for r in rs]),
+            "landing_error_max": float(np.nanmax([r["landing_error_max"] for r in rs])),
+            "slip_max": float(max(r["slip_max"] for r in rs)),
+            "torque_ratio_max": float(max(r["torque_ratio_max"] for r in rs)),
+            "real_time_factor": stats([r["real_time_factor"] for r in rs]),
+            "sim_time_s": float(sum(r["sim_time"] for r in rs)),
+            "episodes_detail": [{k: r[k] for k in ("terrain_id",) + METRICS} for r in rs],
         }
     path = write_bench("sim", results, root=None if args.out is None else Path(args.out).parent)
     print(f"wrote {path}")

@@ -20,8 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
+from pipeline.sim.rotations import matrix_to_rotvec, rotvec_to_matrix
 from pipeline.terrain.geometry import Terrain
 
 SIDES = ("L", "R")
@@ -56,9 +56,25 @@ class Swing:
              else apex + (p1[2] - apex) * blend(2 * s - 1))
         p = self.p0 + (p1 - self.p0) * b
         p[2] = z
-        so = min(1.0, 1.5 * b)  # reach the landing orientation before touchdown
-        rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([self.R0, self.R1])))([so])[0]
-        return p, rot.as_matrix()
+        return p, self.R0 @ rotvec_to_matrix(self._dR * self.orientation_progress(t))
+
+    @property
+    def _dR(self) -> np.ndarray:  # R0^T R1 as a rotation vector (slerp: R0 exp(s log(R0^T R1)))
+        if getattr(self, "_dR_cache", None) is None:
+            self._dR_cache = matrix_to_rotvec(self.R0.T @ self.R1)
+        return self._dR_cache
+
+    def orientation_progress(self, t: float) -> float:
+        """Slerp fraction from R0 to R1: reached at 2/3 of the horizontal travel, before touchdown."""
+        s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
+        u = float(np.clip((s - LAG) / (1 - 2 * LAG), 0.0, 1.0))
+        return min(1.0, 1.5 * u ** 3 * (10 - 15 * u + 6 * u * u))
+
+    def omega_world(self, t: float, h: float = 1e-3) -> np.ndarray:
+        """Angular velocity of pose(t)'s orientation, world frame: R0 log(R0^T R1) ds/dt (the axis is
+        fixed in the slerp, so the body and the R0 frame see the same vector)."""
+        ds = (self.orientation_progress(t + h) - self.orientation_progress(t - h)) / (2 * h)
+        return self.R0 @ (self._dR * ds)
 
 
 @dataclass

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from pipeline.sim.rotations import quat_conj, quat_mul, quat_to_matrix
+
 
 @dataclass
 class JointMap:
@@ -21,6 +23,9 @@ class JointMap:
     v_idx: np.ndarray  # index in placo's qd / tau
     inertial_pos: np.ndarray  # base link CoM in the base link frame
     inertial_quat: np.ndarray  # x, y, z, w
+
+    def __post_init__(self):
+        self.bullet_list = [int(j) for j in self.bullet]
 
 
 def build_joint_map(pb, cid: int, rid: int, robot) -> JointMap:
@@ -44,18 +49,21 @@ def read_state(pb, cid: int, rid: int, jm: JointMap, nq: int, nv: int) -> tuple[
     """(q, qd) in pinocchio's convention from the simulator."""
     com_pos, com_quat = pb.getBasePositionAndOrientation(rid, physicsClientId=cid)
     v_com, w = pb.getBaseVelocity(rid, physicsClientId=cid)
-    R_com = Rotation.from_quat(com_quat)
-    R_link = R_com * Rotation.from_quat(jm.inertial_quat).inv()
-    r = R_link.apply(jm.inertial_pos)  # link origin -> CoM, world frame
+    q_link = quat_mul(com_quat, quat_conj(jm.inertial_quat))  # base link frame = CoM frame * inertial^-1
+    q_link = q_link / np.linalg.norm(q_link)
+    if q_link[3] < 0:  # the same sign convention as scipy's as_quat (w >= 0)
+        q_link = -q_link
+    Rm = quat_to_matrix(q_link)
+    r = Rm @ jm.inertial_pos  # link origin -> CoM, world frame
     origin = np.asarray(com_pos) - r
     w = np.asarray(w)
-    v_origin = np.asarray(v_com) - np.cross(w, r)
-    Rm = R_link.as_matrix()
+    v_origin = np.asarray(v_com) - np.array([w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
+                                             w[0] * r[1] - w[1] * r[0]])  # v - w x r (np.cross is slow on 3-vectors)
     q = np.zeros(nq)
     qd = np.zeros(nv)
-    q[:3], q[3:7] = origin, R_link.as_quat()
+    q[:3], q[3:7] = origin, q_link
     qd[:3], qd[3:6] = Rm.T @ v_origin, Rm.T @ w
-    js = pb.getJointStates(rid, jm.bullet.tolist(), physicsClientId=cid)
+    js = pb.getJointStates(rid, jm.bullet_list, physicsClientId=cid)
     q[jm.q_idx] = [s[0] for s in js]
     qd[jm.v_idx] = [s[1] for s in js]
     return q, qd

@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pipeline.sim.plan import Plan
 from pipeline.sim.scene import SOLE_CORNER_LINKS, talos_placo_urdf, talos_urdf
@@ -212,15 +211,13 @@ class TalosController:
             if w is not None and not contact[j]:
                 p, R = w.pose(t)
                 h = 1e-3
-                p2, R2 = w.pose(t + h)
-                p1, R1 = w.pose(t - h)
+                p2, _ = w.pose(t + h)
+                p1, _ = w.pose(t - h)
                 ft.position().target_world = p
                 ft.orientation().R_world_frame = R
+                ft.position().dtarget_world = (p2 - p1) / (2 * h)
                 if self.g.swing_feedforward:
-                    ft.position().dtarget_world = (p2 - p1) / (2 * h)
-                    ft.orientation().omega_world = Rotation.from_matrix(R2 @ R1.T).as_rotvec() / (2 * h)
-                else:
-                    ft.position().dtarget_world = (p2 - p1) / (2 * h)
+                    ft.orientation().omega_world = w.omega_world(t, h)
                 if self._was_contact[side]:  # lift-off: soft, so torque limits never make the QP infeasible
                     ft.configure(SOLES[side], "soft", self.g.swing_weight, self.g.swing_weight)
                     self._set_contact(side, False)
