@@ -71,9 +71,12 @@ def _published_plans(root: str, families, methods, n: int, max_cycles: int):
         trs = pd.read_parquet(d / "trajectories.parquet")
         for (method, fam), g in eps[eps.method.isin(methods) & eps.family.isin(families)].sort_values(
                 "terrain_id").groupby(["method", "family"]):
+            ps = int(g.prediction_steps.min())  # baseline: 1 prediction step (thesis default); LG: 0
+            g = g[g.prediction_steps == ps]
             k = 0
             for tid in g.terrain_id:
-                tr = trs[(trs.terrain_id == tid) & (trs.method == method)].sort_values("cycle")
+                tr = trs[(trs.terrain_id == tid) & (trs.method == method)
+                         & (trs.prediction_steps == ps)].sort_values("cycle")
                 if max_cycles > 0:
                     tr = tr[tr.cycle < max_cycles]
                 if tr.empty:
@@ -113,7 +116,7 @@ def main(argv=None) -> int:
     for method, fam, terr, trajs in plans:
         for rate in rates:
             cfg = SimConfig(control_rate_hz=rate)
-            plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margin)
+            plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margins)
             t0 = time.perf_counter()
             m, _, _ = simulate_episode(plan, terr, cfg)
             m["wall_total"] = time.perf_counter() - t0

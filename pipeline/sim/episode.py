@@ -26,7 +26,8 @@ class SimConfig:
     control_rate_hz: float = 1000.0  # placo QP; torques held between solves
     settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
     swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
-    landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch (plan.fit_footstep); < 0: off
+    landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch's front/back edges (plan.fit_footstep); < 0: off
+    landing_margin_lateral: float = 0.05  # m, the same for its side edges (the seam between left and right patches)
     log_rate_hz: float = 100.0
     gui: bool = False
     thresholds: Thresholds = field(default_factory=Thresholds)
@@ -45,6 +46,11 @@ class SimConfig:
                               f"({self.control_rate_hz})")
         check_range("settle_time", self.settle_time, lo=0.0)
         check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
+        check_range("landing_margin_lateral", self.landing_margin_lateral, lo=-1.0, hi=0.2)
+
+    @property
+    def landing_margins(self) -> tuple[float, float]:
+        return (self.landing_margin, self.landing_margin_lateral)
         check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)
 
 
@@ -149,7 +155,8 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                         continue
                     side = foot_links.get(c[3])
                     if side is None:
-                        body = link_names.get(c[3], str(c[3]))
+                        body = (f"{link_names.get(c[3], str(c[3]))} on patch {scene.patch_ids.index(c[2])} "
+                                f"at {np.round(c[5], 3).tolist()}")
                     else:
                         per_foot[side].append(c)
                 contact = plan.in_contact(t)

@@ -119,28 +119,33 @@ class Plan:
         return bool(c[0]), bool(c[1])
 
 
-def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin: float = 0.0) -> np.ndarray:
+def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin=0.0) -> np.ndarray:
     """The footstep moved (in the patch plane) just enough that the simulated sole, a box of
     half extents `half_sole` facing the patch's t_x, lies `margin` inside the patch's edges.
 
     Why: the planner's foot is 0.22 x 0.12 m (REFERENCE.md) and may touch a patch edge; the
     URDF's box sole is 0.21 x 0.13 m, so such a sole overhangs the seam onto the neighbouring
     patch, which is often centimetres higher there, and lands on its edge (measured: the
-    moderate falls of the first commit). margin < 0 disables it (returns p)."""
-    if margin < 0:
+    moderate falls of the first commit). `margin`: one value, or (along t_x, along t_y); the
+    lateral one is larger by default because the swing shin hits a neighbouring patch that rises
+    towards the seam (measured: LG moderate-00004, shin on the right patch 15 cm above the left
+    foot's landing point). A negative margin disables the fit (returns p)."""
+    mx, my = (margin, margin) if np.isscalar(margin) else margin
+    if min(mx, my) < 0:
         return np.asarray(p, float)
     R = patch.rotation
     loc = (patch.vertices - patch.center) @ R
     q = (np.asarray(p, float) - patch.center) @ R
     for i in range(2):
-        lo, hi = loc[:, i].min() + half_sole[i] + margin, loc[:, i].max() - half_sole[i] - margin
+        m = (mx, my)[i]
+        lo, hi = loc[:, i].min() + half_sole[i] + m, loc[:, i].max() - half_sole[i] - m
         q[i] = float(np.clip(q[i], lo, hi)) if lo <= hi else 0.5 * (lo + hi)
     q[2] = 0.0
     return patch.center + R @ q
 
 
 def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.08, force_scale: float = 1.0,
-                   com_offset=(0.0, 0.0, 0.0), landing_margin: float = -1.0) -> Plan:
+                   com_offset=(0.0, 0.0, 0.0), landing_margin=-1.0) -> Plan:
     """Concatenate an episode's executed cycles (`trajectories.parquet` rows) into one Plan.
 
     Uses the self-describing columns: `mass`, `gravity`, `forces_world` (K, 8, 3) for the

@@ -51,7 +51,8 @@ class ValidateConfig:
     control_rate_hz: float = 1000.0
     settle_time: float = 1.0
     swing_height: float = 0.08
-    landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch; < 0: the plan's footstep as is
+    landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch's front/back edges; < 0: off
+    landing_margin_lateral: float = 0.05  # m, the same for the side edges (seam between left and right patches)
     max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
     gui: bool = False
     infeasible_force_scale: float = 0.5  # one perturbed copy per family (plan forces x this); 1: none
@@ -87,7 +88,8 @@ class ValidateConfig:
     def sim_config(self) -> SimConfig:
         return SimConfig(sim_rate_hz=self.sim_rate_hz, control_rate_hz=self.control_rate_hz,
                          settle_time=self.settle_time, swing_height=self.swing_height,
-                         landing_margin=self.landing_margin, gui=self.gui,
+                         landing_margin=self.landing_margin, landing_margin_lateral=self.landing_margin_lateral,
+                         gui=self.gui,
                          thresholds=self.thresholds, gains=self.gains)
 
 
@@ -104,7 +106,8 @@ def build_plan(task: dict):
                           swing_height=float(task["sim"].get("swing_height", 0.08)),
                           force_scale=float(task.get("force_scale", 1.0)),
                           com_offset=task.get("com_offset", (0.0, 0.0, 0.0)),
-                          landing_margin=float(task["sim"].get("landing_margin", -1.0)))
+                          landing_margin=(float(task["sim"].get("landing_margin", -1.0)),
+                                          float(task["sim"].get("landing_margin_lateral", -1.0))))
     return plan, terrain
 
 
