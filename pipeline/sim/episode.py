@@ -27,7 +27,7 @@ class SimConfig:
     settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
     swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
     landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch's front/back edges (plan.fit_footstep); < 0: off
-    landing_margin_lateral: float = 0.05  # m, the same for its side edges (the seam between left and right patches)
+    landing_margin_lateral: float = 0.01  # m, the same for its side edges (the seam between left and right patches)
     log_rate_hz: float = 100.0
     gui: bool = False
     thresholds: Thresholds = field(default_factory=Thresholds)
@@ -116,6 +116,7 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
         frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         n_steps = int(np.ceil((plan.duration + cfg.settle_time) / dt))
         tau = np.zeros(len(jm.names))
+        held = tau.tolist()
         wall0 = time.perf_counter()
         for k in range(n_steps):
             t = k * dt
@@ -127,8 +128,10 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                 i = int(np.argmax(r))
                 if r[i] > torque_ratio:
                     torque_ratio, torque_joint = float(r[i]), jm.names[i]
-                pb.setJointMotorControlArray(rid, jm.bullet.tolist(), pb.TORQUE_CONTROL,
-                                             forces=np.clip(tau, -limits, limits).tolist(), physicsClientId=cid)
+                held = np.clip(tau, -limits, limits).tolist()
+            # every simulator step: PyBullet applies a TORQUE_CONTROL command for one step only, so
+            # below 1 kHz control the torque is held by re-sending it (zero-order hold)
+            pb.setJointMotorControlArray(rid, jm.bullet_list, pb.TORQUE_CONTROL, forces=held, physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
             if k % log_every == 0 or k == n_steps - 1:
                 # robot.* holds the state read at the last control step (<= 1 control period old)

@@ -126,10 +126,11 @@ def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin=0.0) -> 
     Why: the planner's foot is 0.22 x 0.12 m (REFERENCE.md) and may touch a patch edge; the
     URDF's box sole is 0.21 x 0.13 m, so such a sole overhangs the seam onto the neighbouring
     patch, which is often centimetres higher there, and lands on its edge (measured: the
-    moderate falls of the first commit). `margin`: one value, or (along t_x, along t_y); the
-    lateral one is larger by default because the swing shin hits a neighbouring patch that rises
-    towards the seam (measured: LG moderate-00004, shin on the right patch 15 cm above the left
-    foot's landing point). A negative margin disables the fit (returns p)."""
+    moderate falls of the first commit). `margin`: one value, or (along t_x, along t_y). Moving
+    the foot moves the CoP the plan's forces need relative to the CoM, so margins are kept small:
+    1 cm (measured on moderate plans, 4 cycles: a 5 cm lateral margin saved LG moderate-00004,
+    whose swing shin touches the right patch rising 15 cm to the seam, but made 6 of 7 baseline
+    episodes that walked with 1 cm fall by trunk tilt). A negative margin disables the fit."""
     mx, my = (margin, margin) if np.isscalar(margin) else margin
     if min(mx, my) < 0:
         return np.asarray(p, float)

@@ -5,9 +5,14 @@ joint torques, given the simulator's state:
 - CoM task: the plan's CoM position and velocity, with the plan's CoM acceleration as
   feed-forward (`ddtarget_world`). placo's planar contacts take no desired wrench, so the plan's
   contact forces enter only through their sum: c_ddot_ff = sum f / m - g (eq. 8).
-- Feet: one frame task per sole (`left_sole_link`, `right_sole_link`) with a planar contact
-  (the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf`, friction pyramid mu 0.3 / sqrt(2), inside the planner's and the simulator's 0.3). A contact
-  is active while the plan's phase schedule says so; a swing foot follows the plan's spline.
+- Feet: one frame task per sole (`left_sole_link`, `right_sole_link`), hard while the plan's phase
+  schedule has the foot in contact, soft on the swing spline (position and angular-velocity
+  feed-forward) otherwise. Contact model `corners` (default): four unilateral point contacts at the
+  corners of the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf` (inset `corner_inset`), each
+  with a friction pyramid mu 0.3 / sqrt(2) in the landing patch's frame; together they bound the
+  CoP, the tangential force and the yaw moment, like the planner's 4 contact points per foot.
+  `planar` (placo's Contact6D) bounds the CoP and friction but not the yaw moment: with it the
+  stance sole twisted under yaw moments of 30-190 N m (measured, moderate terrains) and slid.
 - Trunk (`torso_2_link`) and pelvis (`base_link`) orientation tasks: level, facing +x.
 - Posture task on every joint towards the initial (IK) posture, low weight.
 - URDF torque limits (`enable_torque_limits`), joint limits.

@@ -52,7 +52,7 @@ class ValidateConfig:
     settle_time: float = 1.0
     swing_height: float = 0.08
     landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch's front/back edges; < 0: off
-    landing_margin_lateral: float = 0.05  # m, the same for the side edges (seam between left and right patches)
+    landing_margin_lateral: float = 0.01  # m, the same for the side edges (seam between left and right patches)
     max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
     gui: bool = False
     infeasible_force_scale: float = 0.5  # one perturbed copy per family (plan forces x this); 1: none
