@@ -117,3 +117,12 @@ def test_validate_sources_and_contact_model_are_checked():
         ValidateConfig(gains={"contact_model": "magic"})
     with pytest.raises(ConfigError, match="landing_margin"):
         ValidateConfig(landing_margin=0.5)
+
+
+def test_torque_is_held_between_solves_at_500hz():
+    # PyBullet applies a TORQUE_CONTROL command for one step only; without the hold every other
+    # 1 ms step had zero torque at 500 Hz control and Talos fell within 0.9 s
+    terr, cyc, trajs = _flat_plan()
+    m, _, _ = simulate_episode(plan_from_rows(trajs, terr), terr, SimConfig(settle_time=0.3, control_rate_hz=500.0))
+    assert not m["fell"], m["fall_reason"]
+    assert m["steps_landed"] == 2
