@@ -7,7 +7,7 @@ RHP (baseline, 1 prediction step, N_k 6). Each episode is simulated in DIRECT mo
 process (one core), at every rate of `--control-rates` (same episodes, same run: the 1 kHz vs
 500 Hz comparison). Writes artifacts/bench/sim.json (machine, git commit, packages included).
 
-    python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles 4] [--control-rates 1000,500]
+    python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles -1] [--control-rates 1000,500]
 """
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="a path ending in sim.json (default artifacts/bench/sim.json)")
     ap.add_argument("--plans", default="artifacts", help="artifact store with published rollouts / lg-rollouts")
     ap.add_argument("--episodes", type=int, default=5, help="per method and family")
-    ap.add_argument("--max-cycles", type=int, default=4, help="executed cycles simulated per episode (-1: all)")
+    ap.add_argument("--max-cycles", type=int, default=-1, help="executed cycles simulated per episode (-1: all)")
     ap.add_argument("--flat", type=int, default=2, help="flat episodes solved here (cycles = max-cycles)")
     ap.add_argument("--control-rates", default="1000,500")
     ap.add_argument("--families", default="flat,moderate,large")
