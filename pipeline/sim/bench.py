@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plans", default="artifacts", help="artifact store with published rollouts / lg-rollouts")
     ap.add_argument("--episodes", type=int, default=5, help="per method and family")
     ap.add_argument("--max-cycles", type=int, default=-1, help="executed cycles simulated per episode (-1: all)")
-    ap.add_argument("--flat", type=int, default=2, help="flat episodes solved here (cycles = max-cycles)")
+    ap.add_argument("--flat", type=int, default=2, help="flat episodes solved here (max-cycles cycles; 4 with -1)")
     ap.add_argument("--control-rates", default="1000,500")
     ap.add_argument("--families", default="flat,moderate,large")
     ap.add_argument("--methods", default="baseline,lg,lg-fallback")

@@ -216,6 +216,18 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
     for r in episodes.itertuples():
         out.append(f"| {r.terrain_id} | {r.method}-ps{r.prediction_steps} | {r.variant} | {r.success} | {r.fell} "
                    f"| {r.fall_reason or '-'} | {fmt(r.com_rms)} | {r.steps_landed}/{r.steps_planned} |")
+    falls = episodes[episodes.fell & (episodes.variant == "plan")]
+    if len(falls):
+        def cause(r: str) -> str:
+            if r.startswith("a link"):  # name the link, drop the contact point
+                return "link on terrain: " + r.split("(")[1].split(" on patch")[0]
+            return r.split(" ")[0] + " " + r.split(" ")[1]
+        counts = falls.fall_reason.map(cause).value_counts()
+        out += ["", "## Falls of the planned episodes by cause", "",
+                "A link other than the feet on the terrain is a fall by definition; `leg_*_4_link` is the "
+                "shin/knee (its collision mesh reaches 7 cm inwards of the leg at ankle height).", "",
+                "| cause | episodes |", "|---|---|"]
+        out += [f"| {c} | {n} |" for c, n in counts.items()]
     if notes:
         out += ["", notes]
     return "\n".join(out) + "\n"
