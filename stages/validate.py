@@ -86,9 +86,11 @@ def compute(ctx: StageContext) -> dict:
     (ctx.out_dir / "report.md").write_text(to_markdown(summary, episodes, notes))
     plan_rows = episodes[episodes.variant == "plan"]
     by_method = {m: {"episodes": int(len(g)), "no_fall_pct": float(100 * (~g.fell).mean()),
+                     "no_body_contact_pct": float(100 * (~g.body_contact).mean()),
                      "com_rms_mean": float(g.com_rms.mean())} for m, g in plan_rows.groupby("method")}
     return {"episodes": len(episodes), "sources": list(vcfg.sources),
             "no_fall_pct_plan": float(100 * (~plan_rows.fell).mean()),
+            "no_body_contact_pct_plan": float(100 * (~plan_rows.body_contact).mean()),
             "success_pct_plan": float(100 * plan_rows.success.mean()),
             "com_rms_mean_plan": float(plan_rows.com_rms.mean()), "by_method": by_method,
             "real_time_factor_median": float(episodes.real_time_factor.median()),

@@ -83,6 +83,27 @@ def test_infeasible_plan_is_a_failure():
     assert m["fell"] or m["com_rms"] > SMOKE.thresholds.com_rms_max
 
 
+def test_leg_terrain_contact_is_recorded_apart_from_a_fall_and_fails_success():
+    """A shin grazing a patch is not a loss of balance (fell stays False) but the plan was not
+    executed as planned: success is False and the contact is named."""
+    from types import SimpleNamespace
+
+    from pipeline.sim.metrics import episode_metrics
+
+    n = 50
+    log = {"t": np.linspace(0, 1, n), "com": np.zeros((n, 3)), "com_ref": np.zeros((n, 3)),
+           "L": np.zeros((n, 3)), "L_ref": np.zeros((n, 3)), "landing_error": [0.01], "friction_ratio": [0.1],
+           "fell": False, "fall_time": np.nan, "fall_reason": "", "slip_max": 0.0, "torque_ratio_max": 0.5,
+           "torque_ratio_joint": "j", "qp_failures": 0, "body_contact": "", "body_contact_time": np.nan}
+    plan = SimpleNamespace(swings=[object()], duration=1.0)
+    clean = episode_metrics(log, plan, Thresholds())
+    assert clean["success"] and not clean["body_contact"]
+    touched = episode_metrics({**log, "body_contact": "leg_left_4_link on patch 3 at [0, 0, 0]",
+                               "body_contact_time": 0.4}, plan, Thresholds())
+    assert not touched["fell"] and touched["body_contact"] and not touched["success"]
+    assert touched["body_contact_time"] == 0.4 and "leg_left_4_link" in touched["body_contact_detail"]
+
+
 def test_bad_validate_config_names_the_field():
     with pytest.raises(ConfigError, match="validate.n_episodes"):
         ValidateConfig(n_episodes=0)

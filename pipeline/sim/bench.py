@@ -20,7 +20,7 @@ import numpy as np
 
 from pipeline.bench import stats, write_bench
 
-METRICS = ("fell", "fall_reason", "fall_time", "success", "com_rms", "com_max", "L_rms", "steps_landed",
+METRICS = ("fell", "fall_reason", "fall_time", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
            "steps_planned", "landing_error_max", "slip_max", "torque_ratio_max", "torque_ratio_joint",
            "friction_violation_fraction", "real_time_factor", "qp_failures", "sim_time")
 
@@ -130,6 +130,7 @@ def main(argv=None) -> int:
             "method": method, "family": fam, "control_rate_hz": rate,
             "episodes": len(rs), "falls": int(sum(r["fell"] for r in rs)),
             "no_fall_pct": 100.0 * float(np.mean([not r["fell"] for r in rs])),
+            "no_body_contact_pct": 100.0 * float(np.mean([not r["body_contact"] for r in rs])),
             "success": int(sum(r["success"] for r in rs)),
             "steps_landed": int(sum(r["steps_landed"] for r in rs)),
             "steps_planned": int(sum(r["steps_planned"] for r in rs)),

@@ -112,6 +112,7 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
         swings = sorted(plan.swings, key=lambda w: w.t1)
         next_landing = 0
         fell, fall_t, reason = False, np.nan, ""
+        first_body, first_body_t = "", np.nan  # first non-foot link on the terrain (metrics docstring)
         frames = []
         frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         n_steps = int(np.ceil((plan.duration + cfg.settle_time) / dt))
@@ -183,16 +184,19 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                     w = swings[next_landing]
                     landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
                     next_landing += 1
-                reason = fall_reason(bh, tilt, bool(body), th)
-                if reason and body:
-                    reason += f" ({body})"
+                if body and not first_body:
+                    first_body, first_body_t = body, t
+                reason = fall_reason(bh, tilt, th)
+                if reason and first_body:
+                    reason += f" (after {first_body} at t {first_body_t:.2f} s)"
                 if reason:
                     fell, fall_t = True, t
                     break
             if frame_every is not None and k % frame_every == 0:
                 frames.append(render(pb, cid, robot.com_world(), camera))
         wall = time.perf_counter() - wall0
-        log.update(fell=fell, fall_time=fall_t, fall_reason=reason, landing_error=landing_error,
+        log.update(fell=fell, fall_time=fall_t, fall_reason=reason, body_contact=first_body,
+                   body_contact_time=first_body_t, landing_error=landing_error,
                    friction_ratio=ratios, slip_max=slip_max, torque_ratio_max=torque_ratio,
                    torque_ratio_joint=torque_joint, qp_failures=ctrl.failures)
         metrics = episode_metrics(log, plan, th)

@@ -1,9 +1,12 @@
 """Per-episode validation metrics of a simulated plan (issue 13, item 3).
 
 Definitions (all from the simulator's state, world frame):
-- fell: at any time (a) the pelvis (`base_link` origin) is less than `fall_base_height` above the
-  lower sole, or (b) the trunk (`torso_2_link`) z axis tilts more than `fall_tilt_deg` from
-  vertical, or (c) a link other than the two feet touches the terrain. The episode stops there.
+- fell (the issue's definition, a loss of balance): at any time (a) the pelvis (`base_link`
+  origin) is less than `fall_base_height` above the lower sole, or (b) the trunk (`torso_2_link`)
+  z axis tilts more than `fall_tilt_deg` from vertical. The episode stops there.
+- body contact (recorded apart, the episode goes on): a link other than the two feet touches the
+  terrain; the first such contact's time, link, patch and point. A plan whose execution makes the
+  shin graze a neighbouring patch is not executable as planned even when the robot keeps walking.
 - CoM tracking: |c_sim(t) - c_plan(t)| over the simulated time (the plan's reference, eq. 7-9
   between knots): RMS and max, m.
 - Angular momentum error: |L_sim - L_plan| RMS (kg m^2/s); not tracked by the controller.
@@ -14,7 +17,8 @@ Definitions (all from the simulator's state, world frame):
 - Friction: per foot and sample, the resultant contact force of the simulator's contact points,
   split into normal and tangential parts; the fraction of in-contact samples whose ratio
   |f_t| / f_n exceeds the planner's mu by more than 1 %, and the largest ratio.
-- success: not fell, CoM RMS <= `com_rms_max` and every landing error <= `landing_error_max`.
+- success: not fell, no body contact, CoM RMS <= `com_rms_max`, every step landed and every
+  landing error <= `landing_error_max`.
 """
 from __future__ import annotations
 
@@ -40,13 +44,11 @@ class Thresholds:
         check_range("validate.thresholds.mu", self.mu, lo=0.01, hi=2.0)
 
 
-def fall_reason(base_height: float, tilt_deg: float, body_contact: bool, th: Thresholds) -> str:
+def fall_reason(base_height: float, tilt_deg: float, th: Thresholds) -> str:
     if base_height < th.fall_base_height:
         return f"pelvis {base_height:.2f} m above the lower sole (< {th.fall_base_height})"
     if tilt_deg > th.fall_tilt_deg:
         return f"trunk tilt {tilt_deg:.0f} deg (> {th.fall_tilt_deg})"
-    if body_contact:
-        return "a link other than the feet touched the terrain"
     return ""
 
 
@@ -78,7 +80,8 @@ def episode_metrics(log: dict, plan, th: Thresholds) -> dict:
     fell = bool(log["fell"])
     com_rms = float(np.sqrt(np.mean(err ** 2))) if len(err) else np.nan
     land_max = float(landing.max()) if len(landing) else np.nan
-    success = bool(not fell and com_rms <= th.com_rms_max
+    body = str(log.get("body_contact", ""))
+    success = bool(not fell and not body and com_rms <= th.com_rms_max
                    and (len(landing) == 0 or land_max <= th.landing_error_max)
                    and len(landing) == len(plan.swings))
     return {
@@ -86,6 +89,9 @@ def episode_metrics(log: dict, plan, th: Thresholds) -> dict:
         "fell": fell,
         "fall_time": float(log["fall_time"]) if fell else np.nan,
         "fall_reason": log["fall_reason"],
+        "body_contact": bool(body),
+        "body_contact_time": float(log["body_contact_time"]) if body else np.nan,
+        "body_contact_detail": body,
         "sim_time": float(t[-1]) if len(t) else 0.0,
         "plan_duration": float(plan.duration),
         "steps_planned": len(plan.swings),

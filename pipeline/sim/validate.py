@@ -26,7 +26,9 @@ EPISODE_SCHEMA = pa.schema([
     ("prediction_steps", pa.int32()), ("variant", pa.string()),  # "plan" or the perturbation's name
     ("plan_success", pa.bool_()),  # the RHP episode itself succeeded (every cycle verified)
     ("cycles", pa.int32()), ("success", pa.bool_()), ("fell", pa.bool_()), ("fall_time", F64),
-    ("fall_reason", pa.string()), ("sim_time", F64), ("plan_duration", F64),
+    ("fall_reason", pa.string()),
+    ("body_contact", pa.bool_()), ("body_contact_time", F64), ("body_contact_detail", pa.string()),
+    ("sim_time", F64), ("plan_duration", F64),
     ("steps_planned", pa.int32()), ("steps_landed", pa.int32()),
     ("com_rms", F64), ("com_max", F64), ("L_rms", F64),  # m, m, kg m^2/s
     ("landing_error_mean", F64), ("landing_error_max", F64), ("slip_max", F64),  # m
@@ -157,6 +159,7 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
     for (variant, method, ps, fam), g in df.groupby(["variant", "method", "prediction_steps", "family"], sort=True):
         rows.append({"variant": variant, "method": method, "prediction_steps": int(ps), "family": fam,
                      "episodes": len(g), "no_fall_pct": 100.0 * float((~g.fell).mean()),
+                     "no_body_contact_pct": 100.0 * float((~g.body_contact).mean()),
                      "success_pct": 100.0 * float(g.success.mean()),
                      "steps_landed": f"{int(g.steps_landed.sum())}/{int(g.steps_planned.sum())}",
                      "com_rms_mean": g.com_rms.mean(), "com_max": g.com_max.max(), "L_rms_mean": g.L_rms.mean(),
@@ -185,6 +188,7 @@ def side_by_side(summary: pd.DataFrame) -> pd.DataFrame:
         for r in g.itertuples():
             m = f"{r.method}-ps{r.prediction_steps}"
             row[f"{m} no-fall %"] = f"{r.no_fall_pct:.0f} ({r.episodes})"
+            row[f"{m} no leg-terrain contact %"] = f"{r.no_body_contact_pct:.0f}"
             row[f"{m} CoM RMS"] = f"{r.com_rms_mean:.3f}"
             row[f"{m} steps"] = r.steps_landed
         rows.append(row)
@@ -201,8 +205,9 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
     side = side_by_side(summary)
     out = ["# Whole-body validation (Talos, PyBullet, placo torque control)", "",
            "## Side by side (planned episodes, variant `plan`)", "",
-           "Per family and method: episodes walked without a fall (%), CoM tracking RMS (m, mean over "
-           "episodes), steps landed / planned.", "",
+           "Per family and method: episodes walked without a fall (%: pelvis height or trunk tilt), "
+           "episodes without a non-foot link touching the terrain (%; recorded, the episode goes on), "
+           "CoM tracking RMS (m, mean over episodes), steps landed / planned.", "",
            _md_table(side) if not side.empty else "(no planned episode)", "",
            "## Per method, prediction steps, family and variant", "",
            "One row per method, prediction steps and terrain family; `variant` `plan` is the planned "
@@ -211,22 +216,24 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
            "Definitions in `pipeline/sim/metrics.py`. Lengths in m, L in kg m^2/s.", "",
            "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     out += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for _, r in summary.iterrows()]
-    out += ["", "## Episodes", "", "| terrain | method | variant | success | fell | reason | CoM RMS | steps |",
-            "|---|---|---|---|---|---|---|---|"]
+    out += ["", "## Episodes", "",
+            "| terrain | method | variant | success | fell | reason | first leg-terrain contact | CoM RMS | steps |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for r in episodes.itertuples():
+        touch = f"{r.body_contact_detail} (t {r.body_contact_time:.2f} s)" if r.body_contact else "-"
         out.append(f"| {r.terrain_id} | {r.method}-ps{r.prediction_steps} | {r.variant} | {r.success} | {r.fell} "
-                   f"| {r.fall_reason or '-'} | {fmt(r.com_rms)} | {r.steps_landed}/{r.steps_planned} |")
-    falls = episodes[episodes.fell & (episodes.variant == "plan")]
-    if len(falls):
-        def cause(r: str) -> str:
-            if r.startswith("a link"):  # name the link, drop the contact point
-                return "link on terrain: " + r.split("(")[1].split(" on patch")[0]
-            return r.split(" ")[0] + " " + r.split(" ")[1]
-        counts = falls.fall_reason.map(cause).value_counts()
-        out += ["", "## Falls of the planned episodes by cause", "",
-                "A link other than the feet on the terrain is a fall by definition; `leg_*_4_link` is the "
-                "shin/knee (its collision mesh reaches 7 cm inwards of the leg at ankle height).", "",
-                "| cause | episodes |", "|---|---|"]
+                   f"| {r.fall_reason or '-'} | {touch} | {fmt(r.com_rms)} | {r.steps_landed}/{r.steps_planned} |")
+    plan_rows = episodes[episodes.variant == "plan"]
+    events = [(("fall: pelvis height" if r.fall_reason.startswith("pelvis") else "fall: trunk tilt")
+               if r.fell else None) for r in plan_rows.itertuples()]
+    touches = [("leg-terrain contact: " + r.body_contact_detail.split(" on patch")[0] if r.body_contact else None)
+               for r in plan_rows.itertuples()]
+    counts = pd.Series([e for e in events + touches if e]).value_counts()
+    if len(counts):
+        out += ["", "## Falls and leg-terrain contacts of the planned episodes", "",
+                "`leg_*_4_link` is the shin/knee (its collision mesh reaches 7 cm inwards of the leg at "
+                "ankle height); an episode can count in both rows (a contact, then a fall).", "",
+                "| event | episodes |", "|---|---|"]
         out += [f"| {c} | {n} |" for c, n in counts.items()]
     if notes:
         out += ["", notes]
