@@ -83,6 +83,27 @@ def test_infeasible_plan_is_a_failure():
     assert m["fell"] or m["com_rms"] > SMOKE.thresholds.com_rms_max
 
 
+def test_leg_terrain_contact_is_recorded_apart_from_a_fall_and_fails_success():
+    """A shin grazing a patch is not a loss of balance (fell stays False) but the plan was not
+    executed as planned: success is False and the contact is named."""
+    from types import SimpleNamespace
+
+    from pipeline.sim.metrics import episode_metrics
+
+    n = 50
+    log = {"t": np.linspace(0, 1, n), "com": np.zeros((n, 3)), "com_ref": np.zeros((n, 3)),
+           "L": np.zeros((n, 3)), "L_ref": np.zeros((n, 3)), "landing_error": [0.01], "friction_ratio": [0.1],
+           "fell": False, "fall_time": np.nan, "fall_reason": "", "slip_max": 0.0, "torque_ratio_max": 0.5,
+           "torque_ratio_joint": "j", "qp_failures": 0, "body_contact": "", "body_contact_time": np.nan}
+    plan = SimpleNamespace(swings=[object()], duration=1.0)
+    clean = episode_metrics(log, plan, Thresholds())
+    assert clean["success"] and not clean["body_contact"]
+    touched = episode_metrics({**log, "body_contact": "leg_left_4_link on patch 3 at [0, 0, 0]",
+                               "body_contact_time": 0.4}, plan, Thresholds())
+    assert not touched["fell"] and touched["body_contact"] and not touched["success"]
+    assert touched["body_contact_time"] == 0.4 and "leg_left_4_link" in touched["body_contact_detail"]
+
+
 def test_bad_validate_config_names_the_field():
     with pytest.raises(ConfigError, match="validate.n_episodes"):
         ValidateConfig(n_episodes=0)
@@ -91,3 +112,38 @@ def test_bad_validate_config_names_the_field():
     with pytest.raises(ConfigError, match="infeasible_force_scale"):
         ValidateConfig(infeasible_force_scale=2.0)
     assert ValidateConfig(thresholds={"mu": 0.3}).thresholds == Thresholds(mu=0.3)
+
+
+def test_landing_fit_keeps_the_box_sole_inside_the_patch():
+    from pipeline.sim.plan import fit_footstep
+
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=6), "moderate", "m-fit",
+                          np.random.default_rng(3))
+    patch = terr.patches[3]
+    R = patch.rotation
+    loc = (patch.vertices - patch.center) @ R
+    edge = patch.center + R @ np.array([loc[:, 0].max() - 0.11, loc[:, 1].min() + 0.06, 0.0])  # plan's foot at the edge
+    q = (fit_footstep(edge, patch, margin=0.01) - patch.center) @ R
+    assert q[0] <= loc[:, 0].max() - 0.105 - 0.01 + 1e-9 and q[1] >= loc[:, 1].min() + 0.065 + 0.01 - 1e-9
+    assert abs(q[2]) < 1e-9  # stays on the patch plane
+    assert np.allclose(fit_footstep(edge, patch, margin=-1.0), edge)  # off: the plan's footstep
+
+
+def test_validate_sources_and_contact_model_are_checked():
+    with pytest.raises(ConfigError, match="validate.sources"):
+        ValidateConfig(sources=["rollouts", "nope"])
+    with pytest.raises(ConfigError, match="validate.sources"):
+        ValidateConfig(sources=[])
+    with pytest.raises(ConfigError, match="contact_model"):
+        ValidateConfig(gains={"contact_model": "magic"})
+    with pytest.raises(ConfigError, match="landing_margin"):
+        ValidateConfig(landing_margin=0.5)
+
+
+def test_torque_is_held_between_solves_at_500hz():
+    # PyBullet applies a TORQUE_CONTROL command for one step only; without the hold every other
+    # 1 ms step had zero torque at 500 Hz control and Talos fell within 0.9 s
+    terr, cyc, trajs = _flat_plan()
+    m, _, _ = simulate_episode(plan_from_rows(trajs, terr), terr, SimConfig(settle_time=0.3, control_rate_hz=500.0))
+    assert not m["fell"], m["fall_reason"]
+    assert m["steps_landed"] == 2

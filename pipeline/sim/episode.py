@@ -26,6 +26,8 @@ class SimConfig:
     control_rate_hz: float = 1000.0  # placo QP; torques held between solves
     settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
     swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
+    landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch's front/back edges (plan.fit_footstep); < 0: off
+    landing_margin_lateral: float = 0.01  # m, the same for its side edges (the seam between left and right patches)
     log_rate_hz: float = 100.0
     gui: bool = False
     thresholds: Thresholds = field(default_factory=Thresholds)
@@ -43,6 +45,12 @@ class SimConfig:
             raise ConfigError(f"sim_rate_hz ({self.sim_rate_hz}) must be a multiple of control_rate_hz "
                               f"({self.control_rate_hz})")
         check_range("settle_time", self.settle_time, lo=0.0)
+        check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
+        check_range("landing_margin_lateral", self.landing_margin_lateral, lo=-1.0, hi=0.2)
+
+    @property
+    def landing_margins(self) -> tuple[float, float]:
+        return (self.landing_margin, self.landing_margin_lateral)
         check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)
 
 
@@ -80,7 +88,7 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
     scene = build_scene(terrain, gui=cfg.gui, dt=dt, mu=th.mu)
     cid = scene.client
     try:
-        robot = load_placo_talos()
+        robot = load_placo_talos(cfg.gains)
         q0 = initial_posture(robot, plan)
         rid = load_robot(scene, talos_urdf())
         jm = build_joint_map(pb, cid, rid, robot)
@@ -90,9 +98,10 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
         write_state(pb, cid, rid, jm, q0)
         ctrl = TalosController(robot, plan, q0, dt * decim, cfg.gains)
         limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in jm.bullet])
-        foot_links = {}
+        foot_links, link_names = {}, {-1: "base_link"}
         for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
             name = pb.getJointInfo(rid, j, physicsClientId=cid)[12].decode()
+            link_names[j] = name
             if name in ("leg_left_6_link", "leg_right_6_link", *SOLES.values()):
                 foot_links[j] = "L" if "left" in name else "R"
         patch_set = set(scene.patch_ids)
@@ -103,10 +112,12 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
         swings = sorted(plan.swings, key=lambda w: w.t1)
         next_landing = 0
         fell, fall_t, reason = False, np.nan, ""
+        first_body, first_body_t = "", np.nan  # first non-foot link on the terrain (metrics docstring)
         frames = []
         frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         n_steps = int(np.ceil((plan.duration + cfg.settle_time) / dt))
         tau = np.zeros(len(jm.names))
+        held = tau.tolist()
         wall0 = time.perf_counter()
         for k in range(n_steps):
             t = k * dt
@@ -118,8 +129,10 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                 i = int(np.argmax(r))
                 if r[i] > torque_ratio:
                     torque_ratio, torque_joint = float(r[i]), jm.names[i]
-                pb.setJointMotorControlArray(rid, jm.bullet.tolist(), pb.TORQUE_CONTROL,
-                                             forces=np.clip(tau, -limits, limits).tolist(), physicsClientId=cid)
+                held = np.clip(tau, -limits, limits).tolist()
+            # every simulator step: PyBullet applies a TORQUE_CONTROL command for one step only, so
+            # below 1 kHz control the torque is held by re-sending it (zero-order hold)
+            pb.setJointMotorControlArray(rid, jm.bullet_list, pb.TORQUE_CONTROL, forces=held, physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
             if k % log_every == 0 or k == n_steps - 1:
                 # robot.* holds the state read at the last control step (<= 1 control period old)
@@ -146,7 +159,8 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                         continue
                     side = foot_links.get(c[3])
                     if side is None:
-                        body = True
+                        body = (f"{link_names.get(c[3], str(c[3]))} on patch {scene.patch_ids.index(c[2])} "
+                                f"at {np.round(c[5], 3).tolist()}")
                     else:
                         per_foot[side].append(c)
                 contact = plan.in_contact(t)
@@ -170,14 +184,19 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                     w = swings[next_landing]
                     landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
                     next_landing += 1
-                reason = fall_reason(bh, tilt, body, th)
+                if body and not first_body:
+                    first_body, first_body_t = body, t
+                reason = fall_reason(bh, tilt, th)
+                if reason and first_body:
+                    reason += f" (after {first_body} at t {first_body_t:.2f} s)"
                 if reason:
                     fell, fall_t = True, t
                     break
             if frame_every is not None and k % frame_every == 0:
                 frames.append(render(pb, cid, robot.com_world(), camera))
         wall = time.perf_counter() - wall0
-        log.update(fell=fell, fall_time=fall_t, fall_reason=reason, landing_error=landing_error,
+        log.update(fell=fell, fall_time=fall_t, fall_reason=reason, body_contact=first_body,
+                   body_contact_time=first_body_t, landing_error=landing_error,
                    friction_ratio=ratios, slip_max=slip_max, torque_ratio_max=torque_ratio,
                    torque_ratio_joint=torque_joint, qp_failures=ctrl.failures)
         metrics = episode_metrics(log, plan, th)
