@@ -43,8 +43,11 @@ class TerrainConfig:
         if not any(self.counts.values()):
             raise ConfigError(f"terrain.counts: got {dict(self.counts)}; give at least one family a positive count")
         check_range("terrain.n_steps", self.n_steps, lo=1)
-        check_range("terrain.patch_length", self.patch_length, lo=0.05)
-        check_range("terrain.patch_width", self.patch_width, lo=0.05)
+        check_range("terrain.patch_length", self.patch_length, lo=0.05, hi=5.0)
+        check_range("terrain.patch_width", self.patch_width, lo=0.05, hi=5.0)
+        # the start patch holds the robot's initial feet at x = 0
+        check_range("terrain.init_x_min", self.init_x_min, lo=-5.0, hi=0.0)
+        check_range("terrain.init_x_max", self.init_x_max, lo=0.0, hi=5.0)
         check_range("terrain.test_fraction", self.test_fraction, lo=0.0, hi=1.0)
         for name in ("moderate", "large"):
             lo, hi = getattr(self, f"{name}_min_deg"), getattr(self, f"{name}_max_deg")
