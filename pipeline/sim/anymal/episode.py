@@ -146,8 +146,10 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
                 i = int(np.argmax(r))
                 if r[i] > torque_ratio:
                     torque_ratio, torque_joint = float(r[i]), jm.names[i]
-                pb.setJointMotorControlArray(rid, jm.bullet.tolist(), pb.TORQUE_CONTROL,
-                                             forces=np.clip(tau, -limits, limits).tolist(), physicsClientId=cid)
+                held = np.clip(tau, -limits, limits).tolist()
+            # every simulator step: PyBullet applies a TORQUE_CONTROL command for one step only, so
+            # below sim-rate control the torque is held by re-sending it (zero-order hold)
+            pb.setJointMotorControlArray(rid, jm.bullet.tolist(), pb.TORQUE_CONTROL, forces=held, physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
             if k % log_every == 0 or k == n_steps - 1:
                 # robot.* holds the state read at the last control step (<= 1 control period old)
