@@ -11,6 +11,7 @@ from pipeline.checks import ConfigError, check_range, check_unique
 MODELS = ("half_cheetah", "anymal")
 OBJECTIVES = ("J1", "J2", "J3")  # eq. 36, 37, 38
 SAMPLINGS = ("grid", "uniform")
+SPLITS = ("train", "test", "calibration")
 
 GAIT_TASK_SCHEMA = pa.schema([
     ("task_id", pa.string()),
@@ -38,7 +39,14 @@ class GaitTasksConfig:
     speed_max: float = 2.3
     duration_min: float = 0.4
     duration_max: float = 1.6
-    test_fraction: float = 0.2  # held out for the gait-map classifier
+    test_fraction: float = 0.2  # held out for the gait-map classifier (when n_test_random = 0)
+    # independent held-out tasks (ours, issue 16): per (model, slope, objective), tasks drawn
+    # uniformly in the (v, T) box from `heldout_seed` (no grid uses it): `n_calibration_random`
+    # for the map's temperature scaling (split "calibration"), then `n_test_random` scored only
+    # (split "test"). With n_test_random > 0 every grid task is "train" (the map sees them all).
+    n_test_random: int = 0
+    n_calibration_random: int = 0
+    heldout_seed: int = 9191
 
     def __post_init__(self):
         if not self.models:
@@ -60,6 +68,12 @@ class GaitTasksConfig:
         check_range("gait_tasks.speed_min", self.speed_min, lo=0.0)
         check_range("gait_tasks.duration_min", self.duration_min, lo=0.05)
         check_range("gait_tasks.test_fraction", self.test_fraction, lo=0.0, hi=1.0)
+        check_range("gait_tasks.n_test_random", self.n_test_random, lo=0, hi=100000)
+        check_range("gait_tasks.n_calibration_random", self.n_calibration_random, lo=0, hi=100000)
+        check_range("gait_tasks.heldout_seed", self.heldout_seed, lo=0)
+        if self.n_calibration_random > 0 and self.n_test_random == 0:
+            raise ConfigError("gait_tasks.n_calibration_random > 0 needs gait_tasks.n_test_random > 0 "
+                              "(calibration tasks come with an independent test set)")
         if self.speed_min > self.speed_max:
             raise ConfigError(f"gait_tasks.speed_min ({self.speed_min}) must be <= gait_tasks.speed_max ({self.speed_max})")
         if self.duration_min > self.duration_max:
@@ -90,10 +104,24 @@ def task_descriptors(cfg: GaitTasksConfig, rng: np.random.Generator) -> np.ndarr
                             rng.uniform(cfg.duration_min, cfg.duration_max, cfg.n_samples)])
 
 
+def heldout_descriptors(cfg: GaitTasksConfig) -> tuple[np.ndarray, list]:
+    """(v, T) of the independent calibration + test tasks and their splits: uniform in the box,
+    from the generator seeded by `heldout_seed` alone (not the stage seed, not the grid)."""
+    n_cal, n_test = int(cfg.n_calibration_random), int(cfg.n_test_random)
+    rng = np.random.default_rng([int(cfg.heldout_seed), 16])
+    n = n_cal + n_test
+    vt = np.column_stack([rng.uniform(cfg.speed_min, cfg.speed_max, n),
+                          rng.uniform(cfg.duration_min, cfg.duration_max, n)]).reshape(n, 2)
+    return vt, ["calibration"] * n_cal + ["test"] * n_test
+
+
 def gait_task_rows(cfg: GaitTasksConfig, rng: np.random.Generator) -> list[dict]:
     """One row per (model, slope, objective, v, T); the same (v, T) set for every case."""
     vt = task_descriptors(cfg, rng)
     split = np.where(rng.uniform(size=len(vt)) < cfg.test_fraction, "test", "train")
+    if cfg.n_test_random > 0:  # an independent test set: the grid is all training data
+        split = np.array(["train"] * len(vt))
+    hv, hs = heldout_descriptors(cfg) if cfg.n_test_random > 0 else (np.zeros((0, 2)), [])
     rows = []
     for model in cfg.models:
         for slope in cfg.slopes_deg:
@@ -103,5 +131,11 @@ def gait_task_rows(cfg: GaitTasksConfig, rng: np.random.Generator) -> list[dict]
                         "task_id": f"{model}-{obj}-slope{slope:g}-v{v:.4f}-T{T:.4f}",
                         "model": model, "objective": obj, "slope_deg": float(slope),
                         "v": float(v), "T": float(T), "split": str(sp),
+                    })
+                for i, ((v, T), sp) in enumerate(zip(hv, hs)):
+                    rows.append({
+                        "task_id": f"{model}-{obj}-slope{slope:g}-{sp[:3]}{i:03d}-v{v:.4f}-T{T:.4f}",
+                        "model": model, "objective": obj, "slope_deg": float(slope),
+                        "v": float(v), "T": float(T), "split": sp,
                     })
     return rows

@@ -58,6 +58,12 @@ class NumpyGaitMap:
         self.scale = np.asarray(meta["input_scale"], float)
         self.activation = meta["activation"]
         self.out_activation = meta["out_activation"]
+        # calibration (ours, issue 16): the logits are divided by a temperature fitted on held-out
+        # calibration tasks (GaitMapClassifier.calibrate); 1.0 = the MLP's own probabilities
+        try:
+            self.temperature = float(meta.get("temperature", 1.0))
+        except (TypeError, ValueError):
+            raise ValueError(f"gait map: temperature must be a number > 0, got {meta.get('temperature')!r}") from None
         self._validate()
 
     def _validate(self) -> None:
@@ -71,6 +77,8 @@ class NumpyGaitMap:
         if self.mean.ndim != 1 or self.scale.shape != self.mean.shape or self.mean.size < 1:
             raise ValueError(f"gait map: input_mean {self.mean.shape} and input_scale "
                              f"{self.scale.shape} must be vectors of the same length")
+        if not (np.isfinite(self.temperature) and self.temperature > 0):
+            raise ValueError(f"gait map: temperature must be a finite number > 0, got {self.temperature!r}")
         _finite("input_mean", self.mean)
         _finite("input_scale", self.scale)
         if (self.scale <= 0).any():
@@ -131,7 +139,7 @@ class NumpyGaitMap:
 
     def predict_proba(self, X) -> np.ndarray:
         """(n, len(classes)) class probabilities (softmax, or logistic for two classes)."""
-        z = self.decision(X)
+        z = self.decision(X) / self.temperature
         if z.shape[1] == 1:  # binary: logistic output for classes[1]
             z = np.hstack([np.zeros_like(z), z])
         z = z - z.max(axis=1, keepdims=True)

@@ -49,6 +49,7 @@ class GaitMapClassifier:
         self.mean = None
         self.scale = None
         self.single_class = None
+        self.temperature = 1.0  # calibration (ours): set by `calibrate`
 
     def fit(self, X, y):
         from sklearn.neural_network import MLPClassifier
@@ -70,6 +71,14 @@ class GaitMapClassifier:
         with threadpool_limits(limits=1):  # tiny matrices: BLAS threads only oversubscribe
             self.clf.fit((X - self.mean) / self.scale, y)
         return self
+
+    def calibrate(self, X, y) -> float:
+        """Temperature scaling on calibration tasks (pipeline.gait.calibration): the classes
+        predicted stay the same, the probabilities are rescaled; returns the temperature."""
+        from pipeline.gait.calibration import fit_temperature
+        self.temperature = 1.0
+        self.temperature = fit_temperature(self.to_numpy(), X, y) if len(y) else 1.0
+        return self.temperature
 
     def predict(self, X) -> list:
         X = np.asarray(X, float)
@@ -96,7 +105,7 @@ class GaitMapClassifier:
                 "activation": c.activation, "out_activation": c.out_activation_,
                 "hidden_layers": list(self.cfg.hidden_layers),
                 "input_mean": self.mean.tolist(), "input_scale": self.scale.tolist(),
-                "inputs": ["v", "T"]}
+                "inputs": ["v", "T"], "temperature": float(self.temperature)}
         w = {}
         for i, (W, b) in enumerate(zip(c.coefs_, c.intercepts_)):
             w[f"coefs_{i}"] = np.asarray(W)

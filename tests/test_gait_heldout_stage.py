@@ -1,0 +1,28 @@
+"""gait-map on an independent held-out set (issue 16): the published map never sees the test
+or calibration tasks; it is scored and calibrated on them (smoke config, seconds)."""
+import json
+
+from pipeline import stage as st
+from pipeline.gait.export import load_gait_map
+
+
+def test_published_map_is_fit_on_train_tasks_only_and_scored_on_random_ones(make_cfg):
+    cfg = make_cfg("gait_tasks.n_test_random=3", "gait_tasks.n_calibration_random=2")
+    gmap = st.run_by_name("gait-map", cfg)
+    store = st.store_of(cfg)
+    tasks = store.load("gait-tasks", gmap.manifest["inputs"]["gait-tasks"]).read_table("tasks")
+    assert sorted(tasks.split.value_counts().items()) == [("calibration", 2), ("test", 3), ("train", 6)]
+    (name, g), = json.loads(gmap.file("groups.json").read_text()).items()
+    meta = json.loads((gmap.path / name / "gait_map.json").read_text())
+    n_train_found = g["n_train"]
+    assert meta["fit_on"] == "train" and meta["n_train"] == n_train_found <= 6
+    assert sum(g["mean_trajectories"].values()) == n_train_found  # warm starts: train tasks only
+    assert g["n_test"] + g["n_unsolved"]["test"] == 3 and g["n_calibration"] + g["n_unsolved"]["calibration"] == 2
+    assert 0.0 <= g["test_accuracy"] <= g["test_accuracy_within_0.01"] <= 1.0
+    assert sum(sum(row.values()) for row in g["confusion"].values()) == g["n_test"]
+    assert meta["temperature"] == g["temperature"] > 0
+    assert sum(b["n"] for b in g["reliability_calibrated"]["table"]) == g["n_test"]
+    w = g["test_knn_warm_start"]
+    assert w["n"] <= g["n_test"] and w["verified"] <= w["n"] and w["consistent"] <= w["verified"]
+    assert load_gait_map(gmap.path / name).temperature == meta["temperature"]
+    assert (gmap.path / f"reliability_{name}.png").is_file()
