@@ -1,7 +1,7 @@
 """Gait-search task set (thesis ch. 9.3.3): speed v, cycle duration T, slope, objective."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import pyarrow as pa
@@ -47,6 +47,10 @@ class GaitTasksConfig:
     n_test_random: int = 0
     n_calibration_random: int = 0
     heldout_seed: int = 9191
+    # further task groups with their own ranges (ours): each a dict of the fields above that
+    # replace this section's for that group, e.g. the demo's ANYmal map
+    # {models: [anymal], objectives: [J3], slopes_deg: [0.0], speed_min: 0.2, ...}
+    extra_groups: list = field(default_factory=list)
 
     def __post_init__(self):
         if not self.models:
@@ -85,6 +89,8 @@ class GaitTasksConfig:
         check_unique("gait_tasks.models", self.models)
         check_unique("gait_tasks.objectives", self.objectives)
         check_unique("gait_tasks.slopes_deg", [f"{s:g}" for s in self.slopes_deg])
+        for i, g in enumerate(self.extra_groups or []):
+            self.group(i)  # validates names and ranges of the group's fields
         if self.sampling == "grid":  # ids keep 4 decimals of v and T: grid points must differ there
             for name, lo, hi, n in (("speed", self.speed_min, self.speed_max, self.n_speeds),
                                     ("duration", self.duration_min, self.duration_max, self.n_durations)):
@@ -92,6 +98,24 @@ class GaitTasksConfig:
                     raise ConfigError(f"gait_tasks.n_{name}s: {n} grid points between gait_tasks.{name}_min "
                                       f"{lo} and gait_tasks.{name}_max {hi} are closer than 1e-4 (the same "
                                       f"task ids); use n_{name}s=1 or widen the range")
+
+
+def _group(self, i: int) -> "GaitTasksConfig":
+    """Extra group i as a full config (this section's fields with the group's on top)."""
+    over = dict(self.extra_groups[i] or {})
+    base = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra_groups"}
+    unknown = sorted(set(over) - set(base))
+    if unknown:
+        raise ConfigError(f"gait_tasks.extra_groups[{i}]: unknown field(s) {unknown}; allowed: {sorted(base)}")
+    try:
+        return GaitTasksConfig(**{**base, **{k: (list(v) if isinstance(v, (list, tuple)) or
+                                                 type(v).__name__ == "ListConfig" else v)
+                                             for k, v in over.items()}})
+    except ConfigError as e:
+        raise ConfigError(f"gait_tasks.extra_groups[{i}]: {e}") from None
+
+
+GaitTasksConfig.group = _group
 
 
 def task_descriptors(cfg: GaitTasksConfig, rng: np.random.Generator) -> np.ndarray:
@@ -116,7 +140,20 @@ def heldout_descriptors(cfg: GaitTasksConfig) -> tuple[np.ndarray, list]:
 
 
 def gait_task_rows(cfg: GaitTasksConfig, rng: np.random.Generator) -> list[dict]:
-    """One row per (model, slope, objective, v, T); the same (v, T) set for every case."""
+    """One row per (model, slope, objective, v, T); the same (v, T) set for every case; then the
+    rows of each extra group (its own ranges)."""
+    rows = _group_rows(cfg, rng)
+    for i in range(len(cfg.extra_groups or [])):
+        rows += _group_rows(cfg.group(i), rng)
+    ids = [r["task_id"] for r in rows]
+    if len(set(ids)) != len(ids):
+        dup = sorted({t for t in ids if ids.count(t) > 1})[:3]
+        raise ConfigError(f"gait_tasks.extra_groups: tasks repeat another group's (v, T, model, objective, "
+                          f"slope), e.g. {dup}; give each group its own model/objective/slope or ranges")
+    return rows
+
+
+def _group_rows(cfg: GaitTasksConfig, rng: np.random.Generator) -> list[dict]:
     vt = task_descriptors(cfg, rng)
     split = np.where(rng.uniform(size=len(vt)) < cfg.test_fraction, "test", "train")
     if cfg.n_test_random > 0:  # an independent test set: the grid is all training data

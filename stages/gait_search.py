@@ -35,12 +35,13 @@ def compute(ctx: StageContext) -> dict:
     for row in tasks_df.to_dict("records"):
         base = {k: row[k] for k in ("task_id", "model", "v", "T", "slope_deg", "objective")}
         base["search"] = scfg
-        if cfg.method in ("exhaustive", "local"):
-            tid = f"{row['task_id']}-{'x' if cfg.method == 'exhaustive' else 'l'}"
+        mcfg = cfg.for_model(row["model"])  # gait_search.per_model overrides
+        if mcfg.method in ("exhaustive", "local"):
+            tid = f"{row['task_id']}-{'x' if mcfg.method == 'exhaustive' else 'l'}"
             tasks.append(Task(tid, base))
             owner[tid] = row["task_id"]
         else:
-            for r in range(cfg.n_restarts):
+            for r in range(mcfg.n_restarts):
                 tid = f"{row['task_id']}-r{r:03d}"
                 tasks.append(Task(tid, dict(base, restarts=[r])))
                 owner[tid] = row["task_id"]
@@ -52,7 +53,11 @@ def compute(ctx: StageContext) -> dict:
     ctx.write_table("best", pa.Table.from_pylist(best, schema=SOLUTION_SCHEMA))
     rs = tables["restarts"].to_pandas()
     found = [b for b in best if b["found"]]
-    return {
+    per_model = {m: {"n_tasks": int(sum(b["model"] == m for b in best)),
+                     "n_found": int(sum(b["model"] == m for b in found)),
+                     "method": cfg.for_model(m).method}
+                 for m in sorted({b["model"] for b in best})}
+    return {"per_model": per_model,
         "n_tasks": int(len(tasks_df)), "n_found": len(found), "method": cfg.method,
         "restarts_per_task": 1 if cfg.method in ("exhaustive", "local") else cfg.n_restarts,
         "restart_success_rate": float(rs.success.mean()) if len(rs) else 0.0,

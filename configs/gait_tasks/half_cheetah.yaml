@@ -16,3 +16,5 @@ test_fraction: 0.2
 n_test_random: 0
 n_calibration_random: 0
 heldout_seed: 9191
+# further task groups with their own ranges (each: fields of this section replaced for the group)
+extra_groups: []

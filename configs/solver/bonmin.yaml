@@ -16,3 +16,4 @@ exhaustive_refine_top: 0   # re-solve the cheapest patterns again (local minima)
 exhaustive_refine_inits: 2 # ... from this many more random guesses each
 verify_tol: 1.0e-4
 tie_tolerance: 1.0e-3        # near-tied gaits (cost within 0.1 %): answer the one with the most contacts
+per_model: {}              # per robot model: fields replaced for its tasks, e.g. {anymal: {method: local}}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import pyarrow as pa
@@ -73,6 +73,10 @@ class GaitSearchConfig:
     # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
     # 0: the plain argmin. The argmin's gait and cost are kept in the solution row.
     tie_tolerance: float = 1e-3
+    # per robot model, fields that replace the ones above for that model's tasks (ours): e.g. the
+    # demo enumerates the 2-D half-cheetah's patterns but runs the 3-D ANYmal's local search,
+    # {anymal: {method: local, knots_per_phase: 6}}; {} = the same settings for every model
+    per_model: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_range("gait_search.n_restarts", self.n_restarts, lo=1)
@@ -95,6 +99,23 @@ class GaitSearchConfig:
         check_range("gait_search.local_init", self.local_init, choices=("random", "incumbent"))
         check_range("gait_search.local_time_limit", self.local_time_limit, lo=0.1)
         check_range("gait_search.verify_tol", self.verify_tol, lo=1e-12, hi=1.0)
+        for model, over in dict(self.per_model or {}).items():
+            check_range("gait_search.per_model", model, choices=MODELS)
+            self.for_model(model)  # validates the merged fields (names and ranges)
+
+    def for_model(self, model: str) -> "GaitSearchConfig":
+        """The settings for one model's tasks: these fields with per_model[model] on top."""
+        over = dict((self.per_model or {}).get(model) or {})
+        if not over:
+            return self
+        base = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "per_model"}
+        unknown = sorted(set(over) - set(base))
+        if unknown:
+            raise ConfigError(f"gait_search.per_model.{model}: unknown field(s) {unknown}; allowed: {sorted(base)}")
+        try:
+            return GaitSearchConfig(**{**base, **over})
+        except ConfigError as e:
+            raise ConfigError(f"gait_search.per_model.{model}: {e}") from None
 
     def formulation(self) -> GaitFormulationConfig:
         return GaitFormulationConfig(n_phases=self.n_phases, knots_per_phase=self.knots_per_phase,
@@ -188,7 +209,8 @@ def _cfg_from_task(task: dict) -> GaitSearchConfig:
     kw = {k: task[k] for k in ("n_restarts", "method", "knots_per_phase", "time_limit")
           if k in task and task[k] is not None}
     merged = {**dict(base), **kw}
-    return GaitSearchConfig(**merged)
+    cfg = GaitSearchConfig(**merged)
+    return cfg.for_model(task["model"]) if "model" in task else cfg
 
 
 def bonmin_problem(model, objective: str, cfg: GaitSearchConfig, v: float, T: float):
