@@ -142,3 +142,14 @@ evaluate: setup ## stage: held-out gait tasks (Tables 7/8) and terrains (Tables 
 .PHONY: bench-planner
 bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets (BENCH_ARGS pass through)
 	$(PY) -m pipeline.planner.bench --out artifacts/bench/planner.json $(BENCH_ARGS)
+
+# thesis Fig. 40-43 maps (issue 16): 2-D J1/J2, flat and 20 deg, experiment=paper formulation
+# (4 phases, 10 knots), 12 x 7 grid (0.2 m/s x 0.2 s) by the local search (screening settings),
+# 20 calibration + 50 test tasks per map drawn at random (gait_tasks.heldout_seed)
+GAIT_MAPS_ARGS = experiment=paper gait_search.method=local gait_search.local_max_iter=60 \
+	gait_search.local_restarts=0 gait_search.local_beam=1 gait_search.local_polish_top=2 \
+	gait_tasks.n_speeds=12 gait_tasks.n_durations=7 gait_tasks.n_test_random=50 \
+	gait_tasks.n_calibration_random=20
+.PHONY: gait-maps-paper
+gait-maps-paper: setup ## stage gait-map at thesis scale (Fig. 40-43 maps, 616 tasks, ~30 min on 1 core); ARGS pass through
+	$(RUN) gait-map $(GAIT_MAPS_ARGS) $(ARGS)

@@ -118,3 +118,30 @@ def test_map_prediction_is_seeded(tmp_path):
     res = local_search(model, "J1", 1.0, 0.6, 0.0, lcfg, seed=0, seed_patterns=seeds)
     (P, _, _), = res["scorer"].results.values()
     assert pattern_key(P) == pattern_key(seeds[0])
+
+
+def test_polish_resolves_the_cheapest_classes_and_never_raises_a_cost():
+    """Screening solves with a low iteration cap leave some classes unconverged or at a poor
+    local minimum; polish re-solves the cheapest verified ones from fresh guesses (cap 400) and
+    keeps a result only when it is verified and cheaper."""
+    model = half_cheetah()
+    cfg = GaitSearchConfig(method="local", n_phases=3, knots_per_phase=4, local_max_iter=60,
+                           local_restarts=0, local_beam=1)
+    sc = PatternScorer(model, "J1", 1.0, 0.8, 0.0, cfg, seed=3)
+    for G in thesis_gaits("half_cheetah", 3)[:4]:
+        sc.score(G)
+    before = {k: (r.cost, ok) for k, (_, r, ok) in sc.results.items()}
+    n_ok = sum(ok for _, ok in before.values())
+    assert n_ok >= 2
+    better = sc.polish(top=2, n_inits=2, max_iter=400)
+    assert sc.n_polish == 4 and 0 <= better <= 2
+    after = {k: (r.cost, ok) for k, (_, r, ok) in sc.results.items()}
+    assert set(after) == set(before)
+    for k, (c, ok) in after.items():
+        assert ok == before[k][1] and c <= before[k][0]  # verified stays verified, cost never up
+    for r in sc.verified():
+        assert verify_result(r, model, "J1", 1.0, 0.8, 0.0, cfg)["ok"]
+    out = local_search(model, "J1", 1.0, 0.8, 0.0, GaitSearchConfig(
+        method="local", n_phases=3, knots_per_phase=4, local_restarts=0, local_beam=1,
+        local_polish_top=1), seed=3)
+    assert out["stats"]["n_polish_solves"] == 2

@@ -329,13 +329,15 @@ def main(argv=None):
     ap.add_argument("--search-tasks-3d-3phase", type=int, default=1,
                     help="3-D 3-phase tasks: local search vs full enumeration")
     ap.add_argument("--search-only", action="store_true", help="only the search benchmark")
+    ap.add_argument("--local-preset", default="fast", choices=("fast", "default"),
+                    help="2-D local search settings (bench_search.PRESETS)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     search = None
     if a.search_tasks_2d or a.search_tasks_3d or a.search_tasks_3d_3phase:
         from pipeline.gait.bench_search import search_benchmark
         search = search_benchmark(a.search_tasks_2d, a.search_tasks_3d, a.search_tasks_3d_3phase,
-                                  seed=a.seed + 77, cases=a.cases.split(","))
+                                  seed=a.seed + 77, cases=a.cases.split(","), preset_2d=a.local_preset)
     if a.search_only:
         out = Path(a.out)
         write_bench(out.stem, json.loads(json.dumps({"search": search}, default=float)), out.parent)

@@ -26,6 +26,11 @@ CASES_2D = {"J1_flat": ("J1", 0.0), "J2_flat": ("J2", 0.0), "J2_20deg": ("J2", 2
 # thesis ranges: half-cheetah v 0.1-2.3 m/s, T 0.4-1.6 s (Fig. 40-43)
 RANGE_2D = ((0.1, 2.3), (0.4, 1.6))
 RANGE_3D = ((0.2, 0.8), (0.6, 0.9))
+# the 2-D local search's screening settings (measured, issue 16): one descent from the cheapest
+# seed, no random restart, screening solves capped at 60 IPOPT iterations (converged screening
+# solves took 22-60), then the 2 cheapest classes polished from 2 fresh guesses (cap 400)
+FAST_2D = {"local_max_iter": 60, "local_restarts": 0, "local_beam": 1, "local_polish_top": 2}
+PRESETS = {"fast": FAST_2D, "default": {}}
 
 
 def _answer(results, model, tol):
@@ -46,11 +51,11 @@ def enumerate_parametric(model, objective, v, T, slope, cfg, seed, n_phases=None
     return sc, time.perf_counter() - t0
 
 
-def run_2d(case, n_tasks, seed, log=print, n_bonmin=0):
+def run_2d(case, n_tasks, seed, log=print, n_bonmin=0, local_overrides=None):
     objective, slope_deg = CASES_2D[case]
     slope = np.deg2rad(slope_deg)
     model = gait_model("half_cheetah")
-    lcfg = GaitSearchConfig(method="local")
+    lcfg = GaitSearchConfig(method="local", **(local_overrides or {}))
     xcfg = GaitSearchConfig(method="exhaustive", exhaustive_refine_top=4, exhaustive_refine_inits=2)
     rng = np.random.default_rng(seed)
     rows = []
@@ -155,18 +160,21 @@ def summarise(rows) -> dict:
 
 
 def search_benchmark(n_2d: int, n_3d: int, n_3d_3phase: int, seed: int = 0, cases=None,
-                     n_bonmin: int = 0, log=print) -> dict:
+                     n_bonmin: int = 0, log=print, preset_2d: str = "fast") -> dict:
+    import os
     t0 = time.perf_counter()
     res = {"2d": {}, "settings": {
         "local": "seeds: thesis gaits (one expansion each + tiling), steepest descent from the "
-                 "2 best over flip/shift/swap moves, 1 random restart; parametric NLP, IPOPT "
-                 "max_iter 150; neighbours warm-started from the incumbent",
+                 "local_beam best over flip/shift/swap moves, local_restarts random restarts; "
+                 "parametric NLP; neighbours warm-started from the incumbent",
+        "local_2d_preset": preset_2d, "local_2d_overrides": PRESETS[preset_2d],
+        "load_average_start": list(os.getloadavg()),
         "exhaustive_2d": "pruned patterns, per-pattern NLPs, max_iter 400, 4 cheapest re-solved "
                          "from 2 more guesses (as the demo gait-search)",
         "ranges_2d": RANGE_2D, "ranges_3d": RANGE_3D, "processes": 1}}
     rows_all = []
     for case in (cases or list(CASES_2D)):
-        rows = run_2d(case, n_2d, seed + len(res["2d"]), log, n_bonmin)
+        rows = run_2d(case, n_2d, seed + len(res["2d"]), log, n_bonmin, PRESETS[preset_2d])
         res["2d"][case] = {"rows": rows, "summary": summarise(rows)}
         rows_all += rows
     res["2d_pooled"] = summarise(rows_all)
@@ -175,4 +183,5 @@ def search_benchmark(n_2d: int, n_3d: int, n_3d_3phase: int, seed: int = 0, case
         res["3d_4phase"] = {"rows": r4, "summary": summarise(r4)}
         res["3d_3phase"] = {"rows": r3, "summary": summarise(r3)}
     res["wall_time_s"] = time.perf_counter() - t0
+    res["settings"]["load_average_end"] = list(os.getloadavg())
     return res

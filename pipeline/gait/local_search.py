@@ -15,6 +15,9 @@ shift (and the quadruped's left-right mirror): each class is solved once.
    cheaper.
 3. Restarts: `local_restarts` random feasible patterns (not yet solved), each followed by a
    descent.
+4. Polish (`local_polish_top` > 0): the search's solves are screening solves (iteration cap
+   `local_max_iter`); the few cheapest verified classes are re-solved from fresh random guesses
+   with the enumeration's cap, keeping a cheaper verified result (NLP local minima).
 The answer is the search's tie-broken cheapest verified pattern (search.tie_broken), as for the
 exhaustive search; a budget of NLP solves (`local_max_evals`) and of wall time bounds the work.
 """
@@ -77,6 +80,7 @@ class PatternScorer:
         self._verify = verify_result
         self.results: dict = {}  # key -> (pattern, result, verified)
         self.order: list = []  # keys in evaluation order
+        self.n_polish = 0  # polish solves (not counted in n_evals)
 
     def score(self, P, warm_from=None) -> float:
         """Verified cost of the pattern's class (inf: not converged or not verified).
@@ -111,6 +115,30 @@ class PatternScorer:
             self.results[k] = (P, best, ok_best)
             self.order.append(k)
         return self.results[k][1].cost if self.results[k][2] else float("inf")
+
+    def polish(self, top: int, n_inits: int, max_iter: int) -> int:
+        """Re-solve the `top` cheapest verified classes from `n_inits` new random guesses with a
+        larger iteration cap (a second parametric NLP instance); keep a cheaper verified result.
+        Returns the number of classes whose cost went down."""
+        if top <= 0:
+            return 0
+        prob = parametric_gait_nlp(self.model, self.objective, self.fcfg, {"ipopt": {"max_iter": int(max_iter)}})
+        ok = sorted((k for k, (_, r, v) in self.results.items() if v), key=lambda k: self.results[k][1].cost)
+        improved = 0
+        for k in ok[:top]:
+            P, best, _ = self.results[k]
+            rng = np.random.default_rng([self.seed, zlib.crc32(bytes(np.asarray(k, np.uint8))), 7])
+            for _ in range(n_inits):
+                x0 = random_initial_guess(prob, self.v, self.T, self.slope, rng)
+                r = solve(prob, self.v, self.T, self.slope, x0, gait_pattern=P)
+                if r.success and r.cost < best.cost * (1 - 1e-9) and self._verify(
+                        r, self.model, self.objective, self.v, self.T, self.slope, self.cfg, self.fcfg)["ok"]:
+                    best = r
+            if best is not self.results[k][1]:
+                self.results[k] = (P, best, True)
+                improved += 1
+            self.n_polish += n_inits
+        return improved
 
     def solved_pattern(self, P) -> np.ndarray:
         return self.results[_key(P, self.mirror)][0]
@@ -196,5 +224,9 @@ def local_search(model, objective: str, v: float, T: float, slope_rad: float, cf
             break
         stats["n_restarts"] += 1
         descend(P)
+    if int(getattr(cfg, "local_polish_top", 0)) > 0:
+        stats["n_polished_better"] = sc.polish(int(cfg.local_polish_top), int(cfg.exhaustive_refine_inits),
+                                               int(cfg.exhaustive_max_iter))
+        stats["n_polish_solves"] = sc.n_polish
     stats["n_evals"] = sc.n_evals
     return {"scorer": sc, "wall_time": time.perf_counter() - t0, "stats": stats}

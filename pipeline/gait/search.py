@@ -68,6 +68,10 @@ class GaitSearchConfig:
     # pattern it was moved from, clipped to the new contact bounds)
     local_init: str = "incumbent"
     local_all_expansions: bool = False  # seed every N_ph-phase expansion of the thesis gaits
+    # screening + polish (ours): the search's solves are screening solves (local_max_iter); at
+    # the end the `local_polish_top` cheapest verified classes are re-solved from
+    # `exhaustive_refine_inits` random guesses with `exhaustive_max_iter` (a lower cost replaces)
+    local_polish_top: int = 0
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
     # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
@@ -96,6 +100,7 @@ class GaitSearchConfig:
         check_range("gait_search.local_restarts", self.local_restarts, lo=0)
         check_range("gait_search.local_max_evals", self.local_max_evals, lo=1)
         check_range("gait_search.local_max_iter", self.local_max_iter, lo=10)
+        check_range("gait_search.local_polish_top", self.local_polish_top, lo=0)
         check_range("gait_search.local_init", self.local_init, choices=("random", "incumbent"))
         check_range("gait_search.local_time_limit", self.local_time_limit, lo=0.1)
         check_range("gait_search.verify_tol", self.verify_tol, lo=1e-12, hi=1.0)
