@@ -147,7 +147,7 @@ bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_g
 # (4 phases, 10 knots), 12 x 7 grid (0.2 m/s x 0.2 s) by the local search (screening settings),
 # 20 calibration + 50 test tasks per map drawn at random (gait_tasks.heldout_seed)
 GAIT_MAPS_ARGS = experiment=paper gait_search.method=local gait_search.local_max_iter=60 \
-	gait_search.local_restarts=0 gait_search.local_beam=1 gait_search.local_polish_top=2 \
+	gait_search.local_restarts=0 gait_search.local_beam=1 gait_search.local_polish_top=2 gait_search.local_retry_random=true \
 	gait_tasks.n_speeds=12 gait_tasks.n_durations=7 gait_tasks.n_test_random=50 \
 	gait_tasks.n_calibration_random=20
 .PHONY: gait-maps-paper

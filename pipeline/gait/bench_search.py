@@ -28,8 +28,10 @@ RANGE_2D = ((0.1, 2.3), (0.4, 1.6))
 RANGE_3D = ((0.2, 0.8), (0.6, 0.9))
 # the 2-D local search's screening settings (measured, issue 16): one descent from the cheapest
 # seed, no random restart, screening solves capped at 60 IPOPT iterations (converged screening
-# solves took 22-60), then the 2 cheapest classes polished from 2 fresh guesses (cap 400)
-FAST_2D = {"local_max_iter": 60, "local_restarts": 0, "local_beam": 1, "local_polish_top": 2}
+# solves took 22-60), a neighbour whose warm start fails retried from a random guess, then
+# the 2 cheapest classes polished from 2 fresh guesses (cap 400)
+FAST_2D = {"local_max_iter": 60, "local_restarts": 0, "local_beam": 1, "local_polish_top": 2,
+           "local_retry_random": True}
 PRESETS = {"fast": FAST_2D, "default": {}}
 
 

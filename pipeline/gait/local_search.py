@@ -102,7 +102,11 @@ class PatternScorer:
             else:
                 P = C
             best, ok_best = None, False
-            for i in range(self.cfg.exhaustive_inits):
+            n_inits = self.cfg.exhaustive_inits
+            retry = warm is not None and bool(getattr(self.cfg, "local_retry_random", False))
+            for i in range(n_inits + int(retry)):
+                if ok_best and i >= n_inits:
+                    break  # the retry is only for a warm start that failed
                 x0 = warm if (warm is not None and i == 0) else \
                     random_initial_guess(self.prob, self.v, self.T, self.slope, rng)
                 r = solve(self.prob, self.v, self.T, self.slope, x0, gait_pattern=P)

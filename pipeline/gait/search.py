@@ -72,6 +72,10 @@ class GaitSearchConfig:
     # the end the `local_polish_top` cheapest verified classes are re-solved from
     # `exhaustive_refine_inits` random guesses with `exhaustive_max_iter` (a lower cost replaces)
     local_polish_top: int = 0
+    # a neighbour whose incumbent warm start does not converge (cap or infeasible) is solved
+    # once more from the class's random guess (measured: a warm start clipped from a
+    # double-pronk hit the cap on the double-bound, which converges from random in ~25 iterations)
+    local_retry_random: bool = False
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
     # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
