@@ -145,3 +145,19 @@ def test_polish_resolves_the_cheapest_classes_and_never_raises_a_cost():
         method="local", n_phases=3, knots_per_phase=4, local_restarts=0, local_beam=1,
         local_polish_top=1), seed=3)
     assert out["stats"]["n_polish_solves"] == 2
+
+
+@pytest.mark.parametrize("retry", [False, True])
+def test_failed_warm_start_is_retried_from_a_random_guess(retry):
+    """The measured bench miss (J2 flat, v 2.14, T 0.54): the double-bound warm-started from the
+    double-pronk's solution hits the 60-iteration cap; from its random guess it converges."""
+    model = half_cheetah()
+    cfg = GaitSearchConfig(method="local", local_max_iter=60, local_retry_random=retry)
+    sc = PatternScorer(model, "J2", 2.14, 0.54, 0.0, cfg, seed=0)
+    dp = np.array([[0, 1, 0, 1], [0, 1, 0, 1]])
+    assert np.isfinite(sc.score(dp))
+    db = np.array([[0, 1, 0, 1], [1, 0, 1, 0]])  # a leg shift of the double-pronk
+    c = sc.score(db, warm_from=tuple(canonical(dp).ravel()))
+    assert np.isfinite(c) == retry
+    if retry:
+        assert c < sc.score(dp)  # the double-bound is the cheaper gait here
