@@ -16,4 +16,15 @@ exhaustive_refine_top: 0   # re-solve the cheapest patterns again (local minima)
 exhaustive_refine_inits: 2 # ... from this many more random guesses each
 verify_tol: 1.0e-4
 tie_tolerance: 1.0e-3        # near-tied gaits (cost within 0.1 %): answer the one with the most contacts
+# the local search (pipeline.gait.local_search, ours; method: local)
+local_beam: 2
+local_restarts: 1
+local_max_evals: 400
+local_time_limit: 600.0
+seed_map: ""
+local_max_iter: 150
+local_init: incumbent
+local_all_expansions: false
+local_polish_top: 0          # the cheapest verified classes re-solved (cap exhaustive_max_iter)
+local_retry_random: false    # a failed incumbent warm start solved again from a random guess
 per_model: {}              # per robot model: fields replaced for its tasks, e.g. {anymal: {method: local}}
