@@ -10,6 +10,10 @@ gait_tasks:
   slopes_deg: [0.0]
   n_speeds: 8
   n_durations: 5
+  extra_groups:        # a small ANYmal J3 flat map for the release (issue 16): 2 x 2 tasks in the
+                       # thesis's 3-D range, by the local search (gait_search.per_model below)
+    - {models: [anymal], objectives: [J3], slopes_deg: [0.0], speed_min: 0.2, speed_max: 0.8,
+       duration_min: 0.6, duration_max: 0.9, n_speeds: 2, n_durations: 2, test_fraction: 0.0}
 kinematics:
   n_samples: 4000
   max_facets_com: 16
@@ -23,6 +27,9 @@ gait_search:
   method: exhaustive   # 2-D: every pruned contact pattern as an NLP; agrees with Bonmin, ~6x faster
   exhaustive_refine_top: 4    # the 4 cheapest patterns again from 2 more random guesses each
   exhaustive_refine_inits: 2
+  per_model:           # 3-D: 6396 pattern classes are out of reach; the local search, 6 knots per
+                       # phase, one descent (measured 108 s for the 4 tasks on 1 core)
+    anymal: {method: local, knots_per_phase: 6, local_beam: 1, local_restarts: 0}
 augment:
   iterations: 3
 validate:
