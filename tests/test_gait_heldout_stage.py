@@ -26,3 +26,7 @@ def test_published_map_is_fit_on_train_tasks_only_and_scored_on_random_ones(make
     assert w["n"] <= g["n_test"] and w["verified"] <= w["n"] and w["consistent"] <= w["verified"]
     assert load_gait_map(gmap.path / name).temperature == meta["temperature"]
     assert (gmap.path / f"reliability_{name}.png").is_file()
+    from pipeline.gait.maps_report import markdown, summarise_store
+    s = summarise_store(cfg.paths.artifacts)[name]
+    assert s["n_test"] == g["n_test"] and s["n_search_tasks"] == 11 and s["search_time_per_task_median_s"] > 0
+    assert name in markdown({name: s})

@@ -1,0 +1,75 @@
+"""Summary of the gait maps of an artifact store (issue 16): per map, the held-out numbers of
+stage `gait-map` (groups.json) and the search time per task of its `gait-search` input; JSON under
+artifacts/bench/ and a markdown table on stdout.
+
+python -m pipeline.gait.maps_report /tmp/gaitscale-paper [artifacts/bench/gait_maps_paper.json]
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def summarise_store(root) -> dict:
+    import pyarrow.parquet as pq
+    root = Path(root)
+    out = {}
+    for gj in sorted(root.glob("gait-map/*/groups.json")):
+        man = json.loads((gj.parent / "manifest.json").read_text())
+        gs = root / "gait-search" / man["inputs"]["gait-search"]
+        best = pq.read_table(gs / "best.parquet", columns=["model", "objective", "slope_deg", "wall_time_total",
+                                                           "found"]).to_pylist()
+        for name, g in json.loads(gj.read_text()).items():
+            w = [r["wall_time_total"] for r in best if f"{r['model']}_{r['objective']}_{r['slope_deg']:g}deg" == name]
+            rr, rc = g.get("reliability_raw") or {}, g.get("reliability_calibrated") or {}
+            out[name] = {
+                "gait_map_version": gj.parent.name, "gait_search_version": gs.name,
+                "n_train": g.get("n_train"), "n_calibration": g.get("n_calibration"), "n_test": g.get("n_test"),
+                "n_unsolved": g.get("n_unsolved"), "train_gaits": g.get("gaits"), "test_gaits": g.get("test_gaits"),
+                "test_accuracy": g.get("test_accuracy"), "test_accuracy_within_1pct": g.get("test_accuracy_within_0.01"),
+                "test_accuracy_within_0.1pct": g.get("test_accuracy_within_0.001"),
+                "test_misses": g.get("test_misses"), "confusion": g.get("confusion"),
+                "n_train_decided_by_tie_rule": g.get("n_train_decided_by_tie_rule"),
+                "n_test_decided_by_tie_rule": g.get("n_test_decided_by_tie_rule"),
+                "temperature": g.get("temperature"), "ece_raw": rr.get("ece"), "ece_calibrated": rc.get("ece"),
+                "nll_raw": rr.get("nll"), "nll_calibrated": rc.get("nll"),
+                "reliability_raw": rr.get("table"), "reliability_calibrated": rc.get("table"),
+                "test_knn_warm_start": g.get("test_knn_warm_start"),
+                "search_time_per_task_median_s": float(np.median(w)) if w else None,
+                "search_time_per_task_max_s": float(np.max(w)) if w else None,
+                "search_time_total_s": float(np.sum(w)) if w else None, "n_search_tasks": len(w),
+                "figure": str(gj.parent / f"gait_map_{name}.png"),
+                "reliability_figure": str(gj.parent / f"reliability_{name}.png")}
+    return out
+
+
+def markdown(s: dict) -> str:
+    L = ["| map | train / cal / test | test accuracy (within 1 %) | T | ECE raw -> cal | tie-rule labels train / test "
+         "| k-NN warm start on test: it median, ms median, consistent | search s/task (median) |",
+         "|---|---|---|---|---|---|---|---|"]
+    for k, m in s.items():
+        w = m.get("test_knn_warm_start") or {}
+        fmt = lambda x, f="{:.3f}": "-" if x is None else f.format(x)  # noqa: E731
+        L.append(f"| {k} | {m['n_train']} / {m['n_calibration']} / {m['n_test']} | {fmt(m['test_accuracy'])} "
+                 f"({fmt(m['test_accuracy_within_1pct'])}) | {fmt(m['temperature'], '{:.2f}')} | "
+                 f"{fmt(m['ece_raw'])} -> {fmt(m['ece_calibrated'])} | {m['n_train_decided_by_tie_rule']} / "
+                 f"{m['n_test_decided_by_tie_rule']} | {fmt(w.get('iterations_median'), '{:.0f}')}, "
+                 f"{fmt(w.get('time_median_ms'), '{:.1f}')}, {w.get('consistent')}/{w.get('n')} | "
+                 f"{fmt(m['search_time_per_task_median_s'], '{:.2f}')} |")
+    return "\n".join(L)
+
+
+def main(argv=None):
+    from pipeline.bench import write_bench
+    a = list(sys.argv[1:] if argv is None else argv)
+    s = summarise_store(a[0])
+    out = Path(a[1] if len(a) > 1 else "artifacts/bench/gait_maps_paper.json")
+    write_bench(out.stem, {"store": str(a[0]), "maps": s}, out.parent)
+    print(markdown(s))
+
+
+if __name__ == "__main__":
+    main()
