@@ -87,8 +87,15 @@ def compute(ctx: StageContext) -> dict:
         export_mean_trajectories(means, gdir / "mean_trajectories.npz")
         m["mean_trajectories"] = {k: int(v["n"]) for k, v in means.items()}
         if by["test"]:
-            m["test_knn_warm_start"] = warm_start_on(by["test"], pred, means, model, obj,
-                                                     np.deg2rad(slope), fcfg, verify_tol)
+            ws = warm_start_on(by["test"], pred, means, model, obj, np.deg2rad(slope), fcfg, verify_tol)
+            by_solve = ws.pop("within_1pct_by_solve")
+            m["test_knn_warm_start"] = ws
+            # within 1 %: the search's per-class cost of the predicted gait, or its k-NN
+            # warm-started solve on the task (verified), within 1 % of the search's answer
+            gaps = {(x["v"], x["T"]): x["cost_gap"] for x in m.get("test_misses", [])}
+            m["test_accuracy_within_0.01_or_solved"] = float(np.mean([
+                p == r["gait_key"] or gaps.get((float(r["v"]), float(r["T"])), np.inf) <= 0.01 or b
+                for p, r, b in zip(pred, by["test"], by_solve)]))
             plot_reliability({"raw": m["reliability_raw"], "calibrated": m["reliability_calibrated"]},
                              ctx.out_dir / f"reliability_{name}.png",
                              f"{name}: {m['n_test']} held-out tasks")

@@ -18,7 +18,7 @@ def test_published_map_is_fit_on_train_tasks_only_and_scored_on_random_ones(make
     assert meta["fit_on"] == "train" and meta["n_train"] == n_train_found <= 6
     assert sum(g["mean_trajectories"].values()) == n_train_found  # warm starts: train tasks only
     assert g["n_test"] + g["n_unsolved"]["test"] == 3 and g["n_calibration"] + g["n_unsolved"]["calibration"] == 2
-    assert 0.0 <= g["test_accuracy"] <= g["test_accuracy_within_0.01"] <= 1.0
+    assert 0.0 <= g["test_accuracy"] <= g["test_accuracy_within_0.01"] <= g["test_accuracy_within_0.01_or_solved"] <= 1.0
     assert sum(sum(row.values()) for row in g["confusion"].values()) == g["n_test"]
     assert meta["temperature"] == g["temperature"] > 0
     assert sum(b["n"] for b in g["reliability_calibrated"]["table"]) == g["n_test"]

@@ -57,9 +57,13 @@ def warm_start_on(rows, pred, means, model, objective, slope_rad, fcfg, verify_t
             weights=CostWeights.of(fcfg))["ok"])
         out.append({"task_id": r["task_id"], "solved": True, "iterations": int(w.iterations),
                     "time_s": float(w.wall_time), "verified": ok,
+                    "cost_ratio": float(w.cost / r["cost"]) if ok else float("inf"),
                     "consistent": bool(ok and p == r["gait_key"] and w.cost <= 1.01 * r["cost"])})
     s = [o for o in out if o["solved"]]
-    return {"n": len(s),
+    # the predicted gait's own verified cost on the task (the search may not have solved that
+    # class): a prediction within 1 % of the search's answer by this solve
+    within = [o["solved"] and o["cost_ratio"] <= 1.01 for o in out]
+    return {"n": len(s), "within_1pct_by_solve": within,
             "iterations_median": float(np.median([o["iterations"] for o in s])) if s else None,
             "iterations_max": int(max(o["iterations"] for o in s)) if s else None,
             "time_median_ms": 1e3 * float(np.median([o["time_s"] for o in s])) if s else None,

@@ -31,6 +31,7 @@ def summarise_store(root) -> dict:
                 "n_unsolved": g.get("n_unsolved"), "train_gaits": g.get("gaits"), "test_gaits": g.get("test_gaits"),
                 "test_accuracy": g.get("test_accuracy"), "test_accuracy_within_1pct": g.get("test_accuracy_within_0.01"),
                 "test_accuracy_within_0.1pct": g.get("test_accuracy_within_0.001"),
+                "test_accuracy_within_1pct_or_solved": g.get("test_accuracy_within_0.01_or_solved"),
                 "test_misses": g.get("test_misses"), "confusion": g.get("confusion"),
                 "n_train_decided_by_tie_rule": g.get("n_train_decided_by_tie_rule"),
                 "n_test_decided_by_tie_rule": g.get("n_test_decided_by_tie_rule"),
@@ -47,14 +48,14 @@ def summarise_store(root) -> dict:
 
 
 def markdown(s: dict) -> str:
-    L = ["| map | train / cal / test | test accuracy (within 1 %) | T | ECE raw -> cal | tie-rule labels train / test "
+    L = ["| map | train / cal / test | test accuracy (within 1 %; or by the predicted gait's solve) | T | ECE raw -> cal | tie-rule labels train / test "
          "| k-NN warm start on test: it median, ms median, consistent | search s/task (median) |",
          "|---|---|---|---|---|---|---|---|"]
     for k, m in s.items():
         w = m.get("test_knn_warm_start") or {}
         fmt = lambda x, f="{:.3f}": "-" if x is None else f.format(x)  # noqa: E731
         L.append(f"| {k} | {m['n_train']} / {m['n_calibration']} / {m['n_test']} | {fmt(m['test_accuracy'])} "
-                 f"({fmt(m['test_accuracy_within_1pct'])}) | {fmt(m['temperature'], '{:.2f}')} | "
+                 f"({fmt(m['test_accuracy_within_1pct'])}; {fmt(m.get('test_accuracy_within_1pct_or_solved'))}) | {fmt(m['temperature'], '{:.2f}')} | "
                  f"{fmt(m['ece_raw'])} -> {fmt(m['ece_calibrated'])} | {m['n_train_decided_by_tie_rule']} / "
                  f"{m['n_test_decided_by_tie_rule']} | {fmt(w.get('iterations_median'), '{:.0f}')}, "
                  f"{fmt(w.get('time_median_ms'), '{:.1f}')}, {w.get('consistent')}/{w.get('n')} | "
