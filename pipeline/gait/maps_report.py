@@ -3,6 +3,7 @@ stage `gait-map` (groups.json) and the search time per task of its `gait-search`
 artifacts/bench/ and a markdown table on stdout.
 
 python -m pipeline.gait.maps_report /tmp/gaitscale-paper [artifacts/bench/gait_maps_paper.json]
+(also writes the maps side by side with the thesis's regions in words: gait_maps_paper.png)
 """
 from __future__ import annotations
 
@@ -47,6 +48,47 @@ def summarise_store(root) -> dict:
     return out
 
 
+# the thesis's regions in words (ch. 9.4.2; Fig. 40, 42, 43), beside our maps
+THESIS_REGIONS = {
+    "half_cheetah_J1_0deg": "Fig. 40: walk up to ~0.3 m/s; gallop-walk 0.5-0.7 m/s; gallop from 0.9 m/s; "
+                            "bounding for T 1.2-1.6 s at 1.7-2.3 m/s; pronk and gallop-bound in small "
+                            "transition regions",
+    "half_cheetah_J2_0deg": "Fig. 42: bounding replaces galloping at medium speeds over the whole T range; "
+                            "more gallop-bound at the borders; gallop-walk prevalent at low speed",
+    "half_cheetah_J2_20deg": "Fig. 43: galloping replaces bounding at low T in the medium-speed range; "
+                             "pronking more prominent on the boundary between them",
+    "half_cheetah_J1_20deg": "(no thesis figure)",
+}
+
+
+def side_by_side(s: dict, path) -> None:
+    """Our map figures in one image, each titled with the thesis's regions in words."""
+    import textwrap
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+    names = [k for k in s if Path(s[k]["figure"]).is_file()]
+    if not names:
+        return
+    n = len(names)
+    cols = 2 if n > 1 else 1
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(10 * cols, 6.2 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, k in zip(axes.ravel(), names):
+        ax.imshow(mpimg.imread(s[k]["figure"]))
+        m = s[k]
+        acc = "-" if m["test_accuracy"] is None else f"{m['test_accuracy']:.2f}"
+        ax.set_title("\n".join(textwrap.wrap(f"ours {k}: held-out accuracy {acc} on {m['n_test']} random tasks. "
+                                             f"Thesis {THESIS_REGIONS.get(k, '')}", 110)), fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def markdown(s: dict) -> str:
     L = ["| map | train / cal / test | test accuracy (within 1 %; or by the predicted gait's solve) | T | ECE raw -> cal | tie-rule labels train / test "
          "| k-NN warm start on test: it median, ms median, consistent | search s/task (median) |",
@@ -68,7 +110,8 @@ def main(argv=None):
     a = list(sys.argv[1:] if argv is None else argv)
     s = summarise_store(a[0])
     out = Path(a[1] if len(a) > 1 else "artifacts/bench/gait_maps_paper.json")
-    write_bench(out.stem, {"store": str(a[0]), "maps": s}, out.parent)
+    write_bench(out.stem, {"store": str(a[0]), "maps": s, "thesis_regions": THESIS_REGIONS}, out.parent)
+    side_by_side(s, out.with_suffix(".png"))
     print(markdown(s))
 
 
