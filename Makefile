@@ -146,3 +146,14 @@ bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_g
 .PHONY: validate-gait
 validate-gait: setup ## stage: ANYmal executes the release's map-selected gaits in PyBullet (placo torque control): falls, base tracking, GIF
 	$(RUN) $@ $(ARGS)
+
+# thesis Fig. 40-43 maps (issue 16): 2-D J1/J2, flat and 20 deg, experiment=paper formulation
+# (4 phases, 10 knots), 12 x 7 grid (0.2 m/s x 0.2 s) by the local search (screening settings),
+# 20 calibration + 50 test tasks per map drawn at random (gait_tasks.heldout_seed)
+GAIT_MAPS_ARGS = experiment=paper gait_search.method=local gait_search.local_max_iter=60 \
+	gait_search.local_restarts=0 gait_search.local_beam=1 gait_search.local_polish_top=2 gait_search.local_retry_random=true \
+	gait_tasks.n_speeds=12 gait_tasks.n_durations=7 gait_tasks.n_test_random=50 \
+	gait_tasks.n_calibration_random=20
+.PHONY: gait-maps-paper
+gait-maps-paper: setup ## stage gait-map at thesis scale (Fig. 40-43 maps, 616 tasks, ~30 min on 1 core); ARGS pass through
+	$(RUN) gait-map $(GAIT_MAPS_ARGS) $(ARGS)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import pyarrow as pa
@@ -68,11 +68,23 @@ class GaitSearchConfig:
     # pattern it was moved from, clipped to the new contact bounds)
     local_init: str = "incumbent"
     local_all_expansions: bool = False  # seed every N_ph-phase expansion of the thesis gaits
+    # screening + polish (ours): the search's solves are screening solves (local_max_iter); at
+    # the end the `local_polish_top` cheapest verified classes are re-solved from
+    # `exhaustive_refine_inits` random guesses with `exhaustive_max_iter` (a lower cost replaces)
+    local_polish_top: int = 0
+    # a neighbour whose incumbent warm start does not converge (cap or infeasible) is solved
+    # once more from the class's random guess (measured: a warm start clipped from a
+    # double-pronk hit the cap on the double-bound, which converges from random in ~25 iterations)
+    local_retry_random: bool = False
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
     # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
     # 0: the plain argmin. The argmin's gait and cost are kept in the solution row.
     tie_tolerance: float = 1e-3
+    # per robot model, fields that replace the ones above for that model's tasks (ours): e.g. the
+    # demo enumerates the 2-D half-cheetah's patterns but runs the 3-D ANYmal's local search,
+    # {anymal: {method: local, knots_per_phase: 6}}; {} = the same settings for every model
+    per_model: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_range("gait_search.n_restarts", self.n_restarts, lo=1)
@@ -92,9 +104,27 @@ class GaitSearchConfig:
         check_range("gait_search.local_restarts", self.local_restarts, lo=0)
         check_range("gait_search.local_max_evals", self.local_max_evals, lo=1)
         check_range("gait_search.local_max_iter", self.local_max_iter, lo=10)
+        check_range("gait_search.local_polish_top", self.local_polish_top, lo=0)
         check_range("gait_search.local_init", self.local_init, choices=("random", "incumbent"))
         check_range("gait_search.local_time_limit", self.local_time_limit, lo=0.1)
         check_range("gait_search.verify_tol", self.verify_tol, lo=1e-12, hi=1.0)
+        for model, over in dict(self.per_model or {}).items():
+            check_range("gait_search.per_model", model, choices=MODELS)
+            self.for_model(model)  # validates the merged fields (names and ranges)
+
+    def for_model(self, model: str) -> "GaitSearchConfig":
+        """The settings for one model's tasks: these fields with per_model[model] on top."""
+        over = dict((self.per_model or {}).get(model) or {})
+        if not over:
+            return self
+        base = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "per_model"}
+        unknown = sorted(set(over) - set(base))
+        if unknown:
+            raise ConfigError(f"gait_search.per_model.{model}: unknown field(s) {unknown}; allowed: {sorted(base)}")
+        try:
+            return GaitSearchConfig(**{**base, **over})
+        except ConfigError as e:
+            raise ConfigError(f"gait_search.per_model.{model}: {e}") from None
 
     def formulation(self) -> GaitFormulationConfig:
         return GaitFormulationConfig(n_phases=self.n_phases, knots_per_phase=self.knots_per_phase,
@@ -188,7 +218,8 @@ def _cfg_from_task(task: dict) -> GaitSearchConfig:
     kw = {k: task[k] for k in ("n_restarts", "method", "knots_per_phase", "time_limit")
           if k in task and task[k] is not None}
     merged = {**dict(base), **kw}
-    return GaitSearchConfig(**merged)
+    cfg = GaitSearchConfig(**merged)
+    return cfg.for_model(task["model"]) if "model" in task else cfg
 
 
 def bonmin_problem(model, objective: str, cfg: GaitSearchConfig, v: float, T: float):
