@@ -159,11 +159,9 @@ def report_markdown(release_name, gsum: dict, rsum: dict) -> str:
          "## Gait selection (thesis Tables 7 / 8)", "",
          "Held-out gait tasks; reference = the gait-search answer (its wall time is the MINLP row). "
          "Consistent = verified, the reference's gait class, cost within 1 %. Times: mean +- std (median).",
-         "", "Caveat: stage `gait-map` refits the published map on all of its group's tasks after scoring it on "
-         "the held-out split, so these tasks were seen by the published map (its k-NN warm starts include "
-         "their solutions too); the map's held-out accuracy is `heldout_metrics.gait_maps` of the release "
-         "manifest (gait-map's `test_accuracy`). A clean held-out gait evaluation needs a map published "
-         "without the test tasks.", ""]
+         "", "The published map and its k-NN warm starts are fit on the `train` tasks only (stage "
+         "`gait-map`), so these `test` tasks are unseen by the release; the map's own held-out scores "
+         "(accuracy, calibration, confusion) are `heldout_metrics.gait_maps` of the release manifest.", ""]
     labels = {"knn": "TO, gait map + k-NN primal-dual warm start (ours)",
               "mean": "TO, gait map + region-mean warm start (thesis)", "none": "TO, gait map only (random init)"}
     for name, s in gsum.items():

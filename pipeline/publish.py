@@ -111,8 +111,9 @@ def _gait_part(ctx, out: Path) -> tuple[list, dict]:
                        "formulation": {"n_phases": int(rows["n_phases"].iloc[0]),
                                        "knots_per_phase": int(rows["knots_per_phase"].iloc[0])},
                        "verify_tol": float(gs_cfg.get("verify_tol", 1e-4)),
-                       "held_out": {k: m.get(k) for k in ("test_accuracy", "n_test", "train_accuracy_all",
-                                                          "test_accuracy_within_0.01", "gaits")}})
+                       "held_out": {k: m.get(k) for k in ("test_accuracy", "n_test", "n_train",
+                                                          "test_accuracy_within_0.01", "temperature",
+                                                          "published_map_fit_on", "gaits")}})
     models = sorted({g["model"] for g in groups})
     for mname in models:
         _json(out / "gait" / "models" / f"{mname}.json", model_to_json(gait_model(mname)))

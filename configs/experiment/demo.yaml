@@ -36,3 +36,5 @@ validate:
   methods: [baseline, lg, lg-fallback]   # the issue's table: baseline vs LG-RHP
   n_episodes: 1      # per method / family: 6 episodes + 2 infeasible copies + 2 picture runs
   max_cycles: 4      # the first 4 executed cycles (~9 s simulated) of each planned episode
+validate_gait:
+  slope_fallback: flat_map   # the demo's ANYmal map is flat only: the 20 deg point selects on it (ours)
