@@ -9,8 +9,9 @@ joint torques, given the simulator's state:
   schedule has the foot in contact, soft on the swing spline (position and angular-velocity
   feed-forward) otherwise. Contact model `corners` (default): four unilateral point contacts at the
   corners of the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf` (inset `corner_inset`), each
-  with a friction pyramid mu 0.3 / sqrt(2) in the landing patch's frame; together they bound the
-  CoP, the tangential force and the yaw moment, like the planner's 4 contact points per foot.
+  with a friction pyramid |f_x|, |f_y| <= `mu` f_n (0.3, the planner's, REFERENCE.md) in the landing
+  patch's frame; together they bound the CoP, the tangential force and the yaw moment, like the
+  planner's 4 contact points per foot.
   `planar` (placo's Contact6D) bounds the CoP and friction but not the yaw moment: with it the
   stance sole twisted under yaw moments of 30-190 N m (measured, moderate terrains) and slid.
 - Trunk (`torso_2_link`) and pelvis (`base_link`) orientation tasks: level, facing +x.
@@ -29,6 +30,12 @@ from pipeline.sim.plan import Plan
 from pipeline.sim.scene import SOLE_CORNER_LINKS, talos_placo_urdf, talos_urdf
 
 SOLES = {"L": "left_sole_link", "R": "right_sole_link"}
+# arms held off their joint limits (shoulder roll arm_*_2 and elbow arm_*_4 have a limit at 0, the
+# URDF's zero posture): PyBullet stops a joint at its limit, the QP does not know it, and the
+# posture task's torques then go into the limit instead of the arm (measured, demo plans: arm
+# joints saturating their torque at the trunk-tilt falls)
+ARM_POSTURE = {"arm_left_2_joint": 0.25, "arm_right_2_joint": -0.25, "arm_left_4_joint": -0.5,
+               "arm_right_4_joint": -0.5}
 
 
 @dataclass
@@ -48,9 +55,12 @@ class ControllerGains:
     weight_tangentials: float = 0.0
     sole_length: float = 0.21  # the box sole; smaller values keep the QP's CoP off the edges
     sole_width: float = 0.13
-    # placo bounds |f_x|, |f_y| <= mu f_z separately (a pyramid); 0.3 / sqrt(2) keeps the resultant
-    # inside the simulator's mu = 0.3 in every direction
-    mu: float = 0.212
+    # placo bounds |f_x|, |f_y| <= mu f_z separately (a pyramid), like the planner (REFERENCE.md:
+    # linearised pyramid, mu 0.3): with the same pyramid the plan's forces are feasible for the QP.
+    # The inscribed 0.3 / sqrt(2) = 0.212 (resultant inside mu 0.3 in every direction) rejects plan
+    # forces along a patch axis: measured, demo plans, CoM lagging 20-30 cm behind the plan in
+    # single support on slopes (baseline large-00007, -00015) and falls by trunk tilt
+    mu: float = 0.3
     joint_limits: bool = False  # placo's acceleration-level joint limits made the QP infeasible near straight knees
     # "planar": one placo Contact6D per sole (CoP bounded, yaw moment NOT bounded);
     # "corners": four unilateral point contacts at the sole's corners, each with its friction
@@ -88,6 +98,8 @@ def initial_posture(robot, plan: Plan, iterations: int = 150) -> np.ndarray:
         robot.set_joint(f"leg_{side}_3_joint", -0.4)
         robot.set_joint(f"leg_{side}_4_joint", 0.8)
         robot.set_joint(f"leg_{side}_5_joint", -0.4)
+    for n, v in ARM_POSTURE.items():
+        robot.set_joint(n, v)
     robot.update_kinematics()
     ks = placo.KinematicsSolver(robot)
     ks.enable_joint_limits(True)
@@ -98,7 +110,7 @@ def initial_posture(robot, plan: Plan, iterations: int = 150) -> np.ndarray:
     ks.add_orientation_task("torso_2_link", np.eye(3)).configure("trunk", "soft", 1.0)
     ks.add_orientation_task("base_link", np.eye(3)).configure("pelvis", "soft", 1.0)
     post = ks.add_joints_task()
-    post.set_joints({n: 0.0 for n in robot.joint_names() if not n.startswith("leg")})
+    post.set_joints({n: ARM_POSTURE.get(n, 0.0) for n in robot.joint_names() if not n.startswith("leg")})
     post.configure("posture", "soft", 1e-2)
     for _ in range(iterations):
         ks.solve(True)
