@@ -19,6 +19,19 @@ joint torques, given the simulator's state:
 - URDF torque limits (`enable_torque_limits`), joint limits.
 - Angular momentum: placo's dynamics solver has no momentum task, so it is not tracked; its error
   against the plan's L is measured (metrics) and reported.
+
+Tried and dropped (demo plans, 1 kHz; baseline moderate-00003, large-00007, large-00015, the
+falls without a leg-terrain contact; mu 0.212 unless noted): trunk_weight 10 or 100, torque_cost
+1e-4, posture_weight 1, upper_body_weight 10, swing_weight 1000, corner_inset 0 (mu 0.3): the
+same falls, same steps or fewer; joint_limits True: all three fall earlier (2-3 of 10 steps); a
+soft joint-limit posture task (joints within 0.05 rad of a limit pulled back, weight 10 / 100):
+earlier falls; swing apex above the terrain under the swept sole (+4 / +8 cm around it): no
+change (the shin contacts happen at landing, next to the higher patch across the seam); the sole
+rising for 20 % of the swing before moving (mu 0.3): no change in falls; landing_margin_lateral
+0.03 (mu 0.3): 3 of 4 shin contacts gone, but moderate-00016/-00020 fall earlier (3/10 steps).
+What is left (measured): the swing leg reaches its joint limits on long or wide steps (knee
+straight, hip roll at -0.52 rad, moderate-00003), which PyBullet enforces and the QP does not
+know, and the shin (`leg_*_4_link`) touches the neighbouring patch at landing.
 """
 from __future__ import annotations
 
