@@ -29,6 +29,8 @@ earlier falls; swing apex above the terrain under the swept sole (+4 / +8 cm aro
 change (the shin contacts happen at landing, next to the higher patch across the seam); the sole
 rising for 20 % of the swing before moving (mu 0.3): no change in falls; landing_margin_lateral
 0.03 (mu 0.3): 3 of 4 shin contacts gone, but moderate-00016/-00020 fall earlier (3/10 steps).
+A pelvis orientation weight of 0.01 (trunk 1, mu 0.3; the hip free to roll towards the swing
+side): fewer steps (moderate-00003 5 vs 7 of 10, -00021 5 vs 6).
 What is left (measured): the swing leg reaches its joint limits on long or wide steps (knee
 straight, hip roll at -0.52 rad, moderate-00003), which PyBullet enforces and the QP does not
 know, and the shin (`leg_*_4_link`) touches the neighbouring patch at landing.
