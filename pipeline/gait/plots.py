@@ -11,6 +11,26 @@ from pipeline.gait.patterns import gait_name, key_to_matrix
 LEG_LABELS = {"half_cheetah": ("F", "H"), "anymal": ("LF", "LH", "RF", "RH")}
 
 
+# One colour per gait NAME in every figure (side-by-side maps stay comparable); other names take
+# the remaining tab20 colours in sorted order.
+NAMED_COLOURS = ("walk", "gallop-walk", "gallop", "bound", "pronk", "double-pronk", "double-bound",
+                 "double-gallop", "trot", "walking-trot", "pace", "walk-4", "double-H-F")
+
+
+def gait_colours(keys, model_name: str) -> dict:
+    import matplotlib.pyplot as plt
+
+    cmap = plt.get_cmap("tab20")
+    names = {k: gait_name(key_to_matrix(k), model_name) for k in keys}
+    fixed = {n: cmap(2 * i % 20 + (2 * i // 20)) for i, n in enumerate(NAMED_COLOURS)}
+    used = {fixed[n] for n in names.values() if n in fixed}
+    spare = iter(c for c in (cmap(i) for i in range(20)) if c not in used and c not in fixed.values())
+    out = {}
+    for k in sorted(keys, key=lambda k: names[k]):
+        out[k] = fixed.get(names[k]) or next(spare, (0.5, 0.5, 0.5, 1.0))
+    return out
+
+
 def plot_gait_map(points: list, path, model_name: str = "half_cheetah", title: str = "",
                   classifier=None, v_range=None, T_range=None, resolution: int = 120):
     """points: dicts with v, T, gait_key (None/'' = no solution). classifier: object with
@@ -23,8 +43,7 @@ def plot_gait_map(points: list, path, model_name: str = "half_cheetah", title: s
     keys = sorted({p["gait_key"] for p in points if p.get("gait_key")})
     if classifier is not None:
         keys = sorted(set(keys) | set(getattr(classifier, "classes", []) or []))
-    cmap = plt.get_cmap("tab10" if len(keys) <= 10 else "tab20")
-    colour = {k: cmap(i % cmap.N) for i, k in enumerate(keys)}
+    colour = gait_colours(keys, model_name)
     fig = plt.figure(figsize=(10, 5.5))
     ax = fig.add_axes([0.08, 0.11, 0.58, 0.8])
     vs = np.array([p["v"] for p in points], float)
