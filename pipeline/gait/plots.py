@@ -12,7 +12,7 @@ LEG_LABELS = {"half_cheetah": ("F", "H"), "anymal": ("LF", "LH", "RF", "RH")}
 
 
 # One colour per gait NAME in every figure (side-by-side maps stay comparable); other names take
-# the remaining tab20 colours in sorted order.
+# the remaining palette colours in sorted order.
 NAMED_COLOURS = ("walk", "gallop-walk", "gallop", "bound", "pronk", "double-pronk", "double-bound",
                  "double-gallop", "trot", "walking-trot", "pace", "walk-4", "double-H-F")
 
@@ -20,11 +20,12 @@ NAMED_COLOURS = ("walk", "gallop-walk", "gallop", "bound", "pronk", "double-pron
 def gait_colours(keys, model_name: str) -> dict:
     import matplotlib.pyplot as plt
 
-    cmap = plt.get_cmap("tab20")
+    # tab10 then Dark2 then Set1: distinct hues (tab20's light halves read as the dark ones)
+    palette = [plt.get_cmap("tab10")(i) for i in range(10)] + [plt.get_cmap("Dark2")(i) for i in range(8)] \
+        + [plt.get_cmap("Set1")(i) for i in range(9)]
     names = {k: gait_name(key_to_matrix(k), model_name) for k in keys}
-    fixed = {n: cmap(2 * i % 20 + (2 * i // 20)) for i, n in enumerate(NAMED_COLOURS)}
-    used = {fixed[n] for n in names.values() if n in fixed}
-    spare = iter(c for c in (cmap(i) for i in range(20)) if c not in used and c not in fixed.values())
+    fixed = {n: palette[i] for i, n in enumerate(NAMED_COLOURS)}
+    spare = iter(palette[len(NAMED_COLOURS):])
     out = {}
     for k in sorted(keys, key=lambda k: names[k]):
         out[k] = fixed.get(names[k]) or next(spare, (0.5, 0.5, 0.5, 1.0))
