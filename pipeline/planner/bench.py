@@ -55,9 +55,16 @@ print(json.dumps({{"load_s": t1 - t0, "first_plan_cycle_s": t3 - t2, "solve_s": 
     t = p.check_terrain(SAMPLE)
     wall, solve, ok = [], [], []
     st = p.initial_state(t)
-    for _ in range(n_cycles):
+    from pipeline.planner.inputs import PlannerInputError
+
+    for i in range(n_cycles):
         t0 = time.perf_counter()
-        c = p.plan_cycle(st, t, mode=mode)
+        try:
+            c = p.plan_cycle(st, t, mode=mode)
+        except PlannerInputError as e:  # the sample terrain ends (the oracle needs its preview patches)
+            print(f"bench: {n_cycles} cycles asked, the sample terrain allows {i}: {e}", file=sys.stderr)
+            n_cycles = i
+            break
         wall.append(time.perf_counter() - t0)
         solve.append(c.solve_time)
         ok.append(c.success)
