@@ -20,6 +20,17 @@ from pipeline.sim.talos_controller import SOLES, ControllerGains, TalosControlle
 from pipeline.terrain.geometry import Terrain
 
 
+def check_rates(sim_rate_hz: float, control_rate_hz: float, prefix: str = "") -> None:
+    """Simulator and controller rates in range, the simulator's an integer multiple of the
+    controller's (torques are held for sim/control steps)."""
+    check_range(f"{prefix}sim_rate_hz", sim_rate_hz, lo=100.0, hi=10000.0)
+    check_range(f"{prefix}control_rate_hz", control_rate_hz, lo=50.0, hi=sim_rate_hz)
+    ratio = sim_rate_hz / control_rate_hz
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ConfigError(f"{prefix}sim_rate_hz ({sim_rate_hz}) must be a multiple of "
+                          f"{prefix}control_rate_hz ({control_rate_hz})")
+
+
 @dataclass
 class SimConfig:
     sim_rate_hz: float = 1000.0  # PyBullet step
@@ -38,12 +49,7 @@ class SimConfig:
             self.thresholds = Thresholds(**self.thresholds)
         if isinstance(self.gains, dict):
             self.gains = ControllerGains(**self.gains)
-        check_range("sim_rate_hz", self.sim_rate_hz, lo=100.0, hi=10000.0)
-        check_range("control_rate_hz", self.control_rate_hz, lo=50.0, hi=self.sim_rate_hz)
-        ratio = self.sim_rate_hz / self.control_rate_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ConfigError(f"sim_rate_hz ({self.sim_rate_hz}) must be a multiple of control_rate_hz "
-                              f"({self.control_rate_hz})")
+        check_rates(self.sim_rate_hz, self.control_rate_hz)
         check_range("settle_time", self.settle_time, lo=0.0)
         check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
         check_range("landing_margin_lateral", self.landing_margin_lateral, lo=-1.0, hi=0.2)

@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.checks import ConfigError, check_range
+from pipeline.checks import check_range
 from pipeline.sim.anymal.controller import FEET, AnymalController, AnymalGains, initial_state, load_placo_anymal
 from pipeline.sim.anymal.plan import GaitPlan
-from pipeline.sim.episode import Camera, render
+from pipeline.sim.episode import Camera, check_rates, render
 from pipeline.sim.scene import Scene, anymal_urdf, connect, load_robot, quat_from_matrix
 from pipeline.sim.state import build_joint_map, read_state, write_state
 
@@ -67,12 +67,7 @@ class AnymalSimConfig:
             self.thresholds = AnymalThresholds(**self.thresholds)
         if isinstance(self.gains, dict):
             self.gains = AnymalGains(**self.gains)
-        check_range("validate_gait.sim_rate_hz", self.sim_rate_hz, lo=100.0, hi=10000.0)
-        check_range("validate_gait.control_rate_hz", self.control_rate_hz, lo=50.0, hi=self.sim_rate_hz)
-        r = self.sim_rate_hz / self.control_rate_hz
-        if abs(r - round(r)) > 1e-9:
-            raise ConfigError(f"validate_gait.sim_rate_hz ({self.sim_rate_hz}) must be a multiple of "
-                              f"control_rate_hz ({self.control_rate_hz})")
+        check_rates(self.sim_rate_hz, self.control_rate_hz, prefix="validate_gait.")
         check_range("validate_gait.mu", self.mu, lo=0.01, hi=2.0)
         check_range("validate_gait.log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)
 
@@ -126,7 +121,7 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
             leg = name.split("_")[0]
             if name in FEET or name == f"{leg}_ADAPTER":  # the adapter is the shank end holding the foot
                 foot_links[j] = FEET.index(f"{leg}_FOOT")
-        n, tan = plan.normal, plan.tangent
+        n = plan.normal
         log = {k: [] for k in ("t", "com", "com_ref", "ori_err_deg", "base_height", "tilt_deg", "feet", "force_err")}
         mg = plan.mass * 9.80665
         slip_max, torque_ratio, torque_joint = 0.0, 0.0, ""
