@@ -203,3 +203,31 @@ def test_both_swing_sides_share_one_nlp(flat):
     assert [c["swing_side"] for c in cycles] == ["L", "R"] and all(c["success"] for c in cycles), \
         [c["verification"] for c in cycles]
     assert cycles[1]["footstep"][1] < 0 < cycles[0]["footstep"][1]
+
+
+def test_lateral_patch_margin_keeps_the_landing_feet_off_the_side_edges():
+    """formulation.lateral_patch_margin (ours): every contact point of every landing foot at least
+    the margin inside its patch's side edges (front and back edges untouched), verified plan."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}), "moderate", "mod-t", np.random.default_rng(3))
+    robot, poly = talos_robot_model(), default_polytopes()
+    margin = 0.05
+    cfg = FormulationConfig(knots_per_phase=NK, lateral_patch_margin=margin)
+    sh = HorizonShape("baseline", 1, NK, "L")
+    b = build_nlp(sh, cfg, robot, poly)
+    feet, fp, landing, x0 = _problem(terr, sh.n_steps)
+    prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal, lateral_patch_margin=margin)
+    plain = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+    for A, b_m, b_0 in zip(prob.landing_A, prob.landing_b, plain.landing_b):
+        side = np.abs(A[:, 1]) > np.abs(A[:, 0])
+        np.testing.assert_allclose(b_0 - b_m, margin * side)  # two side edges, not front / back
+    r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
+    assert r.success, r.status
+    sol = unpack(b, r.x, x0, r.f)
+    assert verify_solution(sol, landing, feet, fp, robot, poly, cfg, x_init=x0).passed
+    for j, patch in enumerate(landing):
+        A, bb = patch.halfspaces()
+        side = np.abs(A[:, 1]) > np.abs(A[:, 0])
+        pts = np.array([sol.footsteps[j] + patch.rotation @ o for o in robot.contact_offsets])
+        assert (pts @ A[side].T - bb[side]).max() <= -margin + 1e-6
+    with pytest.raises(ConfigError, match="formulation.lateral_patch_margin"):
+        FormulationConfig(lateral_patch_margin=-0.1)

@@ -147,3 +147,14 @@ def test_torque_is_held_between_solves_at_500hz():
     m, _, _ = simulate_episode(plan_from_rows(trajs, terr), terr, SimConfig(settle_time=0.3, control_rate_hz=500.0))
     assert not m["fell"], m["fall_reason"]
     assert m["steps_landed"] == 2
+
+
+def test_bench_replan_overrides_are_checked_before_work():
+    from pipeline.sim.bench import parse_overrides
+
+    assert parse_overrides("lateral_patch_margin=0.05,bound_com_height=true") == {
+        "lateral_patch_margin": 0.05, "bound_com_height": True}
+    with pytest.raises(ConfigError, match="allowed keys"):
+        parse_overrides("lateral_margin=0.05")
+    with pytest.raises(ConfigError, match="formulation.lateral_patch_margin"):
+        parse_overrides("lateral_patch_margin=0.5")

@@ -17,6 +17,7 @@ goal: [30.0, 0.0, 0.75]       # x_g of the terminal cost (eq. 13)
 terminal_weights: [10.0, 10.0, 0.0]
 local_objective_weight: 1.0e4 # eq. 25 of the locally-guided 1-step NLP (terminal="local_objective")
 foot_inside_patch: true
+lateral_patch_margin: 0.0       # m, landing contact points kept off the side edges (ours; thesis 0; 0.05 in bench-sim --replan)
 prediction_phase_durations: [0.2, 0.5, 0.2]   # mf1-3: fixed in the prediction horizon
 mf_com_height: [0.65, 0.75]   # mf1-3 prediction steps: CoM above the stance foot (REFERENCE, ch. 5)
 psi_max: 0.55                 # trust region of eq. 21b-c

@@ -145,7 +145,8 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
     built = get_nlp(shape, fcfg, robot, polytopes)
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
-    prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective)
+    prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
+                                    lateral_patch_margin=fcfg.lateral_patch_margin)
     P = pack_parameters(built, prob)
     swing = shape.first_swing
     key = (swing, shape.method, shape.prediction_steps, shape.terminal)

@@ -346,7 +346,7 @@ def run_plain_episode(terrain, fcfg: FormulationConfig, robot: RobotModel, polyt
     for i in range(n_cycles):
         swing = "L" if i % 2 == 0 else "R"
         landing = [terrain.step_patch(i + j) for j in range(n)]
-        prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal)
+        prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, lateral_patch_margin=fcfg.lateral_patch_margin)
         r = build_and_solve_plain(prob, fcfg, robot, polytopes, prediction_steps, swing, **solve_kw)
         rep = None
         if verify and r.solution is not None:

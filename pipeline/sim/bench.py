@@ -7,6 +7,11 @@ RHP (baseline, 1 prediction step, N_k 6). Each episode is simulated in DIRECT mo
 process (one core), at every rate of `--control-rates` (same episodes, same run: the 1 kHz vs
 500 Hz comparison). Writes artifacts/bench/sim.json (machine, git commit, packages included).
 
+`--replan key=value[,key=value]`: the baseline episodes are also re-solved on the same terrains
+with these formulation overrides (the published rollouts' config, polytopes and robot otherwise;
+e.g. `lateral_patch_margin=0.05`, ours) and simulated as method `baseline[key=value]`, beside
+the published plans.
+
     python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles -1] [--control-rates 1000,500]
 """
 from __future__ import annotations
@@ -89,6 +94,61 @@ def _published_plans(root: str, families, methods, n: int, max_cycles: int):
     return out, sources
 
 
+def parse_overrides(text: str) -> dict:
+    """'a=0.05,b=true' -> {'a': 0.05, 'b': True}, checked against FormulationConfig's fields."""
+    import dataclasses
+
+    import yaml
+
+    from pipeline.checks import ConfigError
+    from pipeline.formulations.centroidal import FormulationConfig
+
+    fields = {f.name for f in dataclasses.fields(FormulationConfig)}
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq or key not in fields:
+            raise ConfigError(f"--replan: {item!r} is not key=value with key a formulation field; "
+                              f"allowed keys: {', '.join(sorted(fields))}")
+        out[key] = yaml.safe_load(value)
+    FormulationConfig(**out)  # range checks before any work
+    return out
+
+
+def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
+    """The published baseline episodes re-solved with formulation `overrides` (same terrains,
+    config, polytopes and robot as the rollouts artifact)."""
+    import json
+
+    import pandas as pd
+
+    from pipeline.kinematics.polytopes import KinematicPolytopes
+    from pipeline.rhp.rollout import rollout_episode_task
+
+    rdir = Path(sources["rollouts"])
+    man = json.loads((rdir / "manifest.json").read_text())
+    kdir = Path(root) / "kinematics" / man["inputs"]["kinematics"]
+    poly = KinematicPolytopes.from_rows(pd.read_parquet(kdir / "polytopes.parquet").to_dict("records"))
+    robot = json.loads((kdir / "robot.json").read_text())
+    patches = pd.read_parquet(Path(root) / "terrains" / man["inputs"]["terrains"] / "patches.parquet")
+    cfg = man["config"]
+    label = "baseline[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
+    out = []
+    for method, fam, terr, trajs in plans:
+        if method != "baseline":
+            continue
+        task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"), "method": "baseline", "prediction_steps": int(trajs[0]["prediction_steps"]),
+                "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **overrides},
+                "solver": cfg["solver"], "polytopes": {k: v.tolist() for k, v in poly.to_arrays().items()},
+                "robot": robot, "terrain_id": terr.terrain_id, "family": fam}
+        res = rollout_episode_task(task)
+        print(f"{label} {fam} {terr.terrain_id}: {len(res['trajectories'])} executed cycles "
+              f"(published {len(trajs)})", flush=True)
+        if res["trajectories"]:
+            out.append((label, fam, terr, res["trajectories"]))
+    return out
+
+
 def main(argv=None) -> int:
     from pipeline.sim.episode import SimConfig, simulate_episode
     from pipeline.sim.plan import plan_from_rows
@@ -102,16 +162,22 @@ def main(argv=None) -> int:
     ap.add_argument("--control-rates", default="1000,500")
     ap.add_argument("--families", default="flat,moderate,large")
     ap.add_argument("--methods", default="baseline,lg,lg-fallback")
+    ap.add_argument("--replan", default="", help="formulation overrides key=value[,...]: baseline re-solved with them")
     args = ap.parse_args(argv)
     fams, methods = args.families.split(","), args.methods.split(",")
     rates = [float(r) for r in args.control_rates.split(",")]
+    overrides = parse_overrides(args.replan)
     plans, sources = _published_plans(args.plans, fams, methods, args.episodes, args.max_cycles)
+    if overrides:
+        if "rollouts" not in sources:
+            raise SystemExit("--replan: no published rollouts to re-solve")
+        plans = plans + _replanned(args.plans, sources, plans, overrides)
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
     if not plans:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
-               "plans": sources, "groups": {}}
+               "plans": sources, "replan": overrides, "groups": {}}
     rows = {}
     for method, fam, terr, trajs in plans:
         for rate in rates:

@@ -34,6 +34,15 @@ side): fewer steps (moderate-00003 5 vs 7 of 10, -00021 5 vs 6).
 What is left (measured): the swing leg reaches its joint limits on long or wide steps (knee
 straight, hip roll at -0.52 rad, moderate-00003), which PyBullet enforces and the QP does not
 know, and the shin (`leg_*_4_link`) touches the neighbouring patch at landing.
+Planner-side, tried on the same 5 moderate + 5 large demo terrains (baseline PS1 re-solved, 1 kHz;
+published plans: 4/5 and 4/5 fall): kinematic polytopes sampled 0.2 rad inside the joint limits
+(2/5, 4/5 fall), 0.35 rad (most episodes infeasible for the planner), feet <= 0.35 m apart
+laterally (2/5), CoM polytopes shrunk 4 cm (5/5, 4/5), REFERENCE's CoM height band 0.6-0.8 m
+(`formulation.bound_com_height`: 3/5, 4/5; stance knee no longer straight). The one that removes
+the swing sole scraping the seam (a foot landing 1 cm from a neighbouring patch up to 10 cm
+higher, e.g. moderate-00003 at t 10.9 s): `formulation.lateral_patch_margin` 0.05 (ours, 2/5 and
+4/5 fall; with the height band 2/5, 3/5); 0.08: no better. `make bench-sim` measures it on more
+episodes with `--replan` (README).
 """
 from __future__ import annotations
 

@@ -47,6 +47,9 @@ class FormulationConfig:
     goal: tuple = (30.0, 0.0, 0.75)  # x_g position (eq. 13)
     terminal_weights: tuple = (10.0, 10.0, 0.0)  # on (x, y, z) of the terminal CoM
     foot_inside_patch: bool = True  # all 4 contact points on the patch, else only the centre (eq. 14)
+    lateral_patch_margin: float = 0.0  # m, landing contact points this far inside the patch's side
+    #   edges (ours; thesis 0: on the patch). The whole-body swing foot and shin need clearance from
+    #   the seam to the neighbouring, often higher, patch (pipeline/sim, README)
     prediction_phase_durations: tuple = (0.2, 0.5, 0.2)  # mf1-3 prediction horizon, fixed
     mf_com_height: tuple = (0.65, 0.75)  # mf1-3 prediction: CoM height in the stance-foot frame (REFERENCE)
     psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
@@ -66,6 +69,7 @@ class FormulationConfig:
         check_range("formulation.knots_per_phase", self.knots_per_phase, lo=1, hi=50)
         check_range("formulation.mu", self.mu, lo=0.01, hi=2.0)
         check_range("formulation.force_max", self.force_max, lo=1.0, hi=1e5)
+        check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)
         check_range("formulation.psi_max", self.psi_max, lo=0.0, hi=10.0)
         # cost weights far beyond these make IPOPT's problem badly scaled (no solve converges)

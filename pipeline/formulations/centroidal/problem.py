@@ -31,11 +31,15 @@ class CycleProblem:
 
     @staticmethod
     def from_patches(x_init, foot_pos, foot_patch, landing_patches, goal,
-                     local_objective: "LocalObjective | None" = None) -> "CycleProblem":
-        """foot_patch: side -> Patch under that foot; landing_patches: list of Patch per step."""
+                     local_objective: "LocalObjective | None" = None, lateral_patch_margin: float = 0.0) -> "CycleProblem":
+        """foot_patch: side -> Patch under that foot; landing_patches: list of Patch per step.
+        lateral_patch_margin (m): the landing foot's contact points kept this far inside the patch's
+        side edges (the edges along the walking direction x, one of them the seam between the
+        left and right rows)."""
         A, b, d, R = [], [], [], []
         for p in landing_patches:
             Ai, bi = p.halfspaces()
+            bi = bi - lateral_patch_margin * (np.abs(Ai[:, 1]) > np.abs(Ai[:, 0]))  # unit normals, side edges
             n, di = p.plane()
             A.append(Ai), b.append(bi), d.append(di), R.append(p.rotation)
         return CycleProblem(x_init=np.asarray(x_init, float),
