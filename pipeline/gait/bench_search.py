@@ -10,6 +10,10 @@ local search's 4-phase answer is compared with the enumeration of the thesis's 7
 patterns), and, as an enumeration reference the machine affords, local vs full enumeration in
 the 3-phase space (408 classes, both through the parametric NLP).
 Optionally one Bonmin (B-BB) restart per case as a cross-check.
+
+The 4-phase 3-D reference, task by task (32-53 min of enumeration per task on one core, measured):
+`python -m pipeline.gait.bench_search --tasks-3d 10 [--out artifacts/bench/gait_search_3d_enum.json]`
+writes the JSON after every task and, rerun, resumes after the tasks already there.
 """
 from __future__ import annotations
 
@@ -187,3 +191,59 @@ def search_benchmark(n_2d: int, n_3d: int, n_3d_3phase: int, seed: int = 0, case
     res["wall_time_s"] = time.perf_counter() - t0
     res["settings"]["load_average_end"] = list(os.getloadavg())
     return res
+
+
+def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print) -> dict:
+    """3-D ANYmal J3 flat, 4 phases: per random task (v, T uniform in RANGE_3D) the local search
+    (gait-search's default local settings) and the enumeration of every pruned 4-phase pattern
+    class through the same parametric NLP; written after every task, resumed from `out`."""
+    import json
+    from pathlib import Path
+
+    from pipeline.bench import write_bench
+
+    path = Path(out)
+    rows = []
+    if path.exists():
+        rows = json.loads(path.read_text())["results"]["rows"]
+    model = gait_model("anymal")
+    cfg = GaitSearchConfig(method="local")
+    rng = np.random.default_rng(seed)
+    tasks = [(float(rng.uniform(*RANGE_3D[0])), float(rng.uniform(*RANGE_3D[1]))) for _ in range(n_tasks)]
+    for t, (v, T) in enumerate(tasks):
+        if t < len(rows):
+            continue
+        out_l = local_search(model, "J3", v, T, 0.0, cfg, seed=seed * 1000 + t)
+        lb, lk, lc = _answer(out_l["scorer"].verified(), model, cfg.tie_tolerance)
+        log(f"[3-D J3 4 phases, task {t}] v {v:.3f} T {T:.3f}: local {out_l['wall_time']:.0f} s {lk} {lc:.6g}; "
+            "enumerating ...")
+        sc, w = enumerate_parametric(model, "J3", v, T, 0.0, cfg, seed * 1000 + t)
+        xb, xk, xc = _answer(sc.verified(), model, cfg.tie_tolerance)
+        rows.append(dict(task=t, v=v, T=T, n_phases=4, local_time_s=out_l["wall_time"],
+                         local_evals=out_l["stats"]["n_evals"], local_gait=lk, local_cost=lc,
+                         local_gait_name=gait_name(lb.gait_pattern, "anymal") if lb else None,
+                         exhaustive_time_s=w, exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
+                         exhaustive_cost=xc, exhaustive_gait_name=gait_name(xb.gait_pattern, "anymal") if xb else None,
+                         same_gait=bool(lk is not None and lk == xk),
+                         cost_ratio=lc / xc if np.isfinite(xc) else None, stats=out_l["stats"]))
+        log(f"  enumeration {w:.0f} s ({sc.n_evals} NLPs) {xk} {xc:.6g}: same {rows[-1]['same_gait']}")
+        write_bench(path.stem, {"rows": rows, "summary": summarise(rows), "seed": seed,
+                                "n_tasks_planned": n_tasks, "range_3d": RANGE_3D}, root=path.parent)
+    return {"rows": rows, "summary": summarise(rows)}
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="3-D 4-phase gait search vs enumeration, resumable")
+    ap.add_argument("--tasks-3d", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="artifacts/bench/gait_search_3d_enum.json")
+    a = ap.parse_args(argv)
+    res = run_3d_enumeration(a.tasks_3d, a.seed, a.out)
+    print(res["summary"])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
