@@ -152,9 +152,12 @@ def test_torque_is_held_between_solves_at_500hz():
 def test_bench_replan_overrides_are_checked_before_work():
     from pipeline.sim.bench import parse_overrides
 
-    assert parse_overrides("lateral_patch_margin=0.05,bound_com_height=true") == {
-        "lateral_patch_margin": 0.05, "bound_com_height": True}
+    assert parse_overrides("lateral_patch_margin=0.05,bound_com_height=true,com_height=[0.7,0.85]") == {
+        "lateral_patch_margin": 0.05, "bound_com_height": True, "com_height": [0.7, 0.85]}
+    assert parse_overrides("robot.foot_length=0.19") == {"robot.foot_length": 0.19}
     with pytest.raises(ConfigError, match="allowed keys"):
         parse_overrides("lateral_margin=0.05")
+    with pytest.raises(ConfigError, match="robot.foot_width must be a positive number"):
+        parse_overrides("robot.foot_width=-1")
     with pytest.raises(ConfigError, match="formulation.lateral_patch_margin"):
         parse_overrides("lateral_patch_margin=0.5")

@@ -95,23 +95,30 @@ def _published_plans(root: str, families, methods, n: int, max_cycles: int):
 
 
 def parse_overrides(text: str) -> dict:
-    """'a=0.05,b=true' -> {'a': 0.05, 'b': True}, checked against FormulationConfig's fields."""
+    """'a=0.05,b=true,c=[0.7,0.85],robot.foot_length=0.19' -> {'a': 0.05, 'b': True, 'c': [0.7, 0.85],
+    'robot.foot_length': 0.19}: keys are FormulationConfig fields, or RobotModel fields after
+    `robot.` (the planner's contact rectangle, mass); checked before any work."""
     import dataclasses
+    import re
 
     import yaml
 
     from pipeline.checks import ConfigError
     from pipeline.formulations.centroidal import FormulationConfig
+    from pipeline.robots.talos import RobotModel
 
     fields = {f.name for f in dataclasses.fields(FormulationConfig)}
+    robot_fields = {"robot." + f.name for f in dataclasses.fields(RobotModel) if f.type in ("float", float)}
     out = {}
-    for item in filter(None, (t.strip() for t in text.split(","))):
+    for item in filter(None, (t.strip() for t in re.split(r",(?![^\[]*\])", text))):  # not inside [...]
         key, eq, value = item.partition("=")
-        if not eq or key not in fields:
-            raise ConfigError(f"--replan: {item!r} is not key=value with key a formulation field; "
-                              f"allowed keys: {', '.join(sorted(fields))}")
+        if not eq or key not in fields | robot_fields:
+            raise ConfigError(f"--replan: {item!r} is not key=value with key a formulation field or robot.<field>; "
+                              f"allowed keys: {', '.join(sorted(fields | robot_fields))}")
         out[key] = yaml.safe_load(value)
-    FormulationConfig(**out)  # range checks before any work
+        if key in robot_fields and not (isinstance(out[key], (int, float)) and out[key] > 0):
+            raise ConfigError(f"--replan: {key} must be a positive number; got {value!r}")
+    FormulationConfig(**{k: v for k, v in out.items() if k in fields})  # range checks before any work
     return out
 
 
@@ -130,6 +137,8 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
     kdir = Path(root) / "kinematics" / man["inputs"]["kinematics"]
     poly = KinematicPolytopes.from_rows(pd.read_parquet(kdir / "polytopes.parquet").to_dict("records"))
     robot = json.loads((kdir / "robot.json").read_text())
+    robot.update({k[len("robot."):]: v for k, v in overrides.items() if k.startswith("robot.")})
+    form = {k: v for k, v in overrides.items() if not k.startswith("robot.")}
     patches = pd.read_parquet(Path(root) / "terrains" / man["inputs"]["terrains"] / "patches.parquet")
     cfg = man["config"]
     label = "baseline[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
@@ -138,7 +147,7 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
         if method != "baseline":
             continue
         task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"), "method": "baseline", "prediction_steps": int(trajs[0]["prediction_steps"]),
-                "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **overrides},
+                "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **form},
                 "solver": cfg["solver"], "polytopes": {k: v.tolist() for k, v in poly.to_arrays().items()},
                 "robot": robot, "terrain_id": terr.terrain_id, "family": fam}
         res = rollout_episode_task(task)
@@ -163,6 +172,7 @@ def main(argv=None) -> int:
     ap.add_argument("--families", default="flat,moderate,large")
     ap.add_argument("--methods", default="baseline,lg,lg-fallback")
     ap.add_argument("--replan", default="", help="formulation overrides key=value[,...]: baseline re-solved with them")
+    ap.add_argument("--replan-only", action="store_true", help="simulate only the re-solved plans")
     args = ap.parse_args(argv)
     fams, methods = args.families.split(","), args.methods.split(",")
     rates = [float(r) for r in args.control_rates.split(",")]
@@ -171,7 +181,7 @@ def main(argv=None) -> int:
     if overrides:
         if "rollouts" not in sources:
             raise SystemExit("--replan: no published rollouts to re-solve")
-        plans = plans + _replanned(args.plans, sources, plans, overrides)
+        plans = (not args.replan_only) * plans + _replanned(args.plans, sources, plans, overrides)
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
     if not plans:

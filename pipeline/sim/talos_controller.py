@@ -42,7 +42,13 @@ laterally (2/5), CoM polytopes shrunk 4 cm (5/5, 4/5), REFERENCE's CoM height ba
 the swing sole scraping the seam (a foot landing 1 cm from a neighbouring patch up to 10 cm
 higher, e.g. moderate-00003 at t 10.9 s): `formulation.lateral_patch_margin` 0.05 (ours, 2/5 and
 4/5 fall; with the height band 2/5, 3/5); 0.08: no better. `make bench-sim` measures it on more
-episodes with `--replan` (README).
+episodes with `--replan` (README): with the band narrowed to 0.7-0.85 m (a 0.6 m CoM puts the
+stance knee at its 300 N m limit in single support, large-00025) moderate 6/7 walk; large stays
+1-2/8 (also with the planner's contact rectangle shrunk to 0.17 x 0.10 m, inside the QP's sole
+corners). Large falls without a leg contact: the swing toe starts next to the next patch's raised
+edge (up to 11 cm higher, large-00007) and the CoM falls behind from lift-off. A terrain-aware
+swing (apex over the highest terrain under the swept sole, 30 % of the swing rising before the
+sole moves): 0/8 large walk vs 1/8 (the faster horizontal swing), dropped.
 """
 from __future__ import annotations
 
