@@ -90,6 +90,34 @@ def test_j3_cost_recomputed_in_3d():
     assert gait_cost(tr, model, "J3", V, 0.0, 3, CostWeights.of(cfg))["cost"] > r.cost
 
 
+def test_hip_reach_is_enforced_and_its_check_fails_alone():
+    """ANYmal's hip-centred reach (ours, beside eq. 34's box): the NLP keeps every foothold within
+    leg_reach of its hip; the verifier's `reach` check fails alone against a shorter reach, and a
+    box-only model (reach_ratio 0, the thesis) has no such rows or check."""
+    from pipeline.robots.quadruped import AnymalConfig, anymal
+    from pipeline.formulations.gait_minlp import rotation
+    model = anymal()
+    assert model.hips is not None
+    G3 = np.array([[1, 0, 1], [0, 1, 1], [0, 1, 1], [1, 0, 1]])
+    cfg = GaitFormulationConfig(n_phases=3, knots_per_phase=3)
+    prob = build_gait_nlp(model, "J3", G3, cfg)
+    r = solve(prob, V, T, 0.0, random_initial_guess(prob, V, T, 0.0, np.random.default_rng(0)),
+              gait_pattern=G3)
+    assert r.success
+    tr = r.trajectory
+    dist = np.array([[np.linalg.norm(rotation(tr["Theta"][k], 3, np).T @ (tr["p"][k, l] - tr["c"][k]) - model.hips[l])
+                      for l in range(4)] for k in range(len(tr["c"]) - 1)])
+    assert dist.max() <= model.leg_reach.max() + 1e-6
+    kw = dict(objective="J3", reported_cost=r.cost, weights=CostWeights.of(cfg))
+    assert verify_gait_trajectory(tr, model, V, T, 0.0, 3, **kw)["ok"]
+    short = replace(model, leg_reach=np.full(4, 0.9 * dist.max()))
+    assert verify_gait_trajectory(tr, short, V, T, 0.0, 3, **kw)["failed"] == ["reach"]
+    box_only = anymal(AnymalConfig(reach_ratio=0.0))
+    assert box_only.hips is None and box_only.leg_reach is None
+    assert "reach" not in build_gait_nlp(box_only, "J3", G3, cfg).row_groups
+    assert "reach" in prob.row_groups
+
+
 def test_cost_check_fails_above_1e6_relative(j1):
     model, r = j1
     assert _check(model, r.trajectory, r.cost * (1 + 5e-7))["ok"]
@@ -213,3 +241,20 @@ def test_wrong_shapes_are_value_errors(j1):
     bad["f"] = bad["f"][:-1]
     with pytest.raises(ValueError, match="'f'"):
         _check(model, bad, r.cost)
+
+
+def test_published_model_json_keeps_the_hip_reach():
+    """The release's model JSON (pipeline.publish -> the slim planner) round-trips hips and
+    leg_reach, so the planner's warm-started TO has the same reach rows as the search; a model
+    with one of them only is an error naming the fields."""
+    import json
+
+    from pipeline.checks import ConfigError
+    from pipeline.planner.gait import model_from_json, model_to_json
+    from pipeline.robots.quadruped import anymal
+    m = anymal()
+    back = model_from_json(json.loads(json.dumps(model_to_json(m))))
+    np.testing.assert_allclose(back.hips, m.hips)
+    np.testing.assert_allclose(back.leg_reach, m.leg_reach)
+    with pytest.raises(ConfigError, match="hips and leg_reach"):
+        replace(m, leg_reach=None).check()

@@ -211,7 +211,7 @@ class GaitProblem:
 def _posture_rows(add, model, cfg, N, L, d, normal, gamma, C, Cd, Th, Thd, Pf):
     """Rows shared by the MINLP and the fixed-gait NLP: periodic velocities (eq. 31, optional),
     CoM height above the slope and pitch about the slope-aligned attitude, box kinematics of
-    every foot in the base frame (eq. 34)."""
+    every foot in the base frame (eq. 34), and the model's hip-centred reach if it has one."""
     if cfg.periodic_velocity:
         add("task", Cd(N) - Cd(0), 0.0, 0.0)
         add("task", Thd(N) - Thd(0), 0.0, 0.0)
@@ -226,6 +226,9 @@ def _posture_rows(add, model, cfg, N, L, d, normal, gamma, C, Cd, Th, Thd, Pf):
         for l in range(L):
             add("kinematics", ca.mtimes(RT, Pf(k, l) - C(k)) - model.nominal_feet[l],
                 -model.box_half, model.box_half)
+            if model.hips is not None:  # hip-centred leg reach (ours, SingleRigidBodyModel.hips)
+                r = ca.mtimes(RT, Pf(k, l) - C(k)) - model.hips[l]
+                add("reach", ca.dot(r, r), -np.inf, float(model.leg_reach[l]) ** 2)
 
 
 class _Variables:
@@ -924,12 +927,12 @@ def solve(prob: GaitProblem, v: float, T: float, slope_rad: float, x0: np.ndarra
     except RuntimeError as e:  # bonmin raises on some infeasible trees
         sol, err = None, str(e)
     wall = time.perf_counter() - t0
-    stats = prob.solver.stats()
     kind = "bonmin" if prob.mode == "minlp" else "ipopt"  # "fixed" / "gait": IPOPT
-    if sol is None:
+    if sol is None:  # (no stats: the solver may have stopped before setting up)
         return GaitSolveResult(status=f"error: {err[-300:]}", success=False, cost=np.inf,
                                gait_pattern=None, phase_durations=None, x=x0, trajectory={},
                                wall_time=wall, iterations=0)
+    stats = prob.solver.stats()
     status, ok = _status_ok(stats, kind)
     x = np.asarray(sol["x"]).ravel()
     traj = prob.trajectory(x, p)

@@ -124,7 +124,7 @@ def gait_cost(traj: dict, model: SingleRigidBodyModel, objective: str, v: float,
 
 CHECKS = ("timings", "dynamics_linear", "dynamics_angular", "periodicity", "friction",
           "unilateral", "force_bound", "swing_force", "stance_on_ground", "stance_motion",
-          "penetration", "kinematics", "swing_speed", "com_height", "attitude", "speed_bounds",
+          "penetration", "kinematics", "reach", "swing_speed", "com_height", "attitude", "speed_bounds",
           "cost")
 
 
@@ -201,6 +201,9 @@ def verify_gait_trajectory(traj: dict, model: SingleRigidBodyModel, v: float, T:
             viol["penetration"] = max(viol["penetration"], -sigma)  # eq. 35b
             rel = RT @ (p[k, l] - c[k]) - model.nominal_feet[l]  # eq. 34
             viol["kinematics"] = max(viol["kinematics"], (np.abs(rel) - model.box_half).max())
+            if model.hips is not None:  # hip-centred reach (ours)
+                viol["reach"] = max(viol["reach"], float(np.linalg.norm(RT @ (p[k, l] - c[k]) - model.hips[l])
+                                                         - model.leg_reach[l]))
             if G[l, q] == 0:  # eq. 35c: no force on a swinging foot
                 viol["swing_force"] = max(viol["swing_force"], np.abs(f[k, l]).max() / F_scale)
                 sp = RT @ (pd[k, l] - cd[k])

@@ -25,6 +25,8 @@ def model_from_json(d: dict) -> SingleRigidBodyModel:
     kw = dict(d)
     for k in ("inertia", "nominal_feet", "box_half", "body_size"):
         kw[k] = np.asarray(kw[k], float)
+    for k in ("hips", "leg_reach"):  # optional (hip-centred reach, ours); absent in older releases
+        kw[k] = None if kw.get(k) is None else np.asarray(kw[k], float)
     kw["legs"] = tuple(kw["legs"])
     kw["com_height_bounds"] = tuple(kw["com_height_bounds"])
     return SingleRigidBodyModel(**kw).check()

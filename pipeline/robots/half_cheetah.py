@@ -33,6 +33,10 @@ class SingleRigidBodyModel:
     pitch_bound: float = np.pi / 3  # |theta - gamma| (2-D) / |roll|,|pitch| (3-D)
     com_speed_max: float = 6.0
     ang_speed_max: float = 10.0
+    # hip-centred leg reach (ours, beside eq. 34's box): |R^T (p_l - c) - hips_l| <= leg_reach_l at
+    # every knot; None: the box only (the thesis)
+    hips: np.ndarray | None = None  # (n_legs, dim): hip joint in the base frame, relative to the CoM
+    leg_reach: np.ndarray | None = None  # (n_legs,): m, largest foothold-hip distance
 
     @property
     def n_legs(self) -> int:
@@ -56,6 +60,14 @@ class SingleRigidBodyModel:
                               f"expected {(self.n_legs, self.dim)}")
         if np.any(np.asarray(self.box_half) <= 0):
             raise ConfigError(f"robot.{self.name}.box_half: must be > 0")
+        if (self.hips is None) != (self.leg_reach is None):
+            raise ConfigError(f"robot.{self.name}: hips and leg_reach are given together or not at all")
+        if self.hips is not None:
+            if np.shape(self.hips) != (self.n_legs, self.dim) or np.shape(self.leg_reach) != (self.n_legs,):
+                raise ConfigError(f"robot.{self.name}.hips / leg_reach: shapes {np.shape(self.hips)} / "
+                                  f"{np.shape(self.leg_reach)}, expected {(self.n_legs, self.dim)} / {(self.n_legs,)}")
+            if np.any(np.asarray(self.leg_reach) <= 0):
+                raise ConfigError(f"robot.{self.name}.leg_reach: must be > 0")
         return self
 
 

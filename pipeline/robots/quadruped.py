@@ -17,6 +17,7 @@ from pipeline.checks import check_range
 from pipeline.robots.half_cheetah import SingleRigidBodyModel
 
 LEGS = ("LF", "LH", "RF", "RH")
+FOOT_RADIUS = 0.031 - 0.02325  # m, contact point -> FOOT frame (sphere radius less the URDF's FOOT offset)
 FEET = tuple(f"{l}_FOOT" for l in LEGS)
 # SRDF group_state "standing" of anymal_b_simple (HAA, HFE, KFE per leg)
 STANDING = {"LF": (-0.1, 0.7, -1.0), "RF": (0.1, 0.7, -1.0),
@@ -53,8 +54,14 @@ def anymal_urdf_properties() -> dict:
     pin.ccrba(model, data, q, np.zeros(model.nv))
     inertia = np.array(data.Ig.inertia)  # about the CoM, world axes = base axes (identity base)
     feet = np.array([data.oMf[model.getFrameId(f)].translation - com for f in FEET])
+    hips = np.array([data.oMi[model.getJointId(f"{l}_HFE")].translation - com for l in LEGS])
+    q0 = pin.neutral(model)  # straight knees: the longest HFE -> FOOT distance
+    pin.forwardKinematics(model, data, q0)
+    pin.updateFramePlacements(model, data)
+    lengths = np.array([np.linalg.norm(data.oMf[model.getFrameId(f"{l}_FOOT")].translation
+                                       - data.oMi[model.getJointId(f"{l}_HFE")].translation) for l in LEGS])
     return {"mass": float(sum(i.mass for i in model.inertias)), "inertia": inertia,
-            "nominal_feet": feet, "com": np.array(com)}
+            "nominal_feet": feet, "com": np.array(com), "hips": hips, "leg_lengths": lengths}
 
 
 @dataclass
@@ -68,11 +75,16 @@ class AnymalConfig:
     f_max: float = 500.0
     foot_speed_max: float = 2.5
     use_urdf_inertia: bool = True  # False: the thesis's diag(1.06933, 2.12851, 2.17389)
+    # ours, beside eq. 34's box: every foothold within reach_ratio x the straight leg (HFE -> foot
+    # centre) of its hip; 0 = the box only (the thesis). The box alone let the J3 plans put
+    # footholds 0-2 % beyond the URDF leg (pipeline/sim/anymal/reach.py): not walkable
+    reach_ratio: float = 0.95
 
     def __post_init__(self):
         for k in ("box_x", "box_y", "box_z", "f_max", "foot_speed_max"):
             check_range(f"robot.{k}", getattr(self, k), lo=1e-6)
         check_range("robot.mu", self.mu, lo=0.0, hi=2.0)
+        check_range("robot.reach_ratio", self.reach_ratio, lo=0.0, hi=1.0)
 
 
 def anymal(cfg: AnymalConfig | None = None) -> SingleRigidBodyModel:
@@ -86,4 +98,7 @@ def anymal(cfg: AnymalConfig | None = None) -> SingleRigidBodyModel:
         body_size=np.array([0.63, 0.235, 0.24]), mu=c.mu, f_max=c.f_max,
         foot_speed_max=c.foot_speed_max, com_height_bounds=(h - 0.2, h + 0.2),
         clearance_max=0.5, pitch_bound=np.pi / 6,
+        # the SRB foothold is the contact point, FOOT_RADIUS below the foot centre the URDF leg ends at
+        hips=props["hips"] if c.reach_ratio > 0 else None,
+        leg_reach=c.reach_ratio * props["leg_lengths"] - FOOT_RADIUS if c.reach_ratio > 0 else None,
     ).check()

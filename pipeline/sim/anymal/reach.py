@@ -9,36 +9,18 @@ knee (|HFE -> FOOT| at KFE = 0). A ratio > 1 is a foothold no posture reaches.
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from pipeline.formulations.gait_minlp import rotation
 from pipeline.sim.anymal.plan import LEGS, GaitPlan
 
 
-@functools.lru_cache(maxsize=1)
 def leg_geometry() -> dict:
-    import pinocchio as pin
+    """Hips (HFE, base frame, relative to the CoM, standing posture) and straight-leg lengths."""
+    from pipeline.robots.quadruped import anymal_urdf_properties
 
-    from pipeline.robots.quadruped import STANDING
-    from pipeline.sim.scene import anymal_urdf
-
-    model = pin.buildModelFromUrdf(anymal_urdf(), pin.JointModelFreeFlyer())
-    data = model.createData()
-    q = pin.neutral(model)
-    for leg, vals in STANDING.items():
-        for jn, val in zip(("HAA", "HFE", "KFE"), vals):
-            q[model.joints[model.getJointId(f"{leg}_{jn}")].idx_q] = val
-    pin.forwardKinematics(model, data, q)
-    com = np.array(pin.centerOfMass(model, data, q))
-    hips = np.array([data.oMi[model.getJointId(f"{l}_HFE")].translation for l in LEGS]) - com
-    q0 = pin.neutral(model)  # straight knees
-    pin.forwardKinematics(model, data, q0)
-    pin.updateFramePlacements(model, data)
-    lengths = np.array([np.linalg.norm(data.oMf[model.getFrameId(f"{l}_FOOT")].translation
-                                       - data.oMi[model.getJointId(f"{l}_HFE")].translation) for l in LEGS])
-    return {"hips": hips, "lengths": lengths}
+    props = anymal_urdf_properties()
+    return {"hips": props["hips"], "lengths": props["leg_lengths"]}
 
 
 def plan_reach(plan: GaitPlan) -> dict:
