@@ -71,15 +71,24 @@ def test_j2_cost_recomputed_and_the_minimised_deviation_named(objective, slope_d
     assert c["minimised_cost"] > c["cost"]
 
 
-def test_j3_cost_recomputed_in_3d():
-    from pipeline.robots.quadruped import anymal
-    model = anymal()
-    G3 = np.array([[1, 0, 1], [0, 1, 1], [0, 1, 1], [1, 0, 1]])
-    cfg = GaitFormulationConfig(n_phases=3, knots_per_phase=3)
-    prob = build_gait_nlp(model, "J3", G3, cfg)
+G3 = np.array([[1, 0, 1], [0, 1, 1], [0, 1, 1], [1, 0, 1]])
+CFG3 = GaitFormulationConfig(n_phases=3, knots_per_phase=3)
+
+
+def _solve_3d(model):
+    """A tiny ANYmal J3 fixed-gait plan (3 phases x 3 knots): (NLP, result)."""
+    prob = build_gait_nlp(model, "J3", G3, CFG3)
     r = solve(prob, V, T, 0.0, random_initial_guess(prob, V, T, 0.0, np.random.default_rng(0)),
               gait_pattern=G3)
     assert r.success
+    return prob, r
+
+
+def test_j3_cost_recomputed_in_3d():
+    from pipeline.robots.quadruped import anymal
+    model = anymal()
+    cfg = CFG3
+    _, r = _solve_3d(model)
     chk = verify_gait_trajectory(r.trajectory, model, V, T, 0.0, 3, objective="J3",
                                  reported_cost=r.cost, weights=CostWeights.of(cfg))
     assert chk["ok"], chk
@@ -98,12 +107,8 @@ def test_hip_reach_is_enforced_and_its_check_fails_alone():
     from pipeline.formulations.gait_minlp import rotation
     model = anymal()
     assert model.hips is not None
-    G3 = np.array([[1, 0, 1], [0, 1, 1], [0, 1, 1], [1, 0, 1]])
-    cfg = GaitFormulationConfig(n_phases=3, knots_per_phase=3)
-    prob = build_gait_nlp(model, "J3", G3, cfg)
-    r = solve(prob, V, T, 0.0, random_initial_guess(prob, V, T, 0.0, np.random.default_rng(0)),
-              gait_pattern=G3)
-    assert r.success
+    cfg = CFG3
+    prob, r = _solve_3d(model)
     tr = r.trajectory
     dist = np.array([[np.linalg.norm(rotation(tr["Theta"][k], 3, np).T @ (tr["p"][k, l] - tr["c"][k]) - model.hips[l])
                       for l in range(4)] for k in range(len(tr["c"]) - 1)])

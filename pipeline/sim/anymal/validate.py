@@ -10,8 +10,9 @@ its forces scaled (`infeasible_force_scale`): the validator must call it a failu
 gait selected on the flat (0 deg) map and solves the periodic TO at the requested slope, warm-
 started from the flat map's region (the thesis has one map per slope).
 `com_drop` (ours, diagnostic): each plan once more with its CoM lowered by com_drop along the
-normal (footholds, timing and forces as planned): the flat plans' footholds lie beyond the
-URDF legs' reach at the planned height (reach.py), this variant tests whether that is why they fail.
+normal (footholds, timing and forces as planned). With eq. 34's box alone the flat plans' footholds
+lay beyond the URDF legs' reach (reach.py) and only this variant walked; the SRB model now bounds
+the hip-foothold distance too (robots.quadruped.AnymalConfig.reach_ratio, ours).
 `controller_check` (ours): per slope one extra episode on a synthetic trot at that slope's first
 (v, T) (nominal footholds, 25 % swing phases, not a plan): separates controller failures from plan
 properties.
