@@ -146,7 +146,8 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
     for method, fam, terr, trajs in plans:
         if method != "baseline":
             continue
-        task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"), "method": "baseline", "prediction_steps": int(trajs[0]["prediction_steps"]),
+        task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"),
+                "method": "baseline", "prediction_steps": int(trajs[0]["prediction_steps"]),
                 "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **form},
                 "solver": cfg["solver"], "polytopes": {k: v.tolist() for k, v in poly.to_arrays().items()},
                 "robot": robot, "terrain_id": terr.terrain_id, "family": fam}
@@ -181,7 +182,7 @@ def main(argv=None) -> int:
     if overrides:
         if "rollouts" not in sources:
             raise SystemExit("--replan: no published rollouts to re-solve")
-        plans = (not args.replan_only) * plans + _replanned(args.plans, sources, plans, overrides)
+        plans = ([] if args.replan_only else plans) + _replanned(args.plans, sources, plans, overrides)
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
     if not plans:
