@@ -77,8 +77,9 @@ class AnymalConfig:
     use_urdf_inertia: bool = True  # False: the thesis's diag(1.06933, 2.12851, 2.17389)
     # ours, beside eq. 34's box: every foothold within reach_ratio x the straight leg (HFE -> foot
     # centre) of its hip; 0 = the box only (the thesis). The box alone let the J3 plans put
-    # footholds 0-2 % beyond the URDF leg (pipeline/sim/anymal/reach.py): not walkable
-    reach_ratio: float = 0.95
+    # footholds 0-2 % beyond the URDF leg (pipeline/sim/anymal/reach.py): 0/2 flat demo points
+    # walked in PyBullet; with 0.95 / 0.9 / 0.85: 1/2, 1/2, 2/2 (measured, validate-gait points)
+    reach_ratio: float = 0.85
 
     def __post_init__(self):
         for k in ("box_x", "box_y", "box_z", "f_max", "foot_speed_max"):
