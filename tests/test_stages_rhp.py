@@ -97,3 +97,28 @@ def test_large_slope_out_of_reach_is_refused_before_work(make_cfg):
     cfg = make_cfg("terrain.large_first_step=3", "terrain.large_last_step=5")
     with pytest.raises(ConfigError, match="terrain.large_last_step"):
         st.run_by_name("rollouts", cfg)
+
+
+def test_bench_sim_replan_resolves_published_episodes_with_overrides(make_cfg):
+    """bench-sim --replan (pipeline.sim.bench): the published baseline episode re-solved on the same
+    terrain with the rollouts artifact's config + the override; its landing feet keep the lateral
+    margin (ours) on their patches, and the label names the override."""
+    from pipeline.sim.bench import _published_plans, _replanned
+
+    cfg = make_cfg()
+    st.run_by_name("rollouts", cfg)
+    root = str(st.store_of(cfg).root)
+    plans, sources = _published_plans(root, ["moderate"], ["baseline"], 1, -1)
+    assert len(plans) == 1 and "rollouts" in sources
+    out = _replanned(root, sources, plans, {"lateral_patch_margin": 0.05})
+    assert len(out) == 1
+    label, fam, terr, trajs = out[0]
+    assert label == "baseline[lateral_patch_margin=0.05]" and fam == "moderate" and trajs
+    for r in trajs:  # the landing foot's contact points in the last interval (double support)
+        K = len(r["time"]) - 1
+        slots = slice(0, 4) if r["swing_side"] == "L" else slice(4, 8)
+        pts = np.asarray(r["contact_points"]).reshape(K, 8, 3)[-1, slots]
+        patch = terr.patches[int(np.asarray(r["contact_patch_index"]).reshape(K, 8)[-1, slots][0])]
+        A, b = patch.halfspaces()
+        side = np.abs(A[:, 1]) > np.abs(A[:, 0])
+        assert (pts @ A[side].T - b[side]).max() <= -0.05 + 1e-6
