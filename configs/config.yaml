@@ -143,7 +143,7 @@ validate_gait:               # ANYmal executes map-selected gaits in PyBullet (p
   slope_fallback: none       # none: a slope without a map fails before work; flat_map (ours): gait from the flat map, TO at the slope
   warm_start: knn
   n_cycles: 3
-  swing_height: 0.05
+  swing_height: 0.03         # m, swing bump (ours: the plans' swings are 0.10-0.11 s; 0.05 m: the 20 deg point falls, 0.03: walks)
   infeasible_force_scale: 0.5   # point 0's plan with forces x0.5: must be a failure
   controller_check: true     # ours: per slope one synthetic nominal trot (not a plan) through the same controller
   com_drop: 0.07             # ours, diagnostic: each plan again with its CoM 7 cm lower (leg reach); 0 = off

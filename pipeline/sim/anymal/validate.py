@@ -69,7 +69,7 @@ class ValidateGaitConfig:
     slope_fallback: str = "none"  # "none" (fail before work) or "flat_map" (ours, see the module docstring)
     warm_start: str = "knn"
     n_cycles: int = 3
-    swing_height: float = 0.05  # m
+    swing_height: float = 0.03  # m: the plans' swings last 0.10-0.11 s (10 % phase minimum); 0.05 m tipped the 20 deg point over
     infeasible_force_scale: float = 0.5  # one copy of point 0's plan with forces x this; 1: none
     controller_check: bool = True
     # ours (diagnostic, not the plan): per point one more episode of the plan with its CoM lowered
