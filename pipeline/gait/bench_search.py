@@ -157,7 +157,8 @@ def summarise(rows) -> dict:
             speedup_median=float(np.median([r["exhaustive_time_s"] / r["local_time_s"] for r in rows])),
             cost_ratio_max=float(np.nanmax([r["cost_ratio"] or np.nan for r in rows])),
             within_1pct=int(sum((r["cost_ratio"] or np.inf) <= 1.01 for r in rows)),
-            local_at_most_5s=int(sum(r["local_time_s"] <= 5.0 for r in rows)))
+            local_at_most_5s=int(sum(r["local_time_s"] <= 5.0 for r in rows)),
+            local_not_worse=int(sum((r["cost_ratio"] or np.inf) <= 1 + 1e-6 for r in rows)))
     if "thesis7_cost" in rows[0]:
         out.update(local_at_most_600s=int(sum(r["local_time_s"] <= 600 for r in rows)),
                    local_not_worse_than_thesis7=int(sum((r["local_vs_thesis7_cost"] or np.inf) <= 1 + 1e-6
@@ -218,11 +219,19 @@ def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print) -> dict:
         log(f"[3-D J3 4 phases, task {t}] v {v:.3f} T {T:.3f}: local {out_l['wall_time']:.0f} s {lk} {lc:.6g}; "
             "enumerating ...")
         sc, w = enumerate_parametric(model, "J3", v, T, 0.0, cfg, seed * 1000 + t)
+        # one random guess per class is not a reference in 3-D (measured, task 0 of seed 0: the
+        # enumeration's walk-4 solve missed its 209.01 optimum, which 6/6 other guesses reach):
+        # the 8 cheapest classes re-solved from 3 more guesses each (polish)
+        t1 = time.perf_counter()
+        improved = sc.polish(top=8, n_inits=3, max_iter=400)
+        w_polish = time.perf_counter() - t1
         xb, xk, xc = _answer(sc.verified(), model, cfg.tie_tolerance)
         rows.append(dict(task=t, v=v, T=T, n_phases=4, local_time_s=out_l["wall_time"],
                          local_evals=out_l["stats"]["n_evals"], local_gait=lk, local_cost=lc,
                          local_gait_name=gait_name(lb.gait_pattern, "anymal") if lb else None,
-                         exhaustive_time_s=w, exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
+                         exhaustive_time_s=w + w_polish, exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
+                         exhaustive_polish_time_s=w_polish, exhaustive_polish_improved=improved,
+                         reach_ratio=None if model.leg_reach is None else "on",
                          exhaustive_cost=xc, exhaustive_gait_name=gait_name(xb.gait_pattern, "anymal") if xb else None,
                          same_gait=bool(lk is not None and lk == xk),
                          cost_ratio=lc / xc if np.isfinite(xc) else None, stats=out_l["stats"]))
