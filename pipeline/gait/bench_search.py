@@ -231,7 +231,7 @@ def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print) -> dict:
                          local_gait_name=gait_name(lb.gait_pattern, "anymal") if lb else None,
                          exhaustive_time_s=w + w_polish, exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
                          exhaustive_polish_time_s=w_polish, exhaustive_polish_improved=improved,
-                         reach_ratio=None if model.leg_reach is None else "on",
+                         reach_rows=model.leg_reach is not None,  # the hip-centred reach (ours) in the NLP
                          exhaustive_cost=xc, exhaustive_gait_name=gait_name(xb.gait_pattern, "anymal") if xb else None,
                          same_gait=bool(lk is not None and lk == xk),
                          cost_ratio=lc / xc if np.isfinite(xc) else None, stats=out_l["stats"]))

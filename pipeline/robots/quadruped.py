@@ -17,7 +17,10 @@ from pipeline.checks import check_range
 from pipeline.robots.half_cheetah import SingleRigidBodyModel
 
 LEGS = ("LF", "LH", "RF", "RH")
-FOOT_RADIUS = 0.031 - 0.02325  # m, contact point -> FOOT frame (sphere radius less the URDF's FOOT offset)
+# m: anymal_b_simple's `*_FOOT` frame lies 0.02325 m below the centre of its 0.031 m collision
+# sphere (along the shank), so with the shank along the normal it is this far above the ground
+# contact point (the SRB model's foothold)
+FOOT_RADIUS = 0.031 - 0.02325
 FEET = tuple(f"{l}_FOOT" for l in LEGS)
 # SRDF group_state "standing" of anymal_b_simple (HAA, HFE, KFE per leg)
 STANDING = {"LF": (-0.1, 0.7, -1.0), "RF": (0.1, 0.7, -1.0),

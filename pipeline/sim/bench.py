@@ -129,13 +129,12 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
 
     import pandas as pd
 
-    from pipeline.kinematics.polytopes import KinematicPolytopes
     from pipeline.rhp.rollout import rollout_episode_task
 
     rdir = Path(sources["rollouts"])
     man = json.loads((rdir / "manifest.json").read_text())
     kdir = Path(root) / "kinematics" / man["inputs"]["kinematics"]
-    poly = KinematicPolytopes.from_rows(pd.read_parquet(kdir / "polytopes.parquet").to_dict("records"))
+    poly_rows = pd.read_parquet(kdir / "polytopes.parquet").to_dict("records")  # rollout tasks take rows
     robot = json.loads((kdir / "robot.json").read_text())
     robot.update({k[len("robot."):]: v for k, v in overrides.items() if k.startswith("robot.")})
     form = {k: v for k, v in overrides.items() if not k.startswith("robot.")}
@@ -149,7 +148,7 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
         task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"),
                 "method": "baseline", "prediction_steps": int(trajs[0]["prediction_steps"]),
                 "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **form},
-                "solver": cfg["solver"], "polytopes": {k: v.tolist() for k, v in poly.to_arrays().items()},
+                "solver": cfg["solver"], "polytopes": poly_rows,
                 "robot": robot, "terrain_id": terr.terrain_id, "family": fam}
         res = rollout_episode_task(task)
         print(f"{label} {fam} {terr.terrain_id}: {len(res['trajectories'])} executed cycles "

@@ -53,11 +53,11 @@ class SimConfig:
         check_range("settle_time", self.settle_time, lo=0.0)
         check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
         check_range("landing_margin_lateral", self.landing_margin_lateral, lo=-1.0, hi=0.2)
+        check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)  # was unreachable code
 
     @property
     def landing_margins(self) -> tuple[float, float]:
         return (self.landing_margin, self.landing_margin_lateral)
-        check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)
 
 
 @dataclass

@@ -30,11 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.formulations.gait_minlp import body_rate, rotation, terrain_frame
-
-# m: anymal_b_simple's `*_FOOT` frame lies 0.02325 m below the centre of its 0.031 m collision
-# sphere (along the shank), so with the shank along the normal it is this far above the ground
-FOOT_RADIUS = 0.031 - 0.02325
-LEGS = ("LF", "LH", "RF", "RH")
+from pipeline.robots.quadruped import FOOT_RADIUS, LEGS
 
 
 def _np(v):
