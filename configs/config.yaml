@@ -48,6 +48,7 @@ rollouts:                    # which RHP variants run on which terrains (thesis 
     - {method: mf3, prediction_steps: 1, families: [moderate, large]}
     - {method: mf2-L, prediction_steps: 1, families: [moderate, large]}
     - {method: mf3-L, prediction_steps: 1, families: [moderate, large]}
+    - {method: baseline-wb, prediction_steps: 1, families: [moderate, large]}   # planned for the whole-body sim (validate)
 gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden layers, 230 neurons)
   hidden_layers: [80, 80, 70]
   activation: relu

@@ -231,3 +231,33 @@ def test_lateral_patch_margin_keeps_the_landing_feet_off_the_side_edges():
         assert (pts @ A[side].T - bb[side]).max() <= -margin + 1e-6
     with pytest.raises(ConfigError, match="formulation.lateral_patch_margin"):
         FormulationConfig(lateral_patch_margin=-0.1)
+
+
+def test_baseline_wb_plans_with_its_own_margin_and_com_band():
+    """baseline-wb (ours) = the baseline with wb_lateral_patch_margin and the wb_com_height band on,
+    through the RHP loop's plan_cycle (the rollouts and the planner's path): verified cycles whose
+    landing contact points keep the margin off the side edges and whose CoM stays in the band
+    above the stance foot (its patch frame). The thesis's baseline is left as it is."""
+    from pipeline.rhp.loop import RHPConfig, run_episode
+
+    cfg = FormulationConfig(knots_per_phase=NK)
+    assert cfg.for_method("baseline") is cfg and cfg.for_method("mf2") is cfg
+    wb = cfg.for_method("baseline-wb")
+    assert (wb.lateral_patch_margin, wb.bound_com_height, wb.com_height) == (0.05, True, (0.7, 0.85))
+    with pytest.raises(ConfigError, match="method"):
+        cfg.for_method("baseline-xx")
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}), "moderate", "mod-wb", np.random.default_rng(5))
+    robot, poly = talos_robot_model(), default_polytopes()
+    cycles, episode, trajs = run_episode(terr, RHPConfig(method="baseline-wb", prediction_steps=1, max_cycles=3),
+                                         cfg, SolverConfig(), robot, poly)
+    assert episode["cycles_succeeded"] == 3 and all(c["verified"] for c in cycles)
+    for c, tr in zip(cycles, trajs):
+        patch = terr.patches[c["landing_patch_index"]]
+        A, b = patch.halfspaces()
+        side = np.abs(A[:, 1]) > np.abs(A[:, 0])
+        pts = np.array([np.asarray(c["footstep"]) + patch.rotation @ o for o in robot.contact_offsets])
+        assert (pts @ A[side].T - b[side]).max() <= -0.05 + 1e-6
+        stance = "R" if c["swing_side"] == "L" else "L"
+        sp = terr.patches[c[f"{'left' if stance == 'L' else 'right'}_patch_index"]]
+        z = (np.asarray(tr["com"]).reshape(-1, 3) - np.asarray(tr["stance_foot"])) @ sp.rotation[:, 2]
+        assert z.min() >= 0.7 - 1e-5 and z.max() <= 0.85 + 1e-5, (z.min(), z.max())

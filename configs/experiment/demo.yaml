@@ -33,7 +33,7 @@ gait_search:
 augment:
   iterations: 3
 validate:
-  methods: [baseline, lg, lg-fallback]   # the issue's table: baseline vs LG-RHP
+  methods: [baseline, baseline-wb, lg, lg-fallback]   # the issue's table: baseline (thesis, ours) vs LG-RHP
   n_episodes: 1      # per method / family: 6 episodes + 2 infeasible copies + 2 picture runs
   max_cycles: 4      # the first 4 executed cycles (~9 s simulated) of each planned episode
 validate_gait:

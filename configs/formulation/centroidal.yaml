@@ -17,7 +17,7 @@ goal: [30.0, 0.0, 0.75]       # x_g of the terminal cost (eq. 13)
 terminal_weights: [10.0, 10.0, 0.0]
 local_objective_weight: 1.0e4 # eq. 25 of the locally-guided 1-step NLP (terminal="local_objective")
 foot_inside_patch: true
-lateral_patch_margin: 0.0       # m, landing contact points kept off the side edges (ours; thesis 0; 0.05 in bench-sim --replan)
+lateral_patch_margin: 0.0       # m, landing contact points kept off the side edges (ours; thesis 0; baseline-wb: wb_lateral_patch_margin)
 prediction_phase_durations: [0.2, 0.5, 0.2]   # mf1-3: fixed in the prediction horizon
 mf_com_height: [0.65, 0.75]   # mf1-3 prediction steps: CoM above the stance foot (REFERENCE, ch. 5)
 psi_max: 0.55                 # trust region of eq. 21b-c
@@ -27,3 +27,6 @@ psi_weight: 1000.0            # mf2/mf3: psi+/psi- squares in the running cost (
 # our extensions mf1-L0, mf2-L, mf3-L (named apart from the thesis's mf1-3):
 ext_com_height: [0.5, 0.9]    # with bound_com_height on, set it to com_height (0.5-0.9 then fails 4/4 moderate episodes)
 ext_psi_weight: 1000.0        # keeps eq. 21b-c tight (psi+ - psi- ~ a*b)
+# our baseline-wb: the baseline planned for whole-body execution (PyBullet, pipeline/sim)
+wb_lateral_patch_margin: 0.05 # m, landing contact points off the patch's side edges (seam clearance)
+wb_com_height: [0.7, 0.85]    # m, CoM above the stance foot, bound on (no straight knee, no deep squat)

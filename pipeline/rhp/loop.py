@@ -83,6 +83,7 @@ def _poly_key(p: KinematicPolytopes) -> str:
 
 def get_nlp(shape: HorizonShape, fcfg: FormulationConfig, robot: RobotModel, polytopes: KinematicPolytopes):
     """The NLP of `shape`; both swing sides share one build (a view per side, see `for_swing`)."""
+    fcfg = fcfg.for_method(shape.method)
     key = (shape, repr(asdict(fcfg)), robot, _poly_key(polytopes))
     if key not in _NLP_CACHE:
         base_key = (replace(shape, first_swing="L"),) + key[1:]
@@ -143,6 +144,7 @@ class CycleAttempt:
 def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
                 same_side: dict, previous, prev_built, local_objective=None) -> CycleAttempt:
     """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
+    fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin and CoM band (ours)
     built = get_nlp(shape, fcfg, robot, polytopes)
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
     prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,

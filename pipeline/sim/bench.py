@@ -170,7 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--flat", type=int, default=2, help="flat episodes solved here (max-cycles cycles; 4 with -1)")
     ap.add_argument("--control-rates", default="1000,500")
     ap.add_argument("--families", default="flat,moderate,large")
-    ap.add_argument("--methods", default="baseline,lg,lg-fallback")
+    ap.add_argument("--methods", default="baseline,baseline-wb,lg,lg-fallback")
     ap.add_argument("--replan", default="", help="formulation overrides key=value[,...]: baseline re-solved with them")
     ap.add_argument("--replan-only", action="store_true", help="simulate only the re-solved plans")
     args = ap.parse_args(argv)

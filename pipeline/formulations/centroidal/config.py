@@ -3,17 +3,20 @@ NLP depends on (thesis ch. 4.4, ch. 5)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pipeline.checks import ConfigError, check_range
 
 # The thesis's methods (ch. 4.4 baseline, ch. 5.2 candidates mf1-3) and ours, named apart:
 #   mf1-L0: mf1 whose execution horizon ends with L = 0 (the prediction horizon has no L model);
 #   mf2-L / mf3-L: mf2 / mf3 whose relaxed torque (eq. 21a) drives an explicit, bounded and
-#   penalised angular momentum across the prediction horizon, with a strong psi cost.
-# All extensions use the `ext_*` settings of FormulationConfig instead of the thesis's values.
+#   penalised angular momentum across the prediction horizon, with a strong psi cost;
+#   baseline-wb: the baseline planned for whole-body execution (pipeline/sim): landing contact
+#   points `wb_lateral_patch_margin` off the patch's side edges and the CoM `wb_com_height` above
+#   the stance foot (FormulationConfig.for_method).
+# mf1-L0 / mf2-L / mf3-L use the `ext_*` settings of FormulationConfig instead of the thesis's values.
 THESIS_METHODS = ("baseline", "mf1", "mf2", "mf3")
-EXTENSION_METHODS = ("mf1-L0", "mf2-L", "mf3-L")
+EXTENSION_METHODS = ("mf1-L0", "mf2-L", "mf3-L", "baseline-wb")
 METHODS = THESIS_METHODS + EXTENSION_METHODS
 TERMINALS = ("goal", "local_objective")
 STEP_MODELS = ("centroidal", "mf1", "mf2", "mf3")
@@ -57,11 +60,15 @@ class FormulationConfig:
     #   "we penalize the magnitude of the auxiliary variables", no weight given). Measured on 20 + 20
     #   demo terrains: weight 1 fails every episode at cycle 1-2; 1000 gives mf2/mf3 75 / 100 % on
     #   moderate and 50 / 55 % of large-slope windows, the thesis's Table 2/5 range (72-79 / 37-40 %)
-    # our extensions (EXTENSION_METHODS) use these instead:
+    # mf1-L0, mf2-L and mf3-L use these instead:
     ext_com_height: tuple = (0.5, 0.9)  # REFERENCE's 0.65-0.75 is often infeasible on slopes; with
     #   bound_com_height on, use the full model's band here (0.6-0.8), else mf2-L/mf3-L fail (README)
     ext_psi_weight: float = 1000.0  # keeps psi+- on the lower bounds of eq. 21b-c, so psi+ - psi- ~ a*b
     #   (eq. 21a) is tight; with weight 1 the relaxation is loose and acts as a free torque
+    # baseline-wb (ours) uses these (measured in PyBullet on 7 moderate demo episodes, 1 kHz:
+    #   baseline 3/7 walked, margin 0.05 + band 0.7-0.85 6/7; README, pipeline/sim/talos_controller.py):
+    wb_lateral_patch_margin: float = 0.05  # m: swing sole and shin clear the seam to the next patch
+    wb_com_height: tuple = (0.7, 0.85)  # m above the stance foot: no straight stance knee, no 0.6 m squat
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
     force_scale: float = 400.0  # normalises forces in eq. 20-21
 
@@ -70,6 +77,7 @@ class FormulationConfig:
         check_range("formulation.mu", self.mu, lo=0.01, hi=2.0)
         check_range("formulation.force_max", self.force_max, lo=1.0, hi=1e5)
         check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
+        check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)
         check_range("formulation.psi_max", self.psi_max, lo=0.0, hi=10.0)
         # cost weights far beyond these make IPOPT's problem badly scaled (no solve converges)
@@ -79,7 +87,8 @@ class FormulationConfig:
         check_range("formulation.local_objective_weight", self.local_objective_weight, lo=0.0, hi=1e8)
         check_range("formulation.lever_scale", self.lever_scale, lo=0.1, hi=10.0)
         check_range("formulation.force_scale", self.force_scale, lo=1.0, hi=1e5)
-        for key in ("double_support", "single_support", "com_vel_x", "mf_com_height", "ext_com_height", "com_height"):
+        for key in ("double_support", "single_support", "com_vel_x", "mf_com_height", "ext_com_height", "com_height",
+                    "wb_com_height"):
             v = tuple(getattr(self, key))
             if len(v) != 2 or v[0] > v[1]:
                 raise ConfigError(f"formulation.{key}: must be [lo, hi] with lo <= hi, got {list(v)}")
@@ -100,10 +109,19 @@ class FormulationConfig:
         """Per-axis coefficient of the linearised pyramid (eq. 18): mu, or mu / sqrt(2) (inner)."""
         return self.mu if self.friction_pyramid == "outer" else self.mu / math.sqrt(2.0)
 
+    def for_method(self, method: str) -> "FormulationConfig":
+        """The settings `method` plans with: baseline-wb (ours) replaces the side margin and turns
+        the CoM height band on with its own values; every other method plans with these."""
+        check_range("method", method, choices=METHODS)
+        if method != "baseline-wb":
+            return self
+        return replace(self, lateral_patch_margin=self.wb_lateral_patch_margin, bound_com_height=True,
+                       com_height=tuple(self.wb_com_height))
+
     def prediction_settings(self, method: str) -> "PredictionSettings":
         """How `method`'s prediction horizon is modelled (thesis ch. 5.2, or our extension)."""
         check_range("method", method, choices=METHODS)
-        ext = method in EXTENSION_METHODS
+        ext = method in ("mf1-L0", "mf2-L", "mf3-L")
         return PredictionSettings(
             model=base_model(method),
             com_height=tuple(self.ext_com_height if ext else self.mf_com_height),
@@ -123,7 +141,7 @@ class PredictionSettings:
 
 def base_model(method: str) -> str:
     """Prediction-step model of a method: "mf2-L" -> "mf2", "baseline" -> "centroidal"."""
-    return "centroidal" if method == "baseline" else method.split("-")[0]
+    return "centroidal" if method.startswith("baseline") else method.split("-")[0]
 
 
 @dataclass(frozen=True)
