@@ -10,7 +10,7 @@ process (one core), at every rate of `--control-rates` (same episodes, same run:
 `--replan key=value[,key=value]`: the baseline episodes are also re-solved on the same terrains
 with these formulation overrides (the published rollouts' config, polytopes and robot otherwise;
 e.g. `lateral_patch_margin=0.05`, ours) and simulated as method `baseline[key=value]`, beside
-the published plans.
+the published plans. Repeat `--replan` to compare several override sets in the same run.
 
     python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles -1] [--control-rates 1000,500]
 """
@@ -171,23 +171,27 @@ def main(argv=None) -> int:
     ap.add_argument("--control-rates", default="1000,500")
     ap.add_argument("--families", default="flat,moderate,large")
     ap.add_argument("--methods", default="baseline,baseline-wb,lg,lg-fallback")
-    ap.add_argument("--replan", default="", help="formulation overrides key=value[,...]: baseline re-solved with them")
+    ap.add_argument("--replan", action="append", default=[],
+                    help="formulation overrides key=value[,...]: baseline re-solved with them (repeatable)")
     ap.add_argument("--replan-only", action="store_true", help="simulate only the re-solved plans")
     args = ap.parse_args(argv)
     fams, methods = args.families.split(","), args.methods.split(",")
     rates = [float(r) for r in args.control_rates.split(",")]
-    overrides = parse_overrides(args.replan)
+    variants = [o for o in (parse_overrides(text) for text in args.replan) if o]  # all checked before work
+    if args.replan_only and not variants:
+        raise SystemExit("--replan-only: give at least one --replan key=value[,...]")
     plans, sources = _published_plans(args.plans, fams, methods, args.episodes, args.max_cycles)
-    if overrides:
+    if variants:
         if "rollouts" not in sources:
             raise SystemExit("--replan: no published rollouts to re-solve")
-        plans = ([] if args.replan_only else plans) + _replanned(args.plans, sources, plans, overrides)
+        plans = ([] if args.replan_only else plans) + [p for o in variants
+                                                       for p in _replanned(args.plans, sources, plans, o)]
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
     if not plans:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
-               "plans": sources, "replan": overrides, "groups": {}}
+               "plans": sources, "replan": variants, "groups": {}}
     rows = {}
     for method, fam, terr, trajs in plans:
         for rate in rates:
