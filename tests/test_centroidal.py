@@ -236,17 +236,21 @@ def test_lateral_patch_margin_keeps_the_landing_feet_off_the_side_edges():
 def test_baseline_wb_plans_with_its_own_margin_and_com_band():
     """baseline-wb (ours) = the baseline with wb_lateral_patch_margin and the wb_com_height band on,
     through the RHP loop's plan_cycle (the rollouts and the planner's path): verified cycles whose
-    landing contact points keep the margin off the side edges and whose CoM stays in the band
-    above the stance foot (its patch frame). The thesis's baseline is left as it is."""
+    landing contact points keep the margin off the side edges, whose CoM stays in the band above
+    the stance foot (its patch frame) and whose forces keep the scaled friction pyramid. The
+    thesis's baseline is left as it is."""
     from pipeline.rhp.loop import RHPConfig, run_episode
 
     cfg = FormulationConfig(knots_per_phase=NK)
     assert cfg.for_method("baseline") is cfg and cfg.for_method("mf2") is cfg
     wb = cfg.for_method("baseline-wb")
     assert (wb.lateral_patch_margin, wb.bound_com_height, wb.com_height) == (0.05, True, (0.7, 0.85))
+    assert wb.mu == pytest.approx(0.9 * cfg.mu)
     with pytest.raises(ConfigError, match="method"):
         cfg.for_method("baseline-xx")
-    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}), "moderate", "mod-wb", np.random.default_rng(5))
+    # a large slope within the 3 cycles: the baseline's forces reach mu 0.3 there (measured)
+    terr = sample_terrain(TerrainConfig(counts={"large": 1}, n_steps=8, large_first_step=0, large_last_step=1),
+                          "large", "large-wb", np.random.default_rng(5))
     robot, poly = talos_robot_model(), default_polytopes()
     cycles, episode, trajs = run_episode(terr, RHPConfig(method="baseline-wb", prediction_steps=1, max_cycles=3),
                                          cfg, SolverConfig(), robot, poly)
@@ -260,4 +264,7 @@ def test_baseline_wb_plans_with_its_own_margin_and_com_band():
         stance = "R" if c["swing_side"] == "L" else "L"
         sp = terr.patches[c[f"{'left' if stance == 'L' else 'right'}_patch_index"]]
         z = (np.asarray(tr["com"]).reshape(-1, 3) - np.asarray(tr["stance_foot"])) @ sp.rotation[:, 2]
+        z = z[1:]  # knot 0 is x_init, the previous cycle's end (a parameter, bound there under its stance)
         assert z.min() >= 0.7 - 1e-5 and z.max() <= 0.85 + 1e-5, (z.min(), z.max())
+        f = np.asarray(tr["forces_patch"]).reshape(-1, 3)  # [t_x t_y n] in each patch's frame
+        assert (np.abs(f[:, :2]).max(axis=1) <= wb.mu * f[:, 2] + 1e-3).all()  # eq. 18 at 0.9 mu

@@ -30,3 +30,4 @@ ext_psi_weight: 1000.0        # keeps eq. 21b-c tight (psi+ - psi- ~ a*b)
 # our baseline-wb: the baseline planned for whole-body execution (PyBullet, pipeline/sim)
 wb_lateral_patch_margin: 0.05 # m, landing contact points off the patch's side edges (seam clearance)
 wb_com_height: [0.7, 0.85]    # m, CoM above the stance foot, bound on (no straight knee, no deep squat)
+wb_mu_scale: 0.9              # planned with 0.9 mu: a friction reserve for the tracking controller

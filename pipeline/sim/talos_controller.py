@@ -49,6 +49,17 @@ corners). Large falls without a leg contact: the swing toe starts next to the ne
 edge (up to 11 cm higher, large-00007) and the CoM falls behind from lift-off. A terrain-aware
 swing (apex over the highest terrain under the swept sole, 30 % of the swing rising before the
 sole moves): 0/8 large walk vs 1/8 (the faster horizontal swing), dropped.
+Since then the band and the 5 cm side margin are the named planner variant `baseline-wb` (ours),
+rolled out beside the baseline (make all at b773261, all 7 moderate / 11 large test episodes,
+1 kHz): baseline 3/7 and 2/11 walk, baseline-wb 6/7 and 2/11. Most falls follow a shin contact
+at the seam (y ~ 0: the rows' 1 m patches meet there, and a tilt raises a patch's seam edge up
+to 16 cm). A larger margin on the seam edge alone (feet >= 0.12 / 0.2 m from it; the outer edge
+kept at 0.05): moderate 5/7 and 1/7, large 1/11 and 0/11, the shin contacts gone but the wider
+stance tips the trunk: dropped. The one baseline-wb moderate fall (-00021) comes 0.06 s after the
+plan's last knot with all 10 steps landed, the trunk already tilting (the plan ends with the CoM
+rising at 0.38 m/s); a CoM reference braking to rest after the last knot (tau 0.25 s) instead of
+stopping at once: the same fall. Large-slope falls without a leg contact come while standing on,
+or stepping off, the large patch (17-25 deg, steeper than the friction angle of mu 0.3, 16.7 deg).
 """
 from __future__ import annotations
 

@@ -12,8 +12,8 @@ from pipeline.checks import ConfigError, check_range
 #   mf2-L / mf3-L: mf2 / mf3 whose relaxed torque (eq. 21a) drives an explicit, bounded and
 #   penalised angular momentum across the prediction horizon, with a strong psi cost;
 #   baseline-wb: the baseline planned for whole-body execution (pipeline/sim): landing contact
-#   points `wb_lateral_patch_margin` off the patch's side edges and the CoM `wb_com_height` above
-#   the stance foot (FormulationConfig.for_method).
+#   points `wb_lateral_patch_margin` off the patch's side edges, the CoM `wb_com_height` above
+#   the stance foot and the friction pyramid at `wb_mu_scale` x mu (FormulationConfig.for_method).
 # mf1-L0 / mf2-L / mf3-L use the `ext_*` settings of FormulationConfig instead of the thesis's values.
 THESIS_METHODS = ("baseline", "mf1", "mf2", "mf3")
 EXTENSION_METHODS = ("mf1-L0", "mf2-L", "mf3-L", "baseline-wb")
@@ -65,10 +65,14 @@ class FormulationConfig:
     #   bound_com_height on, use the full model's band here (0.6-0.8), else mf2-L/mf3-L fail (README)
     ext_psi_weight: float = 1000.0  # keeps psi+- on the lower bounds of eq. 21b-c, so psi+ - psi- ~ a*b
     #   (eq. 21a) is tight; with weight 1 the relaxation is loose and acts as a free torque
-    # baseline-wb (ours) uses these (measured in PyBullet on 7 moderate demo episodes, 1 kHz:
-    #   baseline 3/7 walked, margin 0.05 + band 0.7-0.85 6/7; README, pipeline/sim/talos_controller.py):
+    # baseline-wb (ours) uses these (measured in PyBullet, 1 kHz, the 7 moderate / 11 large test
+    #   episodes of the demo; README, pipeline/sim/talos_controller.py): no fall, moderate: baseline
+    #   3/7, margin 0.05 + band 0.7-0.85 6/7, and planned with mu 0.27 (0.24) 7/7 (7/7); walked past
+    #   the large slope: 1/11, 0/11, 2/11 (1/11)
     wb_lateral_patch_margin: float = 0.05  # m: swing sole and shin clear the seam to the next patch
     wb_com_height: tuple = (0.7, 0.85)  # m above the stance foot: no straight stance knee, no 0.6 m squat
+    wb_mu_scale: float = 0.9  # planned with 0.9 mu (0.27) on terrain of mu 0.3: the tracking QP and
+    #   the simulated contacts keep a friction reserve (the plans' forces sit on the pyramid's edge)
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
     force_scale: float = 400.0  # normalises forces in eq. 20-21
 
@@ -78,6 +82,7 @@ class FormulationConfig:
         check_range("formulation.force_max", self.force_max, lo=1.0, hi=1e5)
         check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
+        check_range("formulation.wb_mu_scale", self.wb_mu_scale, lo=0.1, hi=1.0)
         check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)
         check_range("formulation.psi_max", self.psi_max, lo=0.0, hi=10.0)
         # cost weights far beyond these make IPOPT's problem badly scaled (no solve converges)
@@ -110,13 +115,14 @@ class FormulationConfig:
         return self.mu if self.friction_pyramid == "outer" else self.mu / math.sqrt(2.0)
 
     def for_method(self, method: str) -> "FormulationConfig":
-        """The settings `method` plans with: baseline-wb (ours) replaces the side margin and turns
-        the CoM height band on with its own values; every other method plans with these."""
+        """The settings `method` plans with: baseline-wb (ours) replaces the side margin, turns
+        the CoM height band on with its own values and scales mu; every other method plans with
+        these."""
         check_range("method", method, choices=METHODS)
         if method != "baseline-wb":
             return self
         return replace(self, lateral_patch_margin=self.wb_lateral_patch_margin, bound_com_height=True,
-                       com_height=tuple(self.wb_com_height))
+                       com_height=tuple(self.wb_com_height), mu=self.wb_mu_scale * self.mu)
 
     def prediction_settings(self, method: str) -> "PredictionSettings":
         """How `method`'s prediction horizon is modelled (thesis ch. 5.2, or our extension)."""
