@@ -268,3 +268,7 @@ def test_baseline_wb_plans_with_its_own_margin_and_com_band():
         assert z.min() >= 0.7 - 1e-5 and z.max() <= 0.85 + 1e-5, (z.min(), z.max())
         f = np.asarray(tr["forces_patch"]).reshape(-1, 3)  # [t_x t_y n] in each patch's frame
         assert (np.abs(f[:, :2]).max(axis=1) <= wb.mu * f[:, 2] + 1e-3).all()  # eq. 18 at 0.9 mu
+    f = np.concatenate([np.asarray(t["forces_patch"]).reshape(-1, 3) for t in trajs])
+    f = f[f[:, 2] > 1.0]
+    # the plan uses the 0.9-mu pyramid's edge (0.27 measured), not a doubly scaled one (0.243)
+    assert (np.abs(f[:, :2]).max(axis=1) / f[:, 2]).max() > 0.26

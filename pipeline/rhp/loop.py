@@ -144,8 +144,9 @@ class CycleAttempt:
 def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
                 same_side: dict, previous, prev_built, local_objective=None) -> CycleAttempt:
     """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
-    fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin and CoM band (ours)
-    built = get_nlp(shape, fcfg, robot, polytopes)
+    built = get_nlp(shape, fcfg, robot, polytopes)  # applies for_method itself
+    fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin, band and mu (ours): once
+    #   (for_method is not idempotent: applied twice it scales mu twice)
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
     prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
                                     lateral_patch_margin=fcfg.lateral_patch_margin)

@@ -63,9 +63,8 @@ or stepping off, the large patch (17-25 deg, steeper than the friction angle of 
 Planned with 0.9 mu (0.27; 0.8: 0.24) on the same terrain (mu 0.3), a friction reserve for the
 QP and the simulated contacts: moderate 7/7 (7/7) walk, large 2/11 (1/11) past the large slope,
 but 6 (7) of the 11 large plans end before it (the RHP fails); these were re-solved with
-mu=0.27 given. As part of baseline-wb (0.9 x 0.3, published by rollouts at 02b277f): moderate
-7/7, large 1/11 past the slope, 5/11 without a fall, 7/11 plans ending before it. Replans that
-differ only so (float noise, truncation) flip single large-slope outcomes.
+mu=0.27 given, which is baseline-wb. (The rollouts of 02b277f applied the 0.9 twice, mu 0.243:
+moderate 7/7, large 1/11, like the 0.8 row; fixed in plan_cycle.)
 """
 from __future__ import annotations
 
