@@ -68,7 +68,7 @@ class FormulationConfig:
     # baseline-wb (ours) uses these (measured in PyBullet, 1 kHz, the 7 moderate / 11 large test
     #   episodes of the demo; README, pipeline/sim/talos_controller.py): no fall, moderate: baseline
     #   3/7, margin 0.05 + band 0.7-0.85 6/7, and planned with 0.9 mu 7/7; walked past the large
-    #   slope: 1/11, 0/11, 1/11 (most 0.9-mu large plans end before it: the RHP fails)
+    #   slope: 1/11, 0/11, 2/11 (6 of the 11 0.9-mu large plans end before it: the RHP fails)
     wb_lateral_patch_margin: float = 0.05  # m: swing sole and shin clear the seam to the next patch
     wb_com_height: tuple = (0.7, 0.85)  # m above the stance foot: no straight stance knee, no 0.6 m squat
     wb_mu_scale: float = 0.9  # planned with 0.9 mu (0.27) on terrain of mu 0.3: the tracking QP and
