@@ -67,8 +67,9 @@ bench-rhp: setup ## benchmark: RHP solve time / iterations / success per method 
 bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, random vs warm start)
 	$(PY) -m pipeline.gait.bench artifacts/bench/gait.json $(BENCH_ARGS)
 
-clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README)
-	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +
+clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README and the tracked 3-D gait reference)
+	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md ! -name bench -exec rm -rf {} +
+	find artifacts/bench -mindepth 1 -maxdepth 1 ! -name 'gait_search_3d_enum.*' -exec rm -rf {} + 2>/dev/null || true
 
 # --- oracle of locally-guided RHP (thesis ch. 6) ---
 .PHONY: ground-truth

@@ -12,8 +12,9 @@ the 3-phase space (408 classes, both through the parametric NLP).
 Optionally one Bonmin (B-BB) restart per case as a cross-check.
 
 The 4-phase 3-D reference, task by task (32-53 min of enumeration per task on one core, measured):
-`python -m pipeline.gait.bench_search --tasks-3d 10 [--out artifacts/bench/gait_search_3d_enum.json]`
-writes the JSON after every task and, rerun, resumes after the tasks already there.
+`python -m pipeline.gait.bench_search --tasks-3d 10 --jobs 2 [--out artifacts/bench/gait_search_3d_enum.json]`
+writes the JSON after every task and checkpoints every 100-class chunk (`<out stem>.parts/`);
+rerun, it resumes after the tasks and chunks already there.
 """
 from __future__ import annotations
 
@@ -194,16 +195,31 @@ def search_benchmark(n_2d: int, n_3d: int, n_3d_3phase: int, seed: int = 0, case
     return res
 
 
-def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print) -> dict:
+def _local_fields(model_name: str, objective: str, v: float, T: float, cfg, seed: int) -> dict:
+    """The local search's answer for one task as bench-row fields (JSON-able)."""
+    model = gait_model(model_name)
+    out = local_search(model, objective, v, T, 0.0, cfg, seed=seed)
+    lb, lk, lc = _answer(out["scorer"].verified(), model, cfg.tie_tolerance)
+    return dict(local_time_s=out["wall_time"], local_evals=out["stats"]["n_evals"], local_gait=lk,
+                local_cost=lc, local_gait_name=gait_name(lb.gait_pattern, model_name) if lb else None,
+                stats=out["stats"])
+
+
+def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print, n_jobs: int = 1,
+                       chunk_size: int = 100) -> dict:
     """3-D ANYmal J3 flat, 4 phases: per random task (v, T uniform in RANGE_3D) the local search
     (gait-search's default local settings) and the enumeration of every pruned 4-phase pattern
-    class through the same parametric NLP; written after every task, resumed from `out`."""
+    class through the same parametric NLP (enumeration.enumerate_checkpointed: `n_jobs`
+    processes, chunks checkpointed in `<out stem>.parts/`); a row is written after every task
+    and a rerun resumes after the tasks and chunks already there."""
     import json
     from pathlib import Path
 
     from pipeline.bench import write_bench
+    from pipeline.gait.enumeration import enumerate_checkpointed
 
     path = Path(out)
+    parts = path.parent / f"{path.stem}.parts"
     rows = []
     if path.exists():
         rows = json.loads(path.read_text())["results"]["rows"]
@@ -211,14 +227,18 @@ def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print) -> dict:
     cfg = GaitSearchConfig(method="local")
     rng = np.random.default_rng(seed)
     tasks = [(float(rng.uniform(*RANGE_3D[0])), float(rng.uniform(*RANGE_3D[1]))) for _ in range(n_tasks)]
+    done = {r["task"] for r in rows}
     for t, (v, T) in enumerate(tasks):
-        if t < len(rows):
+        if t in done:
             continue
-        out_l = local_search(model, "J3", v, T, 0.0, cfg, seed=seed * 1000 + t)
-        lb, lk, lc = _answer(out_l["scorer"].verified(), model, cfg.tie_tolerance)
-        log(f"[3-D J3 4 phases, task {t}] v {v:.3f} T {T:.3f}: local {out_l['wall_time']:.0f} s {lk} {lc:.6g}; "
-            "enumerating ...")
-        sc, w = enumerate_parametric(model, "J3", v, T, 0.0, cfg, seed * 1000 + t)
+        task_seed = seed * 1000 + t
+        pats = candidate_patterns(model.n_legs, cfg.n_phases, v, T, 0.0, mirror=True)
+        log(f"[3-D J3 4 phases, task {t}] v {v:.3f} T {T:.3f}: local search and {len(pats)} classes ...")
+        t0 = time.perf_counter()
+        sc, info = enumerate_checkpointed(
+            model, "J3", v, T, 0.0, cfg, task_seed, pats, parts / f"task{t}.json", chunk_size=chunk_size,
+            n_jobs=n_jobs, log=log, extra={"local": (_local_fields, ("anymal", "J3", v, T, cfg, task_seed))})
+        loc = info["extra"]["local"]
         # one random guess per class is not a reference in 3-D (measured, task 0 of seed 0: the
         # enumeration's walk-4 solve missed its 209.01 optimum, which 6/6 other guesses reach):
         # the 8 cheapest classes re-solved from 3 more guesses each (polish)
@@ -226,16 +246,20 @@ def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print) -> dict:
         improved = sc.polish(top=8, n_inits=3, max_iter=400)
         w_polish = time.perf_counter() - t1
         xb, xk, xc = _answer(sc.verified(), model, cfg.tie_tolerance)
-        rows.append(dict(task=t, v=v, T=T, n_phases=4, local_time_s=out_l["wall_time"],
-                         local_evals=out_l["stats"]["n_evals"], local_gait=lk, local_cost=lc,
-                         local_gait_name=gait_name(lb.gait_pattern, "anymal") if lb else None,
-                         exhaustive_time_s=w + w_polish, exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
-                         exhaustive_polish_time_s=w_polish, exhaustive_polish_improved=improved,
-                         reach_rows=model.leg_reach is not None,  # the hip-centred reach (ours) in the NLP
-                         exhaustive_cost=xc, exhaustive_gait_name=gait_name(xb.gait_pattern, "anymal") if xb else None,
-                         same_gait=bool(lk is not None and lk == xk),
-                         cost_ratio=lc / xc if np.isfinite(xc) else None, stats=out_l["stats"]))
-        log(f"  enumeration {w:.0f} s ({sc.n_evals} NLPs) {xk} {xc:.6g}: same {rows[-1]['same_gait']}")
+        lk, lc = loc["local_gait"], loc["local_cost"]
+        row = dict(task=t, v=v, T=T, n_phases=4, **loc,
+                   exhaustive_time_s=info["solve_time_s"] + w_polish,  # one core's solve time
+                   exhaustive_wall_s=time.perf_counter() - t0, processes=n_jobs,
+                   exhaustive_chunks_resumed=info["chunks_resumed"],
+                   exhaustive_evals=sc.n_evals, exhaustive_gait=xk,
+                   exhaustive_polish_time_s=w_polish, exhaustive_polish_improved=improved,
+                   reach_rows=model.leg_reach is not None,  # the hip-centred reach (ours) in the NLP
+                   exhaustive_cost=xc, exhaustive_gait_name=gait_name(xb.gait_pattern, "anymal") if xb else None,
+                   same_gait=bool(lk is not None and lk == xk),
+                   cost_ratio=lc / xc if np.isfinite(xc) else None)
+        rows = sorted(rows + [row], key=lambda r: r["task"])
+        log(f"  local {loc['local_time_s']:.0f} s {lk} {lc:.6g}; enumeration {info['solve_time_s']:.0f} s of "
+            f"solves ({sc.n_evals} classes) {xk} {xc:.6g}: same {row['same_gait']}")
         write_bench(path.stem, {"rows": rows, "summary": summarise(rows), "seed": seed,
                                 "n_tasks_planned": n_tasks, "range_3d": RANGE_3D}, root=path.parent)
     return {"rows": rows, "summary": summarise(rows)}
@@ -248,8 +272,10 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks-3d", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="artifacts/bench/gait_search_3d_enum.json")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes for the enumeration's chunks")
+    ap.add_argument("--chunk-size", type=int, default=100, help="pattern classes per checkpointed chunk")
     a = ap.parse_args(argv)
-    res = run_3d_enumeration(a.tasks_3d, a.seed, a.out)
+    res = run_3d_enumeration(a.tasks_3d, a.seed, a.out, n_jobs=a.jobs, chunk_size=a.chunk_size)
     print(res["summary"])
     return 0
 
