@@ -21,8 +21,8 @@ import numpy as np
 import pandas as pd
 
 from pipeline.oracle.dagger import AugmentConfig, noisy_copies, recovery_starts, rejoin_reference, rejoined
-from pipeline.oracle.dataset import OracleDatasetConfig, dataset_from_cycles, design_matrices, drop_outliers
-from pipeline.oracle.training import OracleConfig, OracleRegressor
+from pipeline.oracle.dataset import OracleDatasetConfig, dataset_from_cycles, drop_outliers
+from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.report import scored_episodes
@@ -43,22 +43,12 @@ STAGE = Stage(
 
 
 def _train(ctx: StageContext, dataset: pd.DataFrame, it: int, cfg: OracleConfig) -> dict:
-    """O_it per family, cached in the shards (a resumed run reloads instead of retraining)."""
-    cache = ctx.shard_root / f"oracle_iter_{it}"
-    done = cache / "_done"
-    paths = {}
-    for fam, g in dataset.groupby("family", sort=True):
-        st = cache / f"oracle_{fam}.safetensors"
-        if not done.exists():
-            X, Y = design_matrices(g)
-            reg = OracleRegressor(**cfg.regressor_kwargs(), progress=ctx.progress, desc=f"augment O_{it} {fam}")
-            reg.fit(X, Y, g.terrain_id.to_numpy())
-            reg.save(cache, fam, extra={"iteration": it, "rows": int(len(g)),
-                                        "origins": sorted(g.origin.unique().tolist())})
-        paths[fam] = str(st)
-    done.parent.mkdir(parents=True, exist_ok=True)
-    done.write_text("ok")
-    return paths
+    """O_it per family, fitted in parallel and kept in the shards (a resumed run reloads instead
+    of retraining)."""
+    fits = fit_families(ctx, dataset, cfg, ctx.shard_root / f"oracle_iter_{it}" / "oracles", f"oracle_iter_{it}",
+                        f"augment O_{it}", lambda fam, g: {"iteration": it, "rows": int(len(g)),
+                                                          "origins": sorted(g.origin.unique().tolist())})
+    return {fam: f["path"] for fam, f in fits.items()}
 
 
 def compute(ctx: StageContext) -> dict:

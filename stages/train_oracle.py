@@ -6,8 +6,7 @@ validation_rmse.json / .md: per-output RMSE on the held-out terrains, physical u
 """
 from __future__ import annotations
 
-from pipeline.oracle.dataset import design_matrices
-from pipeline.oracle.training import OracleConfig, OracleRegressor, plot_learning_curve, rmse_markdown
+from pipeline.oracle.training import OracleConfig, fit_families, plot_learning_curve, rmse_markdown
 from pipeline.stage import Stage, StageContext, execute
 
 STAGE = Stage(
@@ -30,16 +29,12 @@ def compute(ctx: StageContext) -> dict:
         raise RuntimeError(f"train-oracle: families {short} have fewer than oracle.min_terrains="
                            f"{cfg.min_terrains} terrains in the dataset (the validation split holds out whole "
                            f"terrains); raise terrain.counts or ground_truth.max_terrains_per_family")
+    fits = fit_families(ctx, df, cfg, ctx.out_dir, "fit", "train-oracle",
+                        lambda fam, g: {"dataset_version": ds.version, "origins": sorted(g.origin.unique().tolist())})
     per_family = {}
     for fam in fams:
-        g = df[df.family == fam]
-        X, Y = design_matrices(g)
-        reg = OracleRegressor(**cfg.regressor_kwargs(), progress=ctx.progress, desc=f"train-oracle {fam}")
-        reg.fit(X, Y, g.terrain_id.to_numpy())
-        reg.save(ctx.out_dir, fam, extra={"dataset_version": ds.version,
-                                          "origins": sorted(g.origin.unique().tolist())})
-        ctx.savefig(plot_learning_curve(reg.history_, fam), f"learning_curve_{fam}.png")
-        per_family[fam] = reg.metrics_
+        ctx.savefig(plot_learning_curve(fits[fam]["history"], fam), f"learning_curve_{fam}.png")
+        per_family[fam] = fits[fam]["metrics"]
     ctx.write_json("validation_rmse.json", per_family)
     (ctx.out_dir / "validation_rmse.md").write_text(
         "Oracle validation RMSE per output (held-out terrains, physical units; frame W_Sigma)\n\n"

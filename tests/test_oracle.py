@@ -200,6 +200,23 @@ def test_seeded_fits_give_identical_weights(chain):
     assert not all(np.array_equal(u, v) for u, v in zip(a.net_.weights, c.net_.weights))
 
 
+def test_families_fitted_in_parallel_equal_sequential_fits(chain):
+    """train-oracle fits the families as parallel tasks (2 workers): each family's weights are
+    those of a fit of its rows alone in this process."""
+    from pipeline.oracle.training import OracleConfig
+    cfg = compose(["experiment=smoke", f"paths.artifacts={st.store_of(chain['cfg']).root}", "progress=false",
+                   "parallel.n_jobs=2", "force=true"])
+    trained = st.run_by_name("train-oracle", cfg)
+    ocfg = OracleConfig(**{k: v for k, v in dict(cfg.oracle).items()})
+    df = chain["df"]
+    for fam, g in df.groupby("family"):
+        X, Y = design_matrices(g)
+        ref = OracleRegressor(**ocfg.regressor_kwargs(), progress=False).fit(X, Y, g.terrain_id.to_numpy())
+        net = OracleNetwork.load(trained.path / f"oracle_{fam}.safetensors")
+        assert all(np.array_equal(u, v) for u, v in zip(net.weights, ref.net_.weights))
+        assert trained.manifest["metrics"]["families"][fam]["epochs_run"] == ref.history_["epochs_run"]
+
+
 def test_near_constant_targets_are_standardised_by_the_floor(chain):
     """A target that barely varies (terminal L, t^1 at its bound) is divided by the configured
     floor, not by its own ~0 std; a varying target keeps its std."""

@@ -235,6 +235,43 @@ class OracleRegressor:
         return {"safetensors": st, "json": js}
 
 
+def _fit_schemas():
+    """`fit_families`' task table: one row per fitted family (metrics and learning curve, JSON)."""
+    import pyarrow as pa
+    return {"fits": pa.schema([("family", pa.string()), ("metrics", pa.string()), ("history", pa.string())])}
+
+
+def fit_family_task(params: dict, seed) -> dict:
+    """map_tasks worker: fit one family's oracle on its dataset rows and save it (the fit seeds
+    itself from the config and runs on one thread, so the families can train in parallel with
+    the weights of a sequential run)."""
+    from pipeline.oracle.dataset import design_matrices
+    g = params["rows"]
+    X, Y = design_matrices(g)
+    reg = OracleRegressor(**params["regressor"], progress=params["progress"], desc=params["desc"])
+    reg.fit(X, Y, g.terrain_id.to_numpy())
+    reg.save(params["out_dir"], params["family"], extra=params["extra"])
+    return {"fits": [{"family": params["family"], "metrics": json.dumps(reg.metrics_),
+                      "history": json.dumps(reg.history_)}]}
+
+
+def fit_families(ctx, dataset, cfg: OracleConfig, out_dir, name: str, desc: str, extra) -> dict:
+    """One oracle per family of `dataset`, fitted in parallel through the stage's task map
+    (resumable: a finished family is not refitted) and saved to `out_dir` as
+    oracle_<family>.safetensors / .json. `extra(family, rows)`: the JSON's extra fields.
+    Returns family -> {"path", "metrics", "history"}."""
+    from pipeline.parallel import Task
+    tasks = [Task(f"oracle-{fam}", {"rows": g, "family": fam, "regressor": cfg.regressor_kwargs(),
+                                    "progress": ctx.progress, "desc": f"{desc} {fam}",
+                                    "out_dir": str(out_dir), "extra": extra(fam, g)},
+                  cost=float(len(g)))
+             for fam, g in dataset.groupby("family", sort=True)]
+    fits = ctx.map_tasks(fit_family_task, tasks, _fit_schemas(), name=name, write=False)["fits"].to_pylist()
+    return {r["family"]: {"path": str(Path(out_dir) / f"oracle_{r['family']}.safetensors"),
+                          "metrics": json.loads(r["metrics"]), "history": json.loads(r["history"])}
+            for r in fits}
+
+
 def plot_learning_curve(history: dict, family: str):
     import matplotlib
 
