@@ -9,9 +9,8 @@ import numpy as np
 import pandas as pd
 
 from pipeline.checks import ConfigError
-from pipeline.sim.episode import Camera, simulate_episode
-from pipeline.sim.validate import (SCHEMAS, ValidateConfig, build_plan, episode_tasks, sim_config_from_dict,
-                                   summary_table, to_markdown, validate_episode_task)
+from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, picture_names, summary_table,
+                                   to_markdown, validate_episode_task)
 from pipeline.parallel import Task
 from pipeline.stage import Stage, StageContext, execute
 
@@ -45,14 +44,22 @@ def _planned(ctx: StageContext, vcfg: ValidateConfig) -> tuple[pd.DataFrame, pd.
 
 
 def compute(ctx: StageContext) -> dict:
-    import imageio.v2 as imageio
-
     vcfg: ValidateConfig = ctx.config["validate"]
     patches = ctx.inputs["terrains"].read_table("patches")
     episodes_in, trajectories = _planned(ctx, vcfg)
     raw = episode_tasks(episodes_in, trajectories, patches, vcfg)
     if not raw:
         raise RuntimeError(f"validate: the sources {vcfg.sources} have no executed cycle to simulate")
+    pictures = []
+    if vcfg.gif or vcfg.snapshots:  # the first plan of each family renders (GIF: the first family)
+        seen = set()
+        for t in raw:
+            if t["variant"] != "plan" or t["family"] in seen:
+                continue
+            t["pictures"] = {"out_dir": str(ctx.out_dir), "snapshots": vcfg.snapshots,
+                             "gif": vcfg.gif and not seen, "fps": vcfg.gif_fps}
+            seen.add(t["family"])
+            pictures += picture_names(t["family"], t["terrain_id"], vcfg.snapshots, t["pictures"]["gif"])
     tasks = [Task.of(t, task_id=f"{t['method']}-ps{t['prediction_steps']}-{t['terrain_id']}-{t['variant']}",
                      cost=float(sum(len(r["time"]) for r in t["trajectories"])))
              for t in raw]
@@ -62,26 +69,7 @@ def compute(ctx: StageContext) -> dict:
         raise RuntimeError("validate: every episode task failed (see failures.parquet)")
     summary = summary_table(episodes)
     summary.to_csv(ctx.out_dir / "summary.csv", index=False)
-    pictures = []
-    if vcfg.gif or vcfg.snapshots:
-        seen = set()
-        for t in raw:
-            if t["variant"] != "plan" or t["family"] in seen:
-                continue
-            gif = vcfg.gif and not seen
-            seen.add(t["family"])
-            plan, terrain = build_plan(t)
-            _, _, frames = simulate_episode(plan, terrain, sim_config_from_dict(t["sim"]),
-                                            camera=Camera(fps=vcfg.gif_fps))
-            if vcfg.snapshots and frames:
-                picks = [frames[i] for i in np.linspace(0, len(frames) - 1, 4).round().astype(int)]
-                name = f"snapshots_{t['family']}.png"
-                imageio.imwrite(ctx.out_dir / name, np.concatenate(picks, axis=1))
-                pictures.append(name)
-            if gif and frames:
-                name = f"episode_{t['family']}_{t['terrain_id']}.gif"
-                imageio.mimsave(ctx.out_dir / name, frames, duration=1000.0 / vcfg.gif_fps, loop=0)
-                pictures.append(name)
+    pictures = [p for p in pictures if (ctx.out_dir / p).is_file()]  # a failed task leaves none
     notes = "Pictures: " + ", ".join(pictures) if pictures else ""
     (ctx.out_dir / "report.md").write_text(to_markdown(summary, episodes, notes))
     plan_rows = episodes[episodes.variant == "plan"]

@@ -75,6 +75,28 @@ def test_smoke_flat_two_steps_is_walked():
     assert m["success"]
 
 
+def test_episode_task_renders_its_pictures_without_changing_the_episode(tmp_path):
+    """validate's picture episodes render in the same simulation: the metrics equal those of the
+    run without a camera (rendering does not step the physics) and the PNG / GIF are written."""
+    from dataclasses import asdict
+
+    from pipeline.sim.validate import validate_episode_task
+    from pipeline.terrain.sampling import terrain_rows
+
+    terr, cyc, trajs = _flat_plan()
+    task = {"terrain_id": "flat-sim", "family": "flat", "method": "baseline", "prediction_steps": 1,
+            "plan_success": True, "variant": "plan", "patches": terrain_rows(terr), "trajectories": list(trajs),
+            "sim": asdict(SMOKE)}
+    plain = validate_episode_task(task)["episodes"][0]
+    pics = validate_episode_task({**task, "pictures": {"out_dir": str(tmp_path), "snapshots": True, "gif": True,
+                                                       "fps": 10.0}})["episodes"][0]
+    for k, v in plain.items():
+        if k not in ("wall_time", "real_time_factor"):
+            assert pics[k] == v or (v != v and pics[k] != pics[k]), k
+    assert (tmp_path / "snapshots_flat.png").stat().st_size > 1000
+    assert (tmp_path / "episode_flat_flat-sim.gif").stat().st_size > 1000
+
+
 def test_infeasible_plan_is_a_failure():
     terr, cyc, trajs = _flat_plan()
     plan = plan_from_rows(trajs, terr, force_scale=0.5)

@@ -70,6 +70,23 @@ class Camera:
     pitch: float = -20.0
 
 
+def write_pictures(frames: list, out_dir, png: str | None, gif: str | None, fps: float) -> list[str]:
+    """An episode's frames as 4 snapshots side by side (`png`) and / or the whole episode (`gif`)
+    in `out_dir`; returns the names written."""
+    import imageio.v2 as imageio
+    from pathlib import Path
+
+    out, names = Path(out_dir), []
+    if png and frames:
+        picks = [frames[i] for i in np.linspace(0, len(frames) - 1, 4).round().astype(int)]
+        imageio.imwrite(out / png, np.concatenate(picks, axis=1))
+        names.append(png)
+    if gif and frames:
+        imageio.mimsave(out / gif, frames, duration=1000.0 / fps, loop=0)
+        names.append(gif)
+    return names
+
+
 def render(pb, cid: int, target, cam: Camera) -> np.ndarray:
     view = pb.computeViewMatrixFromYawPitchRoll(list(target), cam.distance, cam.yaw, cam.pitch, 0, 2,
                                                 physicsClientId=cid)
@@ -124,7 +141,7 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
         n_steps = int(np.ceil((plan.duration + cfg.settle_time) / dt))
         tau = np.zeros(len(jm.names))
         held = tau.tolist()
-        wall0 = time.perf_counter()
+        wall0, render_wall = time.perf_counter(), 0.0
         for k in range(n_steps):
             t = k * dt
             if k % decim == 0:
@@ -199,8 +216,10 @@ def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camer
                     fell, fall_t = True, t
                     break
             if frame_every is not None and k % frame_every == 0:
+                r0 = time.perf_counter()
                 frames.append(render(pb, cid, robot.com_world(), camera))
-        wall = time.perf_counter() - wall0
+                render_wall += time.perf_counter() - r0
+        wall = time.perf_counter() - wall0 - render_wall  # simulation and control only: rendering apart
         log.update(fell=fell, fall_time=fall_t, fall_reason=reason, body_contact=first_body,
                    body_contact_time=first_body_t, landing_error=landing_error,
                    friction_ratio=ratios, slip_max=slip_max, torque_ratio_max=torque_ratio,

@@ -113,9 +113,23 @@ def build_plan(task: dict):
     return plan, terrain
 
 
+def picture_names(family: str, terrain_id: str, snapshots: bool, gif: bool) -> list[str]:
+    return ([f"snapshots_{family}.png"] if snapshots else []) + \
+        ([f"episode_{family}_{terrain_id}.gif"] if gif else [])
+
+
 def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
+    """One simulated episode; with task['pictures'] ({out_dir, snapshots, gif, fps}) the same
+    simulation also renders its pictures (the camera does not step the physics)."""
+    from pipeline.sim.episode import Camera, write_pictures
     plan, terrain = build_plan(task)
-    metrics, _, _ = simulate_episode(plan, terrain, sim_config_from_dict(task["sim"]))
+    pics = task.get("pictures")
+    metrics, _, frames = simulate_episode(plan, terrain, sim_config_from_dict(task["sim"]),
+                                          camera=Camera(fps=pics["fps"]) if pics else None)
+    if pics:
+        png, gif = picture_names(task["family"], task["terrain_id"], pics["snapshots"], False), \
+            picture_names(task["family"], task["terrain_id"], False, pics["gif"])
+        write_pictures(frames, pics["out_dir"], png[0] if png else None, gif[0] if gif else None, pics["fps"])
     row = {k: task[k] for k in ("terrain_id", "family", "method", "prediction_steps", "variant", "plan_success")}
     row["cycles"] = len(task["trajectories"])
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics})

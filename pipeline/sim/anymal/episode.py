@@ -130,7 +130,7 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
         frames = []
         frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         n_steps = int(round(plan.duration / dt))
-        wall0 = time.perf_counter()
+        wall0, render_wall = time.perf_counter(), 0.0
         k = 0
         for k in range(n_steps):
             t = k * dt
@@ -194,8 +194,10 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
                     fell, fall_t = True, t
                     break
             if frame_every is not None and k % frame_every == 0:
+                r0 = time.perf_counter()
                 frames.append(render(pb, cid, robot.com_world(), camera))
-        wall = time.perf_counter() - wall0
+                render_wall += time.perf_counter() - r0
+        wall = time.perf_counter() - wall0 - render_wall  # simulation and control only: rendering apart
         err = np.linalg.norm(np.asarray(log["com"]) - np.asarray(log["com_ref"]), axis=1)
         ori = np.asarray(log["ori_err_deg"])
         com_rms = float(np.sqrt(np.mean(err ** 2)))

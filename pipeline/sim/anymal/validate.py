@@ -31,6 +31,7 @@ from pipeline.sim.anymal.controller import AnymalGains
 from pipeline.sim.anymal.episode import AnymalSimConfig, AnymalThresholds, simulate_gait
 from pipeline.sim.anymal.plan import GaitPlan, gait_plan, nominal_trot
 from pipeline.sim.anymal.reach import plan_reach
+from pipeline.sim.episode import Camera, write_pictures
 
 FALLBACKS = ("none", "flat_map")
 F64 = pa.float64()
@@ -217,7 +218,12 @@ def validate_gait_task(task: dict, seed=None) -> dict[str, list[dict]]:
         return {"episodes": [row]}
     row["swing_min"] = swing_min(plan)
     row.update(plan_reach(plan))
-    metrics, _, _ = simulate_gait(plan, _sim_config(vc))
+    pics = task.get("pictures")  # {out_dir, tag, snapshots, gif, fps}: rendered in this simulation
+    cam = Camera(fps=pics["fps"], distance=1.8, yaw=40.0, pitch=-15.0) if pics else None
+    metrics, _, frames = simulate_gait(plan, _sim_config(vc), camera=cam)
+    if pics:
+        write_pictures(frames, pics["out_dir"], f"snapshots_{pics['tag']}.png" if pics["snapshots"] else None,
+                       f"episode_{pics['tag']}.gif" if pics["gif"] else None, pics["fps"])
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics and k not in row})
     row["success"], row["fell"] = metrics["success"], metrics["fell"]
     return {"episodes": [row]}
