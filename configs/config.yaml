@@ -97,6 +97,7 @@ lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch
   families: [moderate, large]
   split: all                 # train (as the thesis reports) and test (held out) rows apart
   max_terrains_per_family: -1
+  reuse_augment: true        # lg on augment's train terrains with the final oracle: taken from augment (same rollout)
 validate:                    # Talos whole-body validation in PyBullet (pipeline/sim, issue 13)
   n_episodes: 2              # per method / prediction steps / family; -1 = all
   sources: [rollouts, lg-rollouts]   # planned episodes from these stages (same trajectories.parquet schema)

@@ -8,7 +8,8 @@ kept in the stage's shards, so a killed run resumes at the iteration and shard w
 
 Outputs: iterations.parquet + table6.md (episodic LG success per iteration and family, dataset
 size, points added, recovery lengths), lg_cycles / lg_episodes / recoveries.parquet (with an
-`iteration` column), dataset.parquet (D of the last iteration, rows tagged by origin),
+`iteration` column), lg_trajectories.parquet (the episodes of each family's published oracle:
+lg-rollouts reuses them for its train terrains), dataset.parquet (D of the last iteration, rows tagged by origin),
 iter_<i>/oracle_<family>.{safetensors,json} for every iteration and final/ = the iteration with
 the best episodic success per family, large slopes over their window (later iterations win ties;
 the thesis uses "the oracle with the best prediction accuracy"), success_per_iteration.png.
@@ -36,7 +37,7 @@ STAGE = Stage(
     inputs=("terrains", "kinematics", "ground-truth", "oracle-dataset"),
     config={"augment": AugmentConfig, "oracle": OracleConfig, "oracle_dataset": OracleDatasetConfig,
             "rhp": RHPConfig, "formulation": FormulationConfig, "solver": SolverConfig},
-    outputs=("iterations.parquet", "table6.md", "lg_cycles.parquet", "lg_episodes.parquet",
+    outputs=("iterations.parquet", "table6.md", "lg_cycles.parquet", "lg_episodes.parquet", "lg_trajectories.parquet",
              "recoveries.parquet", "dataset.parquet"),
     description="DAgger-style targeted augmentation: O_i on D_i, LG rollouts, recoveries, Table 6",
 )
@@ -73,7 +74,7 @@ def compute(ctx: StageContext) -> dict:
         raise RuntimeError(f"augment: no {acfg.split} terrain of the dataset's families {families}")
     shared = shared_task_params(ctx)
     ref = rejoin_reference(gt_cycles, acfg)
-    rows, lg_cy, lg_ep, recs = [], [], [], []
+    rows, lg_cy, lg_ep, recs, lg_tr = [], [], [], [], {}
     best = {}  # family -> (success, iteration)
     stale = 0
     for it in range(1, acfg.iterations + 1):
@@ -84,6 +85,7 @@ def compute(ctx: StageContext) -> dict:
         t = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS, name=f"lg_iter_{it}", write=False)
         ep, cy = t["episodes"].to_pandas().assign(iteration=it), t["cycles"].to_pandas().assign(iteration=it)
         lg_ep.append(ep), lg_cy.append(cy)
+        lg_tr[it] = t["trajectories"].to_pandas().assign(iteration=it)
         row = {"iteration": it, "strategy": acfg.strategy, "dataset_rows": int(len(dataset))}
         for fam in families:
             whole = ep[ep.family == fam]
@@ -151,6 +153,10 @@ def compute(ctx: StageContext) -> dict:
     ctx.write_table("iterations", table)
     ctx.write_table("lg_cycles", pd.concat(lg_cy, ignore_index=True).drop(columns=["task_id"]))
     ctx.write_table("lg_episodes", pd.concat(lg_ep, ignore_index=True).drop(columns=["task_id"]))
+    # the trajectories of each family's published oracle (lg-rollouts reuses these train episodes)
+    kept = [lg_tr[it][lg_tr[it].family == fam] for fam, (_, it) in sorted(best.items())]
+    ctx.write_table("lg_trajectories", pd.concat(kept or [lg_tr[max(lg_tr)].iloc[:0]], ignore_index=True)
+                    .drop(columns=["task_id"]))
     ctx.write_table("recoveries", pd.DataFrame(recs, columns=["iteration", "task_id", "terrain_id", "family",
                                                               "start_cycle", "cycles", "succeeded", "rejoined"]))
     ctx.write_table("dataset", dataset)

@@ -2,12 +2,16 @@
 7.3.3, 7.4.3): `lg` as the thesis, and `lg-fallback` (ours: a cycle that fails to converge or
 verify is re-planned with the baseline 1-step-prediction RHP). The oracle is the `augment`
 stage's final one per family. Same tables as `rollouts` (pipeline.rhp.rollout), on the train
-terrains (as the thesis reports) and the held-out test terrains (the `split` column)."""
+terrains (as the thesis reports) and the held-out test terrains (the `split` column). `lg` on the
+train terrains is augment's evaluation of that oracle, reused (`lg_rollouts.reuse_augment`)."""
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
-from pipeline.config import ConfigError, check_range
+import pyarrow as pa
+
+from pipeline.config import ConfigError, check_range, to_container
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.parallel import Task
 from pipeline.rhp.loop import GUIDED_METHODS, RHPConfig
@@ -25,6 +29,10 @@ class LGRolloutsConfig:
     families: list[str] = field(default_factory=lambda: ["moderate", "large"])
     split: str = "all"  # train, test or all
     max_terrains_per_family: int = -1  # per split
+    # `lg` episodes augment already rolled out with the final oracle (its train terrains) are
+    # taken from augment, not re-solved (the same rollout; their timings are augment's); false:
+    # every episode solved here
+    reuse_augment: bool = True
 
     def __post_init__(self):
         if not self.methods:
@@ -75,7 +83,14 @@ def compute(ctx: StageContext) -> dict:
                                                         oracle=str(oracle)), affinity=m))
     if not tasks:
         raise ConfigError("lg_rollouts: no terrain matches lg_rollouts.families and lg_rollouts.split")
+    tasks, reused = _reuse_augment_episodes(ctx, tasks) if cfg.reuse_augment else (tasks, {})
     tables = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS)
+    if reused:
+        for name, schema in SCHEMAS.items():
+            full = tables[name].schema
+            extra = pa.Table.from_pandas(reused[name][full.names], schema=full, preserve_index=False)
+            tables[name] = pa.concat_tables([tables[name], extra])
+            ctx.write_table(name, tables[name])
     ep, cy = tables["episodes"].to_pandas(), tables["cycles"].to_pandas()
     summary = {}
     for (m, fam, split), g in ep.groupby(["method", "family", "split"]):
@@ -83,7 +98,46 @@ def compute(ctx: StageContext) -> dict:
         summary[f"{m}-{fam}-{split}"] = {"episodes": int(len(g)), "episode_success": float(g.success.mean()),
                                          "cycles": int(len(c)), "median_solve_time": float(c.solve_time.median()),
                                          "fallback_cycles": int(c.fallback_used.sum())}
-    return {"runs": summary, "oracle_version": ctx.inputs["augment"].version}
+    return {"runs": summary, "oracle_version": ctx.inputs["augment"].version,
+            "reused_augment_episodes": int(len(reused["episodes"])) if reused else 0}
+
+
+def _reuse_augment_episodes(ctx: StageContext, tasks: list) -> tuple[list, dict]:
+    """`lg` on a terrain augment evaluated with the same (final) oracle is the same rollout (same
+    terrain, oracle, RHP / formulation / solver config; the task seed is unused): its cycles,
+    episode and trajectories are taken from augment, not solved again (timings are augment's)."""
+    aug = ctx.inputs["augment"]
+    if "lg_trajectories.parquet" not in aug.manifest["files"]:  # an augment from before this reuse
+        return tasks, {}
+    final = aug.manifest["metrics"].get("final_oracle_iteration", {})
+    same = {n: _same_section(ctx, aug, n) for n in ("rhp", "formulation", "solver")}
+    if not all(same.values()):
+        return tasks, {}
+    tables = {n: aug.read_table(f"lg_{n}") for n in ("cycles", "episodes", "trajectories")}
+    done = {(r.family, r.terrain_id) for r in tables["episodes"].itertuples()
+            if final.get(r.family) == r.iteration}
+    keep, hit = [], set()
+    for t in tasks:
+        p = t.params
+        key = (p["patches"][0]["family"], p["patches"][0]["terrain_id"])
+        if p["method"] == "lg" and key in done:
+            hit.add(key)
+        else:
+            keep.append(t)
+    if not hit:
+        return tasks, {}
+    out = {}
+    for n, df in tables.items():
+        sel = [(f, tid) in hit and final.get(f) == it for f, tid, it in zip(df.family, df.terrain_id, df.iteration)]
+        df = df[sel].drop(columns=["iteration"])
+        out[n] = df.assign(task_id="lg-" + df.terrain_id.astype(str))
+    return keep, out
+
+
+def _same_section(ctx: StageContext, aug, name: str) -> bool:
+    """This stage's config section `name` is the one augment ran with (manifest form)."""
+    mine = json.loads(json.dumps(to_container(ctx.cfg[name]), sort_keys=True, default=str))
+    return aug.manifest["config"].get(name) == mine
 
 
 def run(cfg):

@@ -79,6 +79,24 @@ def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg):
             assert (art.path / "iter_2" / f"oracle_{fam}.{ext}").is_file()
     assert "Table 6" in art.file("table6.md").read_text()
 
+    # lg-rollouts takes augment's train-terrain `lg` episodes of the final oracle: the same rows
+    # as solving them again (timings apart)
+    reused = st.run_by_name("lg-rollouts", make_cfg("lg_rollouts.split=train", "lg_rollouts.max_terrains_per_family=-1"))
+    fresh = st.run_by_name("lg-rollouts", make_cfg("lg_rollouts.split=train", "lg_rollouts.max_terrains_per_family=-1",
+                                                    "lg_rollouts.reuse_augment=false"))
+    n_train = lg[lg.iteration == 1].terrain_id.nunique()
+    assert reused.manifest["metrics"]["reused_augment_episodes"] == n_train > 0
+    assert fresh.manifest["metrics"]["reused_augment_episodes"] == 0
+    timing = {"solve_time", "oracle_time", "wall_time", "task_id"}
+    for name in ("episodes", "cycles", "trajectories"):
+        a, b = reused.read_table(name), fresh.read_table(name)
+        key = [c for c in ("method", "terrain_id", "cycle", "knot") if c in a.columns]
+        a, b = a.sort_values(key).reset_index(drop=True), b.sort_values(key).reset_index(drop=True)
+        assert list(a.columns) == list(b.columns) and len(a) == len(b) > 0
+        for c in a.columns:
+            if c not in timing and "time" not in c:
+                assert a[c].astype(str).tolist() == b[c].astype(str).tolist(), (name, c)
+
 
 def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path):
     store = tmp_path / "killed"
