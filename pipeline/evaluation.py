@@ -85,15 +85,22 @@ def evaluate_gaits(planner, tasks, best, cfg: EvaluateConfig) -> list[dict]:
     return rows
 
 
-def evaluate_rhp(planner, terrains, cfg: EvaluateConfig) -> list[dict]:
-    rows = []
-    per_fam: dict = {}
+def heldout_terrains(terrains, cfg: EvaluateConfig) -> list:
+    """The terrains of `terrain_split`, at most `max_terrains_per_family` per family, in order."""
+    out, per_fam = [], {}
     for t in terrains:
         if cfg.terrain_split != "all" and t.split != cfg.terrain_split:
             continue
         per_fam[t.family] = per_fam.get(t.family, 0) + 1
-        if cfg.max_terrains_per_family != -1 and per_fam[t.family] > cfg.max_terrains_per_family:
-            continue
+        if cfg.max_terrains_per_family == -1 or per_fam[t.family] <= cfg.max_terrains_per_family:
+            out.append(t)
+    return out
+
+
+def evaluate_rhp(planner, terrains, cfg: EvaluateConfig) -> list[dict]:
+    """Every variant on each of the given terrains (see heldout_terrains)."""
+    rows = []
+    for t in terrains:
         for name in cfg.rhp_variants:
             mode, method, ps = RHP_VARIANTS[name]
             row = {"variant": name, "terrain_id": t.terrain_id, "family": t.family}
@@ -111,6 +118,25 @@ def evaluate_rhp(planner, terrains, cfg: EvaluateConfig) -> list[dict]:
                              median_solve_time_s=float(np.median([c.solve_time for c in cyc])) if cyc else math.nan,
                              note=""))
     return rows
+
+
+def _json_value(o):
+    return o.item() if hasattr(o, "item") else str(o)
+
+
+def evaluate_task(params: dict, seed=None) -> dict[str, list[dict]]:
+    """Stage worker: the gait half (part 'gait') or one held-out terrain's RHP variants (part
+    'rhp') through the release loaded in this process; rows as JSON (heterogeneous columns)."""
+    import json
+
+    from pipeline.planner import Planner
+    planner = Planner.load(params["release"])
+    cfg = EvaluateConfig(**params["cfg"])
+    if params["part"] == "gait":
+        rows = evaluate_gaits(planner, params["tasks"], params["best"], cfg)
+    else:
+        rows = evaluate_rhp(planner, [params["terrain"]], cfg)
+    return {"rows": [{"part": params["part"], "row": json.dumps(r, default=_json_value)} for r in rows]}
 
 
 def _stat(v):

@@ -6,8 +6,9 @@ Outputs: gait.parquet (per task x warm start), rhp.parquet (per terrain x varian
 """
 from __future__ import annotations
 
-from pipeline.evaluation import (EvaluateConfig, evaluate_gaits, evaluate_rhp, gait_summary, plot_gait_times,
+from pipeline.evaluation import (EvaluateConfig, evaluate_task, gait_summary, heldout_terrains, plot_gait_times,
                                  report_markdown, rhp_summary)
+from pipeline.parallel import Task
 from pipeline.planner import Planner
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import terrains_from_table
@@ -22,17 +23,29 @@ STAGE = Stage(
 
 
 def compute(ctx: StageContext) -> dict:
+    import dataclasses
+    import json
+
     import pandas as pd
+    import pyarrow as pa
 
     cfg: EvaluateConfig = ctx.config["evaluate"]
-    planner = Planner.load(ctx.inputs["publish"].path)
+    release = str(ctx.inputs["publish"].path)
+    planner = Planner.load(release)
     tasks = ctx.inputs["gait-tasks"].read_table("tasks")
     best = ctx.inputs["gait-search"].read_table("best")
-    grows = evaluate_gaits(planner, tasks, best, cfg)
+    terrains = heldout_terrains(terrains_from_table(ctx.inputs["terrains"].read_table("patches")), cfg)
+    base = {"release": release, "cfg": dataclasses.asdict(cfg)}
+    # the gait half and each terrain's RHP variants are tasks: two workers, one planner each
+    work = [Task("gait", dict(base, part="gait", tasks=tasks, best=best), cost=10.0 * len(tasks))]
+    work += [Task(f"rhp-{t.terrain_id}", dict(base, part="rhp", terrain=t), cost=float(len(cfg.rhp_variants)))
+             for t in terrains]
+    schema = {"rows": pa.schema([("part", pa.string()), ("row", pa.string())])}
+    out = ctx.map_tasks(evaluate_task, work, schema, write=False)["rows"].to_pylist()
+    grows = [json.loads(r["row"]) for r in out if r["part"] == "gait"]
+    rrows = [json.loads(r["row"]) for r in out if r["part"] == "rhp"]
     if not grows:
         raise RuntimeError(f"evaluate: no {cfg.gait_split} gait task with a verified gait-search answer")
-    terrains = terrains_from_table(ctx.inputs["terrains"].read_table("patches"))
-    rrows = evaluate_rhp(planner, terrains, cfg)
     ctx.write_table("gait", pd.DataFrame(grows))
     ctx.write_table("rhp", pd.DataFrame(rrows, columns=["variant", "terrain_id", "family", "available", "success",
                                                         "cycles_run", "cycles_succeeded", "fallback_cycles",
