@@ -108,8 +108,13 @@ def test_bench_sim_replan_resolves_published_episodes_with_overrides(make_cfg):
     cfg = make_cfg()
     st.run_by_name("rollouts", cfg)
     root = str(st.store_of(cfg).root)
-    plans, sources = _published_plans(root, ["moderate"], ["baseline"], 1, -1)
+    plans, sources = _published_plans(root, ["moderate"], ["baseline"], 1, -1, split="all")
     assert len(plans) == 1 and "rollouts" in sources
+    every = {t.terrain_id for _, _, t, _ in _published_plans(root, ["moderate"], ["baseline"], 9, -1, split="all")[0]}
+    per_split = {sp: _published_plans(root, ["moderate"], ["baseline"], 9, -1, split=sp)[0] for sp in ("test", "train")}
+    for sp, got in per_split.items():  # the published episodes of that split only
+        assert {t.split for _, _, t, _ in got} <= {sp}
+    assert {t.terrain_id for got in per_split.values() for _, _, t, _ in got} == every
     out = _replanned(root, sources, plans, {"lateral_patch_margin": 0.05})
     assert len(out) == 1
     label, fam, terr, trajs = out[0]

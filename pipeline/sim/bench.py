@@ -50,8 +50,10 @@ def _flat_plans(n: int, cycles: int, seed: int):
     return out
 
 
-def _published_plans(root: str, families, methods, n: int, max_cycles: int):
-    """(method, family, terrain, trajectory rows) from the newest published rollouts / lg-rollouts."""
+def _published_plans(root: str, families, methods, n: int, max_cycles: int, split: str = "test"):
+    """(method, family, terrain, trajectory rows) from the newest published rollouts / lg-rollouts,
+    episodes of `split` (test: the held-out terrains, as `rollouts` plans them; lg-rollouts also
+    holds train terrains) or all."""
     import pandas as pd
 
     from pipeline.terrain import terrain_from_rows
@@ -73,6 +75,8 @@ def _published_plans(root: str, families, methods, n: int, max_cycles: int):
             continue
         sources[stage] = str(d)
         eps = pd.read_parquet(d / "episodes.parquet")
+        if split != "all":
+            eps = eps[eps.split == split]
         trs = pd.read_parquet(d / "trajectories.parquet")
         for (method, fam), g in eps[eps.method.isin(methods) & eps.family.isin(families)].sort_values(
                 "terrain_id").groupby(["method", "family"]):
@@ -174,13 +178,15 @@ def main(argv=None) -> int:
     ap.add_argument("--replan", action="append", default=[],
                     help="formulation overrides key=value[,...]: baseline re-solved with them (repeatable)")
     ap.add_argument("--replan-only", action="store_true", help="simulate only the re-solved plans")
+    ap.add_argument("--split", default="test", choices=("test", "train", "all"),
+                    help="terrain split of the published episodes (test: held out, as rollouts plans them)")
     args = ap.parse_args(argv)
     fams, methods = args.families.split(","), args.methods.split(",")
     rates = [float(r) for r in args.control_rates.split(",")]
     variants = [o for o in (parse_overrides(text) for text in args.replan) if o]  # all checked before work
     if args.replan_only and not variants:
         raise SystemExit("--replan-only: give at least one --replan key=value[,...]")
-    plans, sources = _published_plans(args.plans, fams, methods, args.episodes, args.max_cycles)
+    plans, sources = _published_plans(args.plans, fams, methods, args.episodes, args.max_cycles, args.split)
     if variants:
         if "rollouts" not in sources:
             raise SystemExit("--replan: no published rollouts to re-solve")
@@ -191,6 +197,7 @@ def main(argv=None) -> int:
     if not plans:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
+               "split": args.split,
                "plans": sources, "replan": variants, "groups": {}}
     rows = {}
     for method, fam, terr, trajs in plans:
