@@ -32,10 +32,24 @@ def _solve_chunk(model_name: str, objective: str, v: float, T: float, slope: flo
     classes = []
     for k in sc.order:
         P, r, ok = sc.results[k]
-        classes.append({"key": [int(x) for x in k], "pattern": np.asarray(P, int).tolist(), "verified": bool(ok),
-                        "cost": float(r.cost) if ok else None,
-                        "gait_pattern": np.asarray(r.gait_pattern, int).tolist() if ok else None})
+        c = {"key": _bits(k), "verified": bool(ok)}
+        if ok:  # what polish and tie_broken read; an unverified class needs only its key
+            c.update(pattern=_bits(P), cost=float(r.cost), gait_pattern=_bits(r.gait_pattern))
+        classes.append(c)
     return {"classes": classes, "wall_time": time.perf_counter() - t0}
+
+
+def _bits(a) -> str:
+    """A 0/1 contact matrix (or a class key) as digits, rows separated by '|' (compact JSON)."""
+    a = np.asarray(a, int)
+    return "|".join("".join(str(int(x)) for x in row) for row in np.atleast_2d(a))
+
+
+def _unbits(v) -> np.ndarray:
+    """Inverse of _bits; also reads the nested lists of earlier checkpoints."""
+    if isinstance(v, str):
+        return np.array([[int(ch) for ch in row] for row in v.split("|")], int)
+    return np.asarray(v, int)
 
 
 def _tagged(tag, fn, *args):
@@ -45,7 +59,7 @@ def _tagged(tag, fn, *args):
 def _as_result(c: dict) -> GaitSolveResult:
     """A checkpointed verified class as the result object tie_broken and polish read."""
     return GaitSolveResult(status="checkpoint", success=True, cost=float(c["cost"]),
-                           gait_pattern=np.asarray(c["gait_pattern"], int), phase_durations=None,
+                           gait_pattern=_unbits(c["gait_pattern"]), phase_durations=None,
                            x=np.zeros(0), trajectory={}, wall_time=0.0, iterations=0)
 
 
@@ -93,14 +107,15 @@ def enumerate_checkpointed(model, objective: str, v: float, T: float, slope: flo
     sc = PatternScorer(model, objective, v, T, slope, cfg, seed)
     for i in range(len(chunks)):
         for c in state["chunks"][str(i)]["classes"]:
-            k = tuple(c["key"])
+            k = tuple(int(x) for x in _unbits(c["key"]).ravel())
             if k in sc.results:
                 continue
             ok = bool(c["verified"])
             r = _as_result(c) if ok else GaitSolveResult(
                 status="checkpoint", success=False, cost=float("inf"), gait_pattern=None,
                 phase_durations=None, x=np.zeros(0), trajectory={}, wall_time=0.0, iterations=0)
-            sc.results[k] = (np.asarray(c["pattern"], int), r, ok)
+            P = _unbits(c["pattern"]) if ok else np.asarray(k, int).reshape(model.n_legs, -1)  # the class's canonical form
+            sc.results[k] = (P, r, ok)
             sc.order.append(k)
     solve_time = float(sum(state["chunks"][str(i)]["wall_time"] for i in range(len(chunks))))
     return sc, {"solve_time_s": solve_time, "chunks": len(chunks), "chunks_resumed": resumed,
