@@ -59,7 +59,8 @@ def compute(ctx: StageContext) -> dict:
             t["pictures"] = {"out_dir": str(ctx.out_dir), "snapshots": vcfg.snapshots,
                              "gif": vcfg.gif and not seen, "fps": vcfg.gif_fps}
             seen.add(t["family"])
-            pictures += picture_names(t["family"], t["terrain_id"], vcfg.snapshots, t["pictures"]["gif"])
+            png, gif = picture_names(t["family"], t["terrain_id"])
+            pictures += [n for n, on in ((png, vcfg.snapshots), (gif, t["pictures"]["gif"])) if on]
     tasks = [Task.of(t, task_id=f"{t['method']}-ps{t['prediction_steps']}-{t['terrain_id']}-{t['variant']}",
                      cost=float(sum(len(r["time"]) for r in t["trajectories"])))
              for t in raw]

@@ -113,9 +113,9 @@ def build_plan(task: dict):
     return plan, terrain
 
 
-def picture_names(family: str, terrain_id: str, snapshots: bool, gif: bool) -> list[str]:
-    return ([f"snapshots_{family}.png"] if snapshots else []) + \
-        ([f"episode_{family}_{terrain_id}.gif"] if gif else [])
+def picture_names(family: str, terrain_id: str) -> tuple[str, str]:
+    """(snapshots PNG, episode GIF) file names of a picture episode."""
+    return f"snapshots_{family}.png", f"episode_{family}_{terrain_id}.gif"
 
 
 def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
@@ -127,9 +127,9 @@ def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     metrics, _, frames = simulate_episode(plan, terrain, sim_config_from_dict(task["sim"]),
                                           camera=Camera(fps=pics["fps"]) if pics else None)
     if pics:
-        png, gif = picture_names(task["family"], task["terrain_id"], pics["snapshots"], False), \
-            picture_names(task["family"], task["terrain_id"], False, pics["gif"])
-        write_pictures(frames, pics["out_dir"], png[0] if png else None, gif[0] if gif else None, pics["fps"])
+        png, gif = picture_names(task["family"], task["terrain_id"])
+        write_pictures(frames, pics["out_dir"], png if pics["snapshots"] else None, gif if pics["gif"] else None,
+                       pics["fps"])
     row = {k: task[k] for k in ("terrain_id", "family", "method", "prediction_steps", "variant", "plan_success")}
     row["cycles"] = len(task["trajectories"])
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics})
