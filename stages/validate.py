@@ -2,21 +2,23 @@
 
 Plans come from the stages named in `validate.sources` (`rollouts`: baseline / MF-RHP;
 `lg-rollouts`: LG-RHP, methods `lg` and `lg-fallback`), same `trajectories.parquet` schema; both
-are declared inputs, so a missing one is produced first and its version is part of this stage's."""
+are declared inputs, so a missing one is produced first and its version is part of this stage's.
+`validate.online_methods` (ours): the `publish` release's planner also plans the first terrains
+of each family online in closed loop, every cycle from the simulated state (variant `online`)."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
 from pipeline.checks import ConfigError
-from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, picture_names, summary_table,
-                                   to_markdown, validate_episode_task)
+from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, online_tasks, picture_names,
+                                   summary_table, to_markdown, validate_episode_task, validate_online_task)
 from pipeline.parallel import Task
 from pipeline.stage import Stage, StageContext, execute
 
 STAGE = Stage(
     name="validate",
-    inputs=("terrains", "rollouts", "lg-rollouts"),
+    inputs=("terrains", "rollouts", "lg-rollouts", "publish"),
     config={"validate": ValidateConfig},
     outputs=("episodes.parquet", "summary.csv", "report.md", "failures.parquet"),
     description="Talos whole-body validation of the planned episodes (baseline and LG-RHP): falls, tracking, "
@@ -43,6 +45,10 @@ def _planned(ctx: StageContext, vcfg: ValidateConfig) -> tuple[pd.DataFrame, pd.
     return episodes, trajectories
 
 
+def _episode_or_online(task: dict, seed=None):
+    return (validate_online_task if "release" in task else validate_episode_task)(task, seed)
+
+
 def compute(ctx: StageContext) -> dict:
     vcfg: ValidateConfig = ctx.config["validate"]
     patches = ctx.inputs["terrains"].read_table("patches")
@@ -64,7 +70,14 @@ def compute(ctx: StageContext) -> dict:
     tasks = [Task.of(t, task_id=f"{t['method']}-ps{t['prediction_steps']}-{t['terrain_id']}-{t['variant']}",
                      cost=float(sum(len(r["time"]) for r in t["trajectories"])))
              for t in raw]
-    tables = ctx.map_tasks(validate_episode_task, tasks, SCHEMAS)
+    if vcfg.online_methods:
+        n_cycles = vcfg.online_max_cycles
+        if n_cycles == -1:  # as many cycles as the rollouts planned per episode
+            n_cycles = int(ctx.inputs["rollouts"].manifest["config"]["rhp"]["max_cycles"])
+        online = online_tasks(episodes_in[episodes_in.source == "rollouts"], patches, vcfg,
+                              str(ctx.inputs["publish"].path), n_cycles)
+        tasks += [Task.of(t, task_id=f"online-{t['method']}-{t['terrain_id']}", cost=400.0 * n_cycles) for t in online]
+    tables = ctx.map_tasks(_episode_or_online, tasks, SCHEMAS)
     episodes = tables["episodes"].to_pandas()
     if episodes.empty:
         raise RuntimeError("validate: every episode task failed (see failures.parquet)")
@@ -77,11 +90,16 @@ def compute(ctx: StageContext) -> dict:
     by_method = {m: {"episodes": int(len(g)), "no_fall_pct": float(100 * (~g.fell).mean()),
                      "no_body_contact_pct": float(100 * (~g.body_contact).mean()),
                      "com_rms_mean": float(g.com_rms.mean())} for m, g in plan_rows.groupby("method")}
+    on = episodes[episodes.variant == "online"]
+    online = {m: {"episodes": int(len(g)), "no_fall_pct": float(100 * (~g.fell).mean()),
+                  "plan_success_pct": float(100 * g.plan_success.mean()),
+                  "past_large_slope": int(g.past_large_slope.fillna(False).sum()),
+                  "large_episodes": int(g.past_large_slope.notna().sum())} for m, g in on.groupby("method")}
     return {"episodes": len(episodes), "sources": list(vcfg.sources),
             "no_fall_pct_plan": float(100 * (~plan_rows.fell).mean()),
             "no_body_contact_pct_plan": float(100 * (~plan_rows.body_contact).mean()),
             "success_pct_plan": float(100 * plan_rows.success.mean()),
-            "com_rms_mean_plan": float(plan_rows.com_rms.mean()), "by_method": by_method,
+            "com_rms_mean_plan": float(plan_rows.com_rms.mean()), "by_method": by_method, "online": online,
             "real_time_factor_median": float(episodes.real_time_factor.median()),
             "infeasible_called_failure": bool((~episodes[episodes.variant != "plan"].success).all()),
             "pictures": pictures}

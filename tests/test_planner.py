@@ -417,3 +417,77 @@ def test_smoke_evaluate(release):
     rep = art.file("report.md").read_text()
     assert "Table 7" in rep and "93.66" in rep and "baseline-ps1" in rep
     assert art.file("gait_times.png").stat().st_size > 1000
+
+
+def test_online_closed_loop_walks_talos_in_pybullet(release):
+    """The release's planner walks Talos in PyBullet cycle by cycle (pipeline.sim.online): without
+    feedback each cycle starts from the planner's own prediction (the same cycles as Planner.rhp);
+    with feedback from the simulated state, which differs from the prediction."""
+    from pipeline.sim.episode import SimConfig
+    from pipeline.sim.online import simulate_online
+
+    p = Planner.load(release["folder"])
+    t = p.check_terrain(SAMPLE)
+    cfg = SimConfig(settle_time=0.3)
+    ref = list(p.rhp(t, n_cycles=2, mode="baseline"))
+    assert len(ref) == 2 and all(c.success for c in ref)
+    m0, _, _, c0 = simulate_online(p, t, cfg, mode="baseline", n_cycles=2, feedback=())
+    assert not m0["fell"] and m0["plan_success"] and m0["steps_landed"] == 2, m0
+    assert np.allclose(c0[1]["x_init"], ref[0].next_state.x, atol=1e-6)
+    assert all(np.allclose(a["footstep"], b.footstep, atol=1e-4) for a, b in zip(c0, ref))
+    m1, _, _, c1 = simulate_online(p, t, cfg, mode="baseline", n_cycles=2)  # every measured quantity
+    x_pred, x_meas = ref[0].next_state.x, np.asarray(c1[1]["x_init"])
+    assert not c1[1]["from_prediction"] and m1["cycles_from_prediction"] == 0
+    assert np.abs(x_meas - x_pred).max() > 1e-3  # the simulated state, not the prediction
+    assert np.linalg.norm(x_meas[:3] - x_pred[:3]) < 0.05 and m1["state_jump_com"] < 0.05
+    assert not m1["fell"] and m1["steps_landed"] == 2, m1
+
+
+def test_online_feedback_names_are_checked_and_measured_feet_land_on_their_patch(release):
+    from pipeline.checks import ConfigError
+    from pipeline.planner.inputs import check_state
+    from pipeline.sim.online import measured_state, simulate_online
+
+    p = Planner.load(release["folder"])
+    t = p.check_terrain(SAMPLE)
+    with pytest.raises(ConfigError, match=r"feedback: got \['com', 'velocity'\]; allowed: .*'com_vel'"):
+        simulate_online(p, t, None, feedback=("com", "velocity"))
+    st = p.initial_state(t)
+    meas = {"com": st.x[:3] + 0.01, "com_vel": np.full(3, 0.1), "L": np.full(3, 2.0),
+            "soles": {"L": st.feet["L"] + [0.3, 0.02, 0.03], "R": st.feet["R"] + [0.01, 0.0, -0.002]}}
+    new = measured_state(meas, st, t)
+    check_state(new, t, p.reach)  # the planner accepts it: each sole on its patch (clipped inside)
+    assert np.allclose(new.x, np.r_[meas["com"], meas["com_vel"], meas["L"]])
+    patch = t.patches[st.foot_patch["L"]]
+    assert patch.contains(new.feet["L"], tol=1e-6)  # 10 cm off its front edge: clipped 1 mm inside
+    assert new.feet["L"][0] == pytest.approx(patch.vertices[:, 0].max() - 1e-3, abs=1e-6)
+    assert new.feet["R"] == pytest.approx(st.feet["R"] + [0.01, 0.0, 0.0], abs=1e-9)  # onto the plane
+    only_com = measured_state(meas, st, t, feedback=("com",))
+    assert np.allclose(only_com.x[3:], st.x[3:]) and np.allclose(only_com.feet["R"], st.feet["R"])
+
+
+def test_validate_online_task_row_fits_the_episode_schema(release):
+    """validate's closed-loop task (variant online) on a published terrain: one planned step
+    walked, the row self-describing (execution, feedback) and inside EPISODE_SCHEMA."""
+    import dataclasses
+
+    import pyarrow as pa
+
+    from pipeline.sim.validate import EPISODE_SCHEMA, ValidateConfig, validate_online_task
+
+    store = st.store_of(release["cfg"])
+    patches = store.load("terrains", store.latest("terrains")).read_table("patches")
+    tid = sorted(patches[patches.family == "moderate"].terrain_id.unique())[0]
+    vcfg = ValidateConfig(settle_time=0.3, online_methods=["baseline"], online_feedback=["com", "feet"])
+    task = {"terrain_id": tid, "family": "moderate", "method": "baseline", "release": str(release["folder"]),
+            "patches": patches[patches.terrain_id == tid].to_dict("records"), "feedback": ["com", "feet"],
+            "n_cycles": 1, "sim": dataclasses.asdict(vcfg.sim_config())}
+    row = validate_online_task(task)["episodes"][0]
+    assert row["variant"] == "online" and row["execution"] == "closed-loop" and row["feedback"] == "com,feet"
+    assert row["plan_success"] and row["cycles"] == 1 and row["steps_landed"] == 1 and not row["fell"], row
+    assert row["past_large_slope"] is None and row["large_step"] is None  # a moderate terrain
+    table = pa.Table.from_pylist([row], schema=EPISODE_SCHEMA)
+    assert table.column("execution")[0].as_py() == "closed-loop"
+    from pipeline.checks import ConfigError
+    with pytest.raises(ConfigError, match="validate.online_methods"):
+        ValidateConfig(online_methods=["lgg"])

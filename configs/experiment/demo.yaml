@@ -40,8 +40,10 @@ gait_search:
 augment:
   iterations: 3
 validate:
-  methods: [baseline, baseline-wb, lg, lg-fallback]   # the issue's table: baseline (thesis, ours) vs LG-RHP
+  methods: [baseline, baseline-wb, lg]   # the issue's table: baseline (thesis, ours) vs LG-RHP; lg-fallback walks online
   n_episodes: 1      # per method / family: 6 episodes + 2 infeasible copies + 2 picture runs
   max_cycles: 4      # the first 4 executed cycles (~9 s simulated) of each planned episode
+  online_n_episodes: 1   # closed loop: baseline-wb and lg-fallback on 1 moderate + 1 large test terrain
+  online_max_cycles: 4   # the same 4 cycles
 validate_gait:
   slope_fallback: flat_map   # the demo's ANYmal map is flat only: the 20 deg point selects on it (ours)

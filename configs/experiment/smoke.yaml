@@ -52,3 +52,6 @@ validate:
   settle_time: 0.3
   gif: false
   snapshots: false
+  online_methods: [baseline]   # one closed-loop step per family (tests/test_planner.py walks 2)
+  online_n_episodes: 1
+  online_max_cycles: 1

@@ -12,6 +12,13 @@ with these formulation overrides (the published rollouts' config, polytopes and 
 e.g. `lateral_patch_margin=0.05`, ours) and simulated as method `baseline[key=value]`, beside
 the published plans. Repeat `--replan` to compare several override sets in the same run.
 
+`--online`: the same terrains planned *online in closed loop* (ours, pipeline/sim/online.py) by
+the published release (`--plans`' publish artifact): every cycle from the simulated state
+(`--feedback`, repeatable: which measured quantities; one group per set), for each of
+`--online-methods` (baseline methods plan with 1 prediction step, `lg` / `lg-fallback` with the
+oracle), as method `online[<feedback>]/<method>`; `--online-cycles` cycles (default: the
+rollouts' rhp.max_cycles).
+
     python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles -1] [--control-rates 1000,500]
 """
 from __future__ import annotations
@@ -24,8 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.bench import stats, write_bench
+from pipeline.sim.metrics import past_large_slope
 
-METRICS = ("fell", "fall_reason", "fall_time", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
+METRICS = ("large_step", "past_large_slope", "plan_success", "cycles_from_prediction", "fell", "fall_reason", "fall_time", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
            "steps_planned", "landing_error_max", "slip_max", "torque_ratio_max", "torque_ratio_joint",
            "friction_violation_fraction", "real_time_factor", "qp_failures", "sim_time")
 
@@ -162,6 +170,56 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
     return out
 
 
+def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str, methods, feedbacks,
+                 n_cycles: int, rate: float):
+    """(label, family, terrain, metrics) for the closed-loop online episodes: the terrains of the
+    published plans of each family (the first `n` of `split` by terrain id where none)."""
+    import json
+
+    import pandas as pd
+
+    from pipeline.planner import Planner
+    from pipeline.sim.episode import SimConfig
+    from pipeline.sim.online import simulate_online
+    from pipeline.terrain import terrain_from_rows
+
+    planner = Planner.load(Path(root) / "publish")
+    if n_cycles <= 0 and "rollouts" in sources:
+        man = json.loads((Path(sources["rollouts"]) / "manifest.json").read_text())
+        n_cycles = int(man["config"]["rhp"].get("max_cycles", -1))
+    terrains = {}
+    for _, fam, terr, _ in plans:
+        if fam in fams and fam != "flat":
+            terrains.setdefault(fam, {})[terr.terrain_id] = terr
+    tfiles = sorted(glob.glob(f"{root}/terrains/*/patches.parquet"), key=lambda q: Path(q).stat().st_mtime)
+    patches = pd.read_parquet(tfiles[-1]) if tfiles else None
+    for fam in fams:
+        if fam == "flat" or fam in terrains or patches is None:
+            continue
+        sel = patches[(patches.family == fam) & ((patches.split == split) | (split == "all"))]
+        for tid in sorted(sel.terrain_id.unique())[:n]:
+            terrains.setdefault(fam, {})[tid] = terrain_from_rows(sel[sel.terrain_id == tid].to_dict("records"))
+    out = []
+    for fb in feedbacks:
+        for method in methods:
+            mode = method if method in ("lg", "lg-fallback") else "baseline"
+            label = f"online[{','.join(fb) or 'none'}]/{method}"
+            for fam in sorted(terrains):
+                for tid, terr in sorted(terrains[fam].items()):
+                    t0 = time.perf_counter()
+                    m, _, _, cyc = simulate_online(planner, terr, SimConfig(control_rate_hz=rate), mode=mode,
+                                                   method=None if mode != "baseline" else method,
+                                                   prediction_steps=None if mode != "baseline" else 1,
+                                                   n_cycles=n_cycles if n_cycles > 0 else None, feedback=fb)
+                    m["wall_total"] = time.perf_counter() - t0
+                    out.append((label, fam, terr, m))
+                    print(f"{label} {fam} {tid}: fell={m['fell']} ({m.get('fall_reason') or '-'}) steps "
+                          f"{m['steps_landed']}/{m['steps_planned']} planned {m['cycles_succeeded']}/"
+                          f"{m['cycles_planned']} ({m['cycles_from_prediction']} from the prediction), "
+                          f"{m['wall_total']:.0f} s", flush=True)
+    return out, planner.name
+
+
 def main(argv=None) -> int:
     from pipeline.sim.episode import SimConfig, simulate_episode
     from pipeline.sim.plan import plan_from_rows
@@ -178,6 +236,14 @@ def main(argv=None) -> int:
     ap.add_argument("--replan", action="append", default=[],
                     help="formulation overrides key=value[,...]: baseline re-solved with them (repeatable)")
     ap.add_argument("--replan-only", action="store_true", help="simulate only the re-solved plans")
+    ap.add_argument("--online", action="store_true",
+                    help="also plan the same terrains online in closed loop with the published release")
+    ap.add_argument("--online-methods", default="baseline-wb,baseline,lg-fallback")
+    ap.add_argument("--feedback", action="append", default=[],
+                    help="measured quantities the online planner starts each cycle from, e.g. com,feet "
+                         "(repeatable; 'none': the prediction, default com,com_vel,L,feet)")
+    ap.add_argument("--online-cycles", type=int, default=-1, help="online cycles (-1: the rollouts' max_cycles)")
+    ap.add_argument("--online-only", action="store_true", help="simulate only the online episodes")
     ap.add_argument("--split", default="test", choices=("test", "train", "all"),
                     help="terrain split of the published episodes (test: held out, as rollouts plans them)")
     args = ap.parse_args(argv)
@@ -194,12 +260,28 @@ def main(argv=None) -> int:
                                                        for p in _replanned(args.plans, sources, plans, o)]
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
-    if not plans:
+    from pipeline.sim.online import FEEDBACK, check_feedback
+    feedbacks = [check_feedback([] if t == "none" else [x for x in t.split(",") if x]) for t in
+                 (args.feedback or [",".join(FEEDBACK)])]  # checked before any work
+    online = []
+    if args.online:
+        online, release = _online_runs(args.plans, sources, plans, fams, args.episodes, args.split,
+                                       args.online_methods.split(","), feedbacks, args.online_cycles, rates[0])
+    if args.online_only:
+        plans = []
+    if not plans and not online:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
                "split": args.split,
-               "plans": sources, "replan": variants, "groups": {}}
+               "plans": sources, "replan": variants, "groups": {},
+               "online": {"release": release, "feedback": [list(f) for f in feedbacks],
+                          "methods": args.online_methods.split(","), "control_rate_hz": rates[0],
+                          "latency": "none (the simulation waits while the planner solves)"} if args.online else None}
     rows = {}
+    for label, fam, terr, m in online:
+        m["terrain_id"], m["large_step"] = terr.terrain_id, terr.large_step
+        m["past_large_slope"] = past_large_slope(m["fell"], m["steps_landed"], terr.large_step)
+        rows.setdefault((label, fam, rates[0]), []).append(m)
     for method, fam, terr, trajs in plans:
         for rate in rates:
             cfg = SimConfig(control_rate_hz=rate)
@@ -207,7 +289,9 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             m, _, _ = simulate_episode(plan, terr, cfg)
             m["wall_total"] = time.perf_counter() - t0
-            m["terrain_id"] = terr.terrain_id
+            m["terrain_id"], m["large_step"] = terr.terrain_id, terr.large_step
+            m["past_large_slope"] = past_large_slope(m["fell"], m["steps_landed"], terr.large_step)
+            m["plan_success"], m["cycles_from_prediction"] = None, None
             rows.setdefault((method, fam, rate), []).append(m)
             print(f"{method} {fam} {terr.terrain_id} {rate:.0f} Hz: fell={m['fell']} ({m['fall_reason'] or '-'}) "
                   f"steps {m['steps_landed']}/{m['steps_planned']} CoM RMS {m['com_rms']:.3f} m, "
@@ -216,18 +300,20 @@ def main(argv=None) -> int:
         results["groups"][f"{method}/{fam}/{rate:.0f}Hz"] = {
             "method": method, "family": fam, "control_rate_hz": rate,
             "episodes": len(rs), "falls": int(sum(r["fell"] for r in rs)),
+            "past_large_slope": (None if all(r["past_large_slope"] is None for r in rs) else
+                                 int(sum(bool(r["past_large_slope"]) for r in rs))),
             "no_fall_pct": 100.0 * float(np.mean([not r["fell"] for r in rs])),
             "no_body_contact_pct": 100.0 * float(np.mean([not r["body_contact"] for r in rs])),
             "success": int(sum(r["success"] for r in rs)),
             "steps_landed": int(sum(r["steps_landed"] for r in rs)),
             "steps_planned": int(sum(r["steps_planned"] for r in rs)),
-            "com_rms": stats([r["com_rms"] for r in rs]),
-            "landing_error_max": float(np.nanmax([r["landing_error_max"] for r in rs])),
-            "slip_max": float(max(r["slip_max"] for r in rs)),
-            "torque_ratio_max": float(max(r["torque_ratio_max"] for r in rs)),
-            "real_time_factor": stats([r["real_time_factor"] for r in rs]),
-            "sim_time_s": float(sum(r["sim_time"] for r in rs)),
-            "episodes_detail": [{k: r[k] for k in ("terrain_id",) + METRICS} for r in rs],
+            "com_rms": stats([r["com_rms"] for r in rs if "com_rms" in r]),
+            "landing_error_max": float(np.nanmax([r.get("landing_error_max", np.nan) for r in rs] + [0.0])),
+            "slip_max": float(max(r.get("slip_max", 0.0) for r in rs)),
+            "torque_ratio_max": float(max(r.get("torque_ratio_max", 0.0) for r in rs)),
+            "real_time_factor": stats([r["real_time_factor"] for r in rs if "real_time_factor" in r]),
+            "sim_time_s": float(sum(r.get("sim_time", 0.0) for r in rs)),
+            "episodes_detail": [{k: r.get(k) for k in ("terrain_id",) + METRICS} for r in rs],
         }
     path = write_bench("sim", results, root=None if args.out is None else Path(args.out).parent)
     print(f"wrote {path}")

@@ -100,138 +100,195 @@ def _tilt_deg(R: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
 
 
-def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None = None):
-    """Returns (metrics dict, log dict of arrays, list of RGB frames (empty without camera))."""
-    import pybullet as pb
+class EpisodeSim:
+    """One episode in PyBullet, advanced in pieces: `run(t_end)` simulates up to t_end (or a
+    fall), `set_plan(plan)` swaps in an extended plan (closed-loop replanning, pipeline.sim.online)
+    and `measured()` reads the state the planner starts its next cycle from; `finish()` returns
+    (metrics, log arrays, frames) and closes the scene. simulate_episode runs a plan in one piece.
 
-    th = cfg.thresholds
-    dt = 1.0 / cfg.sim_rate_hz
-    decim = int(round(cfg.sim_rate_hz / cfg.control_rate_hz))
-    log_every = max(1, int(round(cfg.sim_rate_hz / cfg.log_rate_hz)))
-    scene = build_scene(terrain, gui=cfg.gui, dt=dt, mu=th.mu)
-    cid = scene.client
-    try:
-        robot = load_placo_talos(cfg.gains)
-        q0 = initial_posture(robot, plan)
-        rid = load_robot(scene, talos_urdf())
-        jm = build_joint_map(pb, cid, rid, robot)
-        nq, nv = len(robot.state.q), len(robot.state.qd)
-        q0 = q0.copy()
-        q0[2] += 0.004  # the box soles are 3 mm below the sole frame: start just above the patches
-        write_state(pb, cid, rid, jm, q0)
-        ctrl = TalosController(robot, plan, q0, dt * decim, cfg.gains)
-        limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in jm.bullet])
-        foot_links, link_names = {}, {-1: "base_link"}
-        for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
-            name = pb.getJointInfo(rid, j, physicsClientId=cid)[12].decode()
-            link_names[j] = name
-            if name in ("leg_left_6_link", "leg_right_6_link", *SOLES.values()):
-                foot_links[j] = "L" if "left" in name else "R"
-        patch_set = set(scene.patch_ids)
-        log = {k: [] for k in ("t", "com", "com_ref", "L", "L_ref", "base_height", "tilt", "sole_L", "sole_R")}
-        landing_error, ratios = [], []
-        slip_max, torque_ratio, torque_joint = 0.0, 0.0, ""
-        contact_start = {"L": None, "R": None}
-        swings = sorted(plan.swings, key=lambda w: w.t1)
-        next_landing = 0
-        fell, fall_t, reason = False, np.nan, ""
-        first_body, first_body_t = "", np.nan  # first non-foot link on the terrain (metrics docstring)
-        frames = []
-        frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
-        n_steps = int(np.ceil((plan.duration + cfg.settle_time) / dt))
-        tau = np.zeros(len(jm.names))
-        held = tau.tolist()
-        wall0, render_wall = time.perf_counter(), 0.0
-        for k in range(n_steps):
-            t = k * dt
-            if k % decim == 0:
-                q, qd = read_state(pb, cid, rid, jm, nq, nv)
-                full = ctrl.torques(t, q, qd)
+    The initial posture is the first plan's (IK, at rest); a plan given to set_plan must keep the
+    earlier knots (only its later cycles are new)."""
+
+    def __init__(self, plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None = None):
+        import pybullet as pb
+
+        self.pb, self.plan, self.cfg, self.camera = pb, plan, cfg, camera
+        self.th = cfg.thresholds
+        self.dt = 1.0 / cfg.sim_rate_hz
+        self.decim = int(round(cfg.sim_rate_hz / cfg.control_rate_hz))
+        self.log_every = max(1, int(round(cfg.sim_rate_hz / cfg.log_rate_hz)))
+        self.scene = build_scene(terrain, gui=cfg.gui, dt=self.dt, mu=self.th.mu)
+        cid = self.cid = self.scene.client
+        try:
+            robot = self.robot = load_placo_talos(cfg.gains)
+            q0 = initial_posture(robot, plan)
+            rid = self.rid = load_robot(self.scene, talos_urdf())
+            self.jm = build_joint_map(pb, cid, rid, robot)
+            self.nq, self.nv = len(robot.state.q), len(robot.state.qd)
+            q0 = q0.copy()
+            q0[2] += 0.004  # the box soles are 3 mm below the sole frame: start just above the patches
+            write_state(pb, cid, rid, self.jm, q0)
+            self.ctrl = TalosController(robot, plan, q0, self.dt * self.decim, cfg.gains)
+            self.limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in self.jm.bullet])
+            self.foot_links, self.link_names = {}, {-1: "base_link"}
+            for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
+                name = pb.getJointInfo(rid, j, physicsClientId=cid)[12].decode()
+                self.link_names[j] = name
+                if name in ("leg_left_6_link", "leg_right_6_link", *SOLES.values()):
+                    self.foot_links[j] = "L" if "left" in name else "R"
+        except BaseException:
+            self.scene.disconnect()
+            raise
+        self.patch_set = set(self.scene.patch_ids)
+        self.log = {k: [] for k in ("t", "com", "com_ref", "L", "L_ref", "base_height", "tilt", "sole_L", "sole_R")}
+        self.landing_error, self.ratios = [], []
+        self.slip_max, self.torque_ratio, self.torque_joint = 0.0, 0.0, ""
+        self.contact_start = {"L": None, "R": None}
+        self.next_landing = 0
+        self.fell, self.fall_t, self.reason = False, np.nan, ""
+        self.first_body, self.first_body_t = "", np.nan  # first non-foot link on the terrain (metrics docstring)
+        self.frames = []
+        self.frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
+        self.k = 0  # simulator steps done
+        self.held = np.zeros(len(self.jm.names)).tolist()
+        self.wall, self.render_wall = 0.0, 0.0
+        self._swings = sorted(plan.swings, key=lambda w: w.t1)
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
+
+    def set_plan(self, plan: Plan) -> None:
+        self.plan = plan
+        self.ctrl.set_plan(plan)
+        self._swings = sorted(plan.swings, key=lambda w: w.t1)
+
+    def measured(self) -> dict:
+        """The state at the last control step (world): CoM position, velocity (J_com qd), centroidal
+        angular momentum (about the CoM, pinocchio's centroidal map) and sole positions."""
+        r = self.robot
+        h = np.asarray(r.centroidal_map()) @ r.state.qd
+        return {"t": self.t, "com": np.asarray(r.com_world(), float).copy(),
+                "com_vel": np.asarray(r.com_jacobian() @ r.state.qd, float).ravel(),
+                "L": h[3:6].copy(), "soles": {s: r.get_T_world_frame(n)[:3, 3].copy() for s, n in SOLES.items()}}
+
+    def run(self, t_end: float) -> bool:
+        """Simulate until t_end (or a fall); returns False once the robot has fallen."""
+        pb, cid, rid, jm, robot, plan, th = self.pb, self.cid, self.rid, self.jm, self.robot, self.plan, self.th
+        wall0, render0 = time.perf_counter(), self.render_wall
+        n_end = int(np.ceil(t_end / self.dt))
+        while self.k < n_end and not self.fell:
+            k, t = self.k, self.k * self.dt
+            if k % self.decim == 0:
+                q, qd = read_state(pb, cid, rid, jm, self.nq, self.nv)
+                full = self.ctrl.torques(t, q, qd)
                 tau = np.asarray(full)[jm.v_idx]
-                r = np.abs(tau) / np.maximum(limits, 1e-9)
+                r = np.abs(tau) / np.maximum(self.limits, 1e-9)
                 i = int(np.argmax(r))
-                if r[i] > torque_ratio:
-                    torque_ratio, torque_joint = float(r[i]), jm.names[i]
-                held = np.clip(tau, -limits, limits).tolist()
+                if r[i] > self.torque_ratio:
+                    self.torque_ratio, self.torque_joint = float(r[i]), jm.names[i]
+                self.held = np.clip(tau, -self.limits, self.limits).tolist()
             # every simulator step: PyBullet applies a TORQUE_CONTROL command for one step only, so
             # below 1 kHz control the torque is held by re-sending it (zero-order hold)
-            pb.setJointMotorControlArray(rid, jm.bullet_list, pb.TORQUE_CONTROL, forces=held, physicsClientId=cid)
+            pb.setJointMotorControlArray(rid, jm.bullet_list, pb.TORQUE_CONTROL, forces=self.held, physicsClientId=cid)
             pb.stepSimulation(physicsClientId=cid)
-            if k % log_every == 0 or k == n_steps - 1:
-                # robot.* holds the state read at the last control step (<= 1 control period old)
-                soles = {s: robot.get_T_world_frame(n)[:3, 3].copy() for s, n in SOLES.items()}
-                Rt = robot.get_T_world_frame("torso_2_link")[:3, :3]
-                base = robot.get_T_world_frame("base_link")[:3, 3]
-                bh = float(base[2] - min(soles["L"][2], soles["R"][2]))
-                tilt = _tilt_deg(Rt)
-                cref, _, _ = plan.com_ref(t)
-                h = np.asarray(robot.centroidal_map()) @ robot.state.qd
-                log["t"].append(t)
-                log["com"].append(robot.com_world().copy())
-                log["com_ref"].append(cref)
-                log["L"].append(h[3:6])
-                log["L_ref"].append(plan.L_ref(t))
-                log["base_height"].append(bh)
-                log["tilt"].append(tilt)
-                log["sole_L"].append(soles["L"])
-                log["sole_R"].append(soles["R"])
-                body = False
-                per_foot = {"L": [], "R": []}
-                for c in pb.getContactPoints(bodyA=rid, physicsClientId=cid):
-                    if c[2] not in patch_set:
-                        continue
-                    side = foot_links.get(c[3])
-                    if side is None:
-                        body = (f"{link_names.get(c[3], str(c[3]))} on patch {scene.patch_ids.index(c[2])} "
-                                f"at {np.round(c[5], 3).tolist()}")
-                    else:
-                        per_foot[side].append(c)
-                contact = plan.in_contact(t)
-                for j, side in enumerate(("L", "R")):
-                    if per_foot[side]:
-                        fn, ratio = friction_ratio(per_foot[side])
-                        if fn > 20.0:  # ignore grazing contacts
-                            ratios.append(ratio)
-                    if contact[j]:
-                        if contact_start[side] is None:
-                            contact_start[side] = (t, None)
-                        t_td, p_ref = contact_start[side]
-                        if t - t_td >= 0.05:
-                            if p_ref is None:
-                                contact_start[side] = (t_td, soles[side].copy())
-                            else:
-                                slip_max = max(slip_max, float(np.linalg.norm((soles[side] - p_ref)[:2])))
-                    else:
-                        contact_start[side] = None
-                while next_landing < len(swings) and t >= swings[next_landing].t1:
-                    w = swings[next_landing]
-                    landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
-                    next_landing += 1
-                if body and not first_body:
-                    first_body, first_body_t = body, t
-                reason = fall_reason(bh, tilt, th)
-                if reason and first_body:
-                    reason += f" (after {first_body} at t {first_body_t:.2f} s)"
-                if reason:
-                    fell, fall_t = True, t
-                    break
-            if frame_every is not None and k % frame_every == 0:
+            self.k += 1
+            if k % self.log_every == 0 or self.k == n_end:
+                self._log_step(t)
+            if self.frame_every is not None and not self.fell and k % self.frame_every == 0:
                 r0 = time.perf_counter()
-                frames.append(render(pb, cid, robot.com_world(), camera))
-                render_wall += time.perf_counter() - r0
-        wall = time.perf_counter() - wall0 - render_wall  # simulation and control only: rendering apart
-        log.update(fell=fell, fall_time=fall_t, fall_reason=reason, body_contact=first_body,
-                   body_contact_time=first_body_t, landing_error=landing_error,
-                   friction_ratio=ratios, slip_max=slip_max, torque_ratio_max=torque_ratio,
-                   torque_ratio_joint=torque_joint, qp_failures=ctrl.failures)
-        metrics = episode_metrics(log, plan, th)
-        metrics["wall_time"] = wall
-        metrics["real_time_factor"] = float((k + 1) * dt / wall) if wall > 0 else np.nan
-        metrics["control_rate_hz"] = cfg.control_rate_hz
-        arrays = {k: np.asarray(v) for k, v in log.items() if isinstance(v, list)}
-        return metrics, arrays, frames
-    finally:
-        scene.disconnect()
+                self.frames.append(render(pb, cid, robot.com_world(), self.camera))
+                self.render_wall += time.perf_counter() - r0
+        # simulation and control only: rendering apart
+        self.wall += time.perf_counter() - wall0 - (self.render_wall - render0)
+        return not self.fell
+
+    def _log_step(self, t: float) -> None:
+        pb, cid, rid, robot, plan, th, log = self.pb, self.cid, self.rid, self.robot, self.plan, self.th, self.log
+        # robot.* holds the state read at the last control step (<= 1 control period old)
+        soles = {s: robot.get_T_world_frame(n)[:3, 3].copy() for s, n in SOLES.items()}
+        Rt = robot.get_T_world_frame("torso_2_link")[:3, :3]
+        base = robot.get_T_world_frame("base_link")[:3, 3]
+        bh = float(base[2] - min(soles["L"][2], soles["R"][2]))
+        tilt = _tilt_deg(Rt)
+        cref, _, _ = plan.com_ref(t)
+        h = np.asarray(robot.centroidal_map()) @ robot.state.qd
+        log["t"].append(t)
+        log["com"].append(robot.com_world().copy())
+        log["com_ref"].append(cref)
+        log["L"].append(h[3:6])
+        log["L_ref"].append(plan.L_ref(t))
+        log["base_height"].append(bh)
+        log["tilt"].append(tilt)
+        log["sole_L"].append(soles["L"])
+        log["sole_R"].append(soles["R"])
+        body = False
+        per_foot = {"L": [], "R": []}
+        for c in pb.getContactPoints(bodyA=rid, physicsClientId=cid):
+            if c[2] not in self.patch_set:
+                continue
+            side = self.foot_links.get(c[3])
+            if side is None:
+                body = (f"{self.link_names.get(c[3], str(c[3]))} on patch {self.scene.patch_ids.index(c[2])} "
+                        f"at {np.round(c[5], 3).tolist()}")
+            else:
+                per_foot[side].append(c)
+        contact = plan.in_contact(t)
+        for j, side in enumerate(("L", "R")):
+            if per_foot[side]:
+                fn, ratio = friction_ratio(per_foot[side])
+                if fn > 20.0:  # ignore grazing contacts
+                    self.ratios.append(ratio)
+            if contact[j]:
+                if self.contact_start[side] is None:
+                    self.contact_start[side] = (t, None)
+                t_td, p_ref = self.contact_start[side]
+                if t - t_td >= 0.05:
+                    if p_ref is None:
+                        self.contact_start[side] = (t_td, soles[side].copy())
+                    else:
+                        self.slip_max = max(self.slip_max, float(np.linalg.norm((soles[side] - p_ref)[:2])))
+            else:
+                self.contact_start[side] = None
+        while self.next_landing < len(self._swings) and t >= self._swings[self.next_landing].t1:
+            w = self._swings[self.next_landing]
+            self.landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
+            self.next_landing += 1
+        if body and not self.first_body:
+            self.first_body, self.first_body_t = body, t
+        reason = fall_reason(bh, tilt, th)
+        if reason and self.first_body:
+            reason += f" (after {self.first_body} at t {self.first_body_t:.2f} s)"
+        if reason:
+            self.fell, self.fall_t, self.reason = True, t, reason
+
+    def finish(self):
+        """(metrics dict, log dict of arrays, frames); closes the scene."""
+        try:
+            log = dict(self.log)
+            log.update(fell=self.fell, fall_time=self.fall_t, fall_reason=self.reason, body_contact=self.first_body,
+                       body_contact_time=self.first_body_t, landing_error=self.landing_error,
+                       friction_ratio=self.ratios, slip_max=self.slip_max, torque_ratio_max=self.torque_ratio,
+                       torque_ratio_joint=self.torque_joint, qp_failures=self.ctrl.failures)
+            metrics = episode_metrics(log, self.plan, self.th)
+            metrics["wall_time"] = self.wall
+            metrics["real_time_factor"] = float(self.k * self.dt / self.wall) if self.wall > 0 else np.nan
+            metrics["control_rate_hz"] = self.cfg.control_rate_hz
+            arrays = {k: np.asarray(v) for k, v in log.items() if isinstance(v, list)}
+            return metrics, arrays, self.frames
+        finally:
+            self.scene.disconnect()
+
+
+def simulate_episode(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None = None):
+    """Returns (metrics dict, log dict of arrays, list of RGB frames (empty without camera))."""
+    sim = EpisodeSim(plan, terrain, cfg, camera)
+    try:
+        sim.run(plan.duration + cfg.settle_time)
+    except BaseException:
+        sim.scene.disconnect()
+        raise
+    return sim.finish()
 
 
 def snapshot(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None = None) -> np.ndarray:
@@ -250,4 +307,4 @@ def snapshot(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None
         scene.disconnect()
 
 
-__all__ = ["SimConfig", "Camera", "simulate_episode", "snapshot"]
+__all__ = ["SimConfig", "Camera", "EpisodeSim", "simulate_episode", "snapshot"]

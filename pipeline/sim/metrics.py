@@ -19,6 +19,10 @@ Definitions (all from the simulator's state, world frame):
   |f_t| / f_n exceeds the planner's mu by more than 1 %, and the largest ratio.
 - success: not fell, no body contact, CoM RMS <= `com_rms_max`, every step landed and every
   landing error <= `landing_error_max`.
+- past the large slope (large terrains): not fell, and the foot that stood on the large patch
+  has landed beyond it (steps_landed >= large_step + 3: stepping patch `large_step` is landed by
+  the (large_step + 1)-th step, and that foot's next step is the (large_step + 3)-th). A plan that
+  ends before it does not count, whatever its falls: this is what a "large slope" label measures.
 """
 from __future__ import annotations
 
@@ -42,6 +46,13 @@ class Thresholds:
         check_range("validate.thresholds.com_rms_max", self.com_rms_max, lo=1e-4, hi=1.0)
         check_range("validate.thresholds.landing_error_max", self.landing_error_max, lo=1e-4, hi=1.0)
         check_range("validate.thresholds.mu", self.mu, lo=0.01, hi=2.0)
+
+
+def past_large_slope(fell: bool, steps_landed: int, large_step) -> bool | None:
+    """Walked past the large slope (module doc); None on a terrain without one."""
+    if large_step is None or (isinstance(large_step, float) and np.isnan(large_step)) or int(large_step) < 0:
+        return None
+    return bool(not fell and int(steps_landed) >= int(large_step) + 3)
 
 
 def fall_reason(base_height: float, tilt_deg: float, th: Thresholds) -> str:

@@ -17,8 +17,10 @@ joint torques, given the simulator's state:
 - Trunk (`torso_2_link`) and pelvis (`base_link`) orientation tasks: level, facing +x.
 - Posture task on every joint towards the initial (IK) posture, low weight.
 - URDF torque limits (`enable_torque_limits`), joint limits.
-- Angular momentum: placo's dynamics solver has no momentum task, so it is not tracked; its error
-  against the plan's L is measured (metrics) and reported.
+- Angular momentum: placo's dynamics solver has no momentum task (and no user-defined task from
+  Python: `placo.DynamicsTask` cannot be instantiated), so the QP does not track it; its error
+  against the plan's L is measured (metrics) and reported. The online closed loop
+  (pipeline/sim/online.py) hands the measured L to the planner's next cycle instead.
 
 Tried and dropped (demo plans, 1 kHz; baseline moderate-00003, large-00007, large-00015, the
 falls without a leg-terrain contact; mu 0.212 unless noted): trunk_weight 10 or 100, torque_cost
@@ -235,11 +237,16 @@ class TalosController:
             self.postures.append(task)
         s.enable_torque_limits(True)
         s.enable_joint_limits(g.joint_limits)
-        self.swing_by_side = {"L": [w for w in plan.swings if w.side == "L"],
-                              "R": [w for w in plan.swings if w.side == "R"]}
+        self.set_plan(plan)
         self._was_contact = {"L": True, "R": True}
         self.failures = 0  # QP failures (previous torques kept)
         self._last_tau = None
+
+    def set_plan(self, plan: Plan) -> None:
+        """A plan extended by later cycles (closed-loop replanning): the same earlier knots."""
+        self.plan = plan
+        self.swing_by_side = {"L": [w for w in plan.swings if w.side == "L"],
+                              "R": [w for w in plan.swings if w.side == "R"]}
 
     def _swing(self, side: str, t: float):
         for w in self.swing_by_side[side]:

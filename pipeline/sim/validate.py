@@ -3,7 +3,11 @@
 `validate_episode_task(task, seed)` is the shard worker (module level, picklable). `task` holds
 plain values: terrain patches (PATCH_SCHEMA rows), the episode's `trajectories.parquet` rows (the
 rollouts stage's, self-describing: mass, gravity, world forces, patch ids), the `SimConfig` fields, and an optional perturbation
-(`force_scale`, `com_offset`) that makes a deliberately infeasible plan.
+(`force_scale`, `com_offset`) that makes a deliberately infeasible plan: the planned episode
+played open loop (`execution` "open-loop").
+`validate_online_task(task, seed)`: the published release's planner plans the terrain online in
+closed loop, every cycle from the simulated state (pipeline.sim.online, ours; variant "online",
+`execution` "closed-loop", `feedback` the measured quantities).
 """
 from __future__ import annotations
 
@@ -15,7 +19,8 @@ import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.sim.episode import SimConfig, simulate_episode
-from pipeline.sim.metrics import Thresholds
+from pipeline.sim.metrics import Thresholds, past_large_slope
+from pipeline.sim.online import FEEDBACK, check_feedback
 from pipeline.sim.plan import plan_from_rows
 from pipeline.sim.talos_controller import ControllerGains
 from pipeline.terrain import terrain_from_rows
@@ -35,6 +40,11 @@ EPISODE_SCHEMA = pa.schema([
     ("torque_ratio_max", F64), ("torque_ratio_joint", pa.string()),  # |tau| / URDF limit
     ("friction_violation_fraction", F64), ("friction_ratio_max", F64),
     ("qp_failures", pa.int32()), ("wall_time", F64), ("real_time_factor", F64), ("control_rate_hz", F64),
+    # open-loop: the published plan played as planned; closed-loop: planned online from the simulated
+    # state (feedback: which measured quantities, comma-separated; cycles_from_prediction: cycles the
+    # planner could only solve from its prediction)
+    ("execution", pa.string()), ("feedback", pa.string()), ("cycles_from_prediction", pa.int32()),
+    ("large_step", pa.int32()), ("past_large_slope", pa.bool_()),  # metrics.past_large_slope; null off large terrains
 ])
 SCHEMAS = {"episodes": EPISODE_SCHEMA}
 
@@ -61,6 +71,13 @@ class ValidateConfig:
     gif: bool = True
     gif_fps: float = 10.0
     snapshots: bool = True
+    # closed-loop online planning by the published release (pipeline.sim.online, ours): these
+    # methods (baseline methods with 1 prediction step; lg / lg-fallback with the oracle) on the
+    # first online_n_episodes test terrains of each family; [] = none
+    online_methods: list = field(default_factory=list)
+    online_feedback: list = field(default_factory=lambda: list(FEEDBACK))
+    online_n_episodes: int = 2
+    online_max_cycles: int = -1  # -1: the rollouts' rhp.max_cycles
     thresholds: Thresholds = field(default_factory=Thresholds)
     gains: ControllerGains = field(default_factory=ControllerGains)
 
@@ -80,6 +97,20 @@ class ValidateConfig:
             raise ConfigError(f"validate.n_episodes: got {self.n_episodes}; allowed: a positive count or -1 (all)")
         if self.max_cycles == 0 or self.max_cycles < -1:
             raise ConfigError(f"validate.max_cycles: got {self.max_cycles}; allowed: a positive count or -1 (all)")
+        if self.online_n_episodes == 0 or self.online_n_episodes < -1:
+            raise ConfigError(f"validate.online_n_episodes: got {self.online_n_episodes}; allowed: a positive count or -1")
+        if self.online_max_cycles == 0 or self.online_max_cycles < -1:
+            raise ConfigError(f"validate.online_max_cycles: got {self.online_max_cycles}; allowed: a positive count or -1")
+        from pipeline.formulations.centroidal import METHODS
+        allowed = list(METHODS) + ["lg", "lg-fallback"]
+        self.online_methods = [str(m) for m in self.online_methods]
+        bad = [m for m in self.online_methods if m not in allowed]
+        if bad or len(set(self.online_methods)) != len(self.online_methods):
+            raise ConfigError(f"validate.online_methods: got {self.online_methods}; allowed: distinct names from {allowed}")
+        try:
+            self.online_feedback = list(check_feedback(self.online_feedback))
+        except ConfigError as e:
+            raise ConfigError(f"validate.{e}") from None
         check_range("validate.infeasible_force_scale", self.infeasible_force_scale, lo=0.0, hi=1.0)
         check_range("validate.gif_fps", self.gif_fps, lo=1.0, hi=60.0)
         try:
@@ -133,7 +164,60 @@ def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     row = {k: task[k] for k in ("terrain_id", "family", "method", "prediction_steps", "variant", "plan_success")}
     row["cycles"] = len(task["trajectories"])
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics})
+    row.update(execution="open-loop", feedback="", cycles_from_prediction=None, large_step=terrain.large_step,
+               past_large_slope=past_large_slope(metrics["fell"], metrics["steps_landed"], terrain.large_step))
     return {"episodes": [row]}
+
+
+_PLANNERS: dict = {}
+
+
+def _planner(release: str):
+    """The release's Planner, loaded (hashes verified) once per worker process."""
+    if release not in _PLANNERS:
+        from pipeline.planner import Planner
+        _PLANNERS[release] = Planner.load(release)
+    return _PLANNERS[release]
+
+
+def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
+    """One terrain planned online in closed loop by the release and walked (pipeline.sim.online)."""
+    from pipeline.sim.online import simulate_online
+
+    terrain = terrain_from_rows(task["patches"])
+    method = task["method"]
+    mode = method if method in ("lg", "lg-fallback") else "baseline"
+    planner = _planner(task["release"])
+    m, _, _, cycles = simulate_online(planner, terrain, sim_config_from_dict(task["sim"]), mode=mode,
+                                      method=None if mode != "baseline" else method,
+                                      prediction_steps=None if mode != "baseline" else 1,
+                                      n_cycles=task["n_cycles"], feedback=task["feedback"])
+    row = {"terrain_id": task["terrain_id"], "family": task["family"], "method": method,
+           "prediction_steps": 0 if mode != "baseline" else 1, "variant": "online",
+           "plan_success": bool(m["plan_success"]), "cycles": int(m["cycles_succeeded"])}
+    row.update({k: m[k] for k in EPISODE_SCHEMA.names if k in m and k not in row})
+    row.update(execution="closed-loop", feedback=",".join(task["feedback"]), large_step=terrain.large_step,
+               past_large_slope=past_large_slope(m["fell"], m["steps_landed"], terrain.large_step))
+    return {"episodes": [row]}
+
+
+def online_tasks(episodes: pd.DataFrame, patches: pd.DataFrame, vcfg: ValidateConfig, release: str,
+                 n_cycles: int) -> list[dict]:
+    """One task per online method and terrain: per family, the first online_n_episodes terrains
+    (by id) of the planned episodes' test split, i.e. the terrains the open-loop rows walk first."""
+    sim = asdict(vcfg.sim_config())
+    tasks = []
+    test = episodes[episodes.split == "test"] if "split" in episodes else episodes
+    for fam, g in test.groupby("family", sort=True):
+        ids = sorted(set(g.terrain_id))
+        if vcfg.online_n_episodes > 0:
+            ids = ids[:vcfg.online_n_episodes]
+        for method in vcfg.online_methods:
+            for tid in ids:
+                tasks.append({"terrain_id": tid, "family": fam, "method": method, "release": release,
+                              "patches": patches[patches.terrain_id == tid].to_dict("records"),
+                              "feedback": list(vcfg.online_feedback), "n_cycles": n_cycles, "sim": sim})
+    return tasks
 
 
 def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, patches: pd.DataFrame,
@@ -176,6 +260,11 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
                      "no_body_contact_pct": 100.0 * float((~g.body_contact).mean()),
                      "success_pct": 100.0 * float(g.success.mean()),
                      "steps_landed": f"{int(g.steps_landed.sum())}/{int(g.steps_planned.sum())}",
+                     "plan_success_pct": 100.0 * float(g.plan_success.mean()),
+                     # k/n walked past it, and how many of the n plans (as simulated) reach past it at all
+                     "past_large_slope": (f"{int(g.past_large_slope.fillna(False).sum())}/{len(g)} "
+                                          f"({int((g.steps_planned >= g.large_step + 3).sum())} planned past it)"
+                                          if g.past_large_slope.notna().any() else "-"),
                      "com_rms_mean": g.com_rms.mean(), "com_max": g.com_max.max(), "L_rms_mean": g.L_rms.mean(),
                      "landing_err_max": g.landing_error_max.max(), "slip_max": g.slip_max.max(),
                      "torque_ratio_max": g.torque_ratio_max.max(),
@@ -192,21 +281,24 @@ def _md_table(df: pd.DataFrame) -> str:
 
 
 def side_by_side(summary: pd.DataFrame) -> pd.DataFrame:
-    """One row per family, one column group per method (the issue's baseline vs LG-RHP table)."""
-    s = summary[summary.variant == "plan"]
+    """One row per method and execution (open loop: the published plan; online: closed loop), one
+    column group per family (the issue's baseline vs LG-RHP table)."""
+    s = summary[summary.variant.isin(["plan", "online"])]
     if s.empty:
         return pd.DataFrame()
     rows = []
-    for fam, g in s.groupby("family", sort=True):
-        row = {"family": fam}
+    for (variant, method, ps), g in s.groupby(["variant", "method", "prediction_steps"], sort=True):
+        row = {"method": f"{method}-ps{ps}", "execution": "closed loop (online)" if variant == "online" else "open loop"}
         for r in g.itertuples():
-            m = f"{r.method}-ps{r.prediction_steps}"
-            row[f"{m} no-fall %"] = f"{r.no_fall_pct:.0f} ({r.episodes})"
-            row[f"{m} no leg-terrain contact %"] = f"{r.no_body_contact_pct:.0f}"
-            row[f"{m} CoM RMS"] = f"{r.com_rms_mean:.3f}"
-            row[f"{m} steps"] = r.steps_landed
+            row[f"{r.family}: no fall"] = f"{r.no_fall_pct:.0f} % ({r.episodes})"
+            if r.past_large_slope != "-":
+                row[f"{r.family}: past the large slope"] = r.past_large_slope
+            row[f"{r.family}: no leg-terrain contact"] = f"{r.no_body_contact_pct:.0f} %"
+            row[f"{r.family}: CoM RMS"] = f"{r.com_rms_mean:.3f}"
+            row[f"{r.family}: steps"] = r.steps_landed
         rows.append(row)
-    return pd.DataFrame(rows).fillna("-")
+    out = pd.DataFrame(rows).fillna("-")
+    return out.sort_values(["method", "execution"], kind="stable").reset_index(drop=True)
 
 
 def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") -> str:
@@ -218,14 +310,19 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
     cols = list(summary.columns)
     side = side_by_side(summary)
     out = ["# Whole-body validation (Talos, PyBullet, placo torque control)", "",
-           "## Side by side (planned episodes, variant `plan`)", "",
+           "## Side by side (planned episodes: variant `plan` open loop, `online` closed loop)", "",
+           "`online` columns (ours): the published release plans each cycle from the simulated state "
+           "(pipeline/sim/online.py; no latency: the simulation waits for the planner). "
+           "Past the large slope: no fall and the foot on the large patch landed beyond it "
+           "(pipeline/sim/metrics.py); a plan that ends before does not count. "
            "Per family and method: episodes walked without a fall (%: pelvis height or trunk tilt), "
            "episodes without a non-foot link touching the terrain (%; recorded, the episode goes on), "
            "CoM tracking RMS (m, mean over episodes), steps landed / planned.", "",
            _md_table(side) if not side.empty else "(no planned episode)", "",
            "## Per method, prediction steps, family and variant", "",
            "One row per method, prediction steps and terrain family; `variant` `plan` is the planned "
-           "episode as published by the rollouts stage, `forces_x...` the same plan with its contact "
+           "episode as published by the rollouts stage, `online` planned in closed loop by the release, "
+           "`forces_x...` the same plan with its contact "
            "forces scaled (a deliberately infeasible plan: the validator must call it a failure). "
            "Definitions in `pipeline/sim/metrics.py`. Lengths in m, L in kg m^2/s.", "",
            "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
