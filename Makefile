@@ -101,7 +101,7 @@ bench-plain: setup ## benchmark: the project's RHP vs the plain CasADi Opti peer
 	$(PY) -m pipeline.rhp.plain_bench --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)
 
 .PHONY: validate
-validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo torque control): falls, tracking, pictures
+validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo torque control), and the release planner online in closed loop: falls, tracking, pictures
 	$(RUN) $@ $(ARGS)
 
 .PHONY: bench-sim
