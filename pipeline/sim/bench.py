@@ -180,7 +180,7 @@ def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str
 
     from pipeline.planner import Planner
     from pipeline.sim.episode import SimConfig
-    from pipeline.sim.online import simulate_online
+    from pipeline.sim.online import method_args, simulate_online
     from pipeline.terrain import terrain_from_rows
 
     planner = Planner.load(Path(root) / "publish")
@@ -202,15 +202,12 @@ def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str
     out = []
     for fb in feedbacks:
         for method in methods:
-            mode = method if method in ("lg", "lg-fallback") else "baseline"
             label = f"online[{','.join(fb) or 'none'}]/{method}"
             for fam in sorted(terrains):
                 for tid, terr in sorted(terrains[fam].items()):
                     t0 = time.perf_counter()
-                    m, _, _, cyc = simulate_online(planner, terr, SimConfig(control_rate_hz=rate), mode=mode,
-                                                   method=None if mode != "baseline" else method,
-                                                   prediction_steps=None if mode != "baseline" else 1,
-                                                   n_cycles=n_cycles if n_cycles > 0 else None, feedback=fb)
+                    m, _, _, _ = simulate_online(planner, terr, SimConfig(control_rate_hz=rate), **method_args(method),
+                                                 n_cycles=n_cycles if n_cycles > 0 else None, feedback=fb)
                     m["wall_total"] = time.perf_counter() - t0
                     out.append((label, fam, terr, m))
                     print(f"{label} {fam} {tid}: fell={m['fell']} ({m.get('fall_reason') or '-'}) steps "

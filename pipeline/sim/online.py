@@ -62,6 +62,14 @@ def measured_state(meas: dict, predicted, terrain, feedback=FEEDBACK):
     return PlannerState(x=x, feet=feet, foot_patch=dict(predicted.foot_patch), step=predicted.step)
 
 
+def method_args(method: str) -> dict:
+    """simulate_online's (mode, method, prediction_steps) for a method name: `lg` / `lg-fallback`
+    plan with the release's oracle, every other method as the baseline RHP with 1 prediction step."""
+    if method in ("lg", "lg-fallback"):
+        return {"mode": method, "method": None, "prediction_steps": None}
+    return {"mode": "baseline", "method": method, "prediction_steps": 1}
+
+
 def n_cycles_available(planner, terrain, mode: str, prediction_steps: int) -> int:
     """Cycles the planner can plan on `terrain` from its start (as Planner.rhp counts them)."""
     from pipeline.rhp.loop import N_PREVIEW
@@ -142,4 +150,4 @@ def simulate_online(planner, terrain: Terrain, cfg: SimConfig, mode: str = "base
     return metrics, arrays, frames, cycles
 
 
-__all__ = ["FEEDBACK", "simulate_online", "measured_state", "check_feedback"]
+__all__ = ["FEEDBACK", "simulate_online", "measured_state", "check_feedback", "method_args"]

@@ -182,18 +182,15 @@ def _planner(release: str):
 
 def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
     """One terrain planned online in closed loop by the release and walked (pipeline.sim.online)."""
-    from pipeline.sim.online import simulate_online
+    from pipeline.sim.online import method_args, simulate_online
 
     terrain = terrain_from_rows(task["patches"])
     method = task["method"]
-    mode = method if method in ("lg", "lg-fallback") else "baseline"
-    planner = _planner(task["release"])
-    m, _, _, cycles = simulate_online(planner, terrain, sim_config_from_dict(task["sim"]), mode=mode,
-                                      method=None if mode != "baseline" else method,
-                                      prediction_steps=None if mode != "baseline" else 1,
-                                      n_cycles=task["n_cycles"], feedback=task["feedback"])
+    args = method_args(method)
+    m, _, _, _ = simulate_online(_planner(task["release"]), terrain, sim_config_from_dict(task["sim"]), **args,
+                                 n_cycles=task["n_cycles"], feedback=task["feedback"])
     row = {"terrain_id": task["terrain_id"], "family": task["family"], "method": method,
-           "prediction_steps": 0 if mode != "baseline" else 1, "variant": "online",
+           "prediction_steps": args["prediction_steps"] or 0, "variant": "online",
            "plan_success": bool(m["plan_success"]), "cycles": int(m["cycles_succeeded"])}
     row.update({k: m[k] for k in EPISODE_SCHEMA.names if k in m and k not in row})
     row.update(execution="closed-loop", feedback=",".join(task["feedback"]), large_step=terrain.large_step,
