@@ -6,6 +6,8 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.setup-stamp
 ARGS   ?=
 PYTEST_ARGS ?=
+# pytest-xdist workers; each test file stays on one worker (its module fixtures are built once)
+TEST_JOBS ?= 2
 
 RUN    := $(PY) -m pipeline run
 
@@ -27,7 +29,7 @@ all: setup ## run every stage in dependency order on the default config (experim
 	$(PY) -m pipeline all $(ARGS)
 
 test: setup ## run the test suite (small configs, real solvers)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(TEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 verify: setup ## re-hash every artifact; fails naming each corrupted or missing file
 	$(PY) -m pipeline verify $(ARGS)
