@@ -106,6 +106,11 @@ class Planner:
         x[2] += 0.5 * (feet["L"][2] + feet["R"][2])
         return PlannerState(x=x, feet=feet, foot_patch={"L": 0, "R": 1}, step=0)
 
+    def resolve_method(self, mode=None, method=None, prediction_steps=None) -> tuple[str, str, int]:
+        """(mode, method, prediction_steps) with the release's defaults filled in, checked: the
+        allowed values are named in the error (callers that drive their own loop use it too)."""
+        return (self._mode(mode),) + self._baseline_shape(method, prediction_steps)
+
     def _mode(self, mode):
         mode = mode or ("lg-fallback" if self.oracle is not None else "baseline")
         if mode not in MODES:
@@ -122,8 +127,7 @@ class Planner:
         terrain warm-start like the offline loop (solve two cycles back, same swing foot)."""
         t = self.check_terrain(terrain)
         st = check_state(state, t, self.reach)
-        mode = self._mode(mode)
-        method, ps = self._baseline_shape(method, prediction_steps)
+        mode, method, ps = self.resolve_method(mode, method, prediction_steps)
         key = (t.terrain_id, tuple(np.round(np.concatenate([p.vertices.ravel() for p in t.patches]), 9)))
         if self._memory.terrain_key != key or self._memory.last_step != st.step - 1:
             self._memory = cyc.Memory(terrain_key=key)
@@ -134,8 +138,7 @@ class Planner:
         """Run the RHP loop from the initial state (or `state`); yields each CycleResult, stops
         after n_cycles (default: as many as the terrain has patches for) or at a failed cycle."""
         t = self.check_terrain(terrain)
-        mode = self._mode(mode)
-        method, ps = self._baseline_shape(method, prediction_steps)
+        mode, method, ps = self.resolve_method(mode, method, prediction_steps)
         st = self.initial_state(t) if state is None else check_state(state, t, self.reach)
         from pipeline.rhp.loop import N_PREVIEW
 

@@ -89,8 +89,7 @@ def simulate_online(planner, terrain: Terrain, cfg: SimConfig, mode: str = "base
 
     feedback = check_feedback(feedback)
     pt = planner.check_terrain(terrain)  # the planner's own checks first (clear errors, no work done)
-    mode = planner._mode(mode)
-    method, ps = planner._baseline_shape(method, prediction_steps)
+    mode, method, ps = planner.resolve_method(mode, method, prediction_steps)
     n = n_cycles_available(planner, pt, mode, ps)
     if n_cycles is not None:
         n = min(n, int(n_cycles))
