@@ -253,6 +253,24 @@ def test_input_errors_name_what_and_where(release):
             p.select_gait(**a)
 
 
+def test_warm_up_builds_every_gait_region_so_queries_build_nothing(release):
+    from pipeline.formulations import gait_minlp
+
+    p = Planner.load(release["folder"])
+    with pytest.raises(InputShapeError, match=r"warm_up\(warm_start='cold'\): allowed"):
+        p.warm_up(warm_start="cold")
+    gait_minlp._CACHE.clear()
+    p.warm_up()
+    built = set(gait_minlp._CACHE)
+    assert len(built) == sum(len(g.regions) for g in p.gait_groups) > 0
+    for g in p.gait_groups:  # every region's gait, queried where the map predicts it
+        for key, region in g.regions.items():
+            v, T = (float(x) for x in np.asarray(region["X"], float)[0]) if "X" in region else (
+                np.mean(g.v_range), np.mean(g.T_range))
+            p.select_gait(g.model, g.objective, g.slope_deg, v, T)
+    assert set(gait_minlp._CACHE) == built
+
+
 def test_cli_plan_writes_plot(release, tmp_path):
     png = tmp_path / "plan.png"
     r = subprocess.run([sys.executable, "-m", "pipeline.planner", "plan", "--release", str(release["folder"]),

@@ -293,6 +293,13 @@ WARM_IPOPT = {"warm_start_init_point": "yes", "mu_strategy": "monotone", "mu_ini
 INITS = ("random", "mean", "knn")
 
 
+def fixed_gait_nlp(model, objective: str, gait_pattern, cfg: GaitFormulationConfig, init: str):
+    """The (per-process cached) reduced NLP that fixed_gait_to solves for this pattern and init:
+    "knn" re-solves with IPOPT's warm-start options (WARM_IPOPT), the other inits without. Building
+    it takes ~1 s for ANYmal; Planner.warm_up builds every published region's ahead of queries."""
+    return cached_gait_nlp(model, objective, gait_pattern, cfg, {"ipopt": dict(WARM_IPOPT)} if init == "knn" else None)
+
+
 def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, gait_pattern,
                   init: str = "random", mean: dict | None = None, rng=None,
                   cfg: GaitFormulationConfig | None = None, spread: str = "bounds",
@@ -316,7 +323,6 @@ def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, g
         G = np.asarray(mean["gait_pattern"], int)
     else:
         G = np.asarray(gait_pattern, int)
-    opts = None
     kw = {}
     if init == "knn":
         if "X" not in mean:
@@ -324,9 +330,8 @@ def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, g
         if nlp != "reduced":
             raise ValueError("init='knn' carries the reduced NLP's multipliers: use nlp='reduced'")
         nt, lam_g, lam_x, _, _ = knn_warm_start(mean, v, T, k)
-        opts = {"ipopt": dict(WARM_IPOPT)}
         kw = dict(lam_g0=lam_g, lam_x0=lam_x)
-    prob = cached_gait_nlp(model, objective, G, cfg, opts) if nlp == "reduced" else \
+    prob = fixed_gait_nlp(model, objective, G, cfg, init) if nlp == "reduced" else \
         cached_problem(model, objective, "fixed", cfg)
     if init == "knn":
         x0 = warm_start_guess(prob, dict(nt, gait_pattern=G), v, T, slope_rad)

@@ -5,7 +5,8 @@
 Measures, each import / load in a fresh interpreter (median of --repeats):
   import pipeline.planner (and which blocked modules it pulled in), Planner.load (every hash),
   first plan_cycle after load (NLP build + IPOPT instances), later plan_cycle median / p90 over
-  an RHP run on the sample terrain, select_gait + warm-started TO median per gait map (2-D / 3-D),
+  an RHP run on the sample terrain, Planner.warm_up (every gait region's NLP), then select_gait +
+  warm-started TO median per gait map (2-D / 3-D),
   and the largest footstep / phase-duration difference to the offline loop (run_episode) on the
   same inputs.
 """
@@ -82,6 +83,7 @@ print(json.dumps({{"load_s": t1 - t0, "first_plan_cycle_s": t3 - t2, "solve_s": 
              for c, r in zip(pb, rows)]
     gait = {}
     rng = np.random.default_rng(0)
+    warm_up_s = p.warm_up()  # every gait region's NLP built: the queries below time solves only
     for g in p.gait_groups:
         times, okg = [], []
         for _ in range(n_gait):
@@ -100,7 +102,7 @@ print(json.dumps({{"load_s": t1 - t0, "first_plan_cycle_s": t3 - t2, "solve_s": 
            "later_plan_cycle_median_s": med(later), "later_plan_cycle_p90_s": float(np.percentile(later, 90)) if later else None,
            "later_plan_cycle_solve_median_s": med(solve[1:]), "cycles": len(wall), "cycles_ok": int(sum(ok)),
            "knots_per_phase": p.fcfg.knots_per_phase, "mode": first[0]["mode"],
-           "select_gait_2d_median_s": med(d2), "select_gait_3d_median_s": med(d3), "gait_maps": gait,
+           "warm_up_s": warm_up_s, "select_gait_2d_median_s": med(d2), "select_gait_3d_median_s": med(d3), "gait_maps": gait,
            "offline_max_abs_diff": float(max(diffs)) if diffs else None, "offline_cycles_compared": len(diffs),
            "release": str(p.folder), "release_name": p.name}
     res["targets"] = {k: {"target": v, "value": res.get(k),

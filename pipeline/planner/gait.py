@@ -13,7 +13,7 @@ from pipeline.formulations.gait_minlp import GaitFormulationConfig
 from pipeline.gait.export import load_gait_map
 from pipeline.gait.patterns import gait_name
 from pipeline.gait.verify import verify_gait_trajectory
-from pipeline.gait.warmstart import fixed_gait_to, load_mean_trajectories
+from pipeline.gait.warmstart import fixed_gait_nlp, fixed_gait_to, load_mean_trajectories
 from pipeline.planner.inputs import InputShapeError, NonFiniteInputError, TaskRangeError
 from pipeline.robots.half_cheetah import SingleRigidBodyModel
 
@@ -131,6 +131,22 @@ def check_task(group: GaitGroup, v, T) -> tuple[float, float]:
     return v, T
 
 
+def _init_for(region: dict, warm_start: str) -> str:
+    init = {"knn": "knn", "mean": "mean", "none": "random"}[warm_start]
+    if init == "knn" and "X" not in region:
+        init = "mean"  # a region without re-solved neighbours: the thesis's mean start
+    return init
+
+
+def build_region_nlps(group: GaitGroup, model: SingleRigidBodyModel, warm_start: str = "knn") -> int:
+    """Build (and cache) the fixed-gait NLP that `select` solves for each of the group's regions,
+    so that no query pays a build; returns how many regions."""
+    for region in group.regions.values():
+        fixed_gait_nlp(model, group.objective, np.asarray(region["gait_pattern"], int), group.formulation,
+                       _init_for(region, warm_start))
+    return len(group.regions)
+
+
 def select(group: GaitGroup, model: SingleRigidBodyModel, v: float, T: float, warm_start: str = "knn",
            k: int = 3, seed: int = 0) -> GaitSelection:
     import time
@@ -147,9 +163,7 @@ def select(group: GaitGroup, model: SingleRigidBodyModel, v: float, T: float, wa
         raise TaskRangeError(f"select_gait: the map predicts {key!r}, which has no published warm start "
                              f"in {group.name}")
     G = np.asarray(region["gait_pattern"], int)
-    init = {"knn": "knn", "mean": "mean", "none": "random"}[warm_start]
-    if init == "knn" and "X" not in region:
-        init = "mean"  # a region without re-solved neighbours: the thesis's mean start
+    init = _init_for(region, warm_start)
     slope_rad = math.radians(group.slope_deg)
     r = fixed_gait_to(model, group.objective, v, T, slope_rad, G, init, mean=region,
                       rng=np.random.default_rng(seed), cfg=group.formulation, k=k)

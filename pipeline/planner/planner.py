@@ -23,7 +23,8 @@ import numpy as np
 from pipeline.formulations.centroidal import FormulationConfig, HorizonShape, METHODS
 from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.planner import cycle as cyc
-from pipeline.planner.gait import GaitGroup, WARM_STARTS, check_task, find_group, model_from_json, select
+from pipeline.planner.gait import (GaitGroup, WARM_STARTS, build_region_nlps, check_task, find_group, model_from_json,
+                                   select)
 from pipeline.planner.inputs import (InputShapeError, PlannerInputError, PlannerState, Reach, check_state,
                                      parse_terrain)
 from pipeline.planner.oracle import ReleaseOracle
@@ -257,9 +258,10 @@ class Planner:
         v, T = check_task(g, v, T)
         return g, v, T
 
-    def warm_up(self) -> float:
+    def warm_up(self, gaits: bool = True, warm_start: str = "knn") -> float:
         """Build the default cycle NLP and its IPOPT instances now (the first plan_cycle otherwise
-        pays it); returns seconds."""
+        pays it) and, with `gaits`, every gait map region's fixed-gait NLP for `warm_start` (the
+        first select_gait of a gait otherwise pays ~1 s for ANYmal); returns seconds."""
         from pipeline.rhp.loop import GUIDED_SOLVER, get_nlp
         from pipeline.solvers.nlp import get_solver
 
@@ -274,6 +276,11 @@ class Planner:
         built = get_nlp(shape, self.fcfg, self.robot, self.polytopes)
         for warm in (False, True):
             get_solver(built, scfg, warm)
+        if gaits:
+            if not isinstance(warm_start, str) or warm_start not in WARM_STARTS:
+                raise InputShapeError(f"warm_up(warm_start={warm_start!r}): allowed {list(WARM_STARTS)}")
+            for g in self.gait_groups:
+                build_region_nlps(g, self.gait_models[g.model], warm_start)
         return time.perf_counter() - t0
 
 
