@@ -265,6 +265,8 @@ class Planner:
         from pipeline.rhp.loop import GUIDED_SOLVER, get_nlp
         from pipeline.solvers.nlp import get_solver
 
+        if not isinstance(warm_start, str) or warm_start not in WARM_STARTS:  # before any build
+            raise InputShapeError(f"warm_up(warm_start={warm_start!r}): allowed {list(WARM_STARTS)}")
         t0 = time.perf_counter()
         Nk = self.fcfg.knots_per_phase
         if self.oracle is not None:
@@ -277,8 +279,6 @@ class Planner:
         for warm in (False, True):
             get_solver(built, scfg, warm)
         if gaits:
-            if not isinstance(warm_start, str) or warm_start not in WARM_STARTS:
-                raise InputShapeError(f"warm_up(warm_start={warm_start!r}): allowed {list(WARM_STARTS)}")
             for g in self.gait_groups:
                 build_region_nlps(g, self.gait_models[g.model], warm_start)
         return time.perf_counter() - t0
