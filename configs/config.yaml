@@ -161,10 +161,4 @@ validate_gait:               # ANYmal executes map-selected gaits in PyBullet (p
   gif: true
   gif_fps: 12.0
   snapshots: true
-  # closed-loop online planning (ours, pipeline/sim/online.py): the publish release plans each
-  # cycle from the simulated state; these methods on the first online_n_episodes test terrains per family
-  online_methods: [baseline-wb, lg-fallback]   # baseline methods: 1 prediction step; lg / lg-fallback: the oracle; [] = none
-  online_feedback: [com, com_vel, L, feet]     # measured quantities the next cycle starts from ([] = the prediction)
-  online_n_episodes: 2
-  online_max_cycles: -1      # -1: the rollouts' rhp.max_cycles
   thresholds: {fall_base_height: 0.25, fall_tilt_deg: 45.0, com_rms_max: 0.05, orientation_rms_max_deg: 10.0, force_rms_max: 0.25, force_window: 0.1}

@@ -44,3 +44,14 @@ def test_gait_tasks_grid(make_cfg):
     assert len(df) == 3 * 2  # smoke: 3 speeds x 2 durations, one slope, one objective
     assert df.v.between(0.1, 2.3).all() and df["T"].between(0.4, 1.6).all()
     assert df.task_id.is_unique and set(df.objective) == {"J1"}
+
+
+@pytest.mark.parametrize("experiment", [None, "demo", "smoke", "paper"])
+def test_every_shipped_config_validates_for_every_stage(tmp_path, experiment):
+    """`make all`'s up-front check on each experiment the repo ships (a key a stage does not
+    know, e.g. one pasted into the wrong section, fails here instead of at `make all`)."""
+    from pipeline.config import compose
+
+    cfg = compose(([f"experiment={experiment}"] if experiment else []) + [f"paths.artifacts={tmp_path}"])
+    mods = st.registry()
+    st.validate(cfg, [mods[n].STAGE for n in st.topological_order(mods, None)], mods)
