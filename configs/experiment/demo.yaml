@@ -1,9 +1,10 @@
 # @package _global_
 # The default of `make all`: a small real experiment that finishes in minutes on 2 cores, with
-# enough terrains for a meaningful oracle (about 37 train and 8 test terrains per family; 50 + 50
-# took 30.2 min on a fast VM day, over the 30 min budget).
+# enough terrains for a meaningful oracle (34 + 30 train and 6 + 10 test terrains, moderate + large). 50 + 50
+# took 30.2 min on a fast VM day, 45 + 45 31.1 min on a slow one (2026-12-20, 1dedda4): both over
+# the 30 min budget.
 terrain:
-  counts: {moderate: 45, large: 45}
+  counts: {moderate: 40, large: 40}
   n_steps: 14          # 10 cycles + the 3-step ground-truth horizon / the oracle's 4-patch preview
   large_last_step: 7   # left at cycle 9, the last of rhp.max_cycles 10 (thesis ch. 7.4 window)
 gait_tasks:
