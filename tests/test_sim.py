@@ -183,3 +183,58 @@ def test_bench_replan_overrides_are_checked_before_work():
         parse_overrides("robot.foot_width=-1")
     with pytest.raises(ConfigError, match="formulation.lateral_patch_margin"):
         parse_overrides("lateral_patch_margin=0.5")
+
+
+def test_swing_motion_is_the_time_derivative_of_its_pose():
+    """The controller's swing velocity and angular velocity feed-forward (Swing.motion) are the
+    exact derivatives of the spline it tracks (Swing.pose): central differences agree everywhere,
+    the kinks at the LAG and apex included, and the sole ends at the fitted footstep."""
+    from pipeline.sim.plan import Swing
+    from pipeline.sim.rotations import matrix_to_rotvec, rotvec_to_matrix
+
+    rng = np.random.default_rng(3)
+    for tilted in (False, True):
+        R0 = rotvec_to_matrix([0.0, 0.3, 0.0]) if tilted else np.eye(3)
+        R1 = rotvec_to_matrix([0.2, -0.1, 0.05]) if tilted else np.eye(3)
+        w = Swing(side="L", t0=1.0, t1=1.8, p0=rng.normal(size=3), p1=rng.normal(size=3), R0=R0, R1=R1,
+                  landing_patch=0, height=0.08, p1_target=rng.normal(size=3))
+        h = 1e-6
+        for t in np.linspace(0.95, 1.85, 181):
+            p, v, R, omega = w.motion(t)
+            assert np.allclose(p, w.pose(t)[0]) and np.allclose(R, w.pose(t)[1])
+            assert np.allclose(v, (w.pose(t + h)[0] - w.pose(t - h)[0]) / (2 * h), atol=1e-5)
+            dR = w.pose(t + h)[1] @ w.pose(t - h)[1].T
+            assert np.allclose(omega, matrix_to_rotvec(dR) / (2 * h), atol=1e-5)
+        p_end, _, R_end, _ = w.motion(w.t1)
+        assert np.allclose(p_end, w.p1_target) and np.allclose(R_end, R1, atol=1e-12)
+
+
+def test_read_state_inverts_write_state_with_the_base_inertial_offset():
+    """PyBullet's base pose is its inertial frame's; read_state gives pinocchio's link-origin pose
+    and local-frame free-flyer velocity back exactly (a wrong offset or frame fails this)."""
+    import pybullet as pb
+
+    from pipeline.sim.scene import load_robot, talos_urdf
+    from pipeline.sim.state import build_joint_map, read_state, write_state
+    from pipeline.sim.talos_controller import load_placo_talos
+
+    terr, _, _ = _flat_plan()
+    scene = build_scene(terr, gui=False, dt=1e-3)
+    try:
+        robot = load_placo_talos()
+        rid = load_robot(scene, talos_urdf())
+        jm = build_joint_map(pb, scene.client, rid, robot)
+        assert np.linalg.norm(jm.inertial_pos) > 1e-3  # the offset this test is about
+        rng = np.random.default_rng(0)
+        nq, nv = len(robot.state.q), len(robot.state.qd)
+        q = np.zeros(nq)
+        q[:3] = [0.1, -0.2, 1.2]
+        quat = rng.normal(size=4)
+        q[3:7] = np.sign(quat[3]) * quat / np.linalg.norm(quat)
+        q[7:] = rng.uniform(-0.3, 0.3, nq - 7)
+        qd = rng.normal(size=nv)
+        write_state(pb, scene.client, rid, jm, q, qd)
+        q2, qd2 = read_state(pb, scene.client, rid, jm, nq, nv)
+        assert np.allclose(q2, q, atol=1e-6) and np.allclose(qd2, qd, atol=1e-6)
+    finally:
+        scene.disconnect()

@@ -130,6 +130,7 @@ class EpisodeSim:
             write_state(pb, cid, rid, self.jm, q0)
             self.ctrl = TalosController(robot, plan, q0, self.dt * self.decim, cfg.gains)
             self.limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in self.jm.bullet])
+            self._inv_limits, self._neg_limits = 1.0 / np.maximum(self.limits, 1e-9), -self.limits
             self.foot_links, self.link_names = {}, {-1: "base_link"}
             for j in range(pb.getNumJoints(rid, physicsClientId=cid)):
                 name = pb.getJointInfo(rid, j, physicsClientId=cid)[12].decode()
@@ -183,11 +184,11 @@ class EpisodeSim:
                 q, qd = read_state(pb, cid, rid, jm, self.nq, self.nv)
                 full = self.ctrl.torques(t, q, qd)
                 tau = np.asarray(full)[jm.v_idx]
-                r = np.abs(tau) / np.maximum(self.limits, 1e-9)
-                i = int(np.argmax(r))
+                r = np.abs(tau) * self._inv_limits
+                i = int(r.argmax())
                 if r[i] > self.torque_ratio:
                     self.torque_ratio, self.torque_joint = float(r[i]), jm.names[i]
-                self.held = np.clip(tau, -self.limits, self.limits).tolist()
+                self.held = np.minimum(np.maximum(tau, self._neg_limits), self.limits).tolist()
             # every simulator step: PyBullet applies a TORQUE_CONTROL command for one step only, so
             # below 1 kHz control the torque is held by re-sending it (zero-order hold)
             pb.setJointMotorControlArray(rid, jm.bullet_list, pb.TORQUE_CONTROL, forces=self.held, physicsClientId=cid)

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 
@@ -65,21 +67,25 @@ def fall_reason(base_height: float, tilt_deg: float, th: Thresholds) -> str:
 
 def friction_ratio(points) -> tuple[float, float]:
     """(normal force, |tangential| / normal) of the resultant of PyBullet contact points
-    (getContactPoints rows: normal on B at 7, normal force 9, lateral friction 10-13)."""
-    F = np.zeros(3)
-    n = np.zeros(3)
+    (getContactPoints rows: normal on B at 7, normal force 9, lateral friction 10-13).
+    Scalar arithmetic: numpy's per-call overhead made it ~0.1 ms for a foot's 4 points."""
+    F = [0.0, 0.0, 0.0]
+    n = [0.0, 0.0, 0.0]
     for c in points:
-        nb = np.asarray(c[7])
-        # the normal on B points from the terrain (B) to the robot (A): the force on the robot
-        F += c[9] * nb + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
-        n += nb * c[9]
-    if np.linalg.norm(n) < 1e-9:
+        nb, f, f1, d1, f2, d2 = c[7], c[9], c[10], c[11], c[12], c[13]
+        for i in range(3):
+            # the normal on B points from the terrain (B) to the robot (A): the force on the robot
+            F[i] += f * nb[i] + f1 * d1[i] + f2 * d2[i]
+            n[i] += f * nb[i]
+    norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+    if norm < 1e-9:
         return 0.0, 0.0
-    n = n / np.linalg.norm(n)
-    fn = float(F @ n)
+    n = [x / norm for x in n]
+    fn = F[0] * n[0] + F[1] * n[1] + F[2] * n[2]
     if fn <= 1e-6:
         return fn, 0.0
-    return fn, float(np.linalg.norm(F - fn * n) / fn)
+    tx, ty, tz = F[0] - fn * n[0], F[1] - fn * n[1], F[2] - fn * n[2]
+    return fn, math.sqrt(tx * tx + ty * ty + tz * tz) / fn
 
 
 def episode_metrics(log: dict, plan, th: Thresholds) -> dict:

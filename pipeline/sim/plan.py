@@ -17,11 +17,13 @@ higher end (`Swing.pose`), orientation blended from the lift-off patch frame to 
 """
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.sim.rotations import matrix_to_rotvec, rotvec_to_matrix
+from pipeline.sim.rotations import matrix_to_rotvec
 from pipeline.terrain.geometry import Terrain
 
 SIDES = ("L", "R")
@@ -47,16 +49,53 @@ class Swing:
         apex `height` above the higher of both ends, then quintic down; horizontal: quintic over
         the swing less `LAG` at each end, so the sole rises before it moves and moves before it lands
         (it clears the raised edge of a tilted landing patch instead of stubbing its toe)."""
-        s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
-        blend = lambda u: u ** 3 * (10 - 15 * u + 6 * u * u)  # noqa: E731  zero vel/acc at both ends
-        b = blend(float(np.clip((s - LAG) / (1 - 2 * LAG), 0.0, 1.0)))
-        p1 = self.p1 if self.p1_target is None else self.p1_target
-        apex = max(self.p0[2], p1[2]) + self.height
-        z = (self.p0[2] + (apex - self.p0[2]) * blend(2 * s) if s < 0.5
-             else apex + (p1[2] - apex) * blend(2 * s - 1))
-        p = self.p0 + (p1 - self.p0) * b
-        p[2] = z
-        return p, self.R0 @ rotvec_to_matrix(self._dR * self.orientation_progress(t))
+        p, _, R, _ = self.motion(t)
+        return p, R
+
+    def motion(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(position, linear velocity, orientation, angular velocity (world)) of the sole at t: pose(t)
+        and its exact time derivative, in scalar arithmetic (the controller calls it every 1 ms; the
+        earlier central differences of pose cost 0.2 ms a step)."""
+        c = self._consts()
+        T = self.t1 - self.t0
+        s_raw = (t - self.t0) / T
+        s = _unit(s_raw)
+        ds = 1.0 / T if 0.0 < s_raw < 1.0 else 0.0
+        u_raw = (s - LAG) / (1 - 2 * LAG)
+        u = _unit(u_raw)
+        du = ds / (1 - 2 * LAG) if 0.0 < u_raw < 1.0 else 0.0
+        b, db = _blend(u), _dblend(u) * du
+        (x0, y0, z0), (dx, dy), z1, apex = c["p0"], c["d"], c["z1"], c["apex"]
+        if s < 0.5:
+            z, vz = z0 + (apex - z0) * _blend(2 * s), (apex - z0) * _dblend(2 * s) * 2 * ds
+        else:
+            z, vz = apex + (z1 - apex) * _blend(2 * s - 1), (z1 - apex) * _dblend(2 * s - 1) * 2 * ds
+        p = np.array([x0 + dx * b, y0 + dy * b, z])
+        v = np.array([dx * db, dy * db, vz])
+        if c["angle"] == 0.0:
+            return p, v, self.R0.copy(), np.zeros(3)
+        prog = 1.5 * b
+        dprog = 1.5 * db if prog < 1.0 else 0.0
+        a = c["angle"] * min(prog, 1.0)
+        R = self.R0 + math.sin(a) * c["R0K"] + (1.0 - math.cos(a)) * c["R0K2"]  # R0 exp(a K), Rodrigues
+        return p, v, R, c["omega_axis"] * dprog
+
+    def _consts(self) -> dict:
+        """Per-swing constants of motion(), computed once (a Swing is not changed after planning)."""
+        c = getattr(self, "_c", None)
+        if c is None:
+            p1 = self.p1 if self.p1_target is None else self.p1_target
+            p0 = [float(x) for x in self.p0]
+            dR = self._dR
+            angle = float(np.linalg.norm(dR))
+            c = {"p0": p0, "d": (float(p1[0]) - p0[0], float(p1[1]) - p0[1]), "z1": float(p1[2]),
+                 "apex": max(p0[2], float(p1[2])) + self.height, "angle": angle if angle > 1e-12 else 0.0}
+            if c["angle"]:
+                k = dR / angle
+                K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+                c.update(R0K=self.R0 @ K, R0K2=self.R0 @ K @ K, omega_axis=self.R0 @ dR)
+            self._c = c
+        return c
 
     @property
     def _dR(self) -> np.ndarray:  # R0^T R1 as a rotation vector (slerp: R0 exp(s log(R0^T R1)))
@@ -66,15 +105,25 @@ class Swing:
 
     def orientation_progress(self, t: float) -> float:
         """Slerp fraction from R0 to R1: reached at 2/3 of the horizontal travel, before touchdown."""
-        s = float(np.clip((t - self.t0) / (self.t1 - self.t0), 0.0, 1.0))
-        u = float(np.clip((s - LAG) / (1 - 2 * LAG), 0.0, 1.0))
-        return min(1.0, 1.5 * u ** 3 * (10 - 15 * u + 6 * u * u))
+        s = _unit((t - self.t0) / (self.t1 - self.t0))
+        return min(1.0, 1.5 * _blend(_unit((s - LAG) / (1 - 2 * LAG))))
 
-    def omega_world(self, t: float, h: float = 1e-3) -> np.ndarray:
+    def omega_world(self, t: float) -> np.ndarray:
         """Angular velocity of pose(t)'s orientation, world frame: R0 log(R0^T R1) ds/dt (the axis is
         fixed in the slerp, so the body and the R0 frame see the same vector)."""
-        ds = (self.orientation_progress(t + h) - self.orientation_progress(t - h)) / (2 * h)
-        return self.R0 @ (self._dR * ds)
+        return self.motion(t)[3]
+
+
+def _unit(x: float) -> float:
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+def _blend(u: float) -> float:  # quintic 0 -> 1 with zero velocity and acceleration at both ends
+    return u * u * u * (10 - 15 * u + 6 * u * u)
+
+
+def _dblend(u: float) -> float:
+    return 30.0 * u * u * (1 - u) * (1 - u)
 
 
 @dataclass
@@ -94,15 +143,19 @@ class Plan:
         return float(self.time[-1])
 
     def interval(self, t: float) -> int:
-        return int(np.clip(np.searchsorted(self.time, t, side="right") - 1, 0, len(self.time) - 2))
+        """Index k of the interval [time[k], time[k+1]) holding t (clamped to the first / last)."""
+        tl = getattr(self, "_tlist", None)
+        if tl is None or len(tl) != len(self.time):
+            tl = self._tlist = [float(x) for x in self.time]  # bisect on a list: ~20x np.searchsorted's call
+        return min(max(bisect.bisect_right(tl, t) - 1, 0), len(tl) - 2)
 
     def com_ref(self, t: float):
         """(position, velocity, acceleration) of the CoM reference at t (eq. 7-9 between knots)."""
         if t >= self.duration:
             return self.com[-1].copy(), np.zeros(3), np.zeros(3)
         k = self.interval(t)
-        dt = t - self.time[k]
-        tau = self.time[k + 1] - self.time[k]
+        dt = t - self._tlist[k]
+        tau = self._tlist[k + 1] - self._tlist[k]
         a = self.com_acc[k]
         # position interpolated linearly between knots (explicit Euler moves c with c_dot_k)
         c = self.com[k] + (self.com[k + 1] - self.com[k]) * (dt / tau)
@@ -110,7 +163,14 @@ class Plan:
         return c, v, a
 
     def L_ref(self, t: float) -> np.ndarray:
-        return np.array([np.interp(t, self.time, self.L[:, i]) for i in range(3)])
+        """Centroidal angular momentum at t, linear between knots (np.interp's, held at the ends)."""
+        if t <= self.time[0]:
+            return self.L[0].copy()
+        if t >= self.duration:
+            return self.L[-1].copy()
+        k = self.interval(t)
+        w = (t - self.time[k]) / (self.time[k + 1] - self.time[k])
+        return self.L[k] + (self.L[k + 1] - self.L[k]) * w
 
     def in_contact(self, t: float) -> tuple[bool, bool]:
         if t >= self.duration:

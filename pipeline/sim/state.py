@@ -7,12 +7,13 @@ mapped by name.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.sim.rotations import quat_conj, quat_mul, quat_to_matrix
+from pipeline.sim.rotations import quat_conj
 
 
 @dataclass
@@ -26,6 +27,11 @@ class JointMap:
 
     def __post_init__(self):
         self.bullet_list = [int(j) for j in self.bullet]
+        self.inertial_conj = tuple(float(v) for v in quat_conj(self.inertial_quat))
+        self.inertial_pos_tuple = tuple(float(v) for v in self.inertial_pos)
+        n = len(self.names)  # every actuated joint, in placo's order after the free flyer
+        self.contiguous = (np.array_equal(self.q_idx, np.arange(7, 7 + n))
+                           and np.array_equal(self.v_idx, np.arange(6, 6 + n)))
 
 
 def build_joint_map(pb, cid: int, rid: int, robot) -> JointMap:
@@ -46,26 +52,37 @@ def build_joint_map(pb, cid: int, rid: int, robot) -> JointMap:
 
 
 def read_state(pb, cid: int, rid: int, jm: JointMap, nq: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
-    """(q, qd) in pinocchio's convention from the simulator."""
-    com_pos, com_quat = pb.getBasePositionAndOrientation(rid, physicsClientId=cid)
-    v_com, w = pb.getBaseVelocity(rid, physicsClientId=cid)
-    q_link = quat_mul(com_quat, quat_conj(jm.inertial_quat))  # base link frame = CoM frame * inertial^-1
-    q_link = q_link / np.linalg.norm(q_link)
-    if q_link[3] < 0:  # the same sign convention as scipy's as_quat (w >= 0)
-        q_link = -q_link
-    Rm = quat_to_matrix(q_link)
-    r = Rm @ jm.inertial_pos  # link origin -> CoM, world frame
-    origin = np.asarray(com_pos) - r
-    w = np.asarray(w)
-    v_origin = np.asarray(v_com) - np.array([w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
-                                             w[0] * r[1] - w[1] * r[0]])  # v - w x r (np.cross is slow on 3-vectors)
-    q = np.zeros(nq)
-    qd = np.zeros(nv)
-    q[:3], q[3:7] = origin, q_link
-    qd[:3], qd[3:6] = Rm.T @ v_origin, Rm.T @ w
+    """(q, qd) in pinocchio's convention from the simulator. Scalar arithmetic: it runs every
+    control step, and numpy's per-call overhead on 3- and 4-vectors made it 0.12 ms."""
+    (px, py, pz), (cx, cy, cz, cw) = pb.getBasePositionAndOrientation(rid, physicsClientId=cid)
+    (vx, vy, vz), (wx, wy, wz) = pb.getBaseVelocity(rid, physicsClientId=cid)
+    ix, iy, iz, iw = jm.inertial_conj  # base link frame = CoM frame * inertial^-1
+    x = cw * ix + cx * iw + cy * iz - cz * iy
+    y = cw * iy - cx * iz + cy * iw + cz * ix
+    z = cw * iz + cx * iy - cy * ix + cz * iw
+    w = cw * iw - cx * ix - cy * iy - cz * iz
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if w < 0:  # the same sign convention as scipy's as_quat (w >= 0)
+        n = -n
+    x, y, z, w = x / n, y / n, z / n, w / n
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    r10, r11, r12 = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    r20, r21, r22 = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    ox, oy, oz = jm.inertial_pos_tuple
+    rx, ry, rz = r00 * ox + r01 * oy + r02 * oz, r10 * ox + r11 * oy + r12 * oz, r20 * ox + r21 * oy + r22 * oz
+    ux, uy, uz = vx - (wy * rz - wz * ry), vy - (wz * rx - wx * rz), vz - (wx * ry - wy * rx)  # v - w x r
     js = pb.getJointStates(rid, jm.bullet_list, physicsClientId=cid)
-    q[jm.q_idx] = [s[0] for s in js]
-    qd[jm.v_idx] = [s[1] for s in js]
+    q = np.empty(nq)
+    qd = np.empty(nv)
+    q[:7] = (px - rx, py - ry, pz - rz, x, y, z, w)  # link origin = CoM - R r
+    qd[:6] = (r00 * ux + r10 * uy + r20 * uz, r01 * ux + r11 * uy + r21 * uz, r02 * ux + r12 * uy + r22 * uz,
+              r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz, r02 * wx + r12 * wy + r22 * wz)  # R^T v, R^T w
+    if jm.contiguous:
+        q[7:] = [st[0] for st in js]
+        qd[6:] = [st[1] for st in js]
+    else:
+        q[jm.q_idx] = [st[0] for st in js]
+        qd[jm.v_idx] = [st[1] for st in js]
     return q, qd
 
 

@@ -239,6 +239,7 @@ class TalosController:
         s.enable_joint_limits(g.joint_limits)
         self.set_plan(plan)
         self._was_contact = {"L": True, "R": True}
+        self._stance_targets_set = {"L": False, "R": False}
         self.failures = 0  # QP failures (previous torques kept)
         self._last_tau = None
 
@@ -279,31 +280,31 @@ class TalosController:
             ft = self.feet[side]
             w = self._swing(side, t)
             if w is not None and not contact[j]:
-                p, R = w.pose(t)
-                h = 1e-3
-                p2, _ = w.pose(t + h)
-                p1, _ = w.pose(t - h)
+                p, v, R, omega = w.motion(t)
                 ft.position().target_world = p
                 ft.orientation().R_world_frame = R
-                ft.position().dtarget_world = (p2 - p1) / (2 * h)
+                ft.position().dtarget_world = v
                 if self.g.swing_feedforward:
-                    ft.orientation().omega_world = w.omega_world(t, h)
+                    ft.orientation().omega_world = omega
                 if self._was_contact[side]:  # lift-off: soft, so torque limits never make the QP infeasible
                     ft.configure(SOLES[side], "soft", self.g.swing_weight, self.g.swing_weight)
                     self._set_contact(side, False)
                 self._was_contact[side] = False
-                self.stance[side] = (w.p1.copy(), w.R1.copy())  # where it will stand after landing
+                self.stance[side] = (w.p1, w.R1)  # where it will stand after landing (never mutated)
             else:
                 if not self._was_contact[side]:  # touchdown: hold the sole where it landed
                     ft.configure(SOLES[side], "hard", 1.0, 1.0)
                     T = self.robot.get_T_world_frame(SOLES[side])
                     self.stance[side] = (T[:3, 3].copy(), self.stance[side][1])
                     self._set_contact(side, True, self.stance[side][1])
-                p, R = self.stance[side]
-                ft.position().target_world = p
-                ft.position().dtarget_world = np.zeros(3)
-                ft.orientation().R_world_frame = R
-                ft.orientation().omega_world = np.zeros(3)
+                    self._stance_targets_set[side] = False
+                if not self._stance_targets_set[side]:  # a stance sole's targets only change at touchdown
+                    p, R = self.stance[side]
+                    ft.position().target_world = p
+                    ft.position().dtarget_world = np.zeros(3)
+                    ft.orientation().R_world_frame = R
+                    ft.orientation().omega_world = np.zeros(3)
+                    self._stance_targets_set[side] = True
                 self._was_contact[side] = True
 
     def torques(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
