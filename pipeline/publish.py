@@ -185,7 +185,8 @@ CONTENTS = {
     "gait/models/<model>.json": "single-rigid-body model (mass kg, inertia kg m^2 body frame, nominal feet m, box m)",
     "gait/<group>/gait_map.json + gait_map_weights.npz": "gait-map MLP (format gait-map-mlp/1; inputs v, T)",
     "gait/<group>/mean_trajectories.npz": "per-gait warm starts (pipeline.gait.warmstart: region mean and k-NN "
-                                          "primal-dual data, terrain-frame normalised trajectories)",
+                                          "primal-dual data, terrain-frame normalised trajectories; X = (v m/s, T s); "
+                                          "is_training 0 marks k-NN rows added by gait_map.knn_densify)",
     "oracle/oracle_<family>.safetensors + .json": "oracle network per terrain family (pipeline.oracle)",
 }
 

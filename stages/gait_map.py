@@ -21,7 +21,7 @@ from pipeline.gait.heldout_map import score_map, tie_decided, warm_start_on
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
 from pipeline.gait.plots import plot_gait_map
 from pipeline.gait.search import gait_model, trajectory_from_row
-from pipeline.gait.warmstart import export_mean_trajectories, mean_trajectories
+from pipeline.gait.warmstart import densify_knn_regions, export_mean_trajectories, mean_trajectories
 from pipeline.stage import Stage, StageContext, execute
 
 STAGE = Stage(
@@ -84,8 +84,18 @@ def compute(ctx: StageContext) -> dict:
                                      knots_per_phase=int(found[0]["knots_per_phase"]))
         # region means (thesis) plus the k-NN primal-dual warm-start data of every train solution
         means = mean_trajectories(samples, model, fcfg.knots_per_phase, obj, fcfg)
-        export_mean_trajectories(means, gdir / "mean_trajectories.npz")
         m["mean_trajectories"] = {k: int(v["n"]) for k, v in means.items()}
+        if by["test"] and any(cfg.knn_densify):  # the training-only k-NN data, for the report
+            ws0 = warm_start_on(by["test"], pred, means, model, obj, np.deg2rad(slope), fcfg, verify_tol)
+            ws0.pop("within_1pct_by_solve")
+            m["test_knn_warm_start_training_only"] = ws0
+        if any(cfg.knn_densify):
+            rep = densify_knn_regions(means, clf.to_numpy().predict, densify_points(Xtr, cfg.knn_densify),
+                                      model, obj, np.deg2rad(slope), fcfg, verify_tol)
+            its = rep.pop("iterations")
+            m["knn_densify"] = dict(rep, grid=list(cfg.knn_densify),
+                                    iterations_median=float(np.median(its)) if its else None)
+        export_mean_trajectories(means, gdir / "mean_trajectories.npz")
         if by["test"]:
             ws = warm_start_on(by["test"], pred, means, model, obj, np.deg2rad(slope), fcfg, verify_tol)
             by_solve = ws.pop("within_1pct_by_solve")
@@ -110,6 +120,13 @@ def compute(ctx: StageContext) -> dict:
                                                  "test_accuracy_within_0.01", "temperature")}
                        for k, v in metrics.items()},
             "min_test_accuracy": min(accs) if accs else None}
+
+
+def densify_points(X, grid) -> np.ndarray:
+    """Centres of the n_v x n_T cells over the (v, T) range of X (the train tasks)."""
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    axes = [lo[d] + (hi[d] - lo[d]) * (np.arange(n) + 0.5) / n for d, n in enumerate(grid)]
+    return np.array([(v, T) for v in axes[0] for T in axes[1]], float).reshape(-1, 2)
 
 
 def run(cfg):

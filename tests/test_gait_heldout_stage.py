@@ -24,6 +24,13 @@ def test_published_map_is_fit_on_train_tasks_only_and_scored_on_random_ones(make
     assert sum(b["n"] for b in g["reliability_calibrated"]["table"]) == g["n_test"]
     w = g["test_knn_warm_start"]
     assert w["n"] <= g["n_test"] and w["verified"] <= w["n"] and w["consistent"] <= w["verified"]
+    d = g["knn_densify"]  # ours: the k-NN data also at the 4 x 4 grid centres (default config)
+    assert d["grid"] == [4, 4] and d["added"] + d["not_verified"] + d["no_region"] == d["points"] == 16
+    assert d["added"] >= 1 and g["test_knn_warm_start_training_only"]["n"] == w["n"]
+    from pipeline.gait.warmstart import load_mean_trajectories
+    regions = load_mean_trajectories(gmap.path / name / "mean_trajectories.npz").values()
+    assert sum(int((r["is_training"] == 0).sum()) for r in regions if "X" in r) == d["added"]
+    assert sum(int(r["is_training"].sum()) for r in regions if "X" in r) <= n_train_found
     assert load_gait_map(gmap.path / name).temperature == meta["temperature"]
     assert (gmap.path / f"reliability_{name}.png").is_file()
     from pipeline.gait.maps_report import markdown, summarise_store

@@ -173,6 +173,47 @@ def test_warm_start_reduces_iterations(tmp_path):
     assert warm.cost <= best * (1 + 1e-3) and knn.cost <= best * (1 + 1e-3)
 
 
+def test_densified_knn_data_is_verified_marked_and_shortens_warm_starts(tmp_path, monkeypatch):
+    """densify_knn_regions (ours) adds the map's gait solved at new (v, T) points, only when the
+    verifier passes it, marks the rows as not training, keeps the thesis's region mean, survives
+    export, and the k-NN start between the training corners then takes fewer iterations."""
+    import pipeline.gait.verify as verify_mod
+    from pipeline.gait.warmstart import densify_knn_regions
+
+    model, cfg = half_cheetah(), GaitFormulationConfig(knots_per_phase=6)
+    G = np.array(HALF_CHEETAH_GAITS["gallop"])
+    samples = []
+    for v, T in ((1.0, 0.5), (1.6, 0.8)):
+        r = fixed_gait_to(model, "J1", v, T, 0.0, G, "random", rng=np.random.default_rng(3), cfg=cfg)
+        assert r.success
+        samples.append({"traj": r.trajectory, "v": v, "T": T, "slope_rad": 0.0, "cost": r.cost})
+    means = mean_trajectories(samples, model, 6, "J1", cfg)
+    (key, region), = means.items()
+    mean_f, n = region["f"].copy(), region["n"]
+    query = (1.35, 0.62)
+    before = fixed_gait_to(model, "J1", *query, 0.0, None, "knn", mean=region, cfg=cfg)
+    pts = [(1.3, 0.6), (1.4, 0.65)]
+    rejected = {k: dict(m, samples=dict(m["samples"])) for k, m in means.items()}
+    real = verify_mod.verify_gait_trajectory
+    monkeypatch.setattr(verify_mod, "verify_gait_trajectory", lambda *a, **k: dict(real(*a, **k), ok=False))
+    rep = densify_knn_regions(rejected, lambda X: [key] * len(X), pts, model, "J1", 0.0, cfg, 1e-4)
+    assert rep["added"] == 0 and rep["not_verified"] == 2 and len(rejected[key]["X"]) == 2
+    monkeypatch.setattr(verify_mod, "verify_gait_trajectory", real)
+    rep = densify_knn_regions(means, lambda X: [key, "no-such-gait"], pts, model, "J1", 0.0, cfg, 1e-4)
+    assert rep["added"] == 1 and rep["no_region"] == 1  # the second point's gait has no region
+    assert len(region["X"]) == 3 and list(region["is_training"]) == [1.0, 1.0, 0.0]
+    np.testing.assert_array_equal(region["f"], mean_f)
+    assert region["n"] == n and region["lam_g"].shape[0] == region["samples"]["f"].shape[0] == 3
+    export_mean_trajectories(means, tmp_path / "m.npz")
+    back = load_mean_trajectories(tmp_path / "m.npz")[key]
+    np.testing.assert_array_equal(back["is_training"], [1.0, 1.0, 0.0])
+    after = fixed_gait_to(model, "J1", *query, 0.0, None, "knn", mean=back, cfg=cfg)
+    assert before.success and after.success
+    assert verify_gait_trajectory(after.trajectory, model, *query, 0.0, 6)["ok"]
+    assert after.iterations < before.iterations
+    assert after.cost <= before.cost * (1 + 1e-3)
+
+
 def test_near_tied_gaits_resolve_to_the_gait_with_more_contacts():
     from pipeline.gait.search import select_best
     from pipeline.gait.patterns import contact_fraction

@@ -25,8 +25,19 @@ class GaitMapConfig:
     max_iter: int = 2000
     test_fraction: float = 0.2
     seed: int = 0
+    # ours (issue 16): k-NN warm-start data beyond the training solutions, at the centres of an
+    # n_v x n_T grid over the train tasks' (v, T) range, each point the map's gait solved from the
+    # k-NN start and verified (pipeline.gait.warmstart.densify_knn_regions); [0, 0]: training only
+    knn_densify: tuple = (0, 0)
 
     def __post_init__(self):
+        try:
+            kd = tuple(int(n) for n in self.knn_densify)
+        except (TypeError, ValueError):
+            raise ConfigError(f"gait_map.knn_densify: got {self.knn_densify!r}; need [n_v, n_T], integers >= 0") from None
+        if len(kd) != 2 or min(kd) < 0 or max(kd) > 50:
+            raise ConfigError(f"gait_map.knn_densify: got {list(kd)}; need [n_v, n_T], integers in 0..50")
+        self.knn_densify = kd
         try:
             hl = tuple(int(h) for h in self.hidden_layers)
         except (TypeError, ValueError):

@@ -226,7 +226,8 @@ KNN_FIELDS = ("X", "lam_g", "lam_x")
 
 def export_mean_trajectories(means: dict, path) -> None:
     """npz without pickle: '<i>/<field>' arrays plus a JSON index in 'index'; regions with k-NN
-    data also hold '<i>/X', '<i>/lam_g', '<i>/lam_x' and '<i>/samples/<field>'."""
+    data also hold '<i>/X' (v [m/s], T [s]), '<i>/lam_g', '<i>/lam_x', '<i>/is_training' (1: a
+    training solution, 0: added by densify_knn_regions) and '<i>/samples/<field>'."""
     import json
     arrays, index = {}, []
     for i, (key, m) in enumerate(sorted(means.items())):
@@ -238,6 +239,7 @@ def export_mean_trajectories(means: dict, path) -> None:
         if has_knn:
             for k in KNN_FIELDS:
                 arrays[f"{i}/{k}"] = np.asarray(m[k], float)
+            arrays[f"{i}/is_training"] = np.asarray(m.get("is_training", np.ones(len(m["X"]))), float)
             for k in NT_FIELDS:
                 arrays[f"{i}/samples/{k}"] = np.asarray(m["samples"][k], float)
     arrays["index"] = np.frombuffer(json.dumps(index).encode(), dtype=np.uint8)
@@ -257,6 +259,8 @@ def load_mean_trajectories(path) -> dict:
             if e.get("knn"):
                 for k in KNN_FIELDS:
                     m[k] = z[f"{i}/{k}"]
+                # 1: a training solution, 0: added by densify_knn_regions (releases before it: all 1)
+                m["is_training"] = z[f"{i}/is_training"] if f"{i}/is_training" in z.files else np.ones(len(m["X"]))
                 m["samples"] = {k: z[f"{i}/samples/{k}"] for k in NT_FIELDS}
             out[e["gait_key"]] = m
     return out
@@ -276,6 +280,8 @@ class WarmTOResult:
     gait_pattern: np.ndarray
     trajectory: dict
     status: str
+    lam_g: np.ndarray | None = None  # the solve's multipliers (densify_knn_regions stores them)
+    lam_x: np.ndarray | None = None
 
 
 def warm_start_guess(prob, mean: dict, v, T, slope_rad) -> np.ndarray:
@@ -345,4 +351,51 @@ def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, g
     res = solve(prob, v, T, slope_rad, x0, gait_pattern=G, **kw)
     return WarmTOResult(init=init, success=res.success, cost=res.cost, wall_time=res.wall_time,
                         iterations=res.iterations, gait_pattern=G, trajectory=res.trajectory,
-                        status=res.status)
+                        status=res.status, lam_g=res.lam_g, lam_x=res.lam_x)
+
+
+def densify_knn_regions(means: dict, predict, points, model, objective: str, slope_rad: float,
+                        cfg: GaitFormulationConfig, verify_tol: float, k: int = 3) -> dict:
+    """Ours (issue 16): more k-NN warm-start data than the training solutions. At each (v, T) of
+    `points` the map's gait (`predict`: (n, 2) -> gait keys) is solved by the k-NN warm-started
+    fixed-gait TO of that gait's region (what the planner runs online), verified independently
+    (pipeline.gait.verify), and added to the region's k-NN data; the region's mean trajectory
+    (thesis) and its `n` stay the training solutions'. Points nearest the data come first, so each
+    solve starts from close neighbours. A region's "is_training" marks which rows are training
+    solutions. Modifies `means` in place; returns counts and the solves' iterations."""
+    from pipeline.gait.verify import CostWeights, verify_gait_trajectory
+
+    pts = np.asarray(points, float).reshape(-1, 2)
+    regions = {key: m for key, m in means.items() if "X" in m}
+    for m in regions.values():
+        m.setdefault("is_training", np.ones(len(m["X"])))
+    rep = {"points": len(pts), "added": 0, "not_verified": 0, "no_region": 0, "iterations": []}
+    if not regions or not len(pts):
+        return rep
+    X_all = np.vstack([m["X"] for m in regions.values()])
+    scale = np.where(np.ptp(X_all, axis=0) > 1e-9, np.ptp(X_all, axis=0), 1.0)
+    order = np.argsort([np.min(np.linalg.norm((X_all - x) / scale, axis=1)) for x in pts], kind="stable")
+    keys = predict(pts)
+    for i in order:
+        v, T = float(pts[i, 0]), float(pts[i, 1])
+        m = regions.get(keys[i])
+        if m is None:
+            rep["no_region"] += 1
+            continue
+        w = fixed_gait_to(model, objective, v, T, slope_rad, None, "knn", mean=m, cfg=cfg, k=k)
+        ok = bool(w.success and verify_gait_trajectory(
+            w.trajectory, model, v, T, slope_rad, cfg.knots_per_phase, tol=verify_tol,
+            min_phase_fraction=cfg.min_phase_fraction, objective=objective, reported_cost=w.cost,
+            weights=CostWeights.of(cfg))["ok"])
+        if not ok:
+            rep["not_verified"] += 1
+            continue
+        nt = normalise(w.trajectory, model, v, T, slope_rad)
+        m["X"] = np.vstack([m["X"], [[v, T]]])
+        m["samples"] = {f: np.concatenate([m["samples"][f], np.asarray(nt[f])[None]]) for f in NT_FIELDS}
+        m["lam_g"] = np.vstack([m["lam_g"], np.asarray(w.lam_g, float).reshape(1, -1)])
+        m["lam_x"] = np.vstack([m["lam_x"], np.asarray(w.lam_x, float).reshape(1, -1)])
+        m["is_training"] = np.append(m["is_training"], 0.0)
+        rep["added"] += 1
+        rep["iterations"].append(int(w.iterations))
+    return rep
