@@ -67,6 +67,17 @@ QP and the simulated contacts: moderate 7/7 (7/7) walk, large 2/11 (1/11) past t
 but 6 (7) of the 11 large plans end before it (the RHP fails); these were re-solved with
 mu=0.27 given, which is baseline-wb. (The rollouts of 02b277f applied the 0.9 twice, mu 0.243:
 moderate 7/7, large 1/11, like the 0.8 row; fixed in plan_cycle.)
+Session 8, the 10 large baseline-wb test episodes of a 40 + 40 demo store (1 kHz; 5/10 no fall, 2/10
+past the large slope, 4 of the 10 plans ending at or before it): the scene's friction raised to
+0.8 (planner 0.27, QP 0.3): the same falls, 2/10 past, so the falls are not slips; QP mu 0.27 (the
+plan's): 1/10; an early-touchdown switch (a swing sole loaded > 50 N on its landing patch after
+half its swing becomes a stance foot): 1/10; the CoM task's error saturated at 2 cm / 0.15 m/s
+(gentler recovery): 2/10, dropped. In large-00025 (large step 3, fall at 8.34 s) the right sole
+meets the 21 deg patch 0.14 s before its planned touchdown (649 N), its normal force collapses
+from ~900 to 250 N late in the following single support while the CoM falls 8 cm behind and 6 cm
+low, and at the next touchdown the two soles carry 1770 N with +-200 N of lateral internal force
+that flips sign within 40 ms; both soles leave the ground 0.2 s later. The measured centroidal
+angular momentum swings by 2-8 kg m^2/s against the plan's ~0: the QP has no momentum task.
 """
 from __future__ import annotations
 
