@@ -40,6 +40,8 @@ def summarise_store(root) -> dict:
                 "nll_raw": rr.get("nll"), "nll_calibrated": rc.get("nll"),
                 "reliability_raw": rr.get("table"), "reliability_calibrated": rc.get("table"),
                 "test_knn_warm_start": g.get("test_knn_warm_start"),
+                "test_knn_warm_start_training_only": g.get("test_knn_warm_start_training_only"),
+                "knn_densify": g.get("knn_densify"),
                 "search_time_per_task_median_s": float(np.median(w)) if w else None,
                 "search_time_per_task_max_s": float(np.max(w)) if w else None,
                 "search_time_total_s": float(np.sum(w)) if w else None, "n_search_tasks": len(w),
@@ -91,16 +93,18 @@ def side_by_side(s: dict, path) -> None:
 
 def markdown(s: dict) -> str:
     L = ["| map | train / cal / test | test accuracy (within 1 %; or by the predicted gait's solve) | T | ECE raw -> cal | tie-rule labels train / test "
-         "| k-NN warm start on test: it median, ms median, consistent | search s/task (median) |",
+         "| k-NN warm start on test: it median, ms median, consistent (training solutions only: it, ms) | search s/task (median) |",
          "|---|---|---|---|---|---|---|---|"]
     for k, m in s.items():
         w = m.get("test_knn_warm_start") or {}
+        w0 = m.get("test_knn_warm_start_training_only") or {}
         fmt = lambda x, f="{:.3f}": "-" if x is None else f.format(x)  # noqa: E731
         L.append(f"| {k} | {m['n_train']} / {m['n_calibration']} / {m['n_test']} | {fmt(m['test_accuracy'])} "
                  f"({fmt(m['test_accuracy_within_1pct'])}; {fmt(m.get('test_accuracy_within_1pct_or_solved'))}) | {fmt(m['temperature'], '{:.2f}')} | "
                  f"{fmt(m['ece_raw'])} -> {fmt(m['ece_calibrated'])} | {m['n_train_decided_by_tie_rule']} / "
                  f"{m['n_test_decided_by_tie_rule']} | {fmt(w.get('iterations_median'), '{:.0f}')}, "
-                 f"{fmt(w.get('time_median_ms'), '{:.1f}')}, {w.get('consistent')}/{w.get('n')} | "
+                 f"{fmt(w.get('time_median_ms'), '{:.1f}')}, {w.get('consistent')}/{w.get('n')} "
+                 f"({fmt(w0.get('iterations_median'), '{:.0f}')}, {fmt(w0.get('time_median_ms'), '{:.1f}')}) | "
                  f"{fmt(m['search_time_per_task_median_s'], '{:.2f}')} |")
     return "\n".join(L)
 
