@@ -42,8 +42,7 @@ def tie_decided(rows) -> int:
 
 def warm_start_on(rows, pred, means, model, objective, slope_rad, fcfg, verify_tol: float) -> dict:
     """The published k-NN warm start (region of the predicted gait) on each task; verified."""
-    from pipeline.gait.verify import CostWeights, verify_gait_trajectory
-    from pipeline.gait.warmstart import fixed_gait_to
+    from pipeline.gait.warmstart import fixed_gait_to, verified
     out = []
     for r, p in zip(rows, pred):
         mean = means.get(p)
@@ -51,10 +50,7 @@ def warm_start_on(rows, pred, means, model, objective, slope_rad, fcfg, verify_t
             out.append({"task_id": r["task_id"], "solved": False})
             continue
         w = fixed_gait_to(model, objective, r["v"], r["T"], slope_rad, None, "knn", mean=mean, cfg=fcfg)
-        ok = bool(w.success and verify_gait_trajectory(
-            w.trajectory, model, r["v"], r["T"], slope_rad, fcfg.knots_per_phase, tol=verify_tol,
-            min_phase_fraction=fcfg.min_phase_fraction, objective=objective, reported_cost=w.cost,
-            weights=CostWeights.of(fcfg))["ok"])
+        ok = verified(w, model, objective, r["v"], r["T"], slope_rad, fcfg, verify_tol)
         out.append({"task_id": r["task_id"], "solved": True, "iterations": int(w.iterations),
                     "time_s": float(w.wall_time), "verified": ok,
                     "cost_ratio": float(w.cost / r["cost"]) if ok else float("inf"),

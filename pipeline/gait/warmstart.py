@@ -354,6 +354,18 @@ def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, g
                         status=res.status, lam_g=res.lam_g, lam_x=res.lam_x)
 
 
+def verified(w: WarmTOResult, model, objective: str, v: float, T: float, slope_rad: float,
+             cfg: GaitFormulationConfig, tol: float) -> bool:
+    """A fixed-gait TO result that succeeded and passes the independent gait verifier
+    (dynamics, bounds, phase durations and its reported cost; pipeline.gait.verify)."""
+    from pipeline.gait.verify import CostWeights, verify_gait_trajectory
+
+    return bool(w.success and verify_gait_trajectory(
+        w.trajectory, model, v, T, slope_rad, cfg.knots_per_phase, tol=tol,
+        min_phase_fraction=cfg.min_phase_fraction, objective=objective, reported_cost=w.cost,
+        weights=CostWeights.of(cfg))["ok"])
+
+
 def densify_knn_regions(means: dict, predict, points, model, objective: str, slope_rad: float,
                         cfg: GaitFormulationConfig, verify_tol: float, k: int = 3) -> dict:
     """Ours (issue 16): more k-NN warm-start data than the training solutions. At each (v, T) of
@@ -363,8 +375,6 @@ def densify_knn_regions(means: dict, predict, points, model, objective: str, slo
     (thesis) and its `n` stay the training solutions'. Points nearest the data come first, so each
     solve starts from close neighbours. A region's "is_training" marks which rows are training
     solutions. Modifies `means` in place; returns counts and the solves' iterations."""
-    from pipeline.gait.verify import CostWeights, verify_gait_trajectory
-
     pts = np.asarray(points, float).reshape(-1, 2)
     regions = {key: m for key, m in means.items() if "X" in m}
     for m in regions.values():
@@ -383,11 +393,7 @@ def densify_knn_regions(means: dict, predict, points, model, objective: str, slo
             rep["no_region"] += 1
             continue
         w = fixed_gait_to(model, objective, v, T, slope_rad, None, "knn", mean=m, cfg=cfg, k=k)
-        ok = bool(w.success and verify_gait_trajectory(
-            w.trajectory, model, v, T, slope_rad, cfg.knots_per_phase, tol=verify_tol,
-            min_phase_fraction=cfg.min_phase_fraction, objective=objective, reported_cost=w.cost,
-            weights=CostWeights.of(cfg))["ok"])
-        if not ok:
+        if not verified(w, model, objective, v, T, slope_rad, cfg, verify_tol):
             rep["not_verified"] += 1
             continue
         nt = normalise(w.trajectory, model, v, T, slope_rad)
