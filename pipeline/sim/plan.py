@@ -74,7 +74,7 @@ class Swing:
         v = np.array([dx * db, dy * db, vz])
         if c["angle"] == 0.0:
             return p, v, self.R0.copy(), np.zeros(3)
-        prog = 1.5 * b
+        prog = 1.5 * b  # slerp fraction R0 -> R1: reached at 2/3 of the horizontal travel, before touchdown
         dprog = 1.5 * db if prog < 1.0 else 0.0
         a = c["angle"] * min(prog, 1.0)
         R = self.R0 + math.sin(a) * c["R0K"] + (1.0 - math.cos(a)) * c["R0K2"]  # R0 exp(a K), Rodrigues
@@ -86,7 +86,7 @@ class Swing:
         if c is None:
             p1 = self.p1 if self.p1_target is None else self.p1_target
             p0 = [float(x) for x in self.p0]
-            dR = self._dR
+            dR = matrix_to_rotvec(self.R0.T @ self.R1)  # slerp: R0 exp(s log(R0^T R1))
             angle = float(np.linalg.norm(dR))
             c = {"p0": p0, "d": (float(p1[0]) - p0[0], float(p1[1]) - p0[1]), "z1": float(p1[2]),
                  "apex": max(p0[2], float(p1[2])) + self.height, "angle": angle if angle > 1e-12 else 0.0}
@@ -96,22 +96,6 @@ class Swing:
                 c.update(R0K=self.R0 @ K, R0K2=self.R0 @ K @ K, omega_axis=self.R0 @ dR)
             self._c = c
         return c
-
-    @property
-    def _dR(self) -> np.ndarray:  # R0^T R1 as a rotation vector (slerp: R0 exp(s log(R0^T R1)))
-        if getattr(self, "_dR_cache", None) is None:
-            self._dR_cache = matrix_to_rotvec(self.R0.T @ self.R1)
-        return self._dR_cache
-
-    def orientation_progress(self, t: float) -> float:
-        """Slerp fraction from R0 to R1: reached at 2/3 of the horizontal travel, before touchdown."""
-        s = _unit((t - self.t0) / (self.t1 - self.t0))
-        return min(1.0, 1.5 * _blend(_unit((s - LAG) / (1 - 2 * LAG))))
-
-    def omega_world(self, t: float) -> np.ndarray:
-        """Angular velocity of pose(t)'s orientation, world frame: R0 log(R0^T R1) ds/dt (the axis is
-        fixed in the slerp, so the body and the R0 frame see the same vector)."""
-        return self.motion(t)[3]
 
 
 def _unit(x: float) -> float:
