@@ -134,6 +134,28 @@ def parse_overrides(text: str) -> dict:
     return out
 
 
+def parse_gains(text: str) -> dict:
+    """'controller=momentum_qp,momentum_kp=20' -> {'controller': 'momentum_qp', 'momentum_kp': 20}:
+    keys are ControllerGains fields (pipeline/sim/talos_controller.py), checked before any work."""
+    import dataclasses
+
+    import yaml
+
+    from pipeline.checks import ConfigError
+    from pipeline.sim.talos_controller import ControllerGains, _check_gains
+
+    fields = {f.name for f in dataclasses.fields(ControllerGains)}
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq or key not in fields:
+            raise ConfigError(f"--gains: {item!r} is not key=value with key a controller gain; "
+                              f"allowed keys: {', '.join(sorted(fields))}")
+        out[key] = yaml.safe_load(value)
+    _check_gains(ControllerGains(**out))
+    return out
+
+
 def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
     """The published baseline episodes re-solved with formulation `overrides` (same terrains,
     config, polytopes and robot as the rollouts artifact)."""
@@ -241,12 +263,20 @@ def main(argv=None) -> int:
                          "(repeatable; 'none': the prediction, default com,com_vel,L,feet)")
     ap.add_argument("--online-cycles", type=int, default=-1, help="online cycles (-1: the rollouts' max_cycles)")
     ap.add_argument("--online-only", action="store_true", help="simulate only the online episodes")
+    ap.add_argument("--gains", action="append", default=[],
+                    help="controller variant key=value[,...] (ControllerGains fields, e.g. controller=momentum_qp): "
+                         "every published / re-solved plan is also simulated with it, as method "
+                         "<method>{<overrides>} (repeatable; the default controller always runs too)")
+    ap.add_argument("--gains-only", action="store_true", help="simulate only with the --gains variants")
     ap.add_argument("--split", default="test", choices=("test", "train", "all"),
                     help="terrain split of the published episodes (test: held out, as rollouts plans them)")
     args = ap.parse_args(argv)
     fams, methods = args.families.split(","), args.methods.split(",")
     rates = [float(r) for r in args.control_rates.split(",")]
     variants = [o for o in (parse_overrides(text) for text in args.replan) if o]  # all checked before work
+    gain_sets = ([] if args.gains_only else [{}]) + [parse_gains(text) for text in args.gains]
+    if not gain_sets:
+        raise SystemExit("--gains-only: give at least one --gains key=value[,...]")
     if args.replan_only and not variants:
         raise SystemExit("--replan-only: give at least one --replan key=value[,...]")
     plans, sources = _published_plans(args.plans, fams, methods, args.episodes, args.max_cycles, args.split)
@@ -269,7 +299,7 @@ def main(argv=None) -> int:
     if not plans and not online:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
-               "split": args.split,
+               "split": args.split, "gains": gain_sets,
                "plans": sources, "replan": variants, "groups": {},
                "online": {"release": release, "feedback": [list(f) for f in feedbacks],
                           "methods": args.online_methods.split(","), "control_rate_hz": rates[0],
@@ -279,20 +309,20 @@ def main(argv=None) -> int:
         m["terrain_id"], m["large_step"] = terr.terrain_id, terr.large_step
         m["past_large_slope"] = past_large_slope(m["fell"], m["steps_landed"], terr.large_step)
         rows.setdefault((label, fam, rates[0]), []).append(m)
-    for method, fam, terr, trajs in plans:
-        for rate in rates:
-            cfg = SimConfig(control_rate_hz=rate)
-            plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margins)
-            t0 = time.perf_counter()
-            m, _, _ = simulate_episode(plan, terr, cfg)
-            m["wall_total"] = time.perf_counter() - t0
-            m["terrain_id"], m["large_step"] = terr.terrain_id, terr.large_step
-            m["past_large_slope"] = past_large_slope(m["fell"], m["steps_landed"], terr.large_step)
-            m["plan_success"], m["cycles_from_prediction"] = None, None
-            rows.setdefault((method, fam, rate), []).append(m)
-            print(f"{method} {fam} {terr.terrain_id} {rate:.0f} Hz: fell={m['fell']} ({m['fall_reason'] or '-'}) "
-                  f"steps {m['steps_landed']}/{m['steps_planned']} CoM RMS {m['com_rms']:.3f} m, "
-                  f"RTF {m['real_time_factor']:.2f}", flush=True)
+    for (method0, fam, terr, trajs), gains, rate in ((p, gs, r) for p in plans for gs in gain_sets for r in rates):
+        method = method0 + ("{" + ",".join(f"{k}={v}" for k, v in gains.items()) + "}" if gains else "")
+        cfg = SimConfig(control_rate_hz=rate, gains=dict(gains))
+        plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margins)
+        t0 = time.perf_counter()
+        m, _, _ = simulate_episode(plan, terr, cfg)
+        m["wall_total"] = time.perf_counter() - t0
+        m["terrain_id"], m["large_step"] = terr.terrain_id, terr.large_step
+        m["past_large_slope"] = past_large_slope(m["fell"], m["steps_landed"], terr.large_step)
+        m["plan_success"], m["cycles_from_prediction"] = None, None
+        rows.setdefault((method, fam, rate), []).append(m)
+        print(f"{method} {fam} {terr.terrain_id} {rate:.0f} Hz: fell={m['fell']} ({m['fall_reason'] or '-'}) "
+              f"steps {m['steps_landed']}/{m['steps_planned']} CoM RMS {m['com_rms']:.3f} m, "
+              f"RTF {m['real_time_factor']:.2f}", flush=True)
     for (method, fam, rate), rs in sorted(rows.items()):
         results["groups"][f"{method}/{fam}/{rate:.0f}Hz"] = {
             "method": method, "family": fam, "control_rate_hz": rate,

@@ -16,7 +16,7 @@ from pipeline.sim.metrics import Thresholds, episode_metrics, fall_reason, frict
 from pipeline.sim.plan import Plan
 from pipeline.sim.scene import build_scene, load_robot, talos_urdf
 from pipeline.sim.state import build_joint_map, read_state, write_state
-from pipeline.sim.talos_controller import SOLES, ControllerGains, TalosController, initial_posture, load_placo_talos
+from pipeline.sim.talos_controller import SOLES, ControllerGains, initial_posture, load_placo_talos, make_controller
 from pipeline.terrain.geometry import Terrain
 
 
@@ -128,7 +128,7 @@ class EpisodeSim:
             q0 = q0.copy()
             q0[2] += 0.004  # the box soles are 3 mm below the sole frame: start just above the patches
             write_state(pb, cid, rid, self.jm, q0)
-            self.ctrl = TalosController(robot, plan, q0, self.dt * self.decim, cfg.gains)
+            self.ctrl = make_controller(robot, plan, q0, self.dt * self.decim, cfg.gains)
             self.limits = np.array([pb.getJointInfo(rid, int(j), physicsClientId=cid)[10] for j in self.jm.bullet])
             self._inv_limits, self._neg_limits = 1.0 / np.maximum(self.limits, 1e-9), -self.limits
             self.foot_links, self.link_names = {}, {-1: "base_link"}

@@ -121,6 +121,7 @@ class Plan:
     swings: list[Swing]
     initial_feet: dict  # side -> (position, rotation)
     footsteps: list[tuple[str, np.ndarray, int]] = field(default_factory=list)  # (side, planned pos, patch)
+    forces: np.ndarray | None = None  # (N, 8, 3) world contact forces per interval and slot (x force_scale)
 
     @property
     def duration(self) -> float:
@@ -200,7 +201,7 @@ def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.
     force_scale / com_offset perturb the plan (the validator's must-fail checks): the forces are
     scaled before the feed-forward is formed; `com_offset` shifts the CoM reference (world, m)."""
     trajs = sorted(trajs, key=lambda r: int(r["cycle"]))
-    T, C, V, A, Ls, act = [], [], [], [], [], []
+    T, C, V, A, Ls, act, F = [], [], [], [], [], [], []
     swings, steps = [], []
     t_off = 0.0
     init = {}
@@ -233,6 +234,7 @@ def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.
         V.append(v[start:])
         Ls.append(L[start:])
         A.append(acc)
+        F.append(force_scale * fw)
         act.append(feet)
         off = ~feet[:, j]
         landing = patch_of(K - 1, side)
@@ -250,4 +252,5 @@ def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.
         t_off += t[-1]
     com = np.vstack(C) + np.asarray(com_offset, float)
     return Plan(time=np.concatenate(T), com=com, com_vel=np.vstack(V), com_acc=np.vstack(A),
-                L=np.vstack(Ls), contact=np.vstack(act), swings=swings, initial_feet=init, footsteps=steps)
+                L=np.vstack(Ls), contact=np.vstack(act), swings=swings, initial_feet=init, footsteps=steps,
+                forces=np.concatenate(F))

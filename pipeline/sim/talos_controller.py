@@ -20,7 +20,9 @@ joint torques, given the simulator's state:
 - Angular momentum: placo's dynamics solver has no momentum task (and no user-defined task from
   Python: `placo.DynamicsTask` cannot be instantiated), so the QP does not track it; its error
   against the plan's L is measured (metrics) and reported. The online closed loop
-  (pipeline/sim/online.py) hands the measured L to the planner's next cycle instead.
+  (pipeline/sim/online.py) hands the measured L to the planner's next cycle instead. Our own QP
+  with a centroidal momentum task is `gains.controller: momentum_qp` (pipeline/sim/momentum_qp.py):
+  it tracks L 2.5-3x better, the large-slope falls stay the same, and it walks fewer moderate plans.
 
 Tried and dropped (demo plans, 1 kHz; baseline moderate-00003, large-00007, large-00015, the
 falls without a leg-terrain contact; mu 0.212 unless noted): trunk_weight 10 or 100, torque_cost
@@ -78,6 +80,17 @@ from ~900 to 250 N late in the following single support while the CoM falls 8 cm
 low, and at the next touchdown the two soles carry 1770 N with +-200 N of lateral internal force
 that flips sign within 40 ms; both soles leave the ground 0.2 s later. The measured centroidal
 angular momentum swings by 2-8 kg m^2/s against the plan's ~0: the QP has no momentum task.
+Session 9: that is not what makes them fall. Our momentum QP (momentum_qp) cuts the L RMS from 4.6 to
+1.7 kg m^2/s on the same 10 large episodes, and the same 5 fall at the same steps. In those falls the
+CoM stays within 1 cm of the plan while the trunk tilts (large-00035: tilt 10 -> 46 deg, CoM error
+< 1 cm), with swing-leg joints at their URDF limits: in the last second before the fall a leg joint
+sits within 0.01 rad of a limit 100 % of the time in large-00031 / -00035 (hip roll leg_*_2, hip yaw
+leg_*_1), 14-27 % in the other three, against 3-23 % over the whole of the non-falling episodes.
+The polytopes (pipeline/kinematics) are sampled with the sole flat under an upright base, and the
+TO applies them in the stance patch's frame: on a 17-26 deg patch a level trunk needs that tilt in
+the ankle and hip roll / pitch, whose limits the flat samples never meet. Tilt-aware polytopes
+(samples with the sole at the patch's tilt) are the next step to test. With trunk_weight 1000
+(momentum_qp) the trunk stays level but the pelvis sinks instead: 6/10 large episodes fall (5 before).
 """
 from __future__ import annotations
 
@@ -127,6 +140,18 @@ class ControllerGains:
     contact_model: str = "corners"
     corner_inset: float = 0.01  # m, corners moved inwards so the QP's CoP keeps a margin from the edges
     swing_feedforward: bool = True  # swing sole: target velocity and angular velocity of the spline
+    # "placo": placo's DynamicsSolver (this module, the default); "momentum_qp" (ours): our own
+    # inverse-dynamics QP on pinocchio with a centroidal momentum task (pipeline/sim/momentum_qp.py)
+    controller: str = "placo"
+    # momentum_qp only
+    momentum_kp: float = 10.0  # 1/s, L_dot* = L_dot_plan + momentum_kp (L_plan - L)
+    momentum_weight: float = 1.0
+    contact_kd: float = 50.0  # 1/s, a stance sole's acceleration damps its velocity
+    min_normal_force: float = 0.0  # N per sole corner
+    plan_force_weight: float = 1e-3  # a foot's summed corner forces towards the plan's force on it
+    qdd_reg: float = 1e-6
+    joint_limit_horizon: float = 0.1  # s, joints but a stance leg's kept inside their limits (<= 0: off)
+    force_reg: float = 1e-6
 
 
 def _T(p, R=np.eye(3)) -> np.ndarray:
@@ -182,6 +207,10 @@ def _check_gains(g: ControllerGains) -> None:
 
     if g.contact_model not in ("planar", "corners"):
         raise ConfigError(f"validate.gains.contact_model: got {g.contact_model!r}; allowed: 'planar', 'corners'")
+    if g.controller not in ("placo", "momentum_qp"):
+        raise ConfigError(f"validate.gains.controller: got {g.controller!r}; allowed: 'placo', 'momentum_qp'")
+    if g.controller == "momentum_qp" and g.contact_model != "corners":
+        raise ConfigError("validate.gains.contact_model: 'momentum_qp' needs 'corners' (its forces are the sole corners')")
 
 
 class TalosController:
@@ -341,3 +370,14 @@ class TalosController:
             else:
                 out[side] = np.asarray(cs[0].wrench)
         return out
+
+
+def make_controller(robot, plan: Plan, q0: np.ndarray, dt: float, gains: ControllerGains | None = None):
+    """The controller `gains.controller` names: placo's (TalosController) or ours (MomentumQPController)."""
+    g = gains or ControllerGains()
+    _check_gains(g)
+    if g.controller == "momentum_qp":
+        from pipeline.sim.momentum_qp import MomentumQPController
+
+        return MomentumQPController(robot, plan, q0, dt, g)
+    return TalosController(robot, plan, q0, dt, g)
