@@ -64,3 +64,49 @@ def test_hull_exact_when_enough_facets():
 def test_config_range_names_key():
     with pytest.raises(ConfigError, match="kinematics.n_samples"):
         KinematicsConfig(n_samples=1)
+
+
+def test_tilted_sole_sampler_puts_the_sole_on_the_patch_orientation():
+    """_yaw_and_ankle: under an upright base the leg's forward kinematics give the sole exactly
+    the patch's orientation (every tilt axis of the terrain sampler), and with R = I it is the
+    flat-sole sampler's ankle (q5 = -(q3 + q4), q6 = -q2, hip yaw 0)."""
+    import pinocchio as pin
+
+    from pipeline.kinematics.polytopes import _yaw_and_ankle
+    from pipeline.robots.talos import load_talos_pinocchio
+    from pipeline.terrain.geometry import make_patch
+
+    model, _ = load_talos_pinocchio()
+    data = model.createData()
+    fid = model.getFrameId("left_sole_link")
+    idx = [model.joints[model.getJointId(f"leg_left_{j}_joint")].idx_q for j in range(1, 7)]
+    assert _yaw_and_ankle(np.eye(3), 0.2, -0.3) == pytest.approx((0.0, 0.3, -0.2))
+    rng = np.random.default_rng(0)
+    checked = 0
+    for axis in ("X+", "X-", "Y+", "Y-"):
+        R = make_patch((0, 0.5), (0, 1), axis, np.radians(22.0), "L", 2).rotation
+        for _ in range(20):
+            q = pin.neutral(model)
+            q[idx[1]], q[idx[2]], q[idx[3]] = rng.uniform(-0.3, 0.3), rng.uniform(-1.0, 0.3), rng.uniform(0.2, 1.5)
+            sol = _yaw_and_ankle(R, q[idx[1]], q[idx[2]] + q[idx[3]])
+            assert sol is not None
+            q[idx[0]], q[idx[4]], q[idx[5]] = sol
+            pin.framesForwardKinematics(model, data, q)
+            assert np.abs(data.oMf[fid].rotation - R).max() < 1e-9
+            checked += 1
+    assert checked == 80
+
+
+def test_tilted_samples_are_in_the_tilted_sole_frame():
+    from pipeline.kinematics.polytopes import KinematicsConfig, sample_standing_configurations
+    from pipeline.terrain.geometry import make_patch
+
+    cfg = KinematicsConfig(n_samples=300)
+    flat = sample_standing_configurations(cfg, np.random.default_rng(1))
+    R = make_patch((0, 0.5), (0, 1), "X+", np.radians(22.0), "L", 2).rotation
+    tilt = sample_standing_configurations(cfg, np.random.default_rng(1), R)
+    # sole rolled 22 deg about x, base upright: in the sole frame the CoM above the foot lies at
+    # R^T (0, 0, h) = (0, h sin 22, h cos 22), ~0.3 m towards +y; the flat sampler has no shift
+    mean_flat, mean_tilt = flat["com_in_left"].mean(axis=0), tilt["com_in_left"].mean(axis=0)
+    assert mean_tilt[1] - mean_flat[1] > 0.1
+    assert np.all(tilt["com_in_left"][:, 2] > 0)

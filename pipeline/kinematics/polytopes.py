@@ -156,8 +156,39 @@ class KinematicPolytopes:
         return cls(**ps)
 
 
-def sample_standing_configurations(cfg: KinematicsConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Accepted samples: dict of (N, 3) arrays named as POLYTOPE_NAMES."""
+def _yaw_and_ankle(R_s: np.ndarray, hip_roll: float, pitch_sum: float):
+    """(hip yaw, ankle pitch, ankle roll) that give the sole the orientation R_s under an upright
+    base, for the sampled hip roll and hip pitch + knee `pitch_sum`; None if none exists.
+
+    Talos' leg: R_sole = Rz(q1) Rx(q2) Ry(q3 + q4 + q5) Rx(q6). Rx(q6) keeps the sole's x axis u,
+    so u = Rz(q1) Rx(q2) Ry(theta) e_x fixes theta (its z component: -sin(theta) cos(q2) = u_z)
+    and then q1 (its heading); q6 is what is left. With R_s = I: q1 = 0, q5 = -(q3 + q4),
+    q6 = -q2 (the flat-sole sampler)."""
+    u = R_s[:, 0]
+    c2 = np.cos(hip_roll)
+    st = -u[2] / c2
+    if abs(st) > 1.0:
+        return None
+    theta = float(np.arcsin(st))
+    wx, wy = np.cos(theta), st * np.sin(hip_roll)
+    q1 = float(np.arctan2(u[1], u[0]) - np.arctan2(wy, wx))
+    cz, sz, cx, sx, cy, sy = np.cos(q1), np.sin(q1), c2, np.sin(hip_roll), np.cos(theta), st
+    Rz = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]])
+    Ry = np.array([[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]])
+    M = (Rz @ Rx @ Ry).T @ R_s
+    q6 = float(np.arctan2(M[2, 1], M[2, 2]))
+    return q1, theta - pitch_sum, q6
+
+
+def sample_standing_configurations(cfg: KinematicsConfig, rng: np.random.Generator,
+                                   sole_rotation: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Accepted samples: dict of (N, 3) arrays named as POLYTOPE_NAMES.
+
+    `sole_rotation` (ours; None: the thesis's flat soles): both soles at this orientation (a
+    patch's rotation) under the upright base; hip yaw, ankle pitch and ankle roll are solved for
+    it (`_yaw_and_ankle`) and must lie within the limits, and the samples are expressed in the
+    tilted sole frames (x = R^T (c - p), as the TO applies them)."""
     import pinocchio as pin
 
     from pipeline.robots.talos import load_talos_pinocchio
@@ -174,6 +205,8 @@ def sample_standing_configurations(cfg: KinematicsConfig, rng: np.random.Generat
         leg[side] = np.array(idx)
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     q0 = pin.neutral(model)
+    R_s = None if sole_rotation is None else np.asarray(sole_rotation, float)
+    R_target = np.eye(3) if R_s is None else R_s
     out = {n: [] for n in POLYTOPE_NAMES}
     n_acc, n_try = 0, 0
     max_tries = cfg.n_samples * cfg.max_tries_factor
@@ -186,16 +219,23 @@ def sample_standing_configurations(cfg: KinematicsConfig, rng: np.random.Generat
             q[i[0]] = 0.0  # hip yaw: footstep yaw is zero (ch. 4.4.1)
             for j in (1, 2, 3):  # hip roll, hip pitch, knee
                 q[i[j]] = rng.uniform(lo[i[j]], hi[i[j]])
-            q[i[4]] = -(q[i[2]] + q[i[3]])  # ankle pitch: sole parallel to the ground
-            q[i[5]] = -q[i[1]]  # ankle roll
-            if not (lo[i[4]] <= q[i[4]] <= hi[i[4]] and lo[i[5]] <= q[i[5]] <= hi[i[5]]):
+            if R_s is None:
+                q[i[4]] = -(q[i[2]] + q[i[3]])  # ankle pitch: sole parallel to the ground
+                q[i[5]] = -q[i[1]]  # ankle roll
+            else:
+                sol = _yaw_and_ankle(R_s, q[i[1]], q[i[2]] + q[i[3]])
+                if sol is None:
+                    ok = False
+                    break
+                q[i[0]], q[i[4]], q[i[5]] = sol
+            if not all(lo[i[k]] <= q[i[k]] <= hi[i[k]] for k in (0, 4, 5)):
                 ok = False
         if not ok:
             continue
         pin.framesForwardKinematics(model, data, q)
         ML, MR = data.oMf[fl], data.oMf[fr]
-        if (np.abs(ML.rotation - np.eye(3)).max() > 1e-6 or np.abs(MR.rotation - np.eye(3)).max() > 1e-6):
-            continue  # flat-foot solution did not hold (should not happen)
+        if (np.abs(ML.rotation - R_target).max() > 1e-6 or np.abs(MR.rotation - R_target).max() > 1e-6):
+            continue  # the sole orientation did not hold (should not happen)
         pL, pR = ML.translation.copy(), MR.translation.copy()
         c = pin.centerOfMass(model, data, q, False)
         d = pR - pL
@@ -203,10 +243,10 @@ def sample_standing_configurations(cfg: KinematicsConfig, rng: np.random.Generat
             continue
         if c[2] - pL[2] < cfg.min_com_height or c[2] - pR[2] < cfg.min_com_height:
             continue
-        out["com_in_left"].append(c - pL)
-        out["com_in_right"].append(c - pR)
-        out["right_in_left"].append(pR - pL)
-        out["left_in_right"].append(pL - pR)
+        out["com_in_left"].append(R_target.T @ (c - pL))
+        out["com_in_right"].append(R_target.T @ (c - pR))
+        out["right_in_left"].append(R_target.T @ (pR - pL))
+        out["left_in_right"].append(R_target.T @ (pL - pR))
         n_acc += 1
     if n_acc < 10:
         raise RuntimeError(f"only {n_acc} admissible configurations in {n_try} draws")

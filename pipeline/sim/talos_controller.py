@@ -88,8 +88,10 @@ sits within 0.01 rad of a limit 100 % of the time in large-00031 / -00035 (hip r
 leg_*_1), 14-27 % in the other three, against 3-23 % over the whole of the non-falling episodes.
 The polytopes (pipeline/kinematics) are sampled with the sole flat under an upright base, and the
 TO applies them in the stance patch's frame: on a 17-26 deg patch a level trunk needs that tilt in
-the ankle and hip roll / pitch, whose limits the flat samples never meet. Tilt-aware polytopes
-(samples with the sole at the patch's tilt) are the next step to test. With trunk_weight 1000
+the ankle and hip roll / pitch, whose limits the flat samples never meet. Checked with samples at
+each stance patch's tilt (`sample_standing_configurations(sole_rotation=R)`): the plan's CoM leaves
+that polytope by > 1 cm in 3 of the 5 falls (large-00035 by 12.5 cm before its fall) and in 1 of
+the 5 others (docs/benchmarks.md). Planning with tilt-aware polytopes is the next step to test. With trunk_weight 1000
 (momentum_qp) the trunk stays level but the pelvis sinks instead: 6/10 large episodes fall (5 before).
 """
 from __future__ import annotations
