@@ -110,3 +110,20 @@ def test_tilted_samples_are_in_the_tilted_sole_frame():
     mean_flat, mean_tilt = flat["com_in_left"].mean(axis=0), tilt["com_in_left"].mean(axis=0)
     assert mean_tilt[1] - mean_flat[1] > 0.1
     assert np.all(tilt["com_in_left"][:, 2] > 0)
+
+
+def test_tilted_polytopes_keep_flat_patches_and_fit_the_nlp_rows():
+    from pipeline.kinematics import default_polytopes
+    from pipeline.kinematics.polytopes import tilted_polytopes
+    from pipeline.terrain.geometry import make_patch
+
+    base = default_polytopes()
+    R = make_patch((0, 0.5), (0, 1), "X+", np.radians(22.0), "L", 2).rotation
+    tp = tilted_polytopes(base, {"L": R, "R": np.eye(3)}, n_samples=300)
+    assert tp.com_in_right is base.com_in_right and tp.left_in_right is base.left_in_right  # flat: as given
+    assert len(tp.com_in_left.b) <= len(base.com_in_left.b) and len(tp.right_in_left.b) <= len(base.right_in_left.b)
+    assert tilted_polytopes(base, {"L": R, "R": np.eye(3)}, n_samples=300).com_in_left is tp.com_in_left  # cached
+    # sole rolled 22 deg about x (its +y edge up), base upright: a CoM 0.25 m towards -y of the sole
+    # frame is reachable with flat soles, not with the rolled one (measured: 0.19 m outside)
+    x = np.array([0.0, -0.25, 0.75])
+    assert base.com_in_left.violation(x)[0] < 0.0 < tp.com_in_left.violation(x)[0]

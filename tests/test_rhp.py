@@ -150,3 +150,29 @@ def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
     fb, fb_ep, _ = run_episode(terr, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=3), FCFG,
                                SolverConfig(), talos_robot_model(), default_polytopes(), oracle=bad)
     assert fb_ep["success"] and [r["fallback_used"] for r in fb] == [False, True, False]
+
+
+def test_tilt_polytopes_plan_inside_the_tilted_polytopes():
+    """formulation.tilt_polytopes (ours): cycles whose stance foot stands on a tilted patch are
+    planned and verified against that patch's polytopes; the plans differ from the flat-polytope
+    ones, and every verified knot's CoM lies in the tilted CoM polytope of each stance foot."""
+    from dataclasses import replace
+
+    from pipeline.kinematics.polytopes import tilted_polytopes
+
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=5), "moderate", "mod-t",
+                          np.random.default_rng(7))
+    fcfg = replace(FCFG, tilt_polytopes=True, tilt_polytope_samples=500)
+    cyc, ep, trajs = run_episode(terr, RHPConfig(method="baseline", prediction_steps=1, max_cycles=3), fcfg,
+                                 SolverConfig(), talos_robot_model(), default_polytopes())
+    _check_episode(cyc, ep, trajs, 3)
+    flat_cyc, _, _ = _run(terr, cycles=3)
+    assert max(np.abs(np.subtract(a["footstep"], b["footstep"])).max() for a, b in zip(cyc, flat_cyc)) > 1e-3
+    base = default_polytopes()
+    # cycle 1 swings R: the left foot stands on its first landing patch (tilted) all cycle
+    L_patch = terr.patches[cyc[0]["landing_patch_index"]]
+    assert L_patch.tilt_angle > 0
+    tp = tilted_polytopes(base, {"L": L_patch.rotation, "R": terr.patches[1].rotation}, 500)
+    com = np.asarray(trajs[1]["com"], float).reshape(-1, 3)
+    x = (com - np.asarray(cyc[0]["footstep"], float)) @ L_patch.rotation  # R^T (c - p) per knot
+    assert tp.com_in_left.violation(x).max() < 1e-4

@@ -285,9 +285,10 @@ def hull_polytope(points: np.ndarray, max_facets: int, name: str = "") -> Polyto
     return Polytope(A=U, b=b, name=name)
 
 
-def compute_polytopes(cfg: KinematicsConfig, rng: np.random.Generator):
-    """Sample, hull, reduce. Returns (KinematicPolytopes, samples dict)."""
-    samples = sample_standing_configurations(cfg, rng)
+def compute_polytopes(cfg: KinematicsConfig, rng: np.random.Generator, sole_rotation: np.ndarray | None = None):
+    """Sample, hull, reduce. Returns (KinematicPolytopes, samples dict). `sole_rotation`: see
+    sample_standing_configurations (ours; None: flat soles)."""
+    samples = sample_standing_configurations(cfg, rng, sole_rotation)
     ps = {}
     for n in POLYTOPE_NAMES:
         m = cfg.max_facets_com if n.startswith("com") else cfg.max_facets_foot
@@ -330,3 +331,30 @@ def plot_polytopes(polytopes: KinematicPolytopes, samples: dict, path, max_point
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+@functools.lru_cache(maxsize=256)
+def _tilted_set(rot_key: tuple, n_samples: int, max_com: int, max_foot: int) -> "KinematicPolytopes":
+    R = np.array(rot_key, float).reshape(3, 3)
+    cfg = KinematicsConfig(n_samples=n_samples, max_facets_com=max_com, max_facets_foot=max_foot)
+    return compute_polytopes(cfg, np.random.default_rng(0), R)[0]
+
+
+def tilted_polytopes(base: "KinematicPolytopes", rotations: dict, n_samples: int = 3000) -> "KinematicPolytopes":
+    """Ours: per foot, the polytopes sampled with the sole at `rotations[side]` (the patch it stands
+    on) under an upright base: the CoM polytope of that foot (eq. 16) and the other foot's
+    polytope in its frame (eq. 15). A flat patch (R = I) keeps `base`'s. Facet counts are capped
+    at `base`'s, so the sets fit the NLP built for `base`; cached per rotation (rounded to 1e-6).
+    Why: the flat-sole samples let a plan put the CoM where a Talos with a level trunk cannot
+    reach on a tilted patch (docs/benchmarks.md, session 9)."""
+    out = {}
+    for side, (com_name, foot_name) in {"L": ("com_in_left", "right_in_left"),
+                                        "R": ("com_in_right", "left_in_right")}.items():
+        R = np.asarray(rotations[side], float)
+        if np.abs(R - np.eye(3)).max() < 1e-9:
+            src = base
+        else:
+            src = _tilted_set(tuple(np.round(R, 6).ravel()), int(n_samples), len(base.com(side).b),
+                              len(base.foot("R" if side == "L" else "L").b))
+        out[com_name], out[foot_name] = getattr(src, com_name), getattr(src, foot_name)
+    return KinematicPolytopes(**out)

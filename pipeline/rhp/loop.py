@@ -22,7 +22,7 @@ import numpy as np
 from pipeline.checks import ConfigError, check_range
 from pipeline.formulations.centroidal import (METHODS, CycleProblem, FormulationConfig, HorizonShape, LocalObjective,
                                               build_nlp, initial_guess, other, pack_parameters, unpack)
-from pipeline.kinematics.polytopes import KinematicPolytopes
+from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
 from pipeline.rhp.records import episode_record, large_slope_window, trajectory_record
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig, solve
@@ -150,7 +150,10 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
     prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
                                     lateral_patch_margin=fcfg.lateral_patch_margin)
-    P = pack_parameters(built, prob)
+    if fcfg.tilt_polytopes:  # ours: each foot's polytopes for the patch it stands on (eq. 15-16)
+        polytopes = tilted_polytopes(polytopes, {s: foot_patch[s].rotation for s in ("L", "R")},
+                                     fcfg.tilt_polytope_samples)
+    P = pack_parameters(built, prob, polytopes)
     swing = shape.first_swing
     key = (swing, shape.method, shape.prediction_steps, shape.terminal)
     warm = scfg.warm_start and previous is not None

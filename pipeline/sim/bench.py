@@ -7,9 +7,10 @@ RHP (baseline, 1 prediction step, N_k 6). Each episode is simulated in DIRECT mo
 process (one core), at every rate of `--control-rates` (same episodes, same run: the 1 kHz vs
 500 Hz comparison). Writes artifacts/bench/sim.json (machine, git commit, packages included).
 
-`--replan key=value[,key=value]`: the baseline episodes are also re-solved on the same terrains
-with these formulation overrides (the published rollouts' config, polytopes and robot otherwise;
-e.g. `lateral_patch_margin=0.05`, ours) and simulated as method `baseline[key=value]`, beside
+`--replan key=value[,key=value]`: the baseline and baseline-wb episodes are also re-solved (each by
+its own method) on the same terrains with these formulation overrides (the published rollouts'
+config, polytopes and robot otherwise; e.g. `lateral_patch_margin=0.05` or `tilt_polytopes=true`,
+ours) and simulated as method `<method>[key=value]`, beside
 the published plans. Repeat `--replan` to compare several override sets in the same run.
 
 `--online`: the same terrains planned *online in closed loop* (ours, pipeline/sim/online.py) by
@@ -157,8 +158,8 @@ def parse_gains(text: str) -> dict:
 
 
 def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
-    """The published baseline episodes re-solved with formulation `overrides` (same terrains,
-    config, polytopes and robot as the rollouts artifact)."""
+    """The published baseline and baseline-wb episodes re-solved, each by its own method, with
+    formulation `overrides` (same terrains, config, polytopes and robot as the rollouts artifact)."""
     import json
 
     import pandas as pd
@@ -174,13 +175,13 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
     form = {k: v for k, v in overrides.items() if not k.startswith("robot.")}
     patches = pd.read_parquet(Path(root) / "terrains" / man["inputs"]["terrains"] / "patches.parquet")
     cfg = man["config"]
-    label = "baseline[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
     out = []
     for method, fam, terr, trajs in plans:
-        if method != "baseline":
+        if method not in ("baseline", "baseline-wb"):
             continue
+        label = method + "[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
         task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"),
-                "method": "baseline", "prediction_steps": int(trajs[0]["prediction_steps"]),
+                "method": method, "prediction_steps": int(trajs[0]["prediction_steps"]),
                 "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **form},
                 "solver": cfg["solver"], "polytopes": poly_rows,
                 "robot": robot, "terrain_id": terr.terrain_id, "family": fam}

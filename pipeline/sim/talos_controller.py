@@ -91,7 +91,8 @@ TO applies them in the stance patch's frame: on a 17-26 deg patch a level trunk 
 the ankle and hip roll / pitch, whose limits the flat samples never meet. Checked with samples at
 each stance patch's tilt (`sample_standing_configurations(sole_rotation=R)`): the plan's CoM leaves
 that polytope by > 1 cm in 3 of the 5 falls (large-00035 by 12.5 cm before its fall) and in 1 of
-the 5 others (docs/benchmarks.md). Planning with tilt-aware polytopes is the next step to test. With trunk_weight 1000
+the 5 others (docs/benchmarks.md). Planned with them (`formulation.tilt_polytopes`, ours; re-solved,
+the same 10 terrains): no fall 5/10, past the large slope 1/10 (2/10 published): no gain either. With trunk_weight 1000
 (momentum_qp) the trunk stays level but the pelvis sinks instead: 6/10 large episodes fall (5 before).
 """
 from __future__ import annotations

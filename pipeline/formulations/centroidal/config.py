@@ -73,6 +73,10 @@ class FormulationConfig:
     wb_com_height: tuple = (0.7, 0.85)  # m above the stance foot: no straight stance knee, no 0.6 m squat
     wb_mu_scale: float = 0.9  # planned with 0.9 mu (0.27) on terrain of mu 0.3: the tracking QP and
     #   the simulated contacts keep a friction reserve (the plans' forces sit on the pyramid's edge)
+    tilt_polytopes: bool = False  # ours (thesis: False): each foot's polytopes (eq. 15-16) sampled with
+    #   the sole at the orientation of the patch it stands on at the cycle's start, under an upright
+    #   base (pipeline.kinematics.polytopes.tilted_polytopes); flat patches keep the given polytopes
+    tilt_polytope_samples: int = 3000  # accepted samples per tilted polytope set (cached per rotation)
     lever_scale: float = 1.5  # max leg length used to normalise lever arms (eq. 20-21)
     force_scale: float = 400.0  # normalises forces in eq. 20-21
 
@@ -81,6 +85,7 @@ class FormulationConfig:
         check_range("formulation.mu", self.mu, lo=0.01, hi=2.0)
         check_range("formulation.force_max", self.force_max, lo=1.0, hi=1e5)
         check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
+        check_range("formulation.tilt_polytope_samples", self.tilt_polytope_samples, lo=100, hi=100000)
         check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.wb_mu_scale", self.wb_mu_scale, lo=0.1, hi=1.0)
         check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)

@@ -105,9 +105,10 @@ def _padded(A: np.ndarray, b: np.ndarray, rows: int) -> tuple[np.ndarray, np.nda
     return np.vstack([A, np.zeros((pad, 3))]), np.r_[b, np.ones(pad)]
 
 
-def pack_parameters(built: "BuiltNLP", prob: CycleProblem) -> np.ndarray:
-    """The NLP's parameter vector for one cycle: the world's feet put on the NLP's foot labels."""
-    shape, poly = built.shape, built.polytopes
+def pack_parameters(built: "BuiltNLP", prob: CycleProblem, polytopes=None) -> np.ndarray:
+    """The NLP's parameter vector for one cycle: the world's feet put on the NLP's foot labels.
+    `polytopes`: this cycle's (eq. 15-16) values if not the built ones (formulation.tilt_polytopes)."""
+    shape, poly = built.shape, (built.polytopes if polytopes is None else polytopes)
     lay, n = built.param_layout
     P = np.zeros(n)
     def put(name, val):
