@@ -40,19 +40,13 @@ building it: RTF median 0.69 vs 1.26 for placo on the same episodes. So placo st
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from pipeline.sim.plan import SLOTS, Plan
-from pipeline.sim.talos_controller import SOLES, _T  # noqa: F401  (SOLES re-exported for the episode)
+from pipeline.sim.rotations import skew
+from pipeline.sim.talos_controller import SOLES
 
-
-def _skew(r) -> np.ndarray:
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
-def _log3(R: np.ndarray) -> np.ndarray:
-    import pinocchio as pin
-
-    return np.asarray(pin.log3(R))
+_log3 = pin.log3
 
 
 class MomentumQPController:
@@ -60,12 +54,10 @@ class MomentumQPController:
     set_plan(plan), failures, contact_wrenches()."""
 
     def __init__(self, robot, plan: Plan, q0: np.ndarray, dt: float, gains=None):
-        import pinocchio as pin
-
         from pipeline.sim.scene import SOLE_CORNER_LINKS
         from pipeline.sim.talos_controller import ControllerGains
 
-        self.pin, self.robot, self.g = pin, robot, gains or ControllerGains()
+        self.robot, self.g = robot, gains or ControllerGains()
         self.model = robot.model
         self.data = self.model.createData()
         m = self.model
@@ -91,7 +83,6 @@ class MomentumQPController:
         self.n = self.nv + self.nf
         self.n_rows = 6 + 12 + (self.nv - 6) + 8 * 5
         self._sense = np.zeros(self.n + self.n_rows, dtype=np.intc)
-        self.dt = dt
         self.set_plan(plan)
         self.stance_R = {s: plan.initial_feet[s][1].copy() for s in SOLES}
         self._landing_R = dict(self.stance_R)
@@ -103,16 +94,9 @@ class MomentumQPController:
     def set_plan(self, plan: Plan) -> None:
         self.plan = plan
         self.plan_forces = plan.forces  # (N, 8, 3) world forces per interval and slot, or None
-        self.swing_by_side = {s: [w for w in plan.swings if w.side == s] for s in SOLES}
-
-    def _swing(self, side: str, t: float):
-        for w in self.swing_by_side[side]:
-            if w.t0 <= t < w.t1:
-                return w
-        return None
 
     def torques(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        pin, m, d, g, plan = self.pin, self.model, self.data, self.g, self.plan
+        m, d, g, plan = self.model, self.data, self.g, self.plan
         # the placo wrapper's kinematics too (the episode logs and measures through it)
         self.robot.state.q = q
         self.robot.state.qd = qd
@@ -126,10 +110,7 @@ class MomentumQPController:
         pin.updateFramePlacements(m, d)
         pin.computeCentroidalMomentumTimeVariation(m, d, q, qd, np.zeros(nv))
         Ag = np.asarray(d.Ag)
-        hg = np.asarray(d.hg)
-        hg = np.concatenate([np.asarray(hg.linear), np.asarray(hg.angular)]) if not isinstance(hg, np.ndarray) else hg
-        dhg = d.dhg
-        dhg = np.concatenate([np.asarray(dhg.linear), np.asarray(dhg.angular)])
+        hg, dhg = np.asarray(d.hg.vector), np.asarray(d.dhg.vector)  # (linear, angular)
         com = np.asarray(d.com[0]).copy()
         LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -160,10 +141,10 @@ class MomentumQPController:
             W = np.zeros((6, 12))
             for c, cf in enumerate(self.corner_fid[side]):
                 W[:3, 3 * c:3 * c + 3] = np.eye(3)
-                W[3:, 3 * c:3 * c + 3] = _skew(d.oMf[cf].translation - p_sole)
+                W[3:, 3 * c:3 * c + 3] = skew(d.oMf[cf].translation - p_sole)
             fs = slice(nv + 12 * j, nv + 12 * j + 12)
             JcT[:, fs.start - nv:fs.stop - nv] = J.T @ W
-            w = self._swing(side, t)
+            w = plan.swing_at(side, t)
             swing = w is not None and not contact[j]
             if not swing:
                 if not self._was_contact[side]:  # touchdown: the landing patch's frame for the cone

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.sim.rotations import matrix_to_rotvec
+from pipeline.sim.rotations import matrix_to_rotvec, skew
 from pipeline.terrain.geometry import Terrain
 
 SIDES = ("L", "R")
@@ -92,7 +92,7 @@ class Swing:
                  "apex": max(p0[2], float(p1[2])) + self.height, "angle": angle if angle > 1e-12 else 0.0}
             if c["angle"]:
                 k = dR / angle
-                K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+                K = skew(k)
                 c.update(R0K=self.R0 @ K, R0K2=self.R0 @ K @ K, omega_axis=self.R0 @ dR)
             self._c = c
         return c
@@ -156,6 +156,16 @@ class Plan:
         k = self.interval(t)
         w = (t - self.time[k]) / (self.time[k + 1] - self.time[k])
         return self.L[k] + (self.L[k + 1] - self.L[k]) * w
+
+    def swing_at(self, side: str, t: float) -> Swing | None:
+        """The swing of foot `side` under way at t (t0 <= t < t1), or None (per-side lists cached)."""
+        by = getattr(self, "_by_side", None)
+        if by is None:
+            by = self._by_side = {s: [w for w in self.swings if w.side == s] for s in SIDES}
+        for w in by[side]:
+            if w.t0 <= t < w.t1:
+                return w
+        return None
 
     def in_contact(self, t: float) -> tuple[bool, bool]:
         if t >= self.duration:

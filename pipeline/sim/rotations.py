@@ -29,10 +29,15 @@ def quat_conj(q) -> np.ndarray:
     return np.array([-q[0], -q[1], -q[2], q[3]])
 
 
+def skew(v) -> np.ndarray:
+    """[v]x: skew(v) @ w = v x w."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
 def rotvec_to_matrix(v) -> np.ndarray:
     """exp of the skew matrix of v (Rodrigues)."""
     th = math.sqrt(float(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
-    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    K = skew(v)
     if th < 1e-12:
         return np.eye(3) + K
     return np.eye(3) + (math.sin(th) / th) * K + ((1 - math.cos(th)) / (th * th)) * (K @ K)

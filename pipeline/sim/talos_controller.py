@@ -289,14 +289,6 @@ class TalosController:
     def set_plan(self, plan: Plan) -> None:
         """A plan extended by later cycles (closed-loop replanning): the same earlier knots."""
         self.plan = plan
-        self.swing_by_side = {"L": [w for w in plan.swings if w.side == "L"],
-                              "R": [w for w in plan.swings if w.side == "R"]}
-
-    def _swing(self, side: str, t: float):
-        for w in self.swing_by_side[side]:
-            if w.t0 <= t < w.t1:
-                return w
-        return None
 
     def _set_contact(self, side: str, active: bool, R_surface: np.ndarray | None = None) -> None:
         for c in self.contacts[side]:
@@ -321,7 +313,7 @@ class TalosController:
         contact = self.plan.in_contact(t)
         for j, side in enumerate(("L", "R")):
             ft = self.feet[side]
-            w = self._swing(side, t)
+            w = self.plan.swing_at(side, t)
             if w is not None and not contact[j]:
                 p, v, R, omega = w.motion(t)
                 ft.position().target_world = p
