@@ -13,9 +13,9 @@ from pipeline.terrain import TerrainConfig, sample_terrain
 from pipeline.verification import verify_solution
 
 
-def _solve(method="baseline"):
+def _solve(method="baseline", **cfg_kw):
     robot, poly = talos_robot_model(), default_polytopes()
-    cfg = FormulationConfig(knots_per_phase=4)
+    cfg = FormulationConfig(knots_per_phase=4, **cfg_kw)
     terr = sample_terrain(TerrainConfig(counts={"moderate": 1}), "moderate", "v-1", np.random.default_rng(3))
     sh = HorizonShape(method, 1, 4, "L")
     b = build_nlp(sh, cfg, robot, poly)
@@ -129,9 +129,21 @@ def test_each_full_model_check_can_fail(solved):
     _fails("com_polytope", sol, kw, polytopes=KinematicPolytopes(**{**arr, "com_in_left": shrink(arr["com_in_left"]),
                                                                  "com_in_right": shrink(arr["com_in_right"])}))
     _fails("com_height", sol, kw, cfg=replace(cfg, bound_com_height=True, com_height=(0.9, 1.0)))
+    _fails("step_width", sol, kw, cfg=replace(cfg, max_step_width=0.01))  # the feet start 0.2 m apart
     _fails("L_rate", sol, kw, cfg=replace(cfg, L_rate_max=1e-3))
     _fails("state_bounds", sol, kw, cfg=replace(cfg, com_vel_yz=1e-4))
     _fails("friction", sol, kw, cfg=replace(cfg, mu=0.01))
+
+
+def test_step_width_bound_binds(solved):
+    """formulation.max_step_width (ours) moves the footstep inside the bound, and the plan verifies."""
+    sol, kw = solved
+    lateral = lambda s, k: abs(s.footsteps[0][1] - k["foot_pos"]["R"][1])  # noqa: E731 (flat start, L swings)
+    w = lateral(sol, kw) - 0.03
+    capped, kw2 = _solve("baseline", max_step_width=w)
+    assert lateral(capped, kw2) <= w + 1e-6
+    rep = verify_solution(capped, **kw2)
+    assert rep.passed and rep.violations["step_width"] <= 1e-6, rep.summary()
 
 
 def test_each_prediction_horizon_check_can_fail(solved_mf):

@@ -157,9 +157,11 @@ def parse_gains(text: str) -> dict:
     return out
 
 
-def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
+def _replanned(root: str, sources: dict, plans: list, overrides: dict, max_cycles: int = -1) -> list:
     """The published baseline and baseline-wb episodes re-solved, each by its own method, with
-    formulation `overrides` (same terrains, config, polytopes and robot as the rollouts artifact)."""
+    formulation `overrides` (same terrains, config, polytopes and robot as the rollouts artifact),
+    for the rollouts' rhp.max_cycles (`max_cycles` > 0: that many): a re-solved episode may go on
+    where the published one failed."""
     import json
 
     import pandas as pd
@@ -182,7 +184,7 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict) -> list:
         label = method + "[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
         task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"),
                 "method": method, "prediction_steps": int(trajs[0]["prediction_steps"]),
-                "rhp": {**cfg["rhp"], "max_cycles": len(trajs)}, "formulation": {**cfg["formulation"], **form},
+                "rhp": {**cfg["rhp"], **({"max_cycles": max_cycles} if max_cycles > 0 else {})}, "formulation": {**cfg["formulation"], **form},
                 "solver": cfg["solver"], "polytopes": poly_rows,
                 "robot": robot, "terrain_id": terr.terrain_id, "family": fam}
         res = rollout_episode_task(task)
@@ -285,7 +287,8 @@ def main(argv=None) -> int:
         if "rollouts" not in sources:
             raise SystemExit("--replan: no published rollouts to re-solve")
         plans = ([] if args.replan_only else plans) + [p for o in variants
-                                                       for p in _replanned(args.plans, sources, plans, o)]
+                                                       for p in _replanned(args.plans, sources, plans, o,
+                                                                                   args.max_cycles)]
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
     from pipeline.sim.online import FEEDBACK, check_feedback

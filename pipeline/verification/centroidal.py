@@ -15,6 +15,7 @@ Checks (max violation each; all must be <= their tolerance):
   inactive_force: force on a contact point that is not in contact
   footstep_plane / footstep_patch: eq. 14 (with the whole foot inside when configured)
   footstep_polytope: eq. 15
+  step_width: |y| of the footstep in the stance foot's frame - max_step_width (ours), when configured
   com_polytope: eq. 16 for every foot in contact at every knot 1..K
   com_height: full-model CoM height band above the stance foot (REFERENCE), when configured
   com_height_mf: the multi-fidelity prediction steps' CoM height band (ch. 5 / our extension)
@@ -41,7 +42,7 @@ import numpy as np
 DEFAULT_TOLERANCES = {
     "continuity": 1e-9, "dynamics_c": 1e-5, "dynamics_cdot": 1e-4, "dynamics_L": 1e-4,
     "unilateral": 1e-3, "friction": 1e-3, "force_bound": 1e-3, "inactive_force": 1e-9,
-    "footstep_plane": 1e-5, "footstep_patch": 1e-5, "footstep_polytope": 1e-5,
+    "footstep_plane": 1e-5, "footstep_patch": 1e-5, "footstep_polytope": 1e-5, "step_width": 1e-5,
     "com_polytope": 1e-5, "com_height": 1e-5, "com_height_mf": 1e-5, "L_rate": 1e-5,
     "relaxation": 1e-5, "psi_bounds": 1e-6, "dynamics_L_relaxed": 1e-4, "junction_L": 1e-6,
     "phase_durations": 1e-6, "state_bounds": 1e-5,
@@ -125,6 +126,8 @@ def verify_solution(sol, patches_by_step, foot_pos, foot_patch, robot, polytopes
         # eq. 15: footstep in the stance foot's polytope
         ps, Rs = feet[stance]
         upd("footstep_polytope", polytopes.foot(swing).violation(Rs.T @ (p - ps)))
+        if cfg.max_step_width > 0:
+            upd("step_width", abs((Rs.T @ (p - ps))[1]) - cfg.max_step_width)
         # eq. 11c: duration bounds (decision variables only)
         T = sol.phase_durations[j]
         if model == "centroidal":

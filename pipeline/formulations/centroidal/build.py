@@ -15,7 +15,7 @@ from pipeline.formulations.centroidal.contacts import contact_forces, friction_g
 from pipeline.formulations.centroidal.costs import local_objective_terms, running_cost
 from pipeline.formulations.centroidal.dynamics import euler_dynamics
 from pipeline.formulations.centroidal.kinematics import (com_height_band, com_polytopes, footstep_on_patch,
-                                                         relative_footstep)
+                                                         relative_footstep, step_width)
 from pipeline.formulations.centroidal.problem import parameter_layout
 from pipeline.formulations.centroidal.relaxation import (angular_relaxation, junction_angular_momentum,
                                                          relaxed_angular_momentum)
@@ -166,6 +166,8 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                            point_feet)
         # --- relative footstep polytope (eq. 15) ------------------------------------------------
         relative_footstep(C, par, n_foot, swing, p_land, feet[stance], j)
+        if cfg.max_step_width > 0:  # ours
+            step_width(C, cfg.max_step_width, p_land, feet[stance], j)
         for q in range(N_PHASES):
             contacts = contacts_of_phase(model, swing, q)
             tau = T[q] / Nk

@@ -53,6 +53,9 @@ class FormulationConfig:
     lateral_patch_margin: float = 0.0  # m, landing contact points this far inside the patch's side
     #   edges (ours; thesis 0: on the patch). The whole-body swing foot and shin need clearance from
     #   the seam to the neighbouring, often higher, patch (pipeline/sim, README)
+    max_step_width: float = 0.0  # m, ours (thesis: none; 0 = off): the footstep's lateral offset from the
+    #   stance foot in its frame, |y| <= this. Eq. 15's polytope is the convex hull of flat-sole samples and
+    #   lets feet land 0.5-0.64 m apart; in single support the swing hip then sits at its roll limit
     prediction_phase_durations: tuple = (0.2, 0.5, 0.2)  # mf1-3 prediction horizon, fixed
     mf_com_height: tuple = (0.65, 0.75)  # mf1-3 prediction: CoM height in the stance-foot frame (REFERENCE)
     psi_max: float = 0.55  # trust region of eq. 21b-c (normalised)
@@ -87,6 +90,7 @@ class FormulationConfig:
         check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.tilt_polytope_samples", self.tilt_polytope_samples, lo=100, hi=100000)
         check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
+        check_range("formulation.max_step_width", self.max_step_width, lo=0.0, hi=2.0)
         check_range("formulation.wb_mu_scale", self.wb_mu_scale, lo=0.1, hi=1.0)
         check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)
         check_range("formulation.psi_max", self.psi_max, lo=0.0, hi=10.0)

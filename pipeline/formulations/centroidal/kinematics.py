@@ -25,6 +25,13 @@ def relative_footstep(C, par, n_foot, swing, p, stance_geo, j):
     C.add(A @ (Rs.T @ (p - ps)) - par[f"foot_b_{swing}"], -np.inf, 0.0, f"relfoot_{j}")
 
 
+def step_width(C, width, p, stance_geo, j):
+    """Ours (FormulationConfig.max_step_width): |y| <= width for the footstep in the stance foot's
+    frame, the lateral distance a swing hip can reach within its roll limit."""
+    ps, Rs = stance_geo
+    C.add((Rs.T @ (p - ps))[1], -width, width, f"stepw_{j}")
+
+
 def com_polytopes(C, par, n_com, c, geo, tag):
     """eq. 16: K_l (R_l^T (c - p_l)) <= k_l for every foot l in contact."""
     for s, foot in geo.items():
