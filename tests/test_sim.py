@@ -126,6 +126,57 @@ def test_leg_terrain_contact_is_recorded_apart_from_a_fall_and_fails_success():
     assert touched["body_contact_time"] == 0.4 and "leg_left_4_link" in touched["body_contact_detail"]
 
 
+def test_fall_cause_names_a_leg_joint_at_its_limit_before_the_fall():
+    """metrics.fall_cause: a contact in the last second before the fall wins; else a leg joint at its limit for >= half
+    of the last second; else other. The share counts only that last second."""
+    from types import SimpleNamespace
+
+    from pipeline.sim.metrics import episode_metrics
+
+    n, names = 301, ["leg_left_1_joint", "leg_left_2_joint", "leg_left_4_joint"]
+    t = np.linspace(0, 3, n)
+    bits = np.zeros(n, int)
+    bits[(t >= 2.0) & (t < 2.6)] = 0b010  # hip roll at its limit for 0.6 of the last second
+    bits[t < 1.0] = 0b100  # the knee earlier: outside the window
+    log = {"t": t, "com": np.zeros((n, 3)), "com_ref": np.zeros((n, 3)), "L": np.zeros((n, 3)),
+           "L_ref": np.zeros((n, 3)), "landing_error": [0.01], "friction_ratio": [0.1], "fell": True,
+           "fall_time": 3.0, "fall_reason": "trunk tilt 46 deg (> 45.0)", "slip_max": 0.0, "torque_ratio_max": 0.5,
+           "torque_ratio_joint": "j", "qp_failures": 0, "body_contact": "", "body_contact_time": np.nan,
+           "at_limit": bits, "leg_joints": names}
+    plan = SimpleNamespace(swings=[object()], duration=3.0)
+    m = episode_metrics(log, plan, Thresholds())
+    assert m["fall_cause"] == "leg joint at its limit" and m["joint_limit_joint"] == "leg_left_2_joint"
+    assert abs(m["joint_limit_fraction"] - 0.6) < 0.02
+    short = bits.copy()
+    short[(t >= 2.4) & (t < 2.6)] = 0  # 0.4 of the last second
+    assert episode_metrics({**log, "at_limit": short}, plan, Thresholds())["fall_cause"] == "other"
+    touched = {**log, "body_contact": "leg_left_4_link on patch 3 at [0, 0, 0]", "body_contact_time": 0.5,
+               "last_body_contact_time": 2.5}
+    assert episode_metrics(touched, plan, Thresholds())["fall_cause"] == "leg-terrain contact"
+    long_ago = {**touched, "last_body_contact_time": 1.5}  # the last contact 1.5 s before the fall
+    assert episode_metrics(long_ago, plan, Thresholds())["fall_cause"] == "leg joint at its limit"
+    walked = episode_metrics({**log, "fell": False, "fall_reason": ""}, plan, Thresholds())
+    assert walked["fall_cause"] == "-" and abs(walked["joint_limit_fraction"] - (0.6 + 1.0) / 3) < 0.02
+
+
+def test_episode_log_flags_a_leg_joint_at_its_urdf_limit():
+    """EpisodeSim's at_limit bits come from the model's URDF limits: a straight knee (its lower
+    limit, 0) sets that joint's bit and no other."""
+    from pipeline.sim.episode import EpisodeSim
+
+    terr, cyc, trajs = _flat_plan()
+    sim = EpisodeSim(plan_from_rows(trajs, terr), terr, SMOKE)
+    try:
+        sim._log_step(0.0)
+        assert sim.log["at_limit"][-1] == 0  # the initial posture is inside every limit
+        knee = sim.leg_joints.index("leg_left_4_joint")
+        sim.robot.state.q[sim.robot.get_joint_offset("leg_left_4_joint")] = 0.0
+        sim._log_step(0.0)
+        assert sim.log["at_limit"][-1] == 1 << knee
+    finally:
+        sim.scene.disconnect()
+
+
 def test_bad_validate_config_names_the_field():
     with pytest.raises(ConfigError, match="validate.n_episodes"):
         ValidateConfig(n_episodes=0)

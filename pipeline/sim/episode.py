@@ -20,6 +20,9 @@ from pipeline.sim.talos_controller import SOLES, ControllerGains, initial_postur
 from pipeline.terrain.geometry import Terrain
 
 
+JOINT_LIMIT_TOL = 0.01  # rad: a joint this close to its URDF limit is "at its limit" (PyBullet stops it there)
+
+
 def check_rates(sim_rate_hz: float, control_rate_hz: float, prefix: str = "") -> None:
     """Simulator and controller rates in range, the simulator's an integer multiple of the
     controller's (torques are held for sim/control steps)."""
@@ -141,13 +144,22 @@ class EpisodeSim:
             self.scene.disconnect()
             raise
         self.patch_set = set(self.scene.patch_ids)
-        self.log = {k: [] for k in ("t", "com", "com_ref", "L", "L_ref", "base_height", "tilt", "sole_L", "sole_R")}
+        # leg joints at their URDF limits (metrics.limit_summary): names, q indices, limits
+        self.leg_joints = [n for n in robot.joint_names() if n.startswith("leg_")]
+        idx = [robot.get_joint_offset(n) for n in self.leg_joints]
+        self._leg_q = np.array(idx)
+        self._leg_lo = np.asarray(robot.model.lowerPositionLimit)[idx] + JOINT_LIMIT_TOL
+        self._leg_hi = np.asarray(robot.model.upperPositionLimit)[idx] - JOINT_LIMIT_TOL
+        self._leg_bits = 1 << np.arange(len(idx))
+        self.log = {k: [] for k in ("t", "com", "com_ref", "L", "L_ref", "base_height", "tilt", "sole_L", "sole_R",
+                                    "at_limit")}
         self.landing_error, self.ratios = [], []
         self.slip_max, self.torque_ratio, self.torque_joint = 0.0, 0.0, ""
         self.contact_start = {"L": None, "R": None}
         self.next_landing = 0
         self.fell, self.fall_t, self.reason = False, np.nan, ""
         self.first_body, self.first_body_t = "", np.nan  # first non-foot link on the terrain (metrics docstring)
+        self.last_body_t = np.nan  # the latest sample with one (metrics.fall_cause)
         self.frames = []
         self.frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         self.k = 0  # simulator steps done
@@ -223,6 +235,8 @@ class EpisodeSim:
         log["tilt"].append(tilt)
         log["sole_L"].append(soles["L"])
         log["sole_R"].append(soles["R"])
+        ql = robot.state.q[self._leg_q]
+        log["at_limit"].append(int(self._leg_bits[(ql < self._leg_lo) | (ql > self._leg_hi)].sum()))
         body = False
         per_foot = {"L": [], "R": []}
         for c in pb.getContactPoints(bodyA=rid, physicsClientId=cid):
@@ -255,8 +269,10 @@ class EpisodeSim:
             w = self._swings[self.next_landing]
             self.landing_error.append(float(np.linalg.norm(soles[w.side] - w.p1)))
             self.next_landing += 1
-        if body and not self.first_body:
-            self.first_body, self.first_body_t = body, t
+        if body:
+            self.last_body_t = t
+            if not self.first_body:
+                self.first_body, self.first_body_t = body, t
         reason = fall_reason(bh, tilt, th)
         if reason and self.first_body:
             reason += f" (after {self.first_body} at t {self.first_body_t:.2f} s)"
@@ -268,14 +284,16 @@ class EpisodeSim:
         try:
             log = dict(self.log)
             log.update(fell=self.fell, fall_time=self.fall_t, fall_reason=self.reason, body_contact=self.first_body,
-                       body_contact_time=self.first_body_t, landing_error=self.landing_error,
+                       body_contact_time=self.first_body_t, last_body_contact_time=self.last_body_t,
+                       landing_error=self.landing_error,
                        friction_ratio=self.ratios, slip_max=self.slip_max, torque_ratio_max=self.torque_ratio,
-                       torque_ratio_joint=self.torque_joint, qp_failures=self.ctrl.failures)
+                       torque_ratio_joint=self.torque_joint, qp_failures=self.ctrl.failures,
+                       leg_joints=self.leg_joints)
             metrics = episode_metrics(log, self.plan, self.th)
             metrics["wall_time"] = self.wall
             metrics["real_time_factor"] = float(self.k * self.dt / self.wall) if self.wall > 0 else np.nan
             metrics["control_rate_hz"] = self.cfg.control_rate_hz
-            arrays = {k: np.asarray(v) for k, v in log.items() if isinstance(v, list)}
+            arrays = {k: np.asarray(v) for k, v in log.items() if isinstance(v, list) and k != "leg_joints"}
             return metrics, arrays, self.frames
         finally:
             self.scene.disconnect()

@@ -19,6 +19,13 @@ Definitions (all from the simulator's state, world frame):
   |f_t| / f_n exceeds the planner's mu by more than 1 %, and the largest ratio.
 - success: not fell, no body contact, CoM RMS <= `com_rms_max`, every step landed and every
   landing error <= `landing_error_max`.
+- Leg joints at their limits: a leg joint within 0.01 rad of its URDF limit (PyBullet stops it
+  there; the QP does not know it). `joint_limit_fraction`: the share of log samples (100 Hz) with
+  one, over the last `LIMIT_WINDOW` s before a fall (the whole episode without one);
+  `joint_limit_joint`: the joint most often at its limit then.
+- fall_cause (ours, an explanation, not a proof): "-" without a fall; "leg-terrain contact" when a
+  non-foot link touched the terrain in the last `LIMIT_WINDOW` s before the fall; else "leg joint at
+  its limit" when joint_limit_fraction >= `LIMIT_CAUSE_FRACTION`; else "other".
 - past the large slope (large terrains): not fell, and the foot that stood on the large patch
   has landed beyond it (steps_landed >= large_step + 3: stepping patch `large_step` is landed by
   the (large_step + 1)-th step, and that foot's next step is the (large_step + 3)-th). A plan that
@@ -31,6 +38,35 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+
+
+LIMIT_WINDOW = 1.0  # s before a fall
+LIMIT_CAUSE_FRACTION = 0.5
+
+
+def limit_summary(log: dict) -> tuple[float, str]:
+    """(joint_limit_fraction, joint_limit_joint) of a simulated episode's log (module doc)."""
+    t, bits = np.asarray(log.get("t", []), float), np.asarray(log.get("at_limit", []), np.int64)
+    names = list(log.get("leg_joints", []))
+    if not len(bits) or not names:
+        return 0.0, ""
+    if log.get("fell"):
+        keep = t >= float(log["fall_time"]) - LIMIT_WINDOW
+        bits = bits[keep] if keep.any() else bits[-1:]
+    per_joint = np.array([((bits >> j) & 1).sum() for j in range(len(names))])
+    frac = float(np.mean(bits != 0))
+    return frac, (names[int(per_joint.argmax())] if per_joint.max() > 0 else "")
+
+
+def fall_cause(fell: bool, last_body_contact_time: float, fall_time: float, joint_limit_fraction: float) -> str:
+    """The module doc's fall_cause (last_body_contact_time: NaN without a contact)."""
+    if not fell:
+        return "-"
+    if fall_time - LIMIT_WINDOW <= last_body_contact_time <= fall_time:
+        return "leg-terrain contact"
+    if joint_limit_fraction >= LIMIT_CAUSE_FRACTION:
+        return "leg joint at its limit"
+    return "other"
 
 
 @dataclass
@@ -98,16 +134,22 @@ def episode_metrics(log: dict, plan, th: Thresholds) -> dict:
     com_rms = float(np.sqrt(np.mean(err ** 2))) if len(err) else np.nan
     land_max = float(landing.max()) if len(landing) else np.nan
     body = str(log.get("body_contact", ""))
+    limit_frac, limit_joint = limit_summary(log)
+    fall_t = float(log["fall_time"]) if fell else np.nan
+    body_t = float(log["body_contact_time"]) if body else np.nan
     success = bool(not fell and not body and com_rms <= th.com_rms_max
                    and (len(landing) == 0 or land_max <= th.landing_error_max)
                    and len(landing) == len(plan.swings))
     return {
         "success": success,
         "fell": fell,
-        "fall_time": float(log["fall_time"]) if fell else np.nan,
+        "fall_time": fall_t,
         "fall_reason": log["fall_reason"],
+        "fall_cause": fall_cause(fell, float(log.get("last_body_contact_time", body_t)), fall_t, limit_frac),
+        "joint_limit_fraction": limit_frac,
+        "joint_limit_joint": limit_joint,
         "body_contact": bool(body),
-        "body_contact_time": float(log["body_contact_time"]) if body else np.nan,
+        "body_contact_time": body_t,
         "body_contact_detail": body,
         "sim_time": float(t[-1]) if len(t) else 0.0,
         "plan_duration": float(plan.duration),

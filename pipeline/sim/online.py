@@ -129,7 +129,8 @@ def simulate_online(planner, terrain: Terrain, cfg: SimConfig, mode: str = "base
             predicted = r.next_state
             st = measured_state(meas, predicted, pt, feedback) if feedback else predicted
         if sim is None:  # the first cycle failed: nothing to walk
-            return ({"fell": False, "fall_reason": "", "body_contact": False, "body_contact_detail": "",
+            return ({"fell": False, "fall_reason": "", "fall_cause": "-", "joint_limit_fraction": 0.0,
+                     "joint_limit_joint": "", "body_contact": False, "body_contact_detail": "",
                      "success": False, "plan_success": False, "cycles_planned": n, "cycles_succeeded": 0,
                      "cycles_from_prediction": n_pred, "steps_planned": 0, "steps_landed": 0,
                      "solve_time_median": float(cycles[0]["solve_time_s"]), "state_jump_com": 0.0}, {}, [], cycles)

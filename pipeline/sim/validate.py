@@ -32,6 +32,9 @@ EPISODE_SCHEMA = pa.schema([
     ("plan_success", pa.bool_()),  # the RHP episode itself succeeded (every cycle verified)
     ("cycles", pa.int32()), ("success", pa.bool_()), ("fell", pa.bool_()), ("fall_time", F64),
     ("fall_reason", pa.string()),
+    # metrics.fall_cause: "-", "leg-terrain contact" (in the last second), "leg joint at its limit" or "other"; the share of
+    # the last second before the fall (whole episode without one) with a leg joint at its URDF limit
+    ("fall_cause", pa.string()), ("joint_limit_fraction", F64), ("joint_limit_joint", pa.string()),
     ("body_contact", pa.bool_()), ("body_contact_time", F64), ("body_contact_detail", pa.string()),
     ("sim_time", F64), ("plan_duration", F64),
     ("steps_planned", pa.int32()), ("steps_landed", pa.int32()),
@@ -262,11 +265,32 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
                      "past_large_slope": (f"{int(g.past_large_slope.fillna(False).sum())}/{len(g)} "
                                           f"({int((g.steps_planned >= g.large_step + 3).sum())} planned past it)"
                                           if g.past_large_slope.notna().any() else "-"),
+                     "falls_by_cause": _cause_counts(g),
                      "com_rms_mean": g.com_rms.mean(), "com_max": g.com_max.max(), "L_rms_mean": g.L_rms.mean(),
                      "landing_err_max": g.landing_error_max.max(), "slip_max": g.slip_max.max(),
                      "torque_ratio_max": g.torque_ratio_max.max(),
                      "friction_violation_pct": 100.0 * g.friction_violation_fraction.mean(),
                      "real_time_factor": g.real_time_factor.median()})
+    return pd.DataFrame(rows)
+
+
+def _cause_counts(g: pd.DataFrame) -> str:
+    """'leg joint at its limit 3, leg-terrain contact 1' over a group's falls ('-' without one)."""
+    c = g.fall_cause[g.fell].value_counts()
+    return ", ".join(f"{k} {v}" for k, v in c.items()) if len(c) else "-"
+
+
+def _why_table(plan_rows: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for (method, ps, fam), g in plan_rows.groupby(["method", "prediction_steps", "family"], sort=True):
+        row = {"method": f"{method}-ps{ps}", "family": fam, "episodes": len(g), "no fall": int((~g.fell).sum())}
+        for cause in ("leg-terrain contact", "leg joint at its limit", "other"):
+            row[f"fall: {cause}"] = int((g.fell & (g.fall_cause == cause)).sum())
+        large = g.large_step.notna() & (g.large_step >= 0)
+        row["plan ends before the large slope"] = (int((large & (g.steps_planned < g.large_step + 3)).sum())
+                                                   if large.any() else "-")
+        row["past the large slope"] = int(g.past_large_slope.fillna(False).sum()) if large.any() else "-"
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -325,12 +349,18 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
            "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     out += ["| " + " | ".join(fmt(r[c]) for c in cols) + " |" for _, r in summary.iterrows()]
     out += ["", "## Episodes", "",
-            "| terrain | method | variant | success | fell | reason | first leg-terrain contact | CoM RMS | steps |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "`leg joint at limit`: the share of the last second before the fall (of the whole episode "
+            "without one) with a leg joint within 0.01 rad of its URDF limit, and the joint most often there.", "",
+            "| terrain | method | variant | success | fell | reason | cause | first leg-terrain contact "
+            "| leg joint at limit | CoM RMS | steps |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in episodes.itertuples():
         touch = f"{r.body_contact_detail} (t {r.body_contact_time:.2f} s)" if r.body_contact else "-"
+        limit = (f"{100 * r.joint_limit_fraction:.0f} % {r.joint_limit_joint or ''}".strip()
+                 if r.joint_limit_fraction == r.joint_limit_fraction else "-")  # NaN: not simulated
         out.append(f"| {r.terrain_id} | {r.method}-ps{r.prediction_steps} | {r.variant} | {r.success} | {r.fell} "
-                   f"| {r.fall_reason or '-'} | {touch} | {fmt(r.com_rms)} | {r.steps_landed}/{r.steps_planned} |")
+                   f"| {r.fall_reason or '-'} | {r.fall_cause} | {touch} | {limit} | {fmt(r.com_rms)} "
+                   f"| {r.steps_landed}/{r.steps_planned} |")
     plan_rows = episodes[episodes.variant == "plan"]
     events = [(("fall: pelvis height" if r.fall_reason.startswith("pelvis") else "fall: trunk tilt")
                if r.fell else None) for r in plan_rows.itertuples()]
@@ -343,6 +373,13 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
                 "ankle height); an episode can count in both rows (a contact, then a fall).", "",
                 "| event | episodes |", "|---|---|"]
         out += [f"| {c} | {n} |" for c, n in counts.items()]
+    why = _why_table(plan_rows)
+    if not why.empty:
+        out += ["", "## Why the planned episodes fall, or do not get past the large slope", "",
+                "Per method and family: falls by `fall_cause` (metrics.py: a leg-terrain contact in the last "
+                "second before the fall, else a leg joint at its limit for >= half of the last second, else other), and on "
+                "large terrains how many plans end before the large slope (the RHP failed there: no "
+                "controller can walk past it).", "", _md_table(why)]
     if notes:
         out += ["", notes]
     return "\n".join(out) + "\n"
