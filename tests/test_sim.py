@@ -234,6 +234,9 @@ def test_bench_replan_overrides_are_checked_before_work():
         parse_overrides("robot.foot_width=-1")
     with pytest.raises(ConfigError, match="formulation.lateral_patch_margin"):
         parse_overrides("lateral_patch_margin=0.5")
+    assert parse_overrides("prediction_steps=2,max_step_width=0.4") == {"prediction_steps": 2, "max_step_width": 0.4}
+    with pytest.raises(ConfigError, match="prediction_steps must be 1, 2, 3 or 4"):
+        parse_overrides("prediction_steps=0")
 
 
 def test_swing_motion_is_the_time_derivative_of_its_pose():

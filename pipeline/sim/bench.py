@@ -109,8 +109,9 @@ def _published_plans(root: str, families, methods, n: int, max_cycles: int, spli
 
 def parse_overrides(text: str) -> dict:
     """'a=0.05,b=true,c=[0.7,0.85],robot.foot_length=0.19' -> {'a': 0.05, 'b': True, 'c': [0.7, 0.85],
-    'robot.foot_length': 0.19}: keys are FormulationConfig fields, or RobotModel fields after
-    `robot.` (the planner's contact rectangle, mass); checked before any work."""
+    'robot.foot_length': 0.19}: keys are FormulationConfig fields, RobotModel fields after
+    `robot.` (the planner's contact rectangle, mass), or `prediction_steps` (the RHP's, 1-4);
+    checked before any work."""
     import dataclasses
     import re
 
@@ -125,10 +126,12 @@ def parse_overrides(text: str) -> dict:
     out = {}
     for item in filter(None, (t.strip() for t in re.split(r",(?![^\[]*\])", text))):  # not inside [...]
         key, eq, value = item.partition("=")
-        if not eq or key not in fields | robot_fields:
-            raise ConfigError(f"--replan: {item!r} is not key=value with key a formulation field or robot.<field>; "
-                              f"allowed keys: {', '.join(sorted(fields | robot_fields))}")
+        if not eq or key not in fields | robot_fields | {"prediction_steps"}:
+            raise ConfigError(f"--replan: {item!r} is not key=value with key a formulation field, robot.<field> or "
+                              f"prediction_steps; allowed keys: {', '.join(sorted(fields | robot_fields))}, prediction_steps")
         out[key] = yaml.safe_load(value)
+        if key == "prediction_steps" and out[key] not in (1, 2, 3, 4):
+            raise ConfigError(f"--replan: prediction_steps must be 1, 2, 3 or 4; got {value!r}")
         if key in robot_fields and not (isinstance(out[key], (int, float)) and out[key] > 0):
             raise ConfigError(f"--replan: {key} must be a positive number; got {value!r}")
     FormulationConfig(**{k: v for k, v in out.items() if k in fields})  # range checks before any work
@@ -174,7 +177,7 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict, max_cycle
     poly_rows = pd.read_parquet(kdir / "polytopes.parquet").to_dict("records")  # rollout tasks take rows
     robot = json.loads((kdir / "robot.json").read_text())
     robot.update({k[len("robot."):]: v for k, v in overrides.items() if k.startswith("robot.")})
-    form = {k: v for k, v in overrides.items() if not k.startswith("robot.")}
+    form = {k: v for k, v in overrides.items() if not k.startswith("robot.") and k != "prediction_steps"}
     patches = pd.read_parquet(Path(root) / "terrains" / man["inputs"]["terrains"] / "patches.parquet")
     cfg = man["config"]
     out = []
@@ -183,7 +186,7 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict, max_cycle
             continue
         label = method + "[" + ",".join(f"{k}={v}" for k, v in overrides.items()) + "]"
         task = {"patches": patches[patches.terrain_id == terr.terrain_id].to_dict("records"),
-                "method": method, "prediction_steps": int(trajs[0]["prediction_steps"]),
+                "method": method, "prediction_steps": int(overrides.get("prediction_steps", trajs[0]["prediction_steps"])),
                 "rhp": {**cfg["rhp"], **({"max_cycles": max_cycles} if max_cycles > 0 else {})}, "formulation": {**cfg["formulation"], **form},
                 "solver": cfg["solver"], "polytopes": poly_rows,
                 "robot": robot, "terrain_id": terr.terrain_id, "family": fam}
