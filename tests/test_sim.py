@@ -292,3 +292,36 @@ def test_read_state_inverts_write_state_with_the_base_inertial_offset():
         assert np.allclose(q2, q, atol=1e-6) and np.allclose(qd2, qd, atol=1e-6)
     finally:
         scene.disconnect()
+
+
+def test_validate_report_explains_the_large_slope_episodes():
+    """report.md's 'why' table: falls by cause and the plans that end before the large slope,
+    from the episode rows alone (EPISODE_SCHEMA)."""
+    import pyarrow as pa
+
+    from pipeline.sim.validate import EPISODE_SCHEMA, summary_table, to_markdown
+
+    def row(tid, fell, cause, steps, past, body=False):
+        return {"terrain_id": tid, "family": "large", "method": "baseline-wb", "prediction_steps": 1,
+                "variant": "plan", "plan_success": True, "cycles": steps, "success": not fell, "fell": fell,
+                "fall_time": 5.0 if fell else float("nan"), "fall_reason": "trunk tilt 46 deg (> 45.0)" if fell else "",
+                "fall_cause": cause, "joint_limit_fraction": 0.7 if cause == "leg joint at its limit" else 0.1,
+                "joint_limit_joint": "leg_left_2_joint", "body_contact": body,
+                "body_contact_time": 4.5 if body else float("nan"),
+                "body_contact_detail": "leg_right_4_link on patch 5 at [0, 0, 0]" if body else "",
+                "steps_planned": steps, "steps_landed": steps, "com_rms": 0.01, "com_max": 0.02, "L_rms": 3.0,
+                "landing_error_mean": 0.01, "landing_error_max": 0.02, "slip_max": 0.01, "torque_ratio_max": 0.9,
+                "friction_violation_fraction": 0.0, "friction_ratio_max": 0.2, "qp_failures": 0, "large_step": 4,
+                "past_large_slope": past, "execution": "open-loop", "feedback": ""}
+
+    rows = [row("a", True, "leg joint at its limit", 10, False), row("b", True, "leg-terrain contact", 10, False, True),
+            row("c", False, "-", 10, True), row("d", False, "-", 6, False), row("e", True, "other", 5, False)]
+    df = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA).to_pandas()
+    summary = summary_table(df)
+    assert summary.falls_by_cause[0] == "leg joint at its limit 1, leg-terrain contact 1, other 1"
+    md = to_markdown(summary, df)
+    why = md.split("## Why the planned episodes fall")[1]
+    # episodes, no fall, contact, joint limit, other, plans ending before the slope (steps < 4 + 3), past
+    assert "| baseline-wb-ps1 | large | 5 | 2 | 1 | 1 | 1 | 2 | 1 |" in why
+    assert ("| a | baseline-wb-ps1 | plan | False | True | trunk tilt 46 deg (> 45.0) | leg joint at its limit | - "
+            "| 70 % leg_left_2_joint |") in md  # the episode's cause and its joint at the limit
