@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.bench import stats, write_bench
-from pipeline.sim.metrics import past_large_slope
+from pipeline.sim.metrics import FALL_CAUSES, past_large_slope
 
 METRICS = ("large_step", "past_large_slope", "plan_success", "cycles_from_prediction", "fell", "fall_reason", "fall_time", "fall_cause", "joint_limit_fraction", "joint_limit_joint", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
            "steps_planned", "landing_error_max", "slip_max", "torque_ratio_max", "torque_ratio_joint",
@@ -335,7 +335,7 @@ def main(argv=None) -> int:
             "method": method, "family": fam, "control_rate_hz": rate,
             "episodes": len(rs), "falls": int(sum(r["fell"] for r in rs)),
             "falls_by_cause": {c: int(sum(r["fell"] and r.get("fall_cause") == c for r in rs))
-                               for c in ("leg-terrain contact", "leg joint at its limit", "other")},
+                               for c in FALL_CAUSES},
             "past_large_slope": (None if all(r["past_large_slope"] is None for r in rs) else
                                  int(sum(bool(r["past_large_slope"]) for r in rs))),
             "no_fall_pct": 100.0 * float(np.mean([not r["fell"] for r in rs])),

@@ -42,6 +42,13 @@ import numpy as np
 
 LIMIT_WINDOW = 1.0  # s before a fall
 LIMIT_CAUSE_FRACTION = 0.5
+FALL_CAUSES = ("leg-terrain contact", "leg joint at its limit", "other")  # fall_cause of a fall
+
+
+def steps_past_large_slope(large_step):
+    """Steps an episode must land to get past the large slope (module doc: large_step + 3); a
+    number or a pandas column."""
+    return large_step + 3
 
 
 def limit_summary(log: dict) -> tuple[float, str]:
@@ -90,7 +97,7 @@ def past_large_slope(fell: bool, steps_landed: int, large_step) -> bool | None:
     """Walked past the large slope (module doc); None on a terrain without one."""
     if large_step is None or (isinstance(large_step, float) and np.isnan(large_step)) or int(large_step) < 0:
         return None
-    return bool(not fell and int(steps_landed) >= int(large_step) + 3)
+    return bool(not fell and int(steps_landed) >= steps_past_large_slope(int(large_step)))
 
 
 def fall_reason(base_height: float, tilt_deg: float, th: Thresholds) -> str:

@@ -19,7 +19,7 @@ import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.sim.episode import SimConfig, simulate_episode
-from pipeline.sim.metrics import Thresholds, past_large_slope
+from pipeline.sim.metrics import FALL_CAUSES, Thresholds, past_large_slope, steps_past_large_slope
 from pipeline.sim.online import FEEDBACK, check_feedback
 from pipeline.sim.plan import plan_from_rows
 from pipeline.sim.talos_controller import ControllerGains
@@ -263,7 +263,7 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
                      "plan_success_pct": 100.0 * float(g.plan_success.mean()),
                      # k/n walked past it, and how many of the n plans (as simulated) reach past it at all
                      "past_large_slope": (f"{int(g.past_large_slope.fillna(False).sum())}/{len(g)} "
-                                          f"({int((g.steps_planned >= g.large_step + 3).sum())} planned past it)"
+                                          f"({int((g.steps_planned >= steps_past_large_slope(g.large_step)).sum())} planned past it)"
                                           if g.past_large_slope.notna().any() else "-"),
                      "falls_by_cause": _cause_counts(g),
                      "com_rms_mean": g.com_rms.mean(), "com_max": g.com_max.max(), "L_rms_mean": g.L_rms.mean(),
@@ -284,10 +284,10 @@ def _why_table(plan_rows: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (method, ps, fam), g in plan_rows.groupby(["method", "prediction_steps", "family"], sort=True):
         row = {"method": f"{method}-ps{ps}", "family": fam, "episodes": len(g), "no fall": int((~g.fell).sum())}
-        for cause in ("leg-terrain contact", "leg joint at its limit", "other"):
+        for cause in FALL_CAUSES:
             row[f"fall: {cause}"] = int((g.fell & (g.fall_cause == cause)).sum())
         large = g.large_step.notna() & (g.large_step >= 0)
-        row["plan ends before the large slope"] = (int((large & (g.steps_planned < g.large_step + 3)).sum())
+        row["plan ends before the large slope"] = (int((large & (g.steps_planned < steps_past_large_slope(g.large_step))).sum())
                                                    if large.any() else "-")
         row["past the large slope"] = int(g.past_large_slope.fillna(False).sum()) if large.any() else "-"
         rows.append(row)
