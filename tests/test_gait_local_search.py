@@ -161,3 +161,20 @@ def test_failed_warm_start_is_retried_from_a_random_guess(retry):
     assert np.isfinite(c) == retry
     if retry:
         assert c < sc.score(dp)  # the double-bound is the cheaper gait here
+
+
+def test_3d_preset_bench_checks_its_inputs_before_work(tmp_path):
+    """bench_search --presets-3d names an unknown preset and refuses a reference with no task."""
+    import json
+
+    from pipeline.gait.bench_search import PRESETS_3D, run_3d_presets, summarise
+    ref = tmp_path / "ref.json"
+    ref.write_text(json.dumps({"results": {"rows": []}}))
+    with pytest.raises(ValueError, match="unknown.*allowed"):
+        run_3d_presets(str(ref), ["reference", "nope"], str(tmp_path / "out.json"))
+    with pytest.raises(ValueError, match="no finished task"):
+        run_3d_presets(str(ref), list(PRESETS_3D)[:1], str(tmp_path / "out.json"))
+    rows = [dict(local_time_s=1.0, local_evals=3, same_gait=True, cost_ratio=1.0),
+            dict(local_time_s=2.0, local_evals=5, same_gait=False, cost_ratio=1.02)]
+    s = summarise(rows)  # preset rows carry no enumeration times
+    assert s["same_gait"] == 1 and s["within_1pct"] == 1 and "speedup_median" not in s

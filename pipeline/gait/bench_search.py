@@ -38,6 +38,10 @@ RANGE_3D = ((0.2, 0.8), (0.6, 0.9))
 FAST_2D = {"local_max_iter": 60, "local_restarts": 0, "local_beam": 1, "local_polish_top": 2,
            "local_retry_random": True}
 PRESETS = {"fast": FAST_2D, "default": {}}
+# 3-D candidates scored against the stored enumeration answers (run_3d_presets): "reference" is
+# the settings the enumeration reference ran with (two descents + one random restart, cap 150)
+PRESETS_3D = {"reference": {}, "one-descent": {"local_beam": 1, "local_restarts": 0},
+              "two-descents": {"local_beam": 2, "local_restarts": 0}, "fast": FAST_2D}
 
 
 def _answer(results, model, tol):
@@ -154,8 +158,10 @@ def summarise(rows) -> dict:
         out.update(
             exhaustive_time_median_s=float(np.median([r["exhaustive_time_s"] for r in rows])),
             exhaustive_evals_median=float(np.median([r["exhaustive_evals"] for r in rows])),
+            speedup_median=float(np.median([r["exhaustive_time_s"] / r["local_time_s"] for r in rows])))
+    if "same_gait" in rows[0]:
+        out.update(
             same_gait=int(sum(r["same_gait"] for r in rows)),
-            speedup_median=float(np.median([r["exhaustive_time_s"] / r["local_time_s"] for r in rows])),
             cost_ratio_max=float(np.nanmax([r["cost_ratio"] or np.nan for r in rows])),
             within_1pct=int(sum((r["cost_ratio"] or np.inf) <= 1.01 for r in rows)),
             local_at_most_5s=int(sum(r["local_time_s"] <= 5.0 for r in rows)),
@@ -265,6 +271,43 @@ def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print, n_jobs: int
     return {"rows": rows, "summary": summarise(rows)}
 
 
+def _preset_row(row: dict, name: str, overrides: dict, seed: int) -> dict:
+    cfg = GaitSearchConfig(method="local", **overrides)
+    loc = _local_fields("anymal", "J3", row["v"], row["T"], cfg, seed * 1000 + row["task"])
+    xc = row["exhaustive_cost"]
+    return dict(task=row["task"], v=row["v"], T=row["T"], preset=name, **loc,
+                exhaustive_gait=row["exhaustive_gait"], exhaustive_cost=xc,
+                exhaustive_gait_name=row["exhaustive_gait_name"],
+                same_gait=bool(loc["local_gait"] is not None and loc["local_gait"] == row["exhaustive_gait"]),
+                cost_ratio=loc["local_cost"] / xc if np.isfinite(xc) else None)
+
+
+def run_3d_presets(reference: str, presets: list, out: str, n_jobs: int = 1, seed: int = 0) -> dict:
+    """The local search with other settings (PRESETS_3D) on the finished tasks of the 3-D
+    enumeration reference (run_3d_enumeration's JSON), scored against its answers: a candidate
+    for the thesis-scale 3-D map must find the enumeration's gait as the reference settings do."""
+    import json
+    from pathlib import Path
+
+    from joblib import Parallel, delayed
+
+    from pipeline.bench import write_bench
+
+    unknown = [p for p in presets if p not in PRESETS_3D]
+    if unknown:
+        raise ValueError(f"--presets-3d: unknown {unknown}; allowed: {sorted(PRESETS_3D)}")
+    ref = json.loads(Path(reference).read_text())["results"]["rows"]
+    if not ref:
+        raise ValueError(f"{reference}: no finished task to compare with")
+    jobs = [(r, p) for p in presets for r in ref]
+    rows = Parallel(n_jobs=n_jobs)(delayed(_preset_row)(r, p, PRESETS_3D[p], seed) for r, p in jobs)
+    summary = {p: summarise([r for r in rows if r["preset"] == p]) for p in presets}
+    path = Path(out)
+    write_bench(path.stem, {"reference": str(reference), "presets": {p: PRESETS_3D[p] for p in presets},
+                            "rows": rows, "summary": summary}, root=path.parent)
+    return summary
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -274,7 +317,16 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="artifacts/bench/gait_search_3d_enum.json")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for the enumeration's chunks")
     ap.add_argument("--chunk-size", type=int, default=100, help="pattern classes per checkpointed chunk")
+    ap.add_argument("--presets-3d", default="",
+                    help=f"comma-separated local-search presets ({', '.join(PRESETS_3D)}) scored on the "
+                         "finished tasks of --out instead of running the enumeration")
+    ap.add_argument("--presets-out", default="artifacts/bench/gait_search_3d_presets.json")
     a = ap.parse_args(argv)
+    if a.presets_3d:
+        summary = run_3d_presets(a.out, [p for p in a.presets_3d.split(",") if p], a.presets_out,
+                                 n_jobs=a.jobs, seed=a.seed)
+        print(summary)
+        return 0
     res = run_3d_enumeration(a.tasks_3d, a.seed, a.out, n_jobs=a.jobs, chunk_size=a.chunk_size)
     print(res["summary"])
     return 0
