@@ -165,7 +165,7 @@ gait-maps-paper: setup ## stage gait-map at thesis scale (Fig. 40-43 maps, 616 t
 # and no random restart ("two-descents": the enumeration's gait on 9/9 reference tasks, median
 # 71 s a task on 1 core, artifacts/bench/gait_search_3d_presets.json) on a 7 x 4 grid over
 # v 0.2-0.8 m/s, T 0.6-0.9 s, + 20 calibration + 50 test tasks drawn at random: 98 tasks,
-# ~2 core-hours (~1 h on 2 cores). On a cluster: make cluster STAGE=gait-search JOBS=32
+# 2.5 core-hours (measured: 75 min on 2 cores, artifacts/bench/gait_map_3d_paper.json). On a cluster: make cluster STAGE=gait-search JOBS=32
 # ARGS="$(GAIT_MAP_3D_ARGS) ...", then make gait-map-3d-paper
 GAIT_MAP_3D_ARGS = experiment=paper 'gait_tasks.models=[anymal]' 'gait_tasks.objectives=[J3]' \
 	'gait_tasks.slopes_deg=[0.0]' gait_tasks.speed_min=0.2 gait_tasks.speed_max=0.8 gait_tasks.duration_min=0.6 \
@@ -173,5 +173,5 @@ GAIT_MAP_3D_ARGS = experiment=paper 'gait_tasks.models=[anymal]' 'gait_tasks.obj
 	gait_tasks.n_calibration_random=20 '+gait_search.per_model.anymal.method=local' \
 	'+gait_search.per_model.anymal.local_beam=2' '+gait_search.per_model.anymal.local_restarts=0'
 .PHONY: gait-map-3d-paper
-gait-map-3d-paper: setup ## stage gait-map for the thesis-scale ANYmal J3 map (98 tasks, ~1 h on 2 cores); ARGS pass through
+gait-map-3d-paper: setup ## stage gait-map for the thesis-scale ANYmal J3 map (98 tasks, 75 min on 2 cores); ARGS pass through
 	$(RUN) gait-map $(GAIT_MAP_3D_ARGS) $(ARGS)

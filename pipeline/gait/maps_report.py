@@ -60,6 +60,9 @@ THESIS_REGIONS = {
     "half_cheetah_J2_20deg": "Fig. 43: galloping replaces bounding at low T in the medium-speed range; "
                              "pronking more prominent on the boundary between them",
     "half_cheetah_J1_20deg": "(no thesis figure)",
+    "anymal_J3_0deg": "Fig. 46 (ch. 9.4.3): at low speeds gaits without flying phases (gaits 1-5 of "
+                      "Fig. 47: three-beat walk, walking trot, four-beat walk, ...); at higher speeds "
+                      "gaits with noticeable flying phases (running trot, pace: gaits 6, 7)",
 }
 
 
