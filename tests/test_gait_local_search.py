@@ -147,6 +147,27 @@ def test_polish_resolves_the_cheapest_classes_and_never_raises_a_cost():
     assert out["stats"]["n_polish_solves"] == 2
 
 
+def test_seed_inits_escape_a_poor_local_minimum_of_a_seed():
+    """The measured J1 paper-map mislabel (flat, v 0.3, T 0.6): from one random guess walk
+    stops at a local minimum ~60 % above its optimum, so gallop-walk wins a task where the two
+    tie; with local_seed_inits 2 the search's seed solve reaches it, and the tie rule (more
+    contacts) answers walk."""
+    model = half_cheetah()
+    walk, gallop_walk = np.array([[0, 1, 1, 1], [1, 1, 0, 1]]), np.array([[0, 1, 1, 1], [1, 1, 1, 0]])
+    costs = {}
+    for n in (1, 2):
+        cfg = GaitSearchConfig(method="local", n_phases=4, knots_per_phase=10, local_max_iter=60)
+        sc = PatternScorer(model, "J1", 0.3, 0.6, 0.0, cfg, seed=0)
+        costs[n] = (sc.score(walk, n_inits=n), sc.score(gallop_walk, n_inits=n))
+        best = tie_broken(sc.verified(), model, cfg.tie_tolerance)
+        assert pattern_key(best.gait_pattern) == pattern_key(walk if n == 2 else gallop_walk)
+    assert costs[1][0] > 1.3 * costs[1][1]  # the poor local minimum
+    assert costs[2][0] <= costs[2][1] * 1.001  # walk ties gallop-walk within the tie tolerance
+    assert costs[2][0] < costs[1][0]
+    with pytest.raises(Exception, match="local_seed_inits"):
+        GaitSearchConfig(local_seed_inits=0)
+
+
 @pytest.mark.parametrize("retry", [False, True])
 def test_failed_warm_start_is_retried_from_a_random_guess(retry):
     """The measured bench miss (J2 flat, v 2.14, T 0.54): the double-bound warm-started from the

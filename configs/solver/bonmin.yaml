@@ -27,4 +27,5 @@ local_init: incumbent
 local_all_expansions: false
 local_polish_top: 0          # the cheapest verified classes re-solved (cap exhaustive_max_iter)
 local_retry_random: false    # a failed incumbent warm start solved again from a random guess
+local_seed_inits: 1          # random initial guesses per seed (thesis gait / map prediction), the cheapest verified kept
 per_model: {}              # per robot model: fields replaced for its tasks, e.g. {anymal: {method: local}}

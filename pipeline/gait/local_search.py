@@ -8,7 +8,9 @@ pattern entering through bounds), and only solutions that pass the independent n
 shift (and the quadruped's left-right mirror): each class is solved once.
 
 1. Seeds: the thesis's discovered gaits as N_ph-phase patterns (Fig. 41 / 47,
-   patterns.thesis_gaits) and, when given, the gait map's most likely gaits for the task.
+   patterns.thesis_gaits) and, when given, the gait map's most likely gaits for the task,
+   each from `local_seed_inits` random guesses (the cheapest verified kept): the tie rule
+   compares the seeds, so one stuck at a poor local minimum would relabel the task.
 2. Descent: from each of the `local_beam` cheapest verified seeds, steepest descent over the
    neighbourhood of the incumbent: flip one leg's contact in one phase, shift one leg's contact
    sequence by one phase (either way), swap two legs' sequences; move while a neighbour is
@@ -82,14 +84,15 @@ class PatternScorer:
         self.order: list = []  # keys in evaluation order
         self.n_polish = 0  # polish solves (not counted in n_evals)
 
-    def score(self, P, warm_from=None) -> float:
+    def score(self, P, warm_from=None, n_inits: int | None = None) -> float:
         """Verified cost of the pattern's class (inf: not converged or not verified).
 
         warm_from: the key of a solved class whose solution is the first initial guess (clipped
         to this pattern's bounds: forces of new swing feet and velocities of new stance feet
         zeroed); P must then be written in that solution's phase order (a neighbour of its
         solved pattern). Otherwise a random guess that depends on the task seed and the class
-        only (not on the visit order). The pattern is solved as given and stored under its
+        only (not on the visit order); n_inits such guesses (default exhaustive_inits), the
+        cheapest verified result kept. The pattern is solved as given and stored under its
         class key with the solved phase order (`solved_pattern`)."""
         P = np.asarray(P, int)
         k = _key(P, self.mirror)
@@ -102,7 +105,7 @@ class PatternScorer:
             else:
                 P = C
             best, ok_best = None, False
-            n_inits = self.cfg.exhaustive_inits
+            n_inits = int(n_inits or self.cfg.exhaustive_inits)
             retry = warm is not None and bool(getattr(self.cfg, "local_retry_random", False))
             for i in range(n_inits + int(retry)):
                 if ok_best and i >= n_inits:
@@ -207,10 +210,11 @@ def local_search(model, objective: str, v: float, T: float, slope_rad: float, cf
             seen.add(k)
             uniq.append(P)
     stats["n_seeds"] = len(uniq)
+    n_seed_inits = max(int(cfg.exhaustive_inits), int(getattr(cfg, "local_seed_inits", 1)))
     for P in uniq:
         if out_of_budget():
             break
-        sc.score(P)
+        sc.score(P, n_inits=n_seed_inits)
     ranked = sorted((sc.score(P), i) for i, P in enumerate(uniq) if _key(P, mirror) in sc.results)
     starts = [uniq[i] for c, i in ranked if np.isfinite(c)][:int(cfg.local_beam)]
     for P in starts:

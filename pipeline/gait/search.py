@@ -76,6 +76,11 @@ class GaitSearchConfig:
     # once more from the class's random guess (measured: a warm start clipped from a
     # double-pronk hit the cap on the double-bound, which converges from random in ~25 iterations)
     local_retry_random: bool = False
+    # random initial guesses per seed class (thesis gait or map prediction; the cheapest
+    # verified result kept). Measured on the J1 paper maps (one guess): walk ended at a local
+    # minimum 60 % above its optimum, or failed, on 6 of 84 grid tasks where it ties
+    # gallop-walk, so the tie rule did not see it and those labels read gallop-walk
+    local_seed_inits: int = 1
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
     # cost of the cheapest, the gait class with the largest contact fraction (then the cheaper);
@@ -105,6 +110,7 @@ class GaitSearchConfig:
         check_range("gait_search.local_max_evals", self.local_max_evals, lo=1)
         check_range("gait_search.local_max_iter", self.local_max_iter, lo=10)
         check_range("gait_search.local_polish_top", self.local_polish_top, lo=0)
+        check_range("gait_search.local_seed_inits", self.local_seed_inits, lo=1, hi=20)
         check_range("gait_search.local_init", self.local_init, choices=("random", "incumbent"))
         check_range("gait_search.local_time_limit", self.local_time_limit, lo=0.1)
         check_range("gait_search.verify_tol", self.verify_tol, lo=1e-12, hi=1.0)
