@@ -56,6 +56,9 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
   max_iter: 2000
   test_fraction: 0.2
   seed: 0
+  classifier: mlp            # mlp (thesis) | random-forest (ours) | cv (ours: the best of mlp / forest on vT / forest on log by train CV)
+  features: vT               # vT | log (ours: log v, log T, log vT)
+  n_trees: 300               # random-forest trees
   knn_densify: [4, 4]        # ours: k-NN warm starts also at the centres of a 4 x 4 grid over the train tasks'
                              # (v, T), each the map's gait solved and verified ([0, 0]: training solutions only)
 ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): traditional RHP, 3-step PH

@@ -12,6 +12,7 @@ published k-NN warm start solved on every test task.
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 
@@ -66,6 +67,7 @@ def compute(ctx: StageContext) -> dict:
         ytr = np.array([r["gait_key"] for r in by["train"]])
         clf = GaitMapClassifier(cfg).fit(Xtr, ytr)
         m["train_accuracy"] = clf.score(Xtr, ytr)
+        m["classifier"] = {"classifier": clf.kind, "features": clf.features, "selection": clf.selection}
         if by["calibration"]:
             clf.calibrate([[r["v"], r["T"]] for r in by["calibration"]],
                           [r["gait_key"] for r in by["calibration"]])
@@ -74,7 +76,8 @@ def compute(ctx: StageContext) -> dict:
         if by["test"]:
             y_arg = [r.get("argmin_gait_key") or r["gait_key"] for r in by["test"]]
             ytr_arg = np.array([r.get("argmin_gait_key") or r["gait_key"] for r in by["train"]])
-            m["test_accuracy_argmin_labels"] = GaitMapClassifier(cfg).fit(Xtr, ytr_arg).score(
+            fitted = replace(cfg, classifier=clf.kind, features=clf.features)  # no second selection
+            m["test_accuracy_argmin_labels"] = GaitMapClassifier(fitted).fit(Xtr, ytr_arg).score(
                 [[r["v"], r["T"]] for r in by["test"]], y_arg)
         clf.export(gdir, {"model": model_name, "objective": obj, "slope_deg": slope,
                           "fit_on": "train", "n_train": len(by["train"])})

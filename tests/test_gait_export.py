@@ -116,3 +116,92 @@ def test_damaged_json_names_the_file(tmp_path, published):
         load_gait_map(d)
     (d / "gait_map.json").write_text(json.dumps(meta))
     assert load_gait_map(d).predict([[1.0, 0.8]])[0] in KEYS
+
+
+# ---- the random-forest map (ours, gait_map.classifier=random-forest / cv)
+
+@pytest.fixture(scope="module")
+def forest():
+    rng = np.random.default_rng(1)
+    X = rng.uniform([0.1, 0.4], [2.3, 1.6], (120, 2))
+    y = np.array(KEYS)[np.digitize(X[:, 0] * X[:, 1], [0.2, 0.6, 1.4])]  # regions by stride length
+    clf = GaitMapClassifier(GaitMapConfig(classifier="random-forest", features="log", n_trees=20)).fit(X, y)
+    return clf, X
+
+
+def test_forest_published_form_predicts_as_scikit_learn(forest, tmp_path):
+    """Written to files and loaded back with numpy only, the forest gives scikit-learn's own
+    probabilities (the trees' mean leaf fractions) on unseen tasks, and the same classes."""
+    from pipeline.gait.export import NumpyForestGaitMap, task_features
+    clf, X = forest
+    clf.export(tmp_path)
+    m = load_gait_map(tmp_path)
+    assert isinstance(m, NumpyForestGaitMap) and m.features == "log"
+    Xq = np.random.default_rng(2).uniform([0.1, 0.4], [2.3, 1.6], (300, 2))
+    ref = clf.clf.predict_proba(task_features(Xq, "log"))
+    assert np.abs(m.proba(Xq) - ref).max() < 1e-12
+    assert m.predict(Xq) == clf.predict(Xq)
+    assert np.allclose(m.predict_proba(Xq).sum(axis=1), 1.0)
+    assert m.predict_ranked(Xq[:1], 2)[0][0][0] == clf.predict(Xq[:1])[0]
+
+
+def _forest_map(clf, **changes):
+    from pipeline.gait.export import NumpyForestGaitMap
+    meta, w = clf.export_arrays()
+    meta = json.loads(json.dumps(meta))
+    w = {k: np.array(v, copy=True) for k, v in w.items()}
+    for k, v in changes.items():
+        if callable(v):
+            v(w)
+        else:
+            (meta if k in ("features", "format", "temperature") else w)[k] = v
+    return NumpyForestGaitMap(meta, w)
+
+
+def _first_inner(w):
+    return int(np.flatnonzero(w["left"] >= 0)[0])
+
+
+@pytest.mark.parametrize("change, msg", [
+    ({"features": "sqrt"}, "features"),
+    ({"temperature": 0.0}, "temperature"),
+    ({"value": lambda w: w.__setitem__("value", w["value"][:, :2])}, "value has shape"),
+    ({"value": lambda w: w["value"].__setitem__((0, 0), -0.5)}, ">= 0"),
+    ({"value": lambda w: w["value"].__setitem__((0, 0), np.nan)}, "non-finite"),
+    ({"left": lambda w: w["left"].__setitem__(_first_inner(w), _first_inner(w))}, "before its parent"),
+    ({"right": lambda w: w["right"].__setitem__(_first_inner(w), -1)}, "one child"),
+    ({"feature": lambda w: w["feature"].__setitem__(_first_inner(w), 7)}, "feature outside"),
+    ({"tree_roots": lambda w: w.__setitem__("tree_roots", np.array([10 ** 6]))}, "tree_roots"),
+    ({"threshold": lambda w: w.__setitem__("threshold", w["threshold"][:-1])}, "unequal length"),
+    ({"tree_roots": lambda w: w.pop("tree_roots")}, "lacks"),
+])
+def test_damaged_forest_rejected(forest, change, msg):
+    clf, _ = forest
+    assert _forest_map(clf).predict([[1.0, 0.8]])  # the intact map loads
+    with pytest.raises(ValueError, match=msg):
+        _forest_map(clf, **change)
+
+
+def test_cv_selects_the_best_cross_validated_classifier_and_says_so():
+    """classifier=cv: candidates scored on the training tasks only; the published map is the
+    winner's, and its meta carries the table; a bad name fails before work."""
+    from pipeline.checks import ConfigError
+    from pipeline.gait.learning import cv_accuracy
+    rng = np.random.default_rng(3)
+    X = rng.uniform([0.1, 0.4], [2.3, 1.6], (60, 2))
+    y = np.array(KEYS)[np.digitize(np.log(X[:, 0] * X[:, 1]), [-1.5, -0.5, 0.3])]
+    cfg = GaitMapConfig(classifier="cv", n_trees=20, max_iter=300, hidden_layers=(8, 8, 8))
+    clf = GaitMapClassifier(cfg).fit(X, y)
+    table = clf.selection["candidates"]
+    assert [(c["classifier"], c["features"]) for c in table] == [
+        ("mlp", "vT"), ("random-forest", "vT"), ("random-forest", "log")]
+    best = max(table, key=lambda c: c["cv_accuracy"])
+    assert (clf.kind, clf.features) == (best["classifier"], best["features"])
+    from dataclasses import replace
+    assert best["cv_accuracy"] == pytest.approx(cv_accuracy(X, y, replace(cfg, classifier=best["classifier"],
+                                                                           features=best["features"])))
+    assert clf.export_arrays()[0]["selection"]["classifier"] == clf.kind
+    with pytest.raises(ConfigError, match="gait_map.classifier"):
+        GaitMapConfig(classifier="svm")
+    with pytest.raises(ConfigError, match="gait_map.features"):
+        GaitMapConfig(features="sqrt")

@@ -27,8 +27,8 @@ N_SEEDS = 10
 
 
 def _features(X, kind):
-    X = np.asarray(X, float)
-    return X if kind == "vT" else np.c_[np.log(X), np.log(X[:, 0] * X[:, 1])]  # log: v, T, stride vT
+    from pipeline.gait.export import task_features
+    return task_features(X, kind)  # log: v, T, stride vT
 
 
 def _alternatives():

@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.checks import ConfigError, check_range
-from pipeline.gait.export import FORMAT, NumpyGaitMap
+from pipeline.gait.export import FEATURES, FOREST_FORMAT, FORMAT, map_from_arrays, task_features
+
+CLASSIFIERS = ("mlp", "random-forest", "cv")
 
 
 @dataclass
@@ -29,8 +31,17 @@ class GaitMapConfig:
     # n_v x n_T grid over the train tasks' (v, T) range, each point the map's gait solved from the
     # k-NN start and verified (pipeline.gait.warmstart.densify_knn_regions); [0, 0]: training only
     knn_densify: tuple = (0, 0)
+    # ours (issue 16): "mlp" (the thesis), "random-forest" (n_trees trees, published as node
+    # arrays), or "cv": the one of {mlp on `features`, random-forest on vT, random-forest on log}
+    # with the best 5-fold cross-validated accuracy on the training tasks (3 shuffles)
+    classifier: str = "mlp"
+    features: str = "vT"  # the classifier's inputs (export.task_features): vT, or log v, log T, log vT
+    n_trees: int = 300
 
     def __post_init__(self):
+        check_range("gait_map.classifier", self.classifier, choices=CLASSIFIERS)
+        check_range("gait_map.features", self.features, choices=FEATURES)
+        check_range("gait_map.n_trees", self.n_trees, lo=1, hi=5000)
         try:
             kd = tuple(int(n) for n in self.knn_densify)
         except (TypeError, ValueError):
@@ -61,17 +72,28 @@ class GaitMapClassifier:
         self.scale = None
         self.single_class = None
         self.temperature = 1.0  # calibration (ours): set by `calibrate`
+        self.kind, self.features = self.cfg.classifier, self.cfg.features
+        self.selection = None  # classifier "cv": the candidates' CV accuracies
 
     def fit(self, X, y):
         from sklearn.neural_network import MLPClassifier
 
         X = np.asarray(X, float)
         y = np.asarray(y)
-        self.mean = X.mean(axis=0)
-        self.scale = np.where(X.std(axis=0) > 1e-12, X.std(axis=0), 1.0)
+        if self.cfg.classifier == "cv":
+            self.selection = cv_select(X, y, self.cfg)
+            self.kind, self.features = self.selection["classifier"], self.selection["features"]
+        F = task_features(X, self.features)
+        self.mean = F.mean(axis=0)
+        self.scale = np.where(F.std(axis=0) > 1e-12, F.std(axis=0), 1.0)
         self.classes_ = sorted(set(y.tolist()))
+        self.single_class = None
         if len(self.classes_) == 1:
             self.single_class = self.classes_[0]
+            return self
+        if self.kind == "random-forest":
+            from sklearn.ensemble import RandomForestClassifier
+            self.clf = RandomForestClassifier(int(self.cfg.n_trees), random_state=self.cfg.seed).fit(F, y)
             return self
         self.clf = MLPClassifier(hidden_layer_sizes=self.cfg.hidden_layers,
                                  activation=self.cfg.activation, alpha=self.cfg.alpha,
@@ -80,7 +102,7 @@ class GaitMapClassifier:
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1):  # tiny matrices: BLAS threads only oversubscribe
-            self.clf.fit((X - self.mean) / self.scale, y)
+            self.clf.fit((F - self.mean) / self.scale, y)
         return self
 
     def calibrate(self, X, y) -> float:
@@ -95,7 +117,8 @@ class GaitMapClassifier:
         X = np.asarray(X, float)
         if self.single_class is not None:
             return [self.single_class] * len(X)
-        return list(self.clf.predict((X - self.mean) / self.scale))
+        F = task_features(X, self.features)
+        return list(self.clf.predict(F if self.kind == "random-forest" else (F - self.mean) / self.scale))
 
     def predict_ranked(self, X, k: int = 2) -> list[list[tuple[str, float]]]:
         """The k most likely (gait class, probability) per task (the published form's forward pass)."""
@@ -108,19 +131,47 @@ class GaitMapClassifier:
     def export_arrays(self) -> tuple[dict, dict]:
         if self.single_class is not None:  # a constant map: zero weights, one class
             meta = {"format": FORMAT, "n_layers": 1, "classes": [self.single_class, self.single_class],
-                    "activation": "relu", "out_activation": "softmax",
+                    "activation": "relu", "out_activation": "softmax", "features": self.features,
                     "input_mean": self.mean.tolist(), "input_scale": self.scale.tolist()}
             return meta, {"coefs_0": np.zeros((len(self.mean), 2)), "intercepts_0": np.array([1.0, 0.0])}
         c = self.clf
+        if self.kind == "random-forest":
+            return self._export_forest()
         meta = {"format": FORMAT, "n_layers": len(c.coefs_), "classes": [str(k) for k in c.classes_],
                 "activation": c.activation, "out_activation": c.out_activation_,
                 "hidden_layers": list(self.cfg.hidden_layers),
                 "input_mean": self.mean.tolist(), "input_scale": self.scale.tolist(),
-                "inputs": ["v", "T"], "temperature": float(self.temperature)}
+                "inputs": ["v", "T"], "features": self.features, "temperature": float(self.temperature)}
+        if self.selection:
+            meta["selection"] = self.selection
         w = {}
         for i, (W, b) in enumerate(zip(c.coefs_, c.intercepts_)):
             w[f"coefs_{i}"] = np.asarray(W)
             w[f"intercepts_{i}"] = np.asarray(b)
+        return meta, w
+
+    def _export_forest(self) -> tuple[dict, dict]:
+        """The trees as flat node arrays, tree after tree (export.NumpyForestGaitMap)."""
+        parts = {k: [] for k in ("left", "right", "feature", "threshold", "value")}
+        roots, off = [], 0
+        for est in self.clf.estimators_:
+            t = est.tree_
+            inner = t.children_left >= 0
+            parts["left"].append(np.where(inner, t.children_left + off, -1))
+            parts["right"].append(np.where(inner, t.children_right + off, -1))
+            parts["feature"].append(np.where(inner, t.feature, -1))
+            parts["threshold"].append(np.where(inner, t.threshold, 0.0))
+            v = t.value[:, 0, :]
+            parts["value"].append(v / np.maximum(v.sum(axis=1, keepdims=True), 1e-300))
+            roots.append(off)
+            off += t.node_count
+        w = {k: np.concatenate(v) for k, v in parts.items()}
+        w["tree_roots"] = np.asarray(roots, np.int64)
+        meta = {"format": FOREST_FORMAT, "classes": [str(k) for k in self.clf.classes_],
+                "inputs": ["v", "T"], "features": self.features, "n_trees": len(roots),
+                "temperature": float(self.temperature)}
+        if self.selection:
+            meta["selection"] = self.selection
         return meta, w
 
     def export(self, directory, extra_meta: dict | None = None) -> Path:
@@ -132,9 +183,33 @@ class GaitMapClassifier:
         np.savez(d / "gait_map_weights.npz", **w)
         return d
 
-    def to_numpy(self) -> NumpyGaitMap:
+    def to_numpy(self):
         meta, w = self.export_arrays()
-        return NumpyGaitMap(meta, w)
+        return map_from_arrays(meta, w)
+
+
+def cv_accuracy(X, y, cfg: GaitMapConfig, repeats: int = 3) -> float:
+    """Mean accuracy of GaitMapClassifier(cfg) over `repeats` shuffled 5-fold splits."""
+    from sklearn.model_selection import KFold
+    acc = []
+    for s in range(repeats):
+        for a, b in KFold(min(5, len(X)), shuffle=True, random_state=s).split(X):
+            acc.append(GaitMapClassifier(cfg).fit(X[a], y[a]).score(X[b], y[b]))
+    return float(np.mean(acc))
+
+
+def cv_select(X, y, cfg: GaitMapConfig) -> dict:
+    """classifier "cv": the candidate with the best cross-validated accuracy on (X, y) only
+    (the first listed wins a tie: the thesis's MLP)."""
+    from dataclasses import replace
+    cands = [("mlp", cfg.features), ("random-forest", "vT"), ("random-forest", "log")]
+    table = []
+    for kind, feats in cands:
+        c = replace(cfg, classifier=kind, features=feats)
+        table.append({"classifier": kind, "features": feats,
+                      "cv_accuracy": cv_accuracy(X, y, c) if len(set(y.tolist())) > 1 and len(X) >= 5 else 1.0})
+    best = max(table, key=lambda d: d["cv_accuracy"])  # max keeps the first of equal scores
+    return {"classifier": best["classifier"], "features": best["features"], "candidates": table}
 
 
 def split_indices(n: int, test_fraction: float, seed: int = 0):

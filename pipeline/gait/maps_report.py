@@ -18,7 +18,10 @@ def summarise_store(root) -> dict:
     import pyarrow.parquet as pq
     root = Path(root)
     out = {}
-    for gj in sorted(root.glob("gait-map/*/groups.json")):
+    latest = root / "gait-map" / "LATEST"  # a store that ran gait-map more than once: the latest
+    found = [root / "gait-map" / latest.read_text().strip() / "groups.json"] if latest.exists() else \
+        sorted(root.glob("gait-map/*/groups.json"))
+    for gj in found:
         man = json.loads((gj.parent / "manifest.json").read_text())
         gs = root / "gait-search" / man["inputs"]["gait-search"]
         best = pq.read_table(gs / "best.parquet", columns=["model", "objective", "slope_deg", "wall_time_total",
