@@ -51,6 +51,13 @@ def _act(name: str, z: np.ndarray) -> np.ndarray:
     raise ValueError(f"unknown activation {name!r}")
 
 
+def _temperature(meta: dict) -> float:
+    try:
+        return float(meta.get("temperature", 1.0))
+    except (TypeError, ValueError):
+        raise ValueError(f"gait map: temperature must be a number > 0, got {meta.get('temperature')!r}") from None
+
+
 class _GaitMap:
     """What every published gait map answers (meta, classes, temperature and `decision`, the
     logits, come from the subclass)."""
@@ -136,10 +143,7 @@ class NumpyGaitMap(_GaitMap):
         self.features = meta.get("features", "vT")
         # calibration (ours, issue 16): the logits are divided by a temperature fitted on held-out
         # calibration tasks (GaitMapClassifier.calibrate); 1.0 = the MLP's own probabilities
-        try:
-            self.temperature = float(meta.get("temperature", 1.0))
-        except (TypeError, ValueError):
-            raise ValueError(f"gait map: temperature must be a number > 0, got {meta.get('temperature')!r}") from None
+        self.temperature = _temperature(meta)
         self._validate()
 
     def _validate(self) -> None:
@@ -216,10 +220,7 @@ class NumpyForestGaitMap(_GaitMap):
         self.threshold = np.asarray(weights["threshold"], float)
         self.value = np.asarray(weights["value"], float)
         self.roots = np.asarray(weights["tree_roots"], np.int64)
-        try:
-            self.temperature = float(meta.get("temperature", 1.0))
-        except (TypeError, ValueError):
-            raise ValueError(f"gait map: temperature must be a number > 0, got {meta.get('temperature')!r}") from None
+        self.temperature = _temperature(meta)
         self._validate()
 
     def _validate(self) -> None:
