@@ -152,13 +152,17 @@ validate-gait: setup ## stage: ANYmal executes the release's map-selected gaits 
 
 # thesis Fig. 40-43 maps (issue 16): 2-D J1/J2, flat and 20 deg, experiment=paper formulation
 # (4 phases, 10 knots), 12 x 7 grid (0.2 m/s x 0.2 s) by the local search (screening settings),
-# 20 calibration + 50 test tasks per map drawn at random (gait_tasks.heldout_seed)
+# 20 calibration + 50 test tasks per map drawn at random (gait_tasks.heldout_seed); each seed gait
+# from 3 random guesses (a seed at a poor local minimum hid near-ties from the tie rule) and the
+# map's classifier chosen by train CV among the MLP and two random forests (ours; session 12,
+# docs/benchmarks.md: held-out 0.94 / 0.90 / 1.00 / 0.92, ~75 min of search on 2 cores)
 GAIT_MAPS_ARGS = experiment=paper gait_search.method=local gait_search.local_max_iter=60 \
 	gait_search.local_restarts=0 gait_search.local_beam=1 gait_search.local_polish_top=2 gait_search.local_retry_random=true \
+	gait_search.local_seed_inits=3 gait_map.classifier=cv \
 	gait_tasks.n_speeds=12 gait_tasks.n_durations=7 gait_tasks.n_test_random=50 \
 	gait_tasks.n_calibration_random=20
 .PHONY: gait-maps-paper
-gait-maps-paper: setup ## stage gait-map at thesis scale (Fig. 40-43 maps, 616 tasks, ~30 min on 1 core); ARGS pass through
+gait-maps-paper: setup ## stage gait-map at thesis scale (Fig. 40-43 maps, 616 tasks, ~75 min on 2 cores); ARGS pass through
 	$(RUN) gait-map $(GAIT_MAPS_ARGS) $(ARGS)
 
 # thesis-scale ANYmal J3 flat map (issue 16; thesis Fig. 46): the local search with two descents
