@@ -23,12 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.gait.export import task_features as _features  # log: v, T, stride vT
+
 N_SEEDS = 10
-
-
-def _features(X, kind):
-    from pipeline.gait.export import task_features
-    return task_features(X, kind)  # log: v, T, stride vT
 
 
 def _alternatives():
@@ -51,15 +48,16 @@ def _alternatives():
 
 
 class _ThesisMLP:
-    """The published map's learner (fit / predict on gait keys): the stage's gait_map settings,
-    another seed."""
+    """The thesis's learner (fit / predict on gait keys): the stage's gait_map MLP settings, another
+    seed; always the MLP on (v, T), whatever gait_map.classifier the store was built with."""
 
     def __init__(self, settings: dict, seed=0):
         self.settings, self.seed = settings, seed
 
     def fit(self, X, y):
         from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
-        self.map = GaitMapClassifier(GaitMapConfig(**{**self.settings, "seed": self.seed})).fit(X, y).to_numpy()
+        cfg = GaitMapConfig(**{**self.settings, "seed": self.seed, "classifier": "mlp", "features": "vT"})
+        self.map = GaitMapClassifier(cfg).fit(X, y).to_numpy()
         return self
 
     def predict(self, X):
@@ -73,12 +71,8 @@ def _fit_predict(make, X, y, Xq, kind):
 
 
 def _cv_accuracy(make, X, y, kind, repeats=3) -> float:
-    from sklearn.model_selection import KFold
-    acc = []
-    for s in range(repeats):
-        for a, b in KFold(min(5, len(X)), shuffle=True, random_state=s).split(X):
-            acc.append(float(np.mean(_fit_predict(make, X[a], y[a], X[b], kind) == y[b])))
-    return float(np.mean(acc))
+    from pipeline.gait.learning import kfold_accuracy
+    return kfold_accuracy(lambda Xa, ya, Xb: _fit_predict(make, Xa, ya, Xb, kind), X, y, repeats)
 
 
 def _pair_gaps(rows, a, b, min_phase_fraction) -> dict:

@@ -15,6 +15,8 @@ import numpy as np
 FORMAT = "gait-map-mlp/1"
 FOREST_FORMAT = "gait-map-forest/1"  # ours (issue 16): a random forest, gait_map.classifier
 FEATURES = ("vT", "log")
+ACTIVATIONS = ("relu", "tanh", "logistic", "identity")
+OUT_ACTIVATIONS = ("softmax", "logistic")
 
 
 def task_features(X, kind: str = "vT") -> np.ndarray:
@@ -25,11 +27,10 @@ def task_features(X, kind: str = "vT") -> np.ndarray:
         return X
     if kind == "log":
         if (X <= 0).any():
-            raise ValueError(f"gait map: log features need v > 0 and T > 0, got rows {X[(X <= 0).any(axis=1)][:3].tolist()}")
+            bad = X[(X <= 0).any(axis=1)][:3].tolist()
+            raise ValueError(f"gait map: log features need v > 0 and T > 0, got rows {bad}")
         return np.c_[np.log(X), np.log(X[:, 0] * X[:, 1])]
     raise ValueError(f"gait map: features {kind!r}; allowed: {list(FEATURES)}")
-ACTIVATIONS = ("relu", "tanh", "logistic", "identity")
-OUT_ACTIVATIONS = ("softmax", "logistic")
 
 
 def _finite(name: str, a: np.ndarray) -> None:
@@ -113,8 +114,6 @@ class _GaitMap:
         """The predicted gait pattern matrix (legs x phases) for one task."""
         key = self.predict([[v, T]])[0]
         return np.array([[int(ch) for ch in row] for row in key.split("|")], dtype=int)
-
-
 
 
 class NumpyGaitMap(_GaitMap):

@@ -188,14 +188,19 @@ class GaitMapClassifier:
         return map_from_arrays(meta, w)
 
 
-def cv_accuracy(X, y, cfg: GaitMapConfig, repeats: int = 3) -> float:
-    """Mean accuracy of GaitMapClassifier(cfg) over `repeats` shuffled 5-fold splits."""
+def kfold_accuracy(fit_predict, X, y, repeats: int = 3) -> float:
+    """Mean accuracy of fit_predict(X_train, y_train, X_held) over `repeats` shuffled 5-fold splits."""
     from sklearn.model_selection import KFold
     acc = []
     for s in range(repeats):
         for a, b in KFold(min(5, len(X)), shuffle=True, random_state=s).split(X):
-            acc.append(GaitMapClassifier(cfg).fit(X[a], y[a]).score(X[b], y[b]))
+            acc.append(float(np.mean(np.asarray(fit_predict(X[a], y[a], X[b])) == y[b])))
     return float(np.mean(acc))
+
+
+def cv_accuracy(X, y, cfg: GaitMapConfig, repeats: int = 3) -> float:
+    """kfold_accuracy of GaitMapClassifier(cfg)."""
+    return kfold_accuracy(lambda Xa, ya, Xb: GaitMapClassifier(cfg).fit(Xa, ya).predict(Xb), X, y, repeats)
 
 
 def cv_select(X, y, cfg: GaitMapConfig) -> dict:
@@ -203,11 +208,10 @@ def cv_select(X, y, cfg: GaitMapConfig) -> dict:
     (the first listed wins a tie: the thesis's MLP)."""
     from dataclasses import replace
     cands = [("mlp", cfg.features), ("random-forest", "vT"), ("random-forest", "log")]
-    table = []
-    for kind, feats in cands:
-        c = replace(cfg, classifier=kind, features=feats)
-        table.append({"classifier": kind, "features": feats,
-                      "cv_accuracy": cv_accuracy(X, y, c) if len(set(y.tolist())) > 1 and len(X) >= 5 else 1.0})
+    trivial = len(set(y.tolist())) < 2 or len(X) < 5  # one gait, or too few tasks to fold
+    table = [{"classifier": kind, "features": feats,
+              "cv_accuracy": 1.0 if trivial else cv_accuracy(X, y, replace(cfg, classifier=kind, features=feats))}
+             for kind, feats in cands]
     best = max(table, key=lambda d: d["cv_accuracy"])  # max keeps the first of equal scores
     return {"classifier": best["classifier"], "features": best["features"], "candidates": table}
 

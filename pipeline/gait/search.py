@@ -77,9 +77,10 @@ class GaitSearchConfig:
     # double-pronk hit the cap on the double-bound, which converges from random in ~25 iterations)
     local_retry_random: bool = False
     # random initial guesses per seed class (thesis gait or map prediction; the cheapest
-    # verified result kept). Measured on the J1 paper maps (one guess): walk ended at a local
-    # minimum 60 % above its optimum, or failed, on 6 of 84 grid tasks where it ties
-    # gallop-walk, so the tie rule did not see it and those labels read gallop-walk
+    # verified result kept). Measured on the J1 paper maps (one guess): walk had no verified
+    # cost on 3 of the 33 flat grid tasks labelled walk or gallop-walk, where its neighbours tie
+    # the two, so the tie rule did not see it and those labels read gallop-walk; from one guess
+    # walk can also stop ~60 % above its optimum (docs/benchmarks.md, session 12)
     local_seed_inits: int = 1
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative
