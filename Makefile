@@ -64,10 +64,10 @@ BENCH_ARGS ?=
 bench: bench-rhp bench-gait ## run every benchmark
 
 bench-rhp: setup ## benchmark: RHP solve time / iterations / success per method and horizon (BENCH_ARGS=--quick)
-	$(PY) -m pipeline.rhp.bench --out artifacts/bench/rhp.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.rhp --out artifacts/bench/rhp.json $(BENCH_ARGS)
 
 bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, random vs warm start)
-	$(PY) -m pipeline.gait.bench artifacts/bench/gait.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.gait artifacts/bench/gait.json $(BENCH_ARGS)
 
 clean-artifacts: ## delete the local artifact store (artifacts/*, keeps its README and the tracked 3-D gait reference)
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md ! -name bench -exec rm -rf {} +
@@ -96,11 +96,11 @@ lg-rollouts: setup ## stage: LG-RHP and LG-fallback episodes with the final augm
 
 .PHONY: bench-feasibility
 bench-feasibility: setup ## benchmark: REFERENCE bounds, polytope margin and friction pyramids vs episode success
-	$(PY) -m pipeline.rhp.feasibility artifacts/bench/feasibility.json
+	$(PY) -m benchmarks.feasibility artifacts/bench/feasibility.json
 
 .PHONY: bench-plain
 bench-plain: setup ## benchmark: the project's RHP vs the plain CasADi Opti peer, same terrains, one run (BENCH_ARGS=--cycles 3)
-	$(PY) -m pipeline.rhp.plain_bench --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.rhp_plain --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)
 
 .PHONY: validate
 validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo torque control), and the release planner online in closed loop: falls, tracking, pictures
@@ -108,7 +108,7 @@ validate: setup ## stage: Talos walks the rolled-out plans in PyBullet (placo to
 
 .PHONY: bench-sim
 bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)
-	$(PY) -m pipeline.sim.bench --out artifacts/bench/sim.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.sim --out artifacts/bench/sim.json $(BENCH_ARGS)
 
 .PHONY: cluster
 cluster: ## run STAGE as JOBS SLURM array jobs + collect (LAUNCHER=local for this machine; rerun resumes): make cluster STAGE=rollouts JOBS=64 ARGS="..."
@@ -120,19 +120,19 @@ cluster-dry: ## print the jobs `make cluster` would submit and the estimated cor
 
 .PHONY: chaos
 chaos: ## reliability figures: 20 kill -9 + rerun, 100 random bad configs, every artifact file corrupted (CHAOS_ARGS=--kills 5)
-	.venv/bin/python -m pipeline.chaos --out artifacts/bench/chaos.json $(CHAOS_ARGS)
+	.venv/bin/python -m benchmarks.chaos --out artifacts/bench/chaos.json $(CHAOS_ARGS)
 
 .PHONY: bench-gait-search
 bench-gait-search: setup ## benchmark: local gait search vs enumeration only (2-D 30 tasks, 3-D), artifacts/bench/gait_search.json
-	$(PY) -m pipeline.gait.bench artifacts/bench/gait_search.json --search-only $(BENCH_ARGS)
+	$(PY) -m benchmarks.gait artifacts/bench/gait_search.json --search-only $(BENCH_ARGS)
 
 .PHONY: gait-heldout
 gait-heldout: setup ## held-out gait-map accuracy, confusion, reliability, k-NN warm start (BENCH_ARGS="--objective J1 --n-test 50")
-	$(PY) -m pipeline.gait.heldout artifacts/bench/gait_heldout.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.gait_heldout artifacts/bench/gait_heldout.json $(BENCH_ARGS)
 
 .PHONY: bench-oracle
 bench-oracle: setup ## benchmark: numpy oracle inference per call (BENCH_ARGS="--oracle artifacts/train-oracle/<v>/oracle_moderate.json")
-	$(PY) -m pipeline.oracle.bench --out artifacts/bench/oracle.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.oracle --out artifacts/bench/oracle.json $(BENCH_ARGS)
 
 .PHONY: publish
 publish: setup ## stage: planner release (oracle, gait maps + warm starts, polytopes, settings; manifest + model card)
@@ -144,7 +144,7 @@ evaluate: setup ## stage: held-out gait tasks (Tables 7/8) and terrains (Tables 
 
 .PHONY: bench-planner
 bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets (BENCH_ARGS pass through)
-	$(PY) -m pipeline.planner.bench --out artifacts/bench/planner.json $(BENCH_ARGS)
+	$(PY) -m benchmarks.planner --out artifacts/bench/planner.json $(BENCH_ARGS)
 
 .PHONY: validate-gait
 validate-gait: setup ## stage: ANYmal executes the release's map-selected gaits in PyBullet (placo torque control): falls, base tracking, GIF

@@ -41,9 +41,9 @@ def run_job(cfg) -> str:
     try:  # the same config as `compose` gives the driver: a dict override replaces, not merges
         from hydra.core.hydra_config import HydraConfig
 
-        from pipeline.config import _replace_dict_overrides
+        from pipeline.config import replace_dict_overrides
 
-        _replace_dict_overrides(cfg, list(HydraConfig.get().overrides.task))
+        replace_dict_overrides(cfg, list(HydraConfig.get().overrides.task))
     except ValueError:  # HydraConfig not set: called directly
         pass
     c = cfg.cluster

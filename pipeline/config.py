@@ -95,7 +95,7 @@ def compose(overrides: list[str] | None = None, config_name: str = "config") -> 
     try:
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = hydra_compose(config_name=config_name, overrides=overrides)
-        _replace_dict_overrides(cfg, overrides)
+        replace_dict_overrides(cfg, overrides)
     except HydraException as e:
         msg = str(e)
         if msg.startswith("Could not override"):
@@ -111,7 +111,7 @@ def compose(overrides: list[str] | None = None, config_name: str = "config") -> 
     return cfg
 
 
-def _replace_dict_overrides(cfg: DictConfig, overrides: list[str]) -> None:
+def replace_dict_overrides(cfg: DictConfig, overrides: list[str]) -> None:
     """`key={a: 1}` on the command line sets the dict, as the same override of a list or a
     number does; Hydra merges it into the composed dict, so `terrain.counts={moderate: 3}`
     silently kept `large: 10` and `terrain.counts={}` kept every count."""

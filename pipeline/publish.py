@@ -142,7 +142,7 @@ def _oracle_part(ctx, out: Path) -> tuple[list, dict]:
 
 def build_release(ctx, cfg: PublishConfig) -> dict:
     from pipeline.kinematics.polytopes import KinematicPolytopes
-    from pipeline.stage import _package_versions
+    from pipeline.stage import package_versions
 
     stage_dir = ctx.out_dir / ".release-staging"
     stage_dir.mkdir(parents=True)
@@ -164,7 +164,7 @@ def build_release(ctx, cfg: PublishConfig) -> dict:
     held = {"gait_maps": gait_metrics, "oracle": oracle_metrics or None,
             "kinematics": {k: kin.metrics.get(k) for k in ("fraction_samples_inside", "facets", "n_samples")}}
     man = {"name": cfg.name, "created_at": datetime.now(timezone.utc).isoformat(),
-           "lineage": lineage(ctx.inputs, ctx.store), "packages": _package_versions(), "heldout_metrics": held,
+           "lineage": lineage(ctx.inputs, ctx.store), "packages": package_versions(), "heldout_metrics": held,
            "oracle_families": fams, "gait_groups": [g["name"] for g in groups],
            "contents": CONTENTS}
     (stage_dir / "README.md").write_text(model_card(man, robot, groups, fams, ctx))

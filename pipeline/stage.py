@@ -279,7 +279,7 @@ def version_of(stage: Stage | str, cfg: DictConfig, mods: dict[str, Any]) -> str
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def _git_info() -> dict:
+def git_info() -> dict:
     def git(*args):
         try:
             return subprocess.run(["git", "-C", str(REPO_ROOT), *args], capture_output=True, text=True,
@@ -291,7 +291,7 @@ def _git_info() -> dict:
     return {"commit": commit or None, "dirty": bool(git("status", "--porcelain")) if commit else None}
 
 
-def _package_versions() -> dict:
+def package_versions() -> dict:
     out = {"python": sys.version.split()[0]}
     for p in TRACKED_PACKAGES:
         try:
@@ -396,8 +396,8 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
             "config": {k: to_container(cfg[k]) for k in sorted(stage.config)},
             "root_seed": int(cfg.seed),
             "inputs": {k: a.version for k, a in inputs.items()},
-            "git": _git_info(),
-            "packages": _package_versions(),
+            "git": git_info(),
+            "packages": package_versions(),
             "row_counts": rows,
             "tasks": ctx.task_stats,
             "wall_s": round(wall, 3),

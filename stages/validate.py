@@ -7,7 +7,6 @@ are declared inputs, so a missing one is produced first and its version is part 
 of each family online in closed loop, every cycle from the simulated state (variant `online`)."""
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 
 from pipeline.checks import ConfigError

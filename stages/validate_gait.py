@@ -6,7 +6,8 @@ is checked against the release's maps before any work (pipeline.sim.anymal.valid
 from __future__ import annotations
 
 from pipeline.parallel import Task
-from pipeline.sim.anymal.validate import (SCHEMAS, ValidateGaitConfig, _planner, check_points, episode_tasks,
+from pipeline.sim import cached_planner
+from pipeline.sim.anymal.validate import (SCHEMAS, ValidateGaitConfig, check_points, episode_tasks,
                                           to_markdown, validate_gait_task)
 from pipeline.stage import Stage, StageContext, execute
 
@@ -22,7 +23,7 @@ STAGE = Stage(
 def compute(ctx: StageContext) -> dict:
     cfg: ValidateGaitConfig = ctx.config["validate_gait"]
     release = str(ctx.inputs["publish"].path)
-    planner = _planner(release)
+    planner = cached_planner(release)
     checked = check_points(planner, cfg)  # fails before work, naming the point and the maps held
     raw = episode_tasks(release, checked, cfg)
     pictures = []

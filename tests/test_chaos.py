@@ -2,7 +2,7 @@
 corrupted file caught, a kill -9 mid-run redoing no finished shard."""
 import random
 
-from pipeline import chaos
+from benchmarks import chaos
 
 
 def test_random_bad_configs_are_rejected_naming_the_key(tmp_path):

@@ -33,12 +33,12 @@ def test_published_map_is_fit_on_train_tasks_only_and_scored_on_random_ones(make
     assert sum(int(r["is_training"].sum()) for r in regions if "X" in r) <= n_train_found
     assert load_gait_map(gmap.path / name).temperature == meta["temperature"]
     assert (gmap.path / f"reliability_{name}.png").is_file()
-    from pipeline.gait.maps_report import markdown, summarise_store
+    from benchmarks.gait_maps_report import markdown, summarise_store
     s = summarise_store(cfg.paths.artifacts)[name]
     assert s["n_test"] == g["n_test"] and s["n_search_tasks"] == 11 and s["search_time_per_task_median_s"] > 0
     assert name in markdown({name: s})
     # the classifier study re-fits the published map's learner: its seed scores as the stage did
-    from pipeline.gait.bench_map_classifiers import run
+    from benchmarks.gait_map_classifiers import run
     b = run(cfg.paths.artifacts, log=lambda *_: None)[name]
     assert b["thesis_mlp_test_accuracy_by_seed"][0] == g["test_accuracy"]
     assert len(b["thesis_mlp_test_accuracy_by_seed"]) == 10 and b["n_test"] == g["n_test"]

@@ -188,7 +188,7 @@ def test_3d_preset_bench_checks_its_inputs_before_work(tmp_path):
     """bench_search --presets-3d names an unknown preset and refuses a reference with no task."""
     import json
 
-    from pipeline.gait.bench_search import PRESETS_3D, run_3d_presets, summarise
+    from benchmarks.gait_search import PRESETS_3D, run_3d_presets, summarise
     ref = tmp_path / "ref.json"
     ref.write_text(json.dumps({"results": {"rows": []}}))
     with pytest.raises(ValueError, match="unknown.*allowed"):

@@ -104,7 +104,7 @@ def test_joint_limit_bounds_stop_a_joint_at_its_limit_except_in_a_stance_leg():
 
 
 def test_controller_choice_is_checked_before_work():
-    from pipeline.sim.bench import parse_gains
+    from benchmarks.sim import parse_gains
 
     with pytest.raises(ConfigError, match="validate.gains.controller"):
         ValidateConfig(gains={"controller": "tsid"})

@@ -3,7 +3,6 @@ and the smoke chain ground-truth -> oracle-dataset -> train-oracle through the r
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from pipeline import stage as st

@@ -9,7 +9,7 @@ import pytest
 from pipeline.formulations.centroidal import CycleProblem, FormulationConfig
 from pipeline.kinematics import default_polytopes
 from pipeline.rhp.loop import RHPConfig, run_episode
-from pipeline.rhp.plain_opti import build_and_solve_plain, parse_ipopt_output, run_plain_episode
+from benchmarks.plain_opti import build_and_solve_plain, parse_ipopt_output, run_plain_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.terrain import TerrainConfig, sample_terrain

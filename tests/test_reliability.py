@@ -5,11 +5,9 @@ hit or a resume that trusted damaged bytes, a store-wide traceback from one bad 
 users could not read, a traceback where one line naming the key or path was due.
 """
 import errno
-import json
 import os
 import stat
 
-import pyarrow.parquet as pq
 import pytest
 
 from pipeline import stage as st

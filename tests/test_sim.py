@@ -223,7 +223,7 @@ def test_torque_is_held_between_solves_at_500hz():
 
 
 def test_bench_replan_overrides_are_checked_before_work():
-    from pipeline.sim.bench import parse_overrides
+    from benchmarks.sim import parse_overrides
 
     assert parse_overrides("lateral_patch_margin=0.05,bound_com_height=true,com_height=[0.7,0.85]") == {
         "lateral_patch_margin": 0.05, "bound_com_height": True, "com_height": [0.7, 0.85]}

@@ -1,7 +1,6 @@
 """ANYmal whole-body validation (issue 13, items 4-5): pipeline/sim/anymal, stage validate-gait."""
 from __future__ import annotations
 
-import math
 import types
 
 import numpy as np

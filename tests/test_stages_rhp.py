@@ -100,10 +100,10 @@ def test_large_slope_out_of_reach_is_refused_before_work(make_cfg):
 
 
 def test_bench_sim_replan_resolves_published_episodes_with_overrides(make_cfg):
-    """bench-sim --replan (pipeline.sim.bench): the published baseline episode re-solved on the same
+    """bench-sim --replan (benchmarks.sim): the published baseline episode re-solved on the same
     terrain with the rollouts artifact's config + the override; its landing feet keep the lateral
     margin (ours) on their patches, and the label names the override."""
-    from pipeline.sim.bench import _published_plans, _replanned
+    from benchmarks.sim import _published_plans, _replanned
 
     cfg = make_cfg()
     st.run_by_name("rollouts", cfg)

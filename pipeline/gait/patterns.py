@@ -278,3 +278,22 @@ def thesis_gaits(model_name: str, n_phases: int, all_expansions: bool = True) ->
                 seen.add(k)
                 out.append(C)
     return out
+
+
+def to_four_phases(G3):
+    """A 3-phase gait as 4-phase patterns (one phase repeated), all distinct rotations."""
+    G3 = np.asarray(G3, int)
+    out, seen = [], set()
+    for rep in range(G3.shape[1]):
+        cols = []
+        for q in range(G3.shape[1]):
+            cols.append(G3[:, q])
+            if q == rep:
+                cols.append(G3[:, q])
+        G4 = np.stack(cols, axis=1)
+        C = canonical(G4, mirror=True)
+        k = tuple(C.ravel())
+        if k not in seen:
+            seen.add(k)
+            out.append(C)
+    return out

@@ -46,7 +46,7 @@ TALOS_REFERENCE = RobotModel(name="talos", mass=90.272192, foot_length=0.22, foo
                              source="reference")
 
 
-def _share_dir() -> str:
+def share_dir() -> str:
     for sp in site.getsitepackages() + [site.getusersitepackages()]:
         d = os.path.join(sp, "cmeel.prefix", "share")
         if os.path.isdir(os.path.join(d, "example-robot-data")):
@@ -56,7 +56,7 @@ def _share_dir() -> str:
 
 def talos_urdf_path() -> tuple[str, str]:
     """(urdf path, package dir) of example-robot-data's talos_reduced.urdf."""
-    share = _share_dir()
+    share = share_dir()
     urdf = os.path.join(share, "example-robot-data", "robots", "talos_data", "robots",
                         "talos_reduced.urdf")
     if not os.path.exists(urdf):

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.robots.talos import _share_dir
+from pipeline.robots.talos import share_dir
 from pipeline.terrain.geometry import Patch, Terrain
 
 PATCH_THICKNESS = 0.1  # m, box depth below the top face
@@ -26,7 +26,7 @@ PATCH_THICKNESS = 0.1  # m, box depth below the top face
 
 def _resolve_packages(src: str, name: str) -> str:
     """A copy of `src` with `package://` mesh paths made absolute (PyBullet and placo read it)."""
-    share = _share_dir()
+    share = share_dir()
     text = open(src).read()
     text = re.sub(r"package://", share + "/", text)
     d = os.path.join(tempfile.gettempdir(), f"mclearn-urdf-{os.getuid()}")
@@ -44,14 +44,14 @@ def talos_urdf() -> str:
     """Resolved copy of example-robot-data's `talos_reduced_box.urdf`: the same kinematics and
     inertias as `talos_reduced.urdf` (the planner's mass), with box collision soles of
     0.21 x 0.13 m whose bottom is 3 mm below the sole frame."""
-    src = os.path.join(_share_dir(), "example-robot-data", "robots", "talos_data", "robots",
+    src = os.path.join(share_dir(), "example-robot-data", "robots", "talos_data", "robots",
                        "talos_reduced_box.urdf")
     return _resolve_packages(src, "talos_reduced_box.urdf")
 
 
 @functools.lru_cache(maxsize=None)
 def anymal_urdf() -> str:
-    src = os.path.join(_share_dir(), "example-robot-data", "robots", "anymal_b_simple_description",
+    src = os.path.join(share_dir(), "example-robot-data", "robots", "anymal_b_simple_description",
                        "robots", "anymal.urdf")
     return _resolve_packages(src, "anymal.urdf")
 

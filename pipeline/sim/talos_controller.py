@@ -205,7 +205,7 @@ def initial_posture(robot, plan: Plan, iterations: int = 150) -> np.ndarray:
     return robot.state.q.copy()
 
 
-def _check_gains(g: ControllerGains) -> None:
+def check_gains(g: ControllerGains) -> None:
     from pipeline.checks import ConfigError
 
     if g.contact_model not in ("planar", "corners"):
@@ -222,7 +222,7 @@ class TalosController:
 
         self.robot, self.plan, self.g = robot, plan, gains or ControllerGains()
         g = self.g
-        _check_gains(g)
+        check_gains(g)
         s = placo.DynamicsSolver(robot)
         s.dt = dt
         s.torque_cost = g.torque_cost
@@ -370,7 +370,7 @@ class TalosController:
 def make_controller(robot, plan: Plan, q0: np.ndarray, dt: float, gains: ControllerGains | None = None):
     """The controller `gains.controller` names: placo's (TalosController) or ours (MomentumQPController)."""
     g = gains or ControllerGains()
-    _check_gains(g)
+    check_gains(g)
     if g.controller == "momentum_qp":
         from pipeline.sim.momentum_qp import MomentumQPController
 

@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
+from pipeline.sim import cached_planner
 from pipeline.sim.episode import SimConfig, simulate_episode
 from pipeline.sim.metrics import FALL_CAUSES, Thresholds, past_large_slope, steps_past_large_slope
 from pipeline.sim.online import FEEDBACK, check_feedback
@@ -89,8 +90,8 @@ class ValidateConfig:
             self.thresholds = Thresholds(**self.thresholds)
         if isinstance(self.gains, dict):
             self.gains = ControllerGains(**self.gains)
-        from pipeline.sim.talos_controller import _check_gains
-        _check_gains(self.gains)
+        from pipeline.sim.talos_controller import check_gains
+        check_gains(self.gains)
         self.sources, self.methods = [str(x) for x in self.sources], [str(x) for x in self.methods]
         bad = [x for x in self.sources if x not in SOURCES]
         if bad or not self.sources or len(set(self.sources)) != len(self.sources):
@@ -172,15 +173,6 @@ def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     return {"episodes": [row]}
 
 
-_PLANNERS: dict = {}
-
-
-def _planner(release: str):
-    """The release's Planner, loaded (hashes verified) once per worker process."""
-    if release not in _PLANNERS:
-        from pipeline.planner import Planner
-        _PLANNERS[release] = Planner.load(release)
-    return _PLANNERS[release]
 
 
 def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
@@ -190,7 +182,7 @@ def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
     terrain = terrain_from_rows(task["patches"])
     method = task["method"]
     args = method_args(method)
-    m, _, _, _ = simulate_online(_planner(task["release"]), terrain, sim_config_from_dict(task["sim"]), **args,
+    m, _, _, _ = simulate_online(cached_planner(task["release"]), terrain, sim_config_from_dict(task["sim"]), **args,
                                  n_cycles=task["n_cycles"], feedback=task["feedback"])
     row = {"terrain_id": task["terrain_id"], "family": task["family"], "method": method,
            "prediction_steps": args["prediction_steps"] or 0, "variant": "online",

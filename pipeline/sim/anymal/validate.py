@@ -19,7 +19,6 @@ properties.
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import asdict, dataclass, field
 
@@ -27,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
+from pipeline.sim import cached_planner
 from pipeline.sim.anymal.controller import AnymalGains
 from pipeline.sim.anymal.episode import AnymalSimConfig, AnymalThresholds, simulate_gait
 from pipeline.sim.anymal.plan import GaitPlan, gait_plan, nominal_trot
@@ -160,11 +160,6 @@ def select_at_slope(planner, cfg_robot: str, objective: str, map_slope: float, s
                   planner.gait_models[g.model], v, T, warm_start)
 
 
-@functools.lru_cache(maxsize=2)
-def _planner(path: str):
-    from pipeline.planner import Planner
-
-    return Planner.load(path)
 
 
 def swing_min(plan: GaitPlan) -> float:
@@ -181,7 +176,7 @@ def build(task: dict):
         plan = nominal_trot(m, task["v"], task["T"], math.radians(task["slope_deg"]), n_cycles=vc["n_cycles"],
                             swing_height=vc["swing_height"])
         return None, plan.scaled(float(task.get("force_scale", 1.0)))
-    planner = _planner(task["release"])
+    planner = cached_planner(task["release"])
     map_slope = planner.gait_groups[[g.name for g in planner.gait_groups].index(task["map"])].slope_deg
     sel = select_at_slope(planner, vc["robot"], vc["objective"], map_slope, task["slope_deg"], task["v"], task["T"],
                           vc["warm_start"])

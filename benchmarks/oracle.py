@@ -1,6 +1,6 @@
 """Oracle inference benchmark: the numpy forward pass the planner calls once per LG-RHP cycle.
 
-    python -m pipeline.oracle.bench [--oracle PATH ...] [--out artifacts/bench/oracle.json] [--calls 1000]
+    python -m benchmarks.oracle [--oracle PATH ...] [--out artifacts/bench/oracle.json] [--calls 1000]
 
 PATH: a trained oracle (`oracle_<family>.json` or `.safetensors` from `train-oracle`). Without
 one, a 4 x 256 ReLU network of the REFERENCE architecture with random weights is timed (the time
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.bench import stats, write_bench
+from benchmarks.common import stats, write_bench
 from pipeline.oracle import features
 from pipeline.oracle.network import OracleNetwork
 

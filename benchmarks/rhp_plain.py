@@ -1,6 +1,6 @@
 """The project's RHP against the plain peer (issue 11, item 8), side by side in one process.
 
-    python -m pipeline.rhp.plain_bench [--moderate 3] [--cycles 6] [--nk 8] [--ps 1 3] [--out PATH]
+    python -m benchmarks.rhp_plain [--moderate 3] [--cycles 6] [--nk 8] [--ps 1 3] [--out PATH]
 
 For each prediction-step count, every terrain is rolled out twice, interleaved (project, plain on
 terrain 1; plain, project on terrain 2; ...): by the project's `run_episode` (SX NLP built once per
@@ -31,10 +31,10 @@ from dataclasses import asdict
 
 import numpy as np
 
-from pipeline.bench import stats, write_bench
+from benchmarks.common import bench_terrains, stats, write_bench
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.rhp.loop import RHPConfig, run_episode
-from pipeline.rhp.plain_opti import captured_ipopt_output, parse_ipopt_output, run_plain_episode, timing_options
+from benchmarks.plain_opti import captured_ipopt_output, parse_ipopt_output, run_plain_episode, timing_options
 from pipeline.solvers.nlp import SolverConfig
 
 SPLIT_KEYS = ("function_evaluations", "linear_solve", "other", "overall")
@@ -209,9 +209,8 @@ def summary_markdown(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from pipeline.rhp.bench import bench_terrains
 
-    ap = argparse.ArgumentParser(prog="python -m pipeline.rhp.plain_bench", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.rhp_plain", description=__doc__.split("\n")[0])
     ap.add_argument("--moderate", type=int, default=3, help="moderate bench terrains (seeds of bench-rhp)")
     ap.add_argument("--large", type=int, default=0, help="large bench terrains")
     ap.add_argument("--cycles", type=int, default=6)

@@ -1,6 +1,6 @@
 """Reliability figures (`make chaos`): kills, bad configs, corrupted artifacts.
 
-    python -m pipeline.chaos [--kills 20] [--configs 100] [--seed 0] [--out artifacts/bench/chaos.json]
+    python -m benchmarks.chaos [--kills 20] [--configs 100] [--seed 0] [--out artifacts/bench/chaos.json]
 
 1. kill -9 of `run terrains` (smoke config, 60 terrains, one worker) at random moments, each
    followed by a rerun: finished shards redone (must be 0) and the published table equal to an

@@ -11,7 +11,7 @@ For every map of an artifact store's `gait-map` stage (its `gait-search` and `ga
   pair's solutions has a phase at its minimum duration (the two gaits then differ by a phase the
   optimiser shrinks away).
 
-python -m pipeline.gait.bench_map_classifiers STORE [--out artifacts/bench/gait_map_classifiers.json]
+python -m benchmarks.gait_map_classifiers STORE [--out artifacts/bench/gait_map_classifiers.json]
 (STORE: e.g. the artifacts of `make gait-maps-paper ARGS="paths.artifacts=STORE"`)
 """
 from __future__ import annotations
@@ -162,7 +162,7 @@ def run(store, log=print) -> dict:
 
 
 def main(argv=None):
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("store")

@@ -1,6 +1,6 @@
 """RHP solve-time benchmark (thesis ch. 7, Tables 2-3 and 5): baseline vs. multi-fidelity candidates.
 
-    python -m pipeline.rhp.bench [--out artifacts/bench/rhp.json] [--quick] [--cycles N] [--nk N_k ...]
+    python -m benchmarks.rhp [--out artifacts/bench/rhp.json] [--quick] [--cycles N] [--nk N_k ...]
                                  [--no-throughput | --throughput-only] [--throughput-repeats R]
                                  [--throughput-overrides k=v ...]
 
@@ -27,18 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.bench import stats, write_bench
+from benchmarks.common import bench_terrains, stats, write_bench
 from pipeline.formulations.centroidal import (FormulationConfig, HorizonShape, LocalObjective, initial_guess, other,
                                               pack_parameters, unpack)
 from pipeline.kinematics import default_polytopes
 from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, get_nlp, run_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig, solve
-from pipeline.terrain import TerrainConfig, sample_terrain
 from pipeline.verification import verify_solution
 
-MODERATE_SEEDS = (11, 12, 13)
-LARGE_SEEDS = (21, 22, 23)
 GUIDED_WARM_MU_INIT, GUIDED_WARM_BOUND_PUSH = 1e-5, 1e-6
 # the guided NLP's warm re-solve keeps IPOPT's gradient-based scaling: 13.5 iterations against
 # 16.5 unscaled (14 with mu_init 1e-4), measured at N_k 8 on the bench terrains; its cold solve
@@ -48,17 +45,6 @@ CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1),
          ("mf1-L0", 1), ("mf2-L", 1), ("mf3-L", 1), ("baseline", 3))
 # eq. 26 slack of the locally-guided NLP per terrain family (thesis ch. 7.3 / 7.4)
 DURATION_SLACK = {"moderate": 0.6, "large": 0.15, "flat": 0.6}
-
-
-def bench_terrains(n_moderate: int, n_large: int, n_steps: int, cycles: int) -> list:
-    """The large slope lands at step <= cycles - 3, so every episode crosses it (thesis ch. 7.4
-    window: it is left at cycle large_step + 2 <= cycles - 1)."""
-    tc = TerrainConfig(counts={"moderate": 1, "large": 1}, n_steps=n_steps,
-                       large_first_step=min(2, cycles - 3), large_last_step=cycles - 3)
-    out = [sample_terrain(tc, "moderate", f"bench-moderate-{s}", np.random.default_rng(s))
-           for s in MODERATE_SEEDS[:n_moderate]]
-    out += [sample_terrain(tc, "large", f"bench-large-{s}", np.random.default_rng(s)) for s in LARGE_SEEDS[:n_large]]
-    return out
 
 
 def _window(cycles: list, episodes: list) -> dict | None:
@@ -383,7 +369,7 @@ def summary_markdown(res: dict) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.rhp.bench", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.rhp", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=None, help="output JSON path (default artifacts/bench/rhp.json)")
     ap.add_argument("--quick", action="store_true", help="1 moderate + 1 large terrain, 3 cycles (~1 min)")
     ap.add_argument("--cycles", type=int, default=None)
@@ -391,7 +377,7 @@ def main(argv=None) -> int:
                     help="knots per phase N_k; several run the whole case set for each (default 8 = REFERENCE, 6 = demo)")
     ap.add_argument("--no-throughput", action="store_true", help="skip the 1 vs 2 worker rollouts timing")
     ap.add_argument("--no-plain", action="store_true",
-                    help="skip the plain CasADi Opti peer (pipeline.rhp.plain_bench) run beside the project")
+                    help="skip the plain CasADi Opti peer (benchmarks.rhp_plain) run beside the project")
     ap.add_argument("--throughput-only", action="store_true",
                     help="only the 1 vs 2 worker rollouts timing (needs both cores idle), to --out")
     ap.add_argument("--throughput-repeats", type=int, default=5,
@@ -410,7 +396,7 @@ def main(argv=None) -> int:
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle)
     if not args.no_plain and not args.throughput_only:
         # the peer a user would otherwise write, on the same terrains in the same run (issue 11)
-        from pipeline.rhp.plain_bench import run_plain_vs_project
+        from benchmarks.rhp_plain import run_plain_vs_project
         n_cyc = args.cycles or (3 if args.quick else 6)
         res["plain_peer"] = run_plain_vs_project(bench_terrains(1 if args.quick else 3, 0, n_cyc + 4, n_cyc),
                                                  knots_per_phase=args.nk[0], prediction_steps=(1, 3), n_cycles=n_cyc)
@@ -426,7 +412,7 @@ def main(argv=None) -> int:
         path = write_bench("rhp", res)
     print(summary_markdown(res))
     if "plain_peer" in res:
-        from pipeline.rhp.plain_bench import summary_markdown as plain_markdown
+        from benchmarks.rhp_plain import summary_markdown as plain_markdown
         print(plain_markdown(res["plain_peer"]))
     print(f"wrote {path} ({res['total_wall_s']:.0f} s)")
     return 0

@@ -10,7 +10,7 @@ Reliability: the map's top probability binned against the frequency of a correct
 Warm start: the TO with the predicted gait from the k-NN primal-dual warm start of the region
 (pipeline.gait.warmstart), iterations and time, verified, consistent with the search.
 
-python -m pipeline.gait.heldout [--objective J1 --slope 0 --grid 8x5 --n-test 50]
+python -m benchmarks.gait_heldout [--objective J1 --slope 0 --grid 8x5 --n-test 50]
 """
 from __future__ import annotations
 
@@ -116,7 +116,7 @@ def heldout_report(objective="J1", slope_deg=0.0, n_speeds=8, n_durations=5, n_t
 
 
 def main(argv=None):
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
     ap = argparse.ArgumentParser(description="held-out gait-map accuracy (issue 16)")
     ap.add_argument("out", nargs="?", default="artifacts/bench/gait_heldout.json")
     ap.add_argument("--objective", default="J1")

@@ -12,7 +12,7 @@ the 3-phase space (408 classes, both through the parametric NLP).
 Optionally one Bonmin (B-BB) restart per case as a cross-check.
 
 The 4-phase 3-D reference, task by task (32-53 min of enumeration per task on one core, measured):
-`python -m pipeline.gait.bench_search --tasks-3d 10 --jobs 2 [--out artifacts/bench/gait_search_3d_enum.json]`
+`python -m benchmarks.gait_search --tasks-3d 10 --jobs 2 [--out artifacts/bench/gait_search_3d_enum.json]`
 writes the JSON after every task and checkpoints every 100-class chunk (`<out stem>.parts/`);
 rerun, it resumes after the tasks and chunks already there.
 """
@@ -100,7 +100,7 @@ def run_2d(case, n_tasks, seed, log=print, n_bonmin=0, local_overrides=None):
 
 
 def run_3d(n_tasks, seed, log=print, n_tasks_3phase=0):
-    from pipeline.gait.bench import THESIS_3D_GAITS, _to4
+    from pipeline.gait.patterns import ANYMAL_GAITS, to_four_phases
     model = gait_model("anymal")
     lcfg = GaitSearchConfig(method="local")
     rng = np.random.default_rng(seed)
@@ -112,7 +112,7 @@ def run_3d(n_tasks, seed, log=print, n_tasks_3phase=0):
         # the thesis's 7 gaits' 21 four-phase patterns, same parametric NLP and guesses
         sc7 = PatternScorer(model, "J3", v, T, 0.0, lcfg, seed * 1000 + t)
         t0 = time.perf_counter()
-        for P in [G for g in THESIS_3D_GAITS.values() for G in _to4(g)]:
+        for P in [G for g in ANYMAL_GAITS.values() for G in to_four_phases(g)]:
             if feasible_by_rule(P, v, T):
                 sc7.score(P)
         w7 = time.perf_counter() - t0
@@ -221,7 +221,7 @@ def run_3d_enumeration(n_tasks: int, seed: int, out: str, log=print, n_jobs: int
     import json
     from pathlib import Path
 
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
     from pipeline.gait.enumeration import enumerate_checkpointed
 
     path = Path(out)
@@ -291,7 +291,7 @@ def run_3d_presets(reference: str, presets: list, out: str, n_jobs: int = 1, see
 
     from joblib import Parallel, delayed
 
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
 
     unknown = [p for p in presets if p not in PRESETS_3D]
     if unknown:

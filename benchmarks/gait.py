@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
-from pipeline.gait.patterns import ANYMAL_GAITS, canonical, gait_name, pattern_key
+from pipeline.gait.patterns import ANYMAL_GAITS, canonical, gait_name, pattern_key, to_four_phases
 from pipeline.gait.search import (GaitSearchConfig, exhaustive_search, gait_model,
                                   gait_search_task, tie_broken, verify_result)
 from pipeline.gait.warmstart import (NT_FIELDS, align_to, fixed_gait_to, knn_region_data,
@@ -46,27 +46,8 @@ from pipeline.gait.warmstart import (NT_FIELDS, align_to, fixed_gait_to, knn_reg
 
 CASES_2D = {"J1_flat": ("J1", 0.0), "J2_flat": ("J2", 0.0), "J2_20deg": ("J2", 20.0)}
 
-# thesis Fig. 47, as pipeline.gait.patterns holds it (one copy)
-THESIS_3D_GAITS = ANYMAL_GAITS
 
 
-def _to4(G3):
-    """A 3-phase gait as 4-phase patterns (one phase repeated), all distinct rotations."""
-    G3 = np.asarray(G3, int)
-    out, seen = [], set()
-    for rep in range(G3.shape[1]):
-        cols = []
-        for q in range(G3.shape[1]):
-            cols.append(G3[:, q])
-            if q == rep:
-                cols.append(G3[:, q])
-        G4 = np.stack(cols, axis=1)
-        C = canonical(G4, mirror=True)
-        k = tuple(C.ravel())
-        if k not in seen:
-            seen.add(k)
-            out.append(C)
-    return out
 
 
 def reference_search(model_name, objective, v, T, slope_rad, cfg, seed, patterns=None):
@@ -311,7 +292,7 @@ KEYS = [("MINLP", "minlp"), ("TO (gait pattern only)", "random"),
 
 
 def main(argv=None):
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
 
     ap = argparse.ArgumentParser(description="thesis Table 7/8 benchmark (gait selection)")
     ap.add_argument("out", nargs="?", default="artifacts/bench/gait.json")
@@ -335,7 +316,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     search = None
     if a.search_tasks_2d or a.search_tasks_3d or a.search_tasks_3d_3phase:
-        from pipeline.gait.bench_search import search_benchmark
+        from benchmarks.gait_search import search_benchmark
         search = search_benchmark(a.search_tasks_2d, a.search_tasks_3d, a.search_tasks_3d_3phase,
                                   seed=a.seed + 77, cases=a.cases.split(","), preset_2d=a.local_preset)
     if a.search_only:
@@ -373,7 +354,7 @@ def main(argv=None):
         cases.append(c)
     result["table7_pooled"] = _pool(cases, KEYS)
     if not a.skip_3d:
-        pats = [G for g in THESIS_3D_GAITS.values() for G in _to4(g)]
+        pats = [G for g in ANYMAL_GAITS.values() for G in to_four_phases(g)]
         c3 = run_case("anymal", "J3", 0.0, a.n_tasks_3d, train_v=TRAIN_V_3D,
                       train_T=TRAIN_T_3D, v_range=(0.2, 0.8), T_range=(0.6, 0.9), cfg=cfg,
                       seed=a.seed + 10, n_bonmin=0, patterns=pats, legacy=not a.no_legacy)

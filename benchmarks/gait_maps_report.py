@@ -2,7 +2,7 @@
 stage `gait-map` (groups.json) and the search time per task of its `gait-search` input; JSON under
 artifacts/bench/ and a markdown table on stdout.
 
-python -m pipeline.gait.maps_report /tmp/gaitscale-paper [artifacts/bench/gait_maps_paper.json]
+python -m benchmarks.gait_maps_report /tmp/gaitscale-paper [artifacts/bench/gait_maps_paper.json]
 (also writes the maps side by side with the thesis's regions in words: gait_maps_paper.png)
 """
 from __future__ import annotations
@@ -116,7 +116,7 @@ def markdown(s: dict) -> str:
 
 
 def main(argv=None):
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
     a = list(sys.argv[1:] if argv is None else argv)
     s = summarise_store(a[0])
     out = Path(a[1] if len(a) > 1 else "artifacts/bench/gait_maps_paper.json")

@@ -1,6 +1,6 @@
 """Benchmark of the slim planner against the issue's targets -> artifacts/bench/planner.json.
 
-    python -m pipeline.planner.bench --release artifacts/publish [--cycles 8] [--gait-tasks 10]
+    python -m benchmarks.planner --release artifacts/publish [--cycles 8] [--gait-tasks 10]
 
 Measures, each import / load in a fresh interpreter (median of --repeats):
   import pipeline.planner (and which blocked modules it pulled in), Planner.load (every hash),
@@ -111,7 +111,7 @@ print(json.dumps({{"load_s": t1 - t0, "first_plan_cycle_s": t3 - t2, "solve_s": 
 
 
 def main(argv=None):
-    from pipeline.bench import write_bench
+    from benchmarks.common import write_bench
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--release", default=str(REPO / "artifacts" / "publish"))

@@ -3,7 +3,7 @@ L-rate bounds, the 0.05 m foot-polytope margin, or the inner friction pyramid br
 and how far do plans leave the TRUE friction cone? Fixed terrains (4 moderate, 3 large), 8 cycles,
 N_k 6, every variant in one run.
 
-    python -m pipeline.rhp.feasibility [artifacts/bench/feasibility.json]
+    python -m benchmarks.feasibility [artifacts/bench/feasibility.json]
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.bench import write_bench
+from benchmarks.common import write_bench
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.kinematics import default_polytopes
 from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, run_episode

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.artifacts.store import atomic_write_text
-from pipeline.stage import REPO_ROOT, _git_info, _package_versions
+from pipeline.stage import REPO_ROOT, git_info, package_versions
 
 
 def machine_info() -> dict:
@@ -45,8 +45,26 @@ def write_bench(name: str, results: dict, root: str | Path | None = None) -> Pat
     """Write `artifacts/bench/<name>.json` with the machine, git state and packages."""
     root = Path(root) if root else REPO_ROOT / "artifacts" / "bench"
     payload = {"benchmark": name, "created_at": datetime.now(timezone.utc).isoformat(),
-               "machine": machine_info(), "git": _git_info(), "packages": _package_versions(),
+               "machine": machine_info(), "git": git_info(), "packages": package_versions(),
                "results": results}
     path = root / f"{name}.json"
     atomic_write_text(path, json.dumps(payload, indent=2, sort_keys=True, default=str))
     return path
+
+
+# the bench terrains: fixed seeds no config or test uses for anything else
+MODERATE_SEEDS = (11, 12, 13)
+LARGE_SEEDS = (21, 22, 23)
+
+
+def bench_terrains(n_moderate: int, n_large: int, n_steps: int, cycles: int) -> list:
+    """The large slope lands at step <= cycles - 3, so every episode crosses it (thesis ch. 7.4
+    window: it is left at cycle large_step + 2 <= cycles - 1)."""
+    from pipeline.terrain import TerrainConfig, sample_terrain
+
+    tc = TerrainConfig(counts={"moderate": 1, "large": 1}, n_steps=n_steps,
+                       large_first_step=min(2, cycles - 3), large_last_step=cycles - 3)
+    out = [sample_terrain(tc, "moderate", f"bench-moderate-{s}", np.random.default_rng(s))
+           for s in MODERATE_SEEDS[:n_moderate]]
+    out += [sample_terrain(tc, "large", f"bench-large-{s}", np.random.default_rng(s)) for s in LARGE_SEEDS[:n_large]]
+    return out

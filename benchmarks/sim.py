@@ -20,7 +20,7 @@ the published release (`--plans`' publish artifact): every cycle from the simula
 oracle), as method `online[<feedback>]/<method>`; `--online-cycles` cycles (default: the
 rollouts' rhp.max_cycles).
 
-    python -m pipeline.sim.bench --plans artifacts [--episodes 5] [--max-cycles -1] [--control-rates 1000,500]
+    python -m benchmarks.sim --plans artifacts [--episodes 5] [--max-cycles -1] [--control-rates 1000,500]
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.bench import stats, write_bench
+from benchmarks.common import stats, write_bench
 from pipeline.sim.metrics import FALL_CAUSES, past_large_slope
 
 METRICS = ("large_step", "past_large_slope", "plan_success", "cycles_from_prediction", "fell", "fall_reason", "fall_time", "fall_cause", "joint_limit_fraction", "joint_limit_joint", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
@@ -146,7 +146,7 @@ def parse_gains(text: str) -> dict:
     import yaml
 
     from pipeline.checks import ConfigError
-    from pipeline.sim.talos_controller import ControllerGains, _check_gains
+    from pipeline.sim.talos_controller import ControllerGains, check_gains
 
     fields = {f.name for f in dataclasses.fields(ControllerGains)}
     out = {}
@@ -156,7 +156,7 @@ def parse_gains(text: str) -> dict:
             raise ConfigError(f"--gains: {item!r} is not key=value with key a controller gain; "
                               f"allowed keys: {', '.join(sorted(fields))}")
         out[key] = yaml.safe_load(value)
-    _check_gains(ControllerGains(**out))
+    check_gains(ControllerGains(**out))
     return out
 
 
