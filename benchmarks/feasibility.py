@@ -16,7 +16,8 @@ import numpy as np
 from benchmarks.common import write_bench
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.kinematics import default_polytopes
-from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, run_episode
+from pipeline.rhp.cycle import clear_nlp_cache
+from pipeline.rhp.loop import RHPConfig, run_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers import SolverConfig
 from pipeline.terrain import TerrainConfig, sample_terrain

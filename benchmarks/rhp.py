@@ -31,7 +31,8 @@ from benchmarks.common import bench_terrains, stats, write_bench
 from pipeline.formulations.centroidal import (FormulationConfig, HorizonShape, LocalObjective, initial_guess, other,
                                               pack_parameters, unpack)
 from pipeline.kinematics import default_polytopes
-from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, get_nlp, run_episode
+from pipeline.rhp.cycle import clear_nlp_cache, get_nlp
+from pipeline.rhp.loop import RHPConfig, run_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig, solve
 from pipeline.verification import verify_solution

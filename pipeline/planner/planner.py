@@ -141,7 +141,7 @@ class Planner:
         t = self.check_terrain(terrain)
         mode, method, ps = self.resolve_method(mode, method, prediction_steps)
         st = self.initial_state(t) if state is None else check_state(state, t, self.reach)
-        from pipeline.rhp.loop import N_PREVIEW
+        from pipeline.rhp.cycle import N_PREVIEW
 
         n_avail = t.n_steps - st.step - (ps if mode == "baseline" else N_PREVIEW - 1)
         if n_cycles is not None and (isinstance(n_cycles, bool) or not isinstance(n_cycles, (int, np.integer))
@@ -167,7 +167,7 @@ class Planner:
 
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
         """run_episode's loop body for one cycle (same calls, same order)."""
-        from pipeline.rhp.loop import GUIDED_SOLVER, N_PREVIEW, predict_local_objective, plan_cycle
+        from pipeline.rhp.cycle import GUIDED_SOLVER, N_PREVIEW, predict_local_objective, plan_cycle
 
         i, swing = st.step, st.swing
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
@@ -262,7 +262,7 @@ class Planner:
         """Build the default cycle NLP and its IPOPT instances now (the first plan_cycle otherwise
         pays it) and, with `gaits`, every gait map region's fixed-gait NLP for `warm_start` (the
         first select_gait of a gait otherwise pays ~1 s for ANYmal); returns seconds."""
-        from pipeline.rhp.loop import GUIDED_SOLVER, get_nlp
+        from pipeline.rhp.cycle import GUIDED_SOLVER, get_nlp
         from pipeline.solvers.nlp import get_solver
 
         if not isinstance(warm_start, str) or warm_start not in WARM_STARTS:  # before any build

@@ -3,7 +3,8 @@
 Horizon convention: the execution horizon is one step; `prediction_steps` more steps follow, so
 "baseline with 1 prediction step" is a 2-step NLP and the execution horizon alone is
 prediction_steps = 0 (a 1-step NLP)."""
-from pipeline.rhp.loop import RHPConfig, clear_nlp_cache, get_nlp, run_episode
+from pipeline.rhp.cycle import clear_nlp_cache, get_nlp
+from pipeline.rhp.loop import RHPConfig, run_episode
 
 
 def __getattr__(name):  # the rollout worker's parquet schemas need pyarrow: imported on first use

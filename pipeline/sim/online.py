@@ -72,7 +72,7 @@ def method_args(method: str) -> dict:
 
 def n_cycles_available(planner, terrain, mode: str, prediction_steps: int) -> int:
     """Cycles the planner can plan on `terrain` from its start (as Planner.rhp counts them)."""
-    from pipeline.rhp.loop import N_PREVIEW
+    from pipeline.rhp.cycle import N_PREVIEW
 
     return max(0, terrain.n_steps - (prediction_steps if mode == "baseline" else N_PREVIEW - 1))
 

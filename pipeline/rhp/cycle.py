@@ -1,0 +1,172 @@
+"""One RHP cycle: its NLP (built once per horizon shape and cached per process), the warm start,
+the solve with its cold retry, and the independent verification of the plan (thesis ch. 4, 7.1);
+and the oracle's local objective of a locally-guided cycle (eq. 22-26)."""
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, HorizonShape, LocalObjective,
+                                              build_nlp, initial_guess, other, pack_parameters, unpack)
+from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
+from pipeline.robots.talos import RobotModel
+from pipeline.solvers.nlp import solve
+from pipeline.verification.centroidal import verify_solution
+
+N_PREVIEW = 4  # patches from the landing patch on that the oracle sees (thesis ch. 6.1, eq. 23)
+
+# --- per-process cache of built NLPs (built once per horizon shape) ----------------------------
+_NLP_CACHE: dict = {}
+
+
+def _poly_key(p: KinematicPolytopes) -> str:
+    h = hashlib.sha1()
+    for k, v in sorted(p.to_arrays().items()):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(v).tobytes())
+    return h.hexdigest()
+
+
+def get_nlp(shape: HorizonShape, fcfg: FormulationConfig, robot: RobotModel, polytopes: KinematicPolytopes):
+    """The NLP of `shape`; both swing sides share one build (a view per side, see `for_swing`)."""
+    fcfg = fcfg.for_method(shape.method)
+    key = (shape, repr(asdict(fcfg)), robot, _poly_key(polytopes))
+    if key not in _NLP_CACHE:
+        base_key = (replace(shape, first_swing="L"),) + key[1:]
+        if base_key not in _NLP_CACHE:
+            _NLP_CACHE[base_key] = build_nlp(base_key[0], fcfg, robot, polytopes)
+        _NLP_CACHE[key] = _NLP_CACHE[base_key].for_swing(shape.first_swing)
+    return _NLP_CACHE[key]
+
+
+def clear_nlp_cache() -> None:
+    _NLP_CACHE.clear()
+
+
+# The locally-guided 1-step NLP starts close to its optimum: a small barrier and bound push and
+# IPOPT's gradient-based scaling (measured at N_k 8 on the bench terrains: 13.5 warm iterations
+# against 16.5 unscaled, 12 vs 17.5 with the RHP's warm barrier)
+GUIDED_SOLVER = {"warm_mu_init": 1e-5, "warm_bound_push": 1e-6, "nlp_scaling_method": "gradient-based"}
+
+
+@dataclass
+class CycleAttempt:
+    """One planned cycle: the solve (with its cold retry), the plan and its verification."""
+
+    built: object
+    prob: CycleProblem
+    P: np.ndarray
+    landing: list
+    res: object
+    sol: object
+    rep: object
+    time: float
+    iterations: int
+    warm: bool
+    retried: bool
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.res.success and self.rep is not None and self.rep.passed)
+
+    def failure(self) -> str:
+        if not self.res.success:
+            return f"solver: {self.res.status}" + (f" ({self.res.error[:200]})" if self.res.error else "")
+        return f"verification: {self.rep.summary() if self.rep is not None else 'no solution'}"
+
+
+@dataclass
+class PreparedCycle:
+    """One cycle's NLP of a horizon shape, its parameters and the patches it lands on: what every
+    solve of that cycle (the warm one, the cold retry, a rescue) shares."""
+
+    shape: HorizonShape
+    built: object
+    prob: CycleProblem
+    P: np.ndarray
+    landing: list
+    fcfg: FormulationConfig  # for_method applied once
+    polytopes: KinematicPolytopes  # as the NLP sees them (tilted per stance patch if configured)
+
+
+def prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes,
+                  local_objective=None) -> PreparedCycle:
+    """Build (cached) the NLP of `shape` and pack cycle i's parameters."""
+    built = get_nlp(shape, fcfg, robot, polytopes)  # applies for_method itself
+    fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin, band and mu (ours): once
+    #   (for_method is not idempotent: applied twice it scales mu twice)
+    landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
+    prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
+                                    lateral_patch_margin=fcfg.lateral_patch_margin)
+    if fcfg.tilt_polytopes:  # ours: each foot's polytopes for the patch it stands on (eq. 15-16)
+        polytopes = tilted_polytopes(polytopes, {s: foot_patch[s].rotation for s in ("L", "R")},
+                                     fcfg.tilt_polytope_samples)
+    P = pack_parameters(built, prob, polytopes)
+    return PreparedCycle(shape, built, prob, P, landing, fcfg, polytopes)
+
+
+def unpack_and_verify(pc: PreparedCycle, res, x, foot_pos, foot_patch, rcfg, robot, local_objective=None):
+    """(solution, verification report) of a solve's last iterate; (None, None) without one."""
+    if res.x is None:
+        return None, None
+    # the plan's first knot is the x_init the NLP was given (its parameter), checked against
+    # the state the previous cycle executed (continuity)
+    sol = unpack(pc.built, res.x, pc.built.parameter(pc.P, "x_init"), res.f, res.lam_g, res.lam_x,
+                 initial_feet=foot_pos, problem=pc.prob)
+    steps = None if rcfg.verify_steps == "all" else 1
+    rep = verify_solution(sol, pc.landing, foot_pos, foot_patch, robot, pc.polytopes, pc.fcfg,
+                          x_init=x, steps=steps, local_objective=local_objective)
+    return sol, rep
+
+
+def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
+                same_side: dict, previous, prev_built, local_objective=None) -> CycleAttempt:
+    """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
+    pc = prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes, local_objective)
+    built, prob, P = pc.built, pc.prob, pc.P
+    swing = shape.first_swing
+    key = (swing, shape.method, shape.prediction_steps, shape.terminal)
+    warm = scfg.warm_start and previous is not None
+    duals = None
+    if warm and rcfg.warm_start_source == "same_side" and key in same_side:
+        old, old_feet = same_side[key]
+        delta = foot_pos[other(swing)] - old_feet[other(swing)]
+        x0 = initial_guess(built, prob, old, translate=delta)
+        if scfg.warm_start_duals:
+            duals = (old.lam_g, old.lam_x)
+    else:
+        same_shape = prev_built is not None and prev_built.shape.n_steps == shape.n_steps
+        x0 = initial_guess(built, prob, previous if (warm and same_shape) else None)
+        warm = warm and same_shape
+        if warm and scfg.warm_start_duals:
+            duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
+    res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
+    total_time, total_iter, retried = res.wall_time, res.iterations, False
+    if not res.success and warm and rcfg.retry_cold:
+        res2 = solve(built, scfg, P, initial_guess(built, prob, None), warm=False)
+        total_time += res2.wall_time
+        total_iter += res2.iterations
+        retried = True
+        res = res2 if res2.success or res2.x is not None else res
+    sol, rep = unpack_and_verify(pc, res, x, foot_pos, foot_patch, rcfg, robot, local_objective)
+    return CycleAttempt(built, prob, P, pc.landing, res, sol, rep, total_time, total_iter, warm, retried)
+
+
+def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -> tuple:
+    """The oracle's local objective for cycle i (eq. 22-23, contact-frame features), and the
+    time it took (features + forward pass + back to the world frame)."""
+    from pipeline.oracle.features import local_objective_from_outputs, oracle_inputs
+
+    t0 = time.perf_counter()
+    stance = other(swing)
+    preview = np.concatenate([terrain.patches[2 + i + k].vertices.reshape(-1) for k in range(N_PREVIEW)])
+    X = oracle_inputs(x, swing, foot_pos[swing], foot_pos[stance], foot_patch[stance].vertices,
+                      foot_patch["L"].vertices, foot_patch["R"].vertices, preview)
+    y = np.asarray(oracle.predict(X)).reshape(-1)
+    lo = local_objective_from_outputs(y, foot_pos[stance], foot_patch[stance].vertices,
+                                      terrain.step_patch(i).vertices)
+    eps = float(rcfg.lg_slack.get(terrain.family, rcfg.lg_slack.get("moderate", 0.6)))
+    return LocalObjective(lo["x_terminal"], lo["footstep"], lo["switching_times"], eps), time.perf_counter() - t0
