@@ -10,7 +10,8 @@ from __future__ import annotations
 import pandas as pd
 
 from pipeline.checks import ConfigError
-from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, online_tasks, picture_names,
+from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, infeasible_called_failure, online_tasks,
+                                   picture_names,
                                    summary_table, to_markdown, validate_episode_task, validate_online_task)
 from pipeline.parallel import Task
 from pipeline.stage import Stage, StageContext, execute
@@ -100,7 +101,9 @@ def compute(ctx: StageContext) -> dict:
             "success_pct_plan": float(100 * plan_rows.success.mean()),
             "com_rms_mean_plan": float(plan_rows.com_rms.mean()), "by_method": by_method, "online": online,
             "real_time_factor_median": float(episodes.real_time_factor.median()),
-            "infeasible_called_failure": bool((~episodes[episodes.variant != "plan"].success).all()),
+            "infeasible_called_failure": infeasible_called_failure(episodes),
+            "footsteps_moved": int(episodes.footsteps_moved.fillna(0).sum()),
+            "footstep_move_max": float(episodes.footstep_move_max.max()),
             "pictures": pictures}
 
 

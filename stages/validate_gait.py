@@ -48,7 +48,11 @@ def compute(ctx: StageContext) -> dict:
     return {"points": len(plans), "falls": int(plans.fell.sum()), "success": int(plans.success.sum()),
             "com_rms": {f"p{r.point}": float(r.com_rms) for r in plans.itertuples()},
             "real_time_factor_median": float(df.real_time_factor.median()),
-            "infeasible_called_failure": bool((~bad.success).all()) if len(bad) else None,
+            # what the x0.5 copies' failure measures: the simulated contact forces disagree with the
+            # halved plan's (force_rms, episode.py); the whole-body QP still tracks the motion, so they
+            # need not fall (the fall detection is tested on a constructed fall in tests/test_sim_anymal.py)
+            "infeasible_force_mismatch_detected": bool((~bad.success).all()) if len(bad) else None,
+            "infeasible_copies_fell": f"{int(bad.fell.sum())}/{len(bad)}" if len(bad) else None,
             "pictures": pictures, "release": planner.name}
 
 

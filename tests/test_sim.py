@@ -325,3 +325,77 @@ def test_validate_report_explains_the_large_slope_episodes():
     assert "| baseline-wb-ps1 | large | 5 | 2 | 1 | 1 | 1 | 2 | 1 |" in why
     assert ("| a | baseline-wb-ps1 | plan | False | True | trunk tilt 46 deg (> 45.0) | leg joint at its limit | - "
             "| 70 % leg_left_2_joint |") in md  # the episode's cause and its joint at the limit
+
+
+def test_infeasible_called_failure_counts_the_infeasible_copies_only():
+    """validate's manifest check: over the forces_x rows alone (a failed plan or closed-loop row
+    does not make it true; a walked x0.5 copy makes it false)."""
+    import pandas as pd
+
+    from pipeline.sim.validate import infeasible_called_failure
+
+    df = pd.DataFrame({"variant": ["plan", "online", "forces_x0.5", "forces_x0.5"],
+                       "success": [False, False, False, False]})
+    assert infeasible_called_failure(df) is True
+    walked = df.assign(success=[False, False, False, True])  # one copy walked: the check fails
+    assert infeasible_called_failure(walked) is False
+    ok_plans = df.assign(success=[True, True, False, False])
+    assert infeasible_called_failure(ok_plans) is True
+    assert infeasible_called_failure(df[df.variant == "plan"]) is None
+
+
+def test_snapshot_frames_of_a_periodic_gait_differ(tmp_path):
+    """Evenly spaced picks of 3 cycles x 9 frames (0/9/18/27) showed one pose 4 times; the picks
+    sit at 4 distinct phases, and the written strip's 4 panels differ."""
+    import imageio.v2 as imageio
+
+    from pipeline.sim.episode import snapshot_indices, write_pictures
+
+    for n, period in ((28, 9.0), (33, 10.8), (60, 9.0)):
+        idx = snapshot_indices(n, 4, period)
+        phases = [round((i / period) % 1.0, 6) for i in idx]
+        assert len(set(phases)) == 4 and idx == sorted(idx) and 0 <= idx[0] and idx[-1] < n, (n, idx)
+    assert snapshot_indices(28, 4) == [0, 9, 18, 27]  # without a period: even spacing
+    frames = [np.full((24, 32, 3), 20 * (i % 9), np.uint8) for i in range(28)]  # pose = phase
+    write_pictures(frames, tmp_path, "s.png", None, 10.0, title="t", frame_labels=[""] * 28, period_frames=9.0)
+    img = imageio.imread(tmp_path / "s.png")
+    panels = [img[-24:, 32 * j: 32 * (j + 1)] for j in range(4)]
+    assert all(not np.array_equal(panels[a], panels[b]) for a in range(4) for b in range(a + 1, 4))
+
+
+def test_large_patch_is_coloured_in_the_scene():
+    import pybullet as pb
+
+    from pipeline.sim.scene import LARGE_SLOPE_RGBA
+
+    terr = sample_terrain(TerrainConfig(counts={"large": 1}, n_steps=8, large_last_step=6), "large", "large-c",
+                          np.random.default_rng(2))
+    scene = build_scene(terr)
+    try:
+        rgba = [tuple(pb.getVisualShapeData(b, physicsClientId=scene.client)[0][7]) for b in scene.patch_ids]
+    finally:
+        scene.disconnect()
+    large = [i for i, p in enumerate(terr.patches) if p.large_slope]
+    assert len(large) == 1
+    assert np.allclose(rgba[large[0]], LARGE_SLOPE_RGBA)
+    assert not any(np.allclose(c, LARGE_SLOPE_RGBA) for i, c in enumerate(rgba) if i != large[0])
+
+
+def test_footsteps_moved_by_the_validator_are_recorded():
+    """plan.fit_footstep's move is in the episode metrics (count and largest move), not hidden."""
+    from types import SimpleNamespace
+
+    from pipeline.sim.metrics import episode_metrics
+
+    n = 10
+    log = {"t": np.linspace(0, 1, n), "com": np.zeros((n, 3)), "com_ref": np.zeros((n, 3)),
+           "L": np.zeros((n, 3)), "L_ref": np.zeros((n, 3)), "landing_error": [0.01, 0.01], "friction_ratio": [0.1],
+           "fell": False, "fall_time": np.nan, "fall_reason": "", "slip_max": 0.0, "torque_ratio_max": 0.5,
+           "torque_ratio_joint": "j", "qp_failures": 0, "body_contact": "", "body_contact_time": np.nan}
+    p = np.array([0.3, 0.1, 0.0])
+    swings = [SimpleNamespace(p1=p, p1_target=p + [0.012, 0.0, 0.0]), SimpleNamespace(p1=p, p1_target=p.copy())]
+    m = episode_metrics(log, SimpleNamespace(swings=swings, duration=1.0), Thresholds())
+    assert m["footsteps_moved"] == 1 and m["footstep_move_max"] == pytest.approx(0.012)
+    terr, _, trajs = _flat_plan()
+    plan = plan_from_rows(trajs, terr, landing_margin=-1.0)  # off: nothing moved
+    assert all(np.allclose(w.p1_target, w.p1) for w in plan.swings)

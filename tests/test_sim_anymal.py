@@ -113,3 +113,18 @@ def test_bad_configs_fail_before_work_naming_the_field():
     assert got[1]["map"] == "anymal_J3_0deg" and got[1]["selected_on"].startswith("flat_map")
     with pytest.raises(ConfigError, match=r"points\[0\]\.T.*outside"):
         check_points(rel, ValidateGaitConfig(points=[GaitPoint(0.45, 1.5, 0.0)]))
+
+
+def test_fall_detection_fires_on_a_constructed_fall(model):
+    """The validator's x0.5 copies are failures by their force error and need not fall, so the
+    fall detection is shown here: a trot whose base reference sinks 0.35 m from t = 0.2 s
+    (the controller drives the base into the ground) stops at the fall, mid-cycle."""
+    import dataclasses
+
+    plan = nominal_trot(model, 0.45, 0.75, swing_fraction=0.152, n_cycles=1)
+    sink = np.clip((plan.t - 0.2) / 0.2, 0.0, 1.0)[:, None]
+    low = dataclasses.replace(plan, c=plan.c - 0.35 * sink * plan.normal)
+    m, _, _ = simulate_gait(low, AnymalSimConfig())
+    assert m["fell"] and not m["success"], m
+    assert 0.2 < m["fall_time"] < plan.duration - 0.05 and m["sim_time"] < plan.duration - 0.05
+    assert m["fall_reason"].startswith(("base", "a link other than the feet"))

@@ -73,19 +73,57 @@ class Camera:
     pitch: float = -20.0
 
 
-def write_pictures(frames: list, out_dir, png: str | None, gif: str | None, fps: float) -> list[str]:
-    """An episode's frames as 4 snapshots side by side (`png`) and / or the whole episode (`gif`)
-    in `out_dir`; returns the names written."""
+def snapshot_indices(n: int, k: int = 4, period: float | None = None) -> list[int]:
+    """k frame indices spread over n frames. With `period` (frames per gait cycle) each pick is
+    moved (by less than a period) to phase j/k of the cycle, so that a periodic gait does not show
+    one pose k times (evenly spaced picks of a 3-cycle, 9-frames-a-cycle episode were 0/9/18/27)."""
+    if n <= 0:
+        return []
+    base = np.linspace(0, n - 1, k).round().astype(int)
+    if period is None or not np.isfinite(period) or period < k:
+        return sorted(set(int(i) for i in base))
+    out = []
+    for j, b in enumerate(base):
+        cand = np.arange(max(0, int(b - period)), min(n, int(b + period) + 1))
+        d = np.abs(((cand / period - j / k) + 0.5) % 1.0 - 0.5)  # circular phase distance to j/k
+        score = d + 1e-6 * np.abs(cand - b)  # ties: the index nearest the even spacing
+        out.append(int(cand[int(np.argmin(score))]))
+    return out
+
+
+def label(img: np.ndarray, text: str, size: int = 12) -> np.ndarray:
+    """The image with a white strip above it holding `text` (black)."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    h = size + 6
+    im = Image.new("RGB", (img.shape[1], img.shape[0] + h), (255, 255, 255))
+    im.paste(Image.fromarray(np.ascontiguousarray(img)), (0, h))
+    try:
+        font = ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1: a fixed bitmap font
+        font = ImageFont.load_default()
+    ImageDraw.Draw(im).text((4, 2), text, fill=(0, 0, 0), font=font)
+    return np.asarray(im)
+
+
+def write_pictures(frames: list, out_dir, png: str | None, gif: str | None, fps: float, title: str = "",
+                   frame_labels: list[str] | None = None, period_frames: float | None = None) -> list[str]:
+    """An episode's frames as 4 snapshots side by side (`png`, picked by snapshot_indices at
+    distinct gait phases, each labelled, the strip titled) and / or the whole episode (`gif`, each
+    frame labelled) in `out_dir`; returns the names written."""
     import imageio.v2 as imageio
     from pathlib import Path
 
     out, names = Path(out_dir), []
+    labels = frame_labels if frame_labels is not None and len(frame_labels) == len(frames) else [""] * len(frames)
     if png and frames:
-        picks = [frames[i] for i in np.linspace(0, len(frames) - 1, 4).round().astype(int)]
-        imageio.imwrite(out / png, np.concatenate(picks, axis=1))
+        picks = [label(frames[i], labels[i]) for i in snapshot_indices(len(frames), 4, period_frames)]
+        strip = np.concatenate(picks, axis=1)
+        imageio.imwrite(out / png, label(strip, title, size=14) if title else strip)
         names.append(png)
     if gif and frames:
-        imageio.mimsave(out / gif, frames, duration=1000.0 / fps, loop=0)
+        imageio.mimsave(out / gif, [label(f, f"{title}  {l}".strip()) for f, l in zip(frames, labels)],
+                        duration=1000.0 / fps, loop=0)
         names.append(gif)
     return names
 
@@ -160,7 +198,7 @@ class EpisodeSim:
         self.fell, self.fall_t, self.reason = False, np.nan, ""
         self.first_body, self.first_body_t = "", np.nan  # first non-foot link on the terrain (metrics docstring)
         self.last_body_t = np.nan  # the latest sample with one (metrics.fall_cause)
-        self.frames = []
+        self.frames, self.frame_info = [], []  # frame_info: (t, planned touchdowns passed) per frame
         self.frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         self.k = 0  # simulator steps done
         self.held = np.zeros(len(self.jm.names)).tolist()
@@ -211,6 +249,7 @@ class EpisodeSim:
             if self.frame_every is not None and not self.fell and k % self.frame_every == 0:
                 r0 = time.perf_counter()
                 self.frames.append(render(pb, cid, robot.com_world(), self.camera))
+                self.frame_info.append((t, self.next_landing))
                 self.render_wall += time.perf_counter() - r0
         # simulation and control only: rendering apart
         self.wall += time.perf_counter() - wall0 - (self.render_wall - render0)
@@ -294,6 +333,8 @@ class EpisodeSim:
             metrics["real_time_factor"] = float(self.k * self.dt / self.wall) if self.wall > 0 else np.nan
             metrics["control_rate_hz"] = self.cfg.control_rate_hz
             arrays = {k: np.asarray(v) for k, v in log.items() if isinstance(v, list) and k != "leg_joints"}
+            arrays["frame_t"] = np.array([f[0] for f in self.frame_info], float)
+            arrays["frame_step"] = np.array([f[1] for f in self.frame_info], int)
             return metrics, arrays, self.frames
         finally:
             self.scene.disconnect()
@@ -326,4 +367,14 @@ def snapshot(plan: Plan, terrain: Terrain, cfg: SimConfig, camera: Camera | None
         scene.disconnect()
 
 
-__all__ = ["SimConfig", "Camera", "EpisodeSim", "simulate_episode", "snapshot"]
+def frame_labels(arrays: dict, n_steps: int) -> list[str]:
+    """'t 2.3 s, step 3/8' per rendered frame of an episode (finish()'s frame_t / frame_step)."""
+    return [f"t {t:.1f} s, step {int(k)}/{n_steps}" for t, k in zip(arrays.get("frame_t", []), arrays.get("frame_step", []))]
+
+
+def stride_frames(plan: Plan, fps: float) -> float | None:
+    """Frames per gait cycle (two steps) of a Talos plan: the snapshots' period."""
+    return 2.0 * plan.duration / len(plan.swings) * fps if plan.swings else None
+
+
+__all__ = ["SimConfig", "Camera", "EpisodeSim", "simulate_episode", "snapshot", "write_pictures", "snapshot_indices"]

@@ -19,6 +19,10 @@ Definitions (all from the simulator's state, world frame):
   |f_t| / f_n exceeds the planner's mu by more than 1 %, and the largest ratio.
 - success: not fell, no body contact, CoM RMS <= `com_rms_max`, every step landed and every
   landing error <= `landing_error_max`.
+- Footsteps moved by the validator (recorded, not hidden): `landing_margin` (plan.fit_footstep)
+  sends a swing sole to the planned footstep moved just inside its landing patch; per episode the
+  number of footsteps moved more than 0.1 mm (`footsteps_moved`) and the largest move
+  (`footstep_move_max`, m). The landing error is measured against the planned footstep.
 - Leg joints at their limits: a leg joint within 0.01 rad of its URDF limit (PyBullet stops it
   there; the QP does not know it). `joint_limit_fraction`: the share of log samples (100 Hz) with
   one, over the last `LIMIT_WINDOW` s before a fall (the whole episode without one);
@@ -42,6 +46,7 @@ import numpy as np
 
 LIMIT_WINDOW = 1.0  # s before a fall
 LIMIT_CAUSE_FRACTION = 0.5
+FOOTSTEP_MOVE_TOL = 1e-4  # m: a fitted footstep this far from the planned one counts as moved
 FALL_CAUSES = ("leg-terrain contact", "leg joint at its limit", "other")  # fall_cause of a fall
 
 
@@ -144,6 +149,8 @@ def episode_metrics(log: dict, plan, th: Thresholds) -> dict:
     limit_frac, limit_joint = limit_summary(log)
     fall_t = float(log["fall_time"]) if fell else np.nan
     body_t = float(log["body_contact_time"]) if body else np.nan
+    moves = [float(np.linalg.norm(np.asarray(w.p1_target) - np.asarray(w.p1))) for w in plan.swings
+             if getattr(w, "p1_target", None) is not None]
     success = bool(not fell and not body and com_rms <= th.com_rms_max
                    and (len(landing) == 0 or land_max <= th.landing_error_max)
                    and len(landing) == len(plan.swings))
@@ -173,4 +180,6 @@ def episode_metrics(log: dict, plan, th: Thresholds) -> dict:
         "friction_violation_fraction": float(np.mean(ratios > th.mu * 1.01)) if len(ratios) else 0.0,
         "friction_ratio_max": float(ratios.max()) if len(ratios) else 0.0,
         "qp_failures": int(log["qp_failures"]),
+        "footsteps_moved": int(sum(m > FOOTSTEP_MOVE_TOL for m in moves)),
+        "footstep_move_max": float(max(moves)) if moves else 0.0,
     }

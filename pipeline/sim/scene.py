@@ -103,6 +103,17 @@ def connect(gui: bool = False, dt: float = 1e-3) -> int:
     return cid
 
 
+LARGE_SLOPE_RGBA = [0.85, 0.3, 0.2, 1.0]  # the large slope of a CS2 terrain, marked in every picture
+
+
+def patch_colour(p: Patch) -> list[float]:
+    """RGBA of a patch in the pictures: alternating sand shades, the large slope red."""
+    if p.large_slope:
+        return list(LARGE_SLOPE_RGBA)
+    shade = 0.55 + 0.35 * (p.index % 2)
+    return [shade, shade * 0.9, 0.7, 1.0]
+
+
 def add_patches(cid: int, terrain: Terrain, mu: float = 0.3) -> list[int]:
     import pybullet as pb
 
@@ -110,9 +121,8 @@ def add_patches(cid: int, terrain: Terrain, mu: float = 0.3) -> list[int]:
     for p in terrain.patches:
         half, centre, R = patch_box_pose(p)
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist(), physicsClientId=cid)
-        shade = 0.55 + 0.35 * (p.index % 2)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half.tolist(),
-                                   rgbaColor=[shade, shade * 0.9, 0.7, 1.0], physicsClientId=cid)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half.tolist(), rgbaColor=patch_colour(p),
+                                   physicsClientId=cid)
         bid = pb.createMultiBody(0, col, vis, centre.tolist(), quat_from_matrix(R), physicsClientId=cid)
         pb.changeDynamics(bid, -1, lateralFriction=mu, physicsClientId=cid)
         ids.append(bid)

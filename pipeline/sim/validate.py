@@ -49,6 +49,8 @@ EPISODE_SCHEMA = pa.schema([
     # planner could only solve from its prediction)
     ("execution", pa.string()), ("feedback", pa.string()), ("cycles_from_prediction", pa.int32()),
     ("large_step", pa.int32()), ("past_large_slope", pa.bool_()),  # metrics.past_large_slope; null off large terrains
+    # the validator's repair of the plan, reported (metrics.py): footsteps it moved inside their patch, largest move (m)
+    ("footsteps_moved", pa.int32()), ("footstep_move_max", F64),
 ])
 SCHEMAS = {"episodes": EPISODE_SCHEMA}
 
@@ -153,18 +155,32 @@ def picture_names(family: str, terrain_id: str) -> tuple[str, str]:
     return f"snapshots_{family}.png", f"episode_{family}_{terrain_id}.gif"
 
 
+def picture_title(terrain, method: str, prediction_steps: int, variant: str) -> str:
+    large = "" if terrain.large_step is None else f", large slope (red) at step {terrain.large_step}"
+    return f"{terrain.terrain_id} ({terrain.family}{large}) - {method}-ps{prediction_steps} {variant}"
+
+
+def infeasible_called_failure(episodes: pd.DataFrame) -> bool | None:
+    """Every deliberately infeasible copy (variant forces_x...) called a failure; None without one.
+    Over those rows only: the plans and the closed-loop rows are not must-fail episodes."""
+    bad = episodes[episodes.variant.astype(str).str.startswith("forces_x")]
+    return bool((~bad.success.astype(bool)).all()) if len(bad) else None
+
+
 def validate_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     """One simulated episode; with task['pictures'] ({out_dir, snapshots, gif, fps}) the same
     simulation also renders its pictures (the camera does not step the physics)."""
-    from pipeline.sim.episode import Camera, write_pictures
+    from pipeline.sim.episode import Camera, frame_labels, stride_frames, write_pictures
     plan, terrain = build_plan(task)
     pics = task.get("pictures")
-    metrics, _, frames = simulate_episode(plan, terrain, sim_config_from_dict(task["sim"]),
-                                          camera=Camera(fps=pics["fps"]) if pics else None)
+    metrics, arrays, frames = simulate_episode(plan, terrain, sim_config_from_dict(task["sim"]),
+                                               camera=Camera(fps=pics["fps"]) if pics else None)
     if pics:
         png, gif = picture_names(task["family"], task["terrain_id"])
         write_pictures(frames, pics["out_dir"], png if pics["snapshots"] else None, gif if pics["gif"] else None,
-                       pics["fps"])
+                       pics["fps"], title=picture_title(terrain, task["method"], task["prediction_steps"], task["variant"]),
+                       frame_labels=frame_labels(arrays, len(plan.swings)),
+                       period_frames=stride_frames(plan, pics["fps"]))
     row = {k: task[k] for k in ("terrain_id", "family", "method", "prediction_steps", "variant", "plan_success")}
     row["cycles"] = len(task["trajectories"])
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics})
@@ -258,12 +274,22 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
                                           f"({int((g.steps_planned >= steps_past_large_slope(g.large_step)).sum())} planned past it)"
                                           if g.past_large_slope.notna().any() else "-"),
                      "falls_by_cause": _cause_counts(g),
+                     # the validator's repair, reported: footsteps sent inside their patch / steps, largest move
+                     "footsteps_moved": (f"{int(g.footsteps_moved.fillna(0).sum())}/{int(g.steps_planned.sum())} "
+                                         f"(max {100 * float(g.footstep_move_max.fillna(0).max()):.1f} cm)"),
                      "com_rms_mean": g.com_rms.mean(), "com_max": g.com_max.max(), "L_rms_mean": g.L_rms.mean(),
                      "landing_err_max": g.landing_error_max.max(), "slip_max": g.slip_max.max(),
                      "torque_ratio_max": g.torque_ratio_max.max(),
                      "friction_violation_pct": 100.0 * g.friction_violation_fraction.mean(),
                      "real_time_factor": g.real_time_factor.median()})
     return pd.DataFrame(rows)
+
+
+def _moved(r) -> str:
+    n = getattr(r, "footsteps_moved", None)
+    if n is None or n != n:
+        return "-"
+    return f"{int(n)} (max {100 * float(r.footstep_move_max):.1f} cm)" if n else "0"
 
 
 def _cause_counts(g: pd.DataFrame) -> str:
@@ -343,16 +369,20 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
     out += ["", "## Episodes", "",
             "`leg joint at limit`: the share of the last second before the fall (of the whole episode "
             "without one) with a leg joint within 0.01 rad of its URDF limit, and the joint most often there.", "",
+            "`footsteps moved`: planned footsteps the validator sent inside their landing patch "
+            "(`validate.landing_margin`, `landing_margin_lateral`; < 0: off) and the largest move: the plan "
+            "as walked differs from the plan as published by this much (landing errors are against the "
+            "published footsteps).", "",
             "| terrain | method | variant | success | fell | reason | cause | first leg-terrain contact "
-            "| leg joint at limit | CoM RMS | steps |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "| leg joint at limit | CoM RMS | steps | footsteps moved |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in episodes.itertuples():
         touch = f"{r.body_contact_detail} (t {r.body_contact_time:.2f} s)" if r.body_contact else "-"
         limit = (f"{100 * r.joint_limit_fraction:.0f} % {r.joint_limit_joint or ''}".strip()
                  if r.joint_limit_fraction == r.joint_limit_fraction else "-")  # NaN: not simulated
         out.append(f"| {r.terrain_id} | {r.method}-ps{r.prediction_steps} | {r.variant} | {r.success} | {r.fell} "
                    f"| {r.fall_reason or '-'} | {r.fall_cause} | {touch} | {limit} | {fmt(r.com_rms)} "
-                   f"| {r.steps_landed}/{r.steps_planned} |")
+                   f"| {r.steps_landed}/{r.steps_planned} | {_moved(r)} |")
     plan_rows = episodes[episodes.variant == "plan"]
     events = [(("fall: pelvis height" if r.fall_reason.startswith("pelvis") else "fall: trunk tilt")
                if r.fell else None) for r in plan_rows.itertuples()]

@@ -127,7 +127,7 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
         slip_max, torque_ratio, torque_joint = 0.0, 0.0, ""
         touch = [None] * 4
         fell, fall_t, reason = False, np.nan, ""
-        frames = []
+        frames, frame_t = [], []
         frame_every = None if camera is None else max(1, int(round(cfg.sim_rate_hz / camera.fps)))
         n_steps = int(round(plan.duration / dt))
         wall0, render_wall = time.perf_counter(), 0.0
@@ -196,6 +196,7 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
             if frame_every is not None and k % frame_every == 0:
                 r0 = time.perf_counter()
                 frames.append(render(pb, cid, robot.com_world(), camera))
+                frame_t.append(t)
                 render_wall += time.perf_counter() - r0
         wall = time.perf_counter() - wall0 - render_wall  # simulation and control only: rendering apart
         err = np.linalg.norm(np.asarray(log["com"]) - np.asarray(log["com_ref"]), axis=1)
@@ -226,6 +227,7 @@ def simulate_gait(plan: GaitPlan, cfg: AnymalSimConfig | None = None, camera: Ca
             "control_rate_hz": float(cfg.control_rate_hz), "force_scale": float(plan.force_scale),
         }
         arrays = {k_: np.asarray(v) for k_, v in log.items()}
+        arrays["frame_t"] = np.asarray(frame_t, float)
         return metrics, arrays, frames
     finally:
         pb.disconnect(cid)

@@ -4,7 +4,10 @@ Per configured point (v, T, slope_deg): `Planner.select_gait('anymal', objective
 the release (gait map -> gait pattern; warm-started periodic SRB TO), the N-cycle reference
 (pipeline.sim.anymal.plan), the whole-body torque controller (pipeline.sim.anymal.controller) and
 the episode metrics (pipeline.sim.anymal.episode). Plus one copy of the first point's plan with
-its forces scaled (`infeasible_force_scale`): the validator must call it a failure.
+its forces scaled (`infeasible_force_scale`): the validator must call it a failure. It is called one
+because the simulated contact forces disagree with the halved plan's (`force_rms`): the QP tracks
+the motion with the forces the robot needs, so the copy need not fall (the stage reports
+`infeasible_force_mismatch_detected` and how many copies fell).
 
 `slope_fallback: flat_map` (ours, not the thesis): a slope without a map in the release takes the
 gait selected on the flat (0 deg) map and solves the periodic TO at the requested slope, warm-
@@ -215,10 +218,15 @@ def validate_gait_task(task: dict, seed=None) -> dict[str, list[dict]]:
     row.update(plan_reach(plan))
     pics = task.get("pictures")  # {out_dir, tag, snapshots, gif, fps}: rendered in this simulation
     cam = Camera(fps=pics["fps"], distance=1.8, yaw=40.0, pitch=-15.0) if pics else None
-    metrics, _, frames = simulate_gait(plan, _sim_config(vc), camera=cam)
+    metrics, arrays, frames = simulate_gait(plan, _sim_config(vc), camera=cam)
     if pics:
+        title = (f"ANYmal v {task['v']:g} m/s, T {task['T']:g} s, slope {task['slope_deg']:g} deg - "
+                 f"{row.get('gait_name', '')} - {task['variant']}")
+        labels = [f"t {t:.2f} s, cycle {min(int(t // plan.T) + 1, plan.n_cycles)}/{plan.n_cycles}"
+                  for t in arrays["frame_t"]]
         write_pictures(frames, pics["out_dir"], f"snapshots_{pics['tag']}.png" if pics["snapshots"] else None,
-                       f"episode_{pics['tag']}.gif" if pics["gif"] else None, pics["fps"])
+                       f"episode_{pics['tag']}.gif" if pics["gif"] else None, pics["fps"], title=title,
+                       frame_labels=labels, period_frames=plan.T * pics["fps"])
     row.update({k: metrics[k] for k in EPISODE_SCHEMA.names if k in metrics and k not in row})
     row["success"], row["fell"] = metrics["success"], metrics["fell"]
     return {"episodes": [row]}
@@ -264,7 +272,9 @@ def to_markdown(df, notes: str = "") -> str:
     out = ["# ANYmal gait validation (PyBullet, placo whole-body torque control)", "",
            "One row per (v, T, slope) point: the gait the release's map selects, the warm-started periodic SRB TO, "
            "executed for `n_cycles` cycles from the plan's t = 0 state. `forces_x...`: the first point's plan (or the "
-           "controller check) with its forces scaled (deliberately infeasible: must be a failure). `controller-check` (ours): a synthetic trot "
+           "controller check) with its forces scaled (deliberately infeasible: must be a failure; detected by the force "
+           "error against the halved plan, `force err`, since the QP tracks the motion with the forces it needs and "
+           "need not fall). `controller-check` (ours): a synthetic trot "
            "with nominal footholds and 25 % swing phases, not a plan. `com_lowered_...` (ours, diagnostic): the plan with "
            "its CoM lowered along the normal, footholds/timing/forces unchanged. `selected_on` `flat_map fallback (ours)`: gait "
            "from the flat map, TO solved at the slope. Definitions in `pipeline/sim/anymal/episode.py`; lengths m, "
