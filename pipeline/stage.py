@@ -251,10 +251,55 @@ def validate(cfg: DictConfig, stages: Iterable[Stage], mods: dict[str, Any] | No
         for key, cls in st.config.items():
             if key not in typed:
                 typed[key] = section(cfg, key, cls)
+    check_initial_state(typed)
     for st in stages:
         if st.check is not None:
             st.check(typed)
     return typed
+
+
+def check_initial_state(typed: dict[str, Any]) -> None:
+    """The RHP's initial state is physical (before work, else every cycle of every episode fails):
+    both feet (0, +-rhp.initial_foot_y) wholly on their initial patches (eq. 14), the feet apart
+    within the relative-foot polytopes (eq. 15) and the CoM rhp.initial_com above each foot within
+    the CoM polytopes (eq. 16): bounding boxes of default_polytopes() (the URDF sampled, cached)."""
+    rhp = typed.get("rhp")
+    if rhp is None:
+        return
+    from pipeline.kinematics import default_polytopes
+    from pipeline.robots.config import RobotConfig, robot_model
+
+    robot = robot_model(typed.get("robot") or RobotConfig())
+    y, com = float(rhp.initial_foot_y), np.asarray(rhp.initial_com, float)
+    hl, hw = robot.foot_length / 2, robot.foot_width / 2
+    P = default_polytopes()
+    V = P.right_in_left.vertices()
+    y_lo, y_hi = -V[:, 1].max() / 2, -V[:, 1].min() / 2  # the feet 2y apart, eq. 15
+    why = f"the feet 2y apart within the relative-foot reach (eq. 15)"
+    terr = typed.get("terrain")
+    if terr is not None:  # the initial patches: x in [init_x_min, init_x_max], |y| in [0, patch_width]
+        y_lo, y_hi = max(y_lo, hw), min(y_hi, terr.patch_width - hw)
+        why += (f" and the {robot.foot_width:.3f} m wide feet wholly on their initial patches "
+                f"(|y| in [0, terrain.patch_width {terr.patch_width:g}])")
+        for key, x, ok in (("init_x_min", terr.init_x_min, terr.init_x_min <= -hl),
+                           ("init_x_max", terr.init_x_max, terr.init_x_max >= hl)):
+            if not ok:
+                raise ConfigError(f"terrain.{key}: got {x:g}; the initial patches must hold the "
+                                  f"{robot.foot_length:.3f} m long feet centred at x = 0 "
+                                  f"(|terrain.{key}| >= {hl:.3f})")
+    if not y_lo <= y <= y_hi:
+        raise ConfigError(f"rhp.initial_foot_y: got {y:g}; the feet stand at (0, +-y): {why}; allowed "
+                          f"{y_lo:.3f} .. {y_hi:.3f} m")
+    for side, foot, poly in (("left", np.array([0.0, y, 0.0]), P.com_in_left),
+                             ("right", np.array([0.0, -y, 0.0]), P.com_in_right)):
+        V = poly.vertices()
+        rel = com - foot
+        for j, axis in enumerate("xyz"):
+            lo, hi = V[:, j].min(), V[:, j].max()
+            if not lo <= rel[j] <= hi:
+                raise ConfigError(f"rhp.initial_com[{j}]: got {com[j]:g}; the CoM at {rel[j]:.3f} m ({axis}) from "
+                                  f"the {side} foot is outside the kinematic range {lo:.3f} .. {hi:.3f} m "
+                                  f"(CoM polytope, eq. 16): allowed {lo + foot[j]:.3f} .. {hi + foot[j]:.3f}")
 
 
 def verify_mode(cfg: DictConfig) -> str:
@@ -384,6 +429,7 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
         missing = [o for o in stage.outputs if not (out_dir / o).exists()]
         if missing:
             raise ArtifactError(f"stage {stage.name} did not write its declared outputs {missing}")
+        refuse_all_failed(stage.name, out_dir)
         rows = _row_counts(out_dir)
         data_rows = {k: v for k, v in rows.items() if not k.startswith(("failures", "task_times"))}
         if data_rows and not any(data_rows.values()):  # never publish an empty result as a success
@@ -411,6 +457,42 @@ def execute(stage: Stage, compute: Callable[[StageContext], dict], cfg: DictConf
     _prune_staging(store, stage.name)
     say(f"{stage.name}: published {version} in {wall:.1f} s -> {art.path}")
     return art
+
+
+# the setting that most likely made every solve end with this status (IPOPT / Bonmin statuses)
+LIKELY_SETTING = {
+    "build_error": "solver.name / solver.extra (the NLP's solver could not be built)",
+    "exception": "solver.extra / formulation (CasADi raised inside the solve)",
+    "Invalid_Option": "solver.extra (an option IPOPT accepts by name but cannot run, e.g. linear_solver)",
+    "Maximum_Iterations_Exceeded": "solver.max_iter",
+    "Maximum_WallTime_Exceeded": "solver.max_wall_time",
+    "Maximum_CpuTime_Exceeded": "solver.max_wall_time",
+    "Infeasible_Problem_Detected": "rhp.initial_com / rhp.initial_foot_y / the terrain (an infeasible NLP)",
+    "Restoration_Failed": "rhp.initial_com / rhp.initial_foot_y / the terrain (an infeasible NLP)",
+    "Solve_Succeeded": "solver.tol / solver.constr_viol_tol (solved but not verified: the verifier's "
+                       "tolerances are tighter)",
+}
+
+
+def refuse_all_failed(stage_name: str, out_dir: Path) -> None:
+    """A table of solves (columns status + verified: RHP cycles, gait-search restarts) in which not
+    one solve verified is a failed run, not a result: refuse to publish it, naming the most common
+    status and the setting most likely behind it."""
+    from collections import Counter
+
+    for f in sorted(out_dir.glob("*.parquet")):
+        names = set(pq.read_schema(f).names)
+        if not {"status", "verified"} <= names:
+            continue
+        t = pq.read_table(f, columns=["status", "verified"])
+        if t.num_rows == 0 or any(bool(v) for v in t.column("verified").to_pylist()):
+            continue
+        counts = Counter(str(s) for s in t.column("status").to_pylist())
+        status, k = counts.most_common(1)[0]
+        hint = LIKELY_SETTING.get(status, "the solver section (solver.*) and the initial state (rhp.*)")
+        raise StageFailure(f"stage {stage_name}: every solve failed (0 of {t.num_rows} rows of {f.name} "
+                           f"verified; most common status {status!r}, {k} of {t.num_rows}); likely setting: "
+                           f"{hint}. Nothing was published.")
 
 
 def _prune_staging(store: ArtifactStore, stage: str) -> None:

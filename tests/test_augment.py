@@ -87,15 +87,31 @@ def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg):
     n_train = lg[lg.iteration == 1].terrain_id.nunique()
     assert reused.manifest["metrics"]["reused_augment_episodes"] == n_train > 0
     assert fresh.manifest["metrics"]["reused_augment_episodes"] == 0
-    timing = {"solve_time", "oracle_time", "wall_time", "task_id"}
     for name in ("episodes", "cycles", "trajectories"):
         a, b = reused.read_table(name), fresh.read_table(name)
         key = [c for c in ("method", "terrain_id", "cycle", "knot") if c in a.columns]
         a, b = a.sort_values(key).reset_index(drop=True), b.sort_values(key).reset_index(drop=True)
         assert list(a.columns) == list(b.columns) and len(a) == len(b) > 0
-        for c in a.columns:
-            if c not in timing and "time" not in c:
-                assert a[c].astype(str).tolist() == b[c].astype(str).tolist(), (name, c)
+        compared = deterministic_columns(a.columns)
+        assert "success" in compared or name == "trajectories"
+        for c in compared:
+            assert a[c].astype(str).tolist() == b[c].astype(str).tolist(), (name, c)
+
+
+def deterministic_columns(columns):
+    """The columns no wall clock decides: timings, and the online flags (solve time < budget,
+    ch. 7.1), which differ with machine load between two runs of the same cycles, are left out."""
+    return [c for c in columns if c != "task_id" and "time" not in c and "online" not in c]
+
+
+def test_deterministic_columns_leave_out_every_clock_decided_column():
+    from pipeline.rhp.rollout import SCHEMAS
+    kept = {n: set(deterministic_columns(s.names)) for n, s in SCHEMAS.items()}
+    clocked = {"online", "cycles_online", "online_success", "window_online_success", "solve_time",
+               "oracle_time", "total_solve_time", "median_solve_time"}
+    for n, s in SCHEMAS.items():
+        assert not kept[n] & clocked, n
+    assert {"success", "cycles_succeeded", "x_terminal"} <= kept["episodes"] | kept["cycles"]
 
 
 def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path):

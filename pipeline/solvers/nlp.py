@@ -78,8 +78,15 @@ def _ipopt_rejects(opts_repr: str, ipopt: dict) -> str | None:
     said_py = io.StringIO()  # casadi's python build prints IPOPT's messages through sys.stdout
     try:
         with contextlib.redirect_stdout(said_py):
-            ca.nlpsol("option_check", "ipopt", {"x": x, "f": x ** 2}, {"ipopt": ipopt, "print_time": False})
-        verdict = None
+            S = ca.nlpsol("option_check", "ipopt", {"x": x, "f": (x - 1) ** 2},
+                          {"ipopt": ipopt, "print_time": False, "error_on_fail": False})
+            # some options fail only when the solve starts (a linear_solver not built into this
+            # IPOPT, e.g. ma27 without HSL): one solve of the one-variable NLP (~5 ms) shows them
+            S(x0=0.0)
+            status = str(S.stats().get("return_status", ""))
+        verdict = None if status != "Invalid_Option" else (
+            "a solve with these options returns Invalid_Option (e.g. a linear_solver not built into "
+            "this IPOPT; built here: mumps)")
     except RuntimeError as e:
         verdict = str(e)
     finally:
@@ -116,7 +123,9 @@ def check_ipopt_options(cfg: "SolverConfig") -> None:
     with a valid value: checked before work, so a misspelt option does not turn every solve into
     a `build_error` row of a run that exits 0."""
     for warm in (False, True):
-        ipopt = dict(_options(cfg, warm)["ipopt"], sb="yes", print_level=0)
+        ipopt = dict(_options(cfg, warm)["ipopt"])
+        # quiet unless the user set them: their own sb / print_level are checked like any key
+        ipopt.update({k: v for k, v in (("sb", "yes"), ("print_level", 0)) if k not in cfg.extra})
         if _ipopt_rejects(repr(sorted(ipopt.items(), key=lambda t: t[0])), ipopt) is None:
             continue
         base = {k: v for k, v in ipopt.items() if k not in cfg.extra}
