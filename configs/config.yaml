@@ -37,6 +37,9 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   warm_start_source: same_side
   verify_steps: all
   lg_slack: {moderate: 0.6, large: 0.15, flat: 0.6}   # eq. 26 epsilon per family (thesis ch. 7.3 / 7.4)
+  fallback_chain: [lg-wide, baseline-1, baseline-2]   # ours, lg-fallback: links tried after a failed LG cycle
+  lg_wide_slack: 0.6         # eq. 26 slack of the lg-wide link
+  rescue: []                 # ours: re-solves of a failed cycle (cold, perturbed, iterations_x3, more_prediction); [] = thesis
 rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
   split: test                # the held-out terrains (the learned methods run in lg-rollouts)
   max_terrains_per_family: -1
@@ -64,6 +67,7 @@ gait_map:                    # gait-map classifier (thesis ch. 9.3.3: 3 hidden l
 ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): traditional RHP, 3-step PH
   method: baseline
   prediction_steps: 3
+  rescue: []                 # ours: re-solves of a failed cycle until one verifies (rhp.rescue's values); [] = thesis
   families: [moderate, large]
   split: train
   max_terrains_per_family: -1
@@ -136,8 +140,6 @@ publish:                     # planner release (stage publish; pipeline.planner 
   name: dev                  # human tag of the release
   method: baseline           # the planner's RHP without an oracle (and mode=baseline)
   prediction_steps: 1
-  fallback_method: baseline  # LG-fallback: solved after a failed locally-guided cycle
-  fallback_prediction_steps: 1
 evaluate:                    # held-out evaluation through the published planner (stage evaluate)
   gait_warm_starts: [knn, mean, none]
   gait_split: test
@@ -167,3 +169,14 @@ validate_gait:               # ANYmal executes map-selected gaits in PyBullet (p
   gif_fps: 12.0
   snapshots: true
   thresholds: {fall_base_height: 0.25, fall_tilt_deg: 45.0, com_rms_max: 0.05, orientation_rms_max_deg: 10.0, force_rms_max: 0.25, force_window: 0.1}
+diagnosis:                   # rhp-diagnosis: failure anatomy and the perfect-oracle ceiling of LG-RHP
+  anatomy: true
+  anatomy_methods: [baseline, lg, lg-fallback]
+  max_failures_per_run: -1
+  ceiling: true
+  ceiling_families: [moderate, large]
+  ceiling_oracles: {train: replay, test: expert}   # replay: the ground truth's own targets; expert: a PS3 solve from the state
+  ceiling_slacks: [family]   # eq. 26 slack: family (rhp.lg_slack), a number in [0, 0.99], or off
+  expert_prediction_steps: 3
+  expert_rescue: [cold, perturbed, iterations_x3, more_prediction]
+  max_terrains_per_family: -1

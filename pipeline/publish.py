@@ -31,16 +31,12 @@ class PublishConfig:
     name: str = "dev"  # human tag of the release
     method: str = "baseline"  # the planner's baseline RHP (no oracle / mode="baseline")
     prediction_steps: int = 1
-    fallback_method: str = "baseline"  # LG-fallback: the RHP solved after a failed LG cycle
-    fallback_prediction_steps: int = 1
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name or any(c in self.name for c in "/\\\n"):
             raise ConfigError(f"publish.name: got {self.name!r}; allowed: a non-empty tag without / or newlines")
         check_range("publish.method", self.method, choices=METHODS)
-        check_range("publish.fallback_method", self.fallback_method, choices=METHODS)
         check_range("publish.prediction_steps", self.prediction_steps, lo=0, hi=5)
-        check_range("publish.fallback_prediction_steps", self.fallback_prediction_steps, lo=0, hi=5)
 
 
 def _json(path: Path, obj) -> None:
@@ -156,9 +152,8 @@ def build_release(ctx, cfg: PublishConfig) -> dict:
         "formulation": dataclasses.asdict(ctx.config["formulation"]),
         "solver": dataclasses.asdict(ctx.config["solver"]),
         "rhp": {"method": cfg.method, "prediction_steps": cfg.prediction_steps,
-                "fallback_method": cfg.fallback_method, "fallback_prediction_steps": cfg.fallback_prediction_steps,
                 **{k: rhp[k] for k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source",
-                                       "verify_steps", "lg_slack")}}})
+                                       "verify_steps", "lg_slack", "fallback_chain", "lg_wide_slack")}}})
     groups, gait_metrics = _gait_part(ctx, stage_dir)
     fams, oracle_metrics = _oracle_part(ctx, stage_dir)
     held = {"gait_maps": gait_metrics, "oracle": oracle_metrics or None,

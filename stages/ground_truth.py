@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.config import ConfigError, check_range
+from pipeline.config import ConfigError, check_range, check_unique
 from pipeline.formulations.centroidal import METHODS, FormulationConfig
 from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
@@ -29,6 +30,9 @@ class GroundTruthConfig:
     families: list[str] = field(default_factory=lambda: ["moderate", "large"])
     split: str = "train"  # the thesis trains (and reports) on the training terrains
     max_terrains_per_family: int = -1  # -1: every terrain of the split
+    # ours: re-solves of a failed cycle from its own start state until one verifies (offline time
+    # is unlimited; pipeline.rhp.rescue); [] = the thesis's rollouts
+    rescue: list[str] = field(default_factory=list)
 
     def __post_init__(self):
         check_range("ground_truth.method", self.method, choices=METHODS)
@@ -38,6 +42,9 @@ class GroundTruthConfig:
         for f in self.families:
             check_range("ground_truth.families", f, choices=FAMILIES)
         check_range("ground_truth.split", self.split, choices=("train", "test", "all"))
+        for kind in self.rescue:
+            check_range("ground_truth.rescue", kind, choices=RESOLVES)
+        check_unique("ground_truth.rescue", self.rescue)
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"ground_truth.max_terrains_per_family: got {self.max_terrains_per_family}; "
                               "allowed: a positive count or -1 (all)")
@@ -58,7 +65,9 @@ def compute(ctx: StageContext) -> dict:
     patches = ctx.inputs["terrains"].read_table("patches")
     if gcfg.split != "all":
         patches = patches[patches.split == gcfg.split]
-    shared = dict(shared_task_params(ctx), method=gcfg.method, prediction_steps=gcfg.prediction_steps)
+    shared = shared_task_params(ctx)
+    shared = dict(shared, rhp=dict(shared["rhp"], rescue=list(gcfg.rescue)), method=gcfg.method,
+                  prediction_steps=gcfg.prediction_steps)
     by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
     variant = f"{gcfg.method}-ps{gcfg.prediction_steps}"
     tasks, per_family = [], {}

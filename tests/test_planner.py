@@ -118,7 +118,7 @@ cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2, mode="baseline"))
 assert len(cycles) == 2 and all(c.success and c.verified for c in cycles), [c.summary() for c in cycles]
 if p.oracle is not None:  # the published oracle runs too (its quality is the smoke model's)
     lg = p.plan_cycle(p.initial_state({str(SAMPLE)!r}), {str(SAMPLE)!r})
-    assert lg.mode in ("lg", "fallback") and lg.local_objective is not None
+    assert lg.mode == "lg-fallback" and lg.local_objective is not None
 g = p.select_gait("half_cheetah", "J1", 0.0, 1.2, 1.0)
 assert g.success, g.summary()
 bad = [m for m in sys.modules if m.split(".")[0] in BLOCKED]
@@ -208,12 +208,14 @@ def test_lg_cycles_and_fallback(release):
     p.oracle = _replay(p, t, 3)
     lg = list(p.rhp(t, n_cycles=3, mode="lg-fallback"))
     assert len(lg) == 3 and all(c.success and c.verified for c in lg), [c.summary() for c in lg]
-    assert all(c.mode == "lg" and not c.fallback_used for c in lg), [c.summary() for c in lg]
+    assert all(c.mode == "lg-fallback" and not c.fallback_used and not c.fallback_link for c in lg), \
+        [c.summary() for c in lg]
     for c in lg:  # the replayed ground truth is tracked (eq. 25 weight 1e4)
         assert np.linalg.norm(c.footstep - np.asarray(c.local_objective["footstep"])) < 0.02
     p.oracle = _replay(p, t, 2, bad=True)
     fb = list(p.rhp(t, n_cycles=2, mode="lg-fallback"))
-    assert len(fb) == 2 and all(c.success and c.fallback_used and c.mode == "fallback" and c.lg_status for c in fb)
+    assert len(fb) == 2 and all(c.success and c.fallback_used and c.fallback_link in ("lg-wide", "baseline-1")
+                                and c.lg_status for c in fb), [c.summary() for c in fb]
     p.oracle.k = 0
     only = list(p.rhp(t, n_cycles=2, mode="lg"))
     assert len(only) == 1 and not only[0].success and only[0].mode == "lg"
@@ -254,21 +256,21 @@ def test_input_errors_name_what_and_where(release):
 
 
 def test_warm_up_builds_every_gait_region_so_queries_build_nothing(release):
-    from pipeline.formulations import gait_minlp
+    from pipeline.formulations.gait import cache as gait_cache
 
     p = Planner.load(release["folder"])
     with pytest.raises(InputShapeError, match=r"warm_up\(warm_start='cold'\): allowed"):
         p.warm_up(warm_start="cold")
-    gait_minlp._CACHE.clear()
+    gait_cache._CACHE.clear()
     p.warm_up()
-    built = set(gait_minlp._CACHE)
+    built = set(gait_cache._CACHE)
     assert len(built) == sum(len(g.regions) for g in p.gait_groups) > 0
     for g in p.gait_groups:  # every region's gait, queried where the map predicts it
         for key, region in g.regions.items():
             v, T = (float(x) for x in np.asarray(region["X"], float)[0]) if "X" in region else (
                 np.mean(g.v_range), np.mean(g.T_range))
             p.select_gait(g.model, g.objective, g.slope_deg, v, T)
-    assert set(gait_minlp._CACHE) == built
+    assert set(gait_cache._CACHE) == built
 
 
 def test_cli_plan_writes_plot(release, tmp_path):

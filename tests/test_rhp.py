@@ -150,6 +150,9 @@ def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
     fb, fb_ep, _ = run_episode(terr, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=3), FCFG,
                                SolverConfig(), talos_robot_model(), default_polytopes(), oracle=bad)
     assert fb_ep["success"] and [r["fallback_used"] for r in fb] == [False, True, False]
+    # the first link of the chain that verifies planned the cycle, after the LG solve it replaces
+    assert fb[1]["fallback_link"] in ("lg-wide", "baseline-1") and fb[0]["fallback_link"] == ""
+    assert fb[1]["solve_time"] > 0 and fb[1]["iterations"] > 0
 
 
 def test_tilt_polytopes_plan_inside_the_tilted_polytopes():

@@ -32,7 +32,7 @@ def plot_plan(terrain, cycles, path: Path) -> Path:
             continue
         ax.plot(c.com[:, 0], c.com[:, 1], color="k", lw=1.2)
         ax.plot(*c.footstep[:2], "o", color="tab:blue" if c.swing_side == "L" else "tab:orange",
-                mec="k" if c.mode == "lg" else "r")
+                mec="k" if c.mode != "baseline" and not c.fallback_used else "r")
         az.plot(t0 + c.time, c.com[:, 2], color="k")
         t0 += float(np.sum(c.phase_durations))
     ax.set(xlabel="x [m]", ylabel="y [m]", title="CoM path and footsteps (red edge: fallback / baseline)")

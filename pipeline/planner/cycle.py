@@ -16,8 +16,10 @@ def switching_times_of(phase_durations) -> np.ndarray:
 
 @dataclass
 class CycleResult:
-    """One planned cycle (world frame; SI units). `mode`: "lg" (locally guided, oracle),
-    "fallback" (baseline RHP after a failed LG cycle) or "baseline" (no oracle asked)."""
+    """One planned cycle (world frame; SI units). `mode`: the mode it was planned in, "lg"
+    (locally guided, oracle), "lg-fallback" (LG, then the fallback chain on a failed LG cycle:
+    `fallback_link` names the link that planned it, "" when the LG cycle itself did) or "baseline"
+    (no oracle asked)."""
 
     step: int
     swing_side: str
@@ -28,7 +30,7 @@ class CycleResult:
     success: bool  # solver success and verified
     verified: bool
     verification: str
-    solve_time: float  # s, every solve of the cycle (warm, cold retry, fallback)
+    solve_time: float  # s, wall time of the whole cycle: oracle, NLP builds, every solve and verification
     iterations: int
     time: np.ndarray  # (K+1,) knot times of the execution step, s
     com: np.ndarray  # (K+1, 3) m
@@ -42,6 +44,8 @@ class CycleResult:
     local_objective: dict | None = None  # the oracle's targets (LG / fallback cycles)
     lg_status: str = ""  # status of the failed LG solve of a fallback cycle
     fallback_used: bool = False
+    fallback_link: str = ""  # lg-fallback: the link of the fallback chain that planned the cycle
+    oracle_time: float = 0.0  # s: oracle features + forward pass (part of solve_time)
     warm_start: bool = False
     retried_cold: bool = False
     next_state: object = None  # PlannerState after executing this cycle (None if failed)
@@ -56,7 +60,7 @@ class CycleResult:
                 "success": self.success, "verified": self.verified, "solve_time_s": round(self.solve_time, 4),
                 "iterations": self.iterations, "footstep": np.round(self.footstep, 4).tolist(),
                 "phase_durations": np.round(self.phase_durations, 4).tolist(),
-                "fallback_used": self.fallback_used}
+                "fallback_used": self.fallback_used, "fallback_link": self.fallback_link}
 
 
 @dataclass

@@ -7,7 +7,7 @@
 
 Modes of a cycle: "lg-fallback" (default when the release has an oracle): the locally-guided
 1-step NLP (thesis ch. 6.2.3, eq. 25-26) towards the oracle's local objective, and on a failed
-solve or verification the baseline RHP with `fallback_prediction_steps` prediction steps;
+solve or verification the links of the release's fallback chain (pipeline.rhp.guided);
 "lg": the LG cycle alone; "baseline" (default without an oracle): the baseline RHP as the offline
 rollouts run it (method / prediction steps from planner.json, or the arguments).
 """
@@ -50,9 +50,13 @@ class Planner:
         self.reach = Reach.from_polytopes(polytopes, (robot.foot_length, robot.foot_width))
         from pipeline.rhp.loop import RHPConfig  # numpy + casadi (the loop the rollouts run)
 
-        self.rcfg = RHPConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in rhp.items()
-                                 if k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source",
-                                          "verify_steps", "lg_slack")})
+        rc = {k: (tuple(v) if isinstance(v, list) else v) for k, v in rhp.items()
+              if k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
+                       "lg_wide_slack")}
+        # lg-fallback's links (pipeline.rhp.guided); a release from before the chain named one RHP
+        rc["fallback_chain"] = list(rhp.get("fallback_chain") or
+                                    [f"{rhp.get('fallback_method', 'baseline')}-{int(rhp.get('fallback_prediction_steps', 1))}"])
+        self.rcfg = RHPConfig(**rc)
         self._memory = cyc.Memory()
 
     # --- loading ------------------------------------------------------------------------------
@@ -167,39 +171,31 @@ class Planner:
 
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
         """run_episode's loop body for one cycle (same calls, same order)."""
-        from pipeline.rhp.cycle import GUIDED_SOLVER, N_PREVIEW, predict_local_objective, plan_cycle
+        from pipeline.rhp.cycle import N_PREVIEW, plan_cycle
+        from pipeline.rhp.guided import plan_guided_cycle
 
         i, swing = st.step, st.swing
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
         foot_patch = {s: t.patches[st.foot_patch[s]] for s in ("L", "R")}
         Nk, rc = self.fcfg.knots_per_phase, self.rcfg
-        common = (t, i, st.x, feet, foot_patch, rc, self.fcfg)
-        lo, oracle_time, lg_status, fallback_used, first = None, 0.0, "", False, None
+        lo, oracle_time, lg_status, link = None, 0.0, "", ""
         if mode in ("lg", "lg-fallback"):
             if 2 + i + N_PREVIEW > len(t.patches):
                 raise InputShapeError(f"state.step: {i}; the oracle needs {N_PREVIEW} patches from the landing "
                                       f"patch on (terrain.patches[{2 + i}..{1 + i + N_PREVIEW}]), the terrain has "
                                       f"{len(t.patches)}")
             net = self.oracle.network_for(t.family) if hasattr(self.oracle, "network_for") else self.oracle
-            lo, oracle_time = predict_local_objective(net, t, i, st.x, swing, feet, foot_patch, rc)
-            shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
-            att = plan_cycle(shape, *common, replace(self.scfg, **GUIDED_SOLVER), self.robot, self.polytopes,
-                              memory.same_side, memory.previous, memory.prev_built, local_objective=lo)
-            spent, used = oracle_time + att.time, "lg"
-            if not att.ok and mode == "lg-fallback" and i + 1 < t.n_steps:
-                lg_status, first = att.failure(), att
-                fb = HorizonShape(self.rhp_cfg["fallback_method"], int(self.rhp_cfg["fallback_prediction_steps"]),
-                                  Nk, swing)
-                att = plan_cycle(fb, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
-                                  memory.previous, memory.prev_built)
-                att.iterations += first.iterations
-                spent += att.time
-                fallback_used, used = True, "fallback"
+            g = plan_guided_cycle(mode, net, t, i, st.x, swing, feet, foot_patch, rc, self.fcfg, self.scfg,
+                                  self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built)
+            att, lo, oracle_time, spent, lg_status = g.attempt, g.local_objective, g.oracle_time, g.wall_time, g.lg_status
+            att.iterations = g.iterations
+            link = "" if g.link == "lg" else g.link
         else:
+            t0 = time.perf_counter()
             shape = HorizonShape(method, ps, Nk, swing)
-            att = plan_cycle(shape, *common, self.scfg, self.robot, self.polytopes, memory.same_side,
-                              memory.previous, memory.prev_built)
-            spent, used = att.time, "baseline"
+            att = plan_cycle(shape, t, i, st.x, feet, foot_patch, rc, self.fcfg, self.scfg, self.robot, self.polytopes,
+                             memory.same_side, memory.previous, memory.prev_built)
+            spent = time.perf_counter() - t0
         res, sol, rep, ok = att.res, att.sol, att.rep, att.ok
         K = 3 * Nk
         nan3 = np.full(3, np.nan)
@@ -227,13 +223,14 @@ class Planner:
                                         "switching_times": np.asarray(lo.switching_times).tolist(),
                                         "duration_slack": float(lo.duration_slack)}
         return cyc.CycleResult(
-            step=i, swing_side=swing, mode=used, method=att.built.shape.method,
+            step=i, swing_side=swing, mode=mode, method=att.built.shape.method,
             prediction_steps=att.built.shape.prediction_steps, status=res.status, success=ok,
             verified=bool(rep is not None and rep.passed), verification="no solution" if rep is None else rep.summary(),
             solve_time=float(spent), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
             angular_momentum=L, forces=forces, active=active, footstep=step, phase_durations=T,
             cost=float(res.f) if np.isfinite(res.f) else math.nan, local_objective=lo_d, lg_status=lg_status,
-            fallback_used=fallback_used, warm_start=bool(att.warm), retried_cold=bool(att.retried),
+            fallback_used=bool(link), fallback_link=link, oracle_time=float(oracle_time), warm_start=bool(att.warm),
+            retried_cold=bool(att.retried),
             next_state=nxt, solution=sol if ok else None)
 
     # --- gait selection -----------------------------------------------------------------------
@@ -285,6 +282,6 @@ class Planner:
 
 
 def _gait_formulation(d: dict):
-    from pipeline.formulations.gait_minlp import GaitFormulationConfig
+    from pipeline.formulations.gait import GaitFormulationConfig
 
     return GaitFormulationConfig(**d)

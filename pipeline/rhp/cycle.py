@@ -161,6 +161,11 @@ def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, 
     from pipeline.oracle.features import local_objective_from_outputs, oracle_inputs
 
     t0 = time.perf_counter()
+    eps = float(rcfg.lg_slack.get(terrain.family, rcfg.lg_slack.get("moderate", 0.6)))
+    if hasattr(oracle, "local_objective"):  # a perfect oracle (pipeline.rhp.perfect_oracle)
+        lo = oracle.local_objective(terrain, i, x, swing, foot_pos, foot_patch)
+        slack = eps if oracle.duration_slack is None else float(oracle.duration_slack)
+        return replace(lo, duration_slack=slack), time.perf_counter() - t0
     stance = other(swing)
     preview = np.concatenate([terrain.patches[2 + i + k].vertices.reshape(-1) for k in range(N_PREVIEW)])
     X = oracle_inputs(x, swing, foot_pos[swing], foot_pos[stance], foot_patch[stance].vertices,
@@ -168,5 +173,4 @@ def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, 
     y = np.asarray(oracle.predict(X)).reshape(-1)
     lo = local_objective_from_outputs(y, foot_pos[stance], foot_patch[stance].vertices,
                                       terrain.step_patch(i).vertices)
-    eps = float(rcfg.lg_slack.get(terrain.family, rcfg.lg_slack.get("moderate", 0.6)))
     return LocalObjective(lo["x_terminal"], lo["footstep"], lo["switching_times"], eps), time.perf_counter() - t0

@@ -13,14 +13,17 @@ The first cycle has no previous motion: its budget is NaN and its online flag is
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.formulations.centroidal import (METHODS, FormulationConfig, HorizonShape, other)
 from pipeline.kinematics.polytopes import KinematicPolytopes
-from pipeline.rhp.cycle import GUIDED_SOLVER, N_PREVIEW, plan_cycle, predict_local_objective
+from pipeline.rhp.cycle import N_PREVIEW, plan_cycle
+from pipeline.rhp.guided import FALLBACK_LINKS, plan_guided_cycle
+from pipeline.rhp.rescue import RESOLVES, CycleStart, rescue
 from pipeline.rhp.records import episode_record, large_slope_window, trajectory_record
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig
@@ -47,6 +50,12 @@ class RHPConfig:
     verify_steps: str = "all"  # "all" or "execution"
     lg_slack: dict = field(default_factory=lambda: {"moderate": 0.6, "large": 0.15, "flat": 0.6})
     #   eq. 26 slack epsilon per terrain family (thesis ch. 7.3: 0.6 moderate, ch. 7.4: 0.15 large)
+    # lg-fallback (ours): the links tried in order after a failed LG cycle (pipeline.rhp.guided)
+    fallback_chain: list = field(default_factory=lambda: list(FALLBACK_LINKS))
+    lg_wide_slack: float = 0.6  # eq. 26 slack of the "lg-wide" link
+    # ours: re-solves of a failed cycle from its own start state, in order, until one verifies
+    # (pipeline.rhp.rescue: cold, perturbed, iterations_x3, more_prediction); [] = the thesis
+    rescue: list = field(default_factory=list)
 
     def __post_init__(self):
         check_range("rhp.method", self.method, choices=RHP_METHODS)
@@ -57,6 +66,14 @@ class RHPConfig:
         for fam, eps in dict(self.lg_slack).items():
             check_range(f"rhp.lg_slack.{fam}", eps, lo=0.0, hi=0.99)
         check_range("rhp.max_cycles", self.max_cycles, lo=1)
+        for name in self.fallback_chain:
+            check_range("rhp.fallback_chain", name, choices=FALLBACK_LINKS)
+        check_range("rhp.lg_wide_slack", self.lg_wide_slack, lo=0.0, hi=0.99)
+        for kind in self.rescue:
+            check_range("rhp.rescue", kind, choices=RESOLVES)
+        for name, items in (("fallback_chain", self.fallback_chain), ("rescue", self.rescue)):
+            if len(set(items)) != len(items):
+                raise ConfigError(f"rhp.{name}: duplicates in {list(items)}")
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
         check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
         if len(self.initial_com) != 3:
@@ -115,30 +132,30 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
     budget = np.nan
     failure = ""
     window = large_slope_window(terrain.large_step, n, n_cycles)
-    lg_scfg = replace(scfg, **GUIDED_SOLVER) if guided else scfg
     for i in range(start, n_cycles):
         swing = "L" if i % 2 == 0 else "R"
-        oracle_time, fallback_used, lo = 0.0, False, None
+        oracle_time, fallback_link, lo, rescued_by = 0.0, "", None, ""
         if guided:
-            lo, oracle_time = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
-            shape = HorizonShape("baseline", 0, fcfg.knots_per_phase, swing, terminal="local_objective")
-            att = plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, lg_scfg, robot, polytopes,
-                              same_side, previous, prev_built, local_objective=lo)
-            spent = oracle_time + att.time
-            if not att.ok and rcfg.method == "lg-fallback" and i + 1 < terrain.n_steps:
-                # ours: re-plan the cycle with the traditional 1-step-prediction RHP, warm-started
-                fb_shape = HorizonShape("baseline", 1, fcfg.knots_per_phase, swing)
-                first = att
-                att = plan_cycle(fb_shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
-                                  polytopes, same_side, previous, prev_built)
-                att.iterations += first.iterations
-                spent += att.time
-                fallback_used = True
+            g = plan_guided_cycle(rcfg.method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg,
+                                  robot, polytopes, same_side, previous, prev_built)
+            att, lo, oracle_time, spent = g.attempt, g.local_objective, g.oracle_time, g.wall_time
+            att.iterations = g.iterations
+            fallback_link = "" if g.link == "lg" else g.link
         else:
+            t0 = time.perf_counter()
             shape = HorizonShape(rcfg.method, rcfg.prediction_steps, fcfg.knots_per_phase, swing)
             att = plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
                               same_side, previous, prev_built)
-            spent = att.time
+            if not att.ok and rcfg.rescue:
+                start_state = CycleStart(terrain, i, x, foot_pos, foot_patch)
+                label, rescued, _, extra_iter = rescue(shape, start_state, rcfg, fcfg, scfg, robot, polytopes,
+                                                       rcfg.rescue)
+                if rescued is not None:
+                    rescued.iterations = att.iterations + extra_iter  # every solve of the cycle
+                    att, rescued_by = rescued, label
+                else:
+                    att.iterations += extra_iter
+            spent = time.perf_counter() - t0
         res, sol, rep, landing, ok = att.res, att.sol, att.rep, att.landing, att.ok
         stance = other(swing)
         preview = [terrain.patches[2 + i + k] if 2 + i + k < len(terrain.patches) else None
@@ -155,7 +172,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             "true_cone_foot": np.nan if rep is None else float(rep.cone["foot"]),
             "in_window": None if window is None else bool(window[0] <= i <= window[1]),
             "iterations": int(att.iterations), "solve_time": float(spent), "oracle_time": float(oracle_time),
-            "fallback_used": bool(fallback_used), "warm_start": bool(att.warm),
+            "fallback_used": bool(fallback_link), "fallback_link": fallback_link, "rescued_by": rescued_by,
+            "warm_start": bool(att.warm),
             "retried_cold": att.retried, "time_budget": float(budget),
             "online": None if not np.isfinite(budget) else bool(ok and spent < budget),
             "cost": float(res.f) if np.isfinite(res.f) else np.nan,

@@ -48,6 +48,8 @@ CYCLE_SCHEMA = pa.schema(PROVENANCE + [
     ("in_window", pa.bool_()),  # cycle inside the large-slope window (null: no large slope)
     ("iterations", pa.int32()), ("solve_time", F64),  # s: oracle + solves (+ fallback) of the cycle
     ("oracle_time", F64), ("fallback_used", pa.bool_()),  # lg methods: forward pass [s]; lg-fallback re-planned
+    ("fallback_link", pa.string()),  # lg-fallback: the link of rhp.fallback_chain that planned the cycle ("": lg)
+    ("rescued_by", pa.string()),  # rhp.rescue: the re-solve that verified a failed cycle ("": none needed)
     ("warm_start", pa.bool_()), ("retried_cold", pa.bool_()), ("time_budget", F64),
     ("online", pa.bool_()), ("cost", F64),
     ("x_init", pa.list_(F64, 9)), ("stance_foot", pa.list_(F64, 3)), ("swing_foot", pa.list_(F64, 3)),
@@ -95,7 +97,7 @@ TRAJECTORY_SCHEMA = pa.schema(PROVENANCE + [
 SCHEMAS = {"cycles": CYCLE_SCHEMA, "episodes": EPISODE_SCHEMA, "trajectories": TRAJECTORY_SCHEMA}
 
 
-def _polytopes(v) -> KinematicPolytopes:
+def polytopes_from(v) -> KinematicPolytopes:
     if v is None:
         return default_polytopes()
     if isinstance(v, KinematicPolytopes):
@@ -131,6 +133,21 @@ def _oracle(path):
     return _ORACLES[path]
 
 
+def _perfect_oracle(spec: dict, rcfg, fcfg, scfg, robot, poly):
+    """pipeline.rhp.perfect_oracle from a task's plain values: kind, ground_truth_rows (cycle rows
+    of this terrain), prediction_steps and rescue of the expert, duration_slack (None: rhp.lg_slack)."""
+    from dataclasses import replace
+
+    from pipeline.rhp.perfect_oracle import PerfectOracle
+
+    expert_rcfg = replace(rcfg, method="baseline", prediction_steps=int(spec.get("prediction_steps", 3)),
+                          rescue=list(spec.get("rescue", [])))
+    return PerfectOracle(spec["kind"], ground_truth_rows=spec.get("ground_truth_rows", ()), rcfg=expert_rcfg,
+                         fcfg=fcfg, scfg=scfg, robot=robot, polytopes=poly,
+                         prediction_steps=int(spec.get("prediction_steps", 3)),
+                         duration_slack=spec.get("duration_slack"))
+
+
 def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     """Stage worker: roll out one episode (see module docstring)."""
     terrain = terrain_from_rows(task["patches"])
@@ -143,13 +160,16 @@ def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     fcfg = FormulationConfig(**(task.get("formulation") or {}))
     scfg = SolverConfig(**(task.get("solver") or {}))
     robot = RobotModel(**task["robot"]) if task.get("robot") else talos_robot_model()
-    poly = _polytopes(task.get("polytopes"))
+    poly = polytopes_from(task.get("polytopes"))
     stop_when = None
     if task.get("rejoin"):
         from pipeline.oracle.dagger import rejoined
         ref = task["rejoin"]
         stop_when = lambda row: rejoined(row, ref)  # noqa: E731
-    cycles, episode, trajs = run_episode(terrain, rcfg, fcfg, scfg, robot, poly, oracle=_oracle(task.get("oracle")),
+    oracle = _oracle(task.get("oracle"))
+    if task.get("perfect_oracle"):
+        oracle = _perfect_oracle(task["perfect_oracle"], rcfg, fcfg, scfg, robot, poly)
+    cycles, episode, trajs = run_episode(terrain, rcfg, fcfg, scfg, robot, poly, oracle=oracle,
                                          initial_state=task.get("initial_state"), stop_when=stop_when)
     prov = {"root_seed": task.get("root_seed"), "terrains_version": task.get("terrains_version")}
     for row in cycles + [episode] + trajs:

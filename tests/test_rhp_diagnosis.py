@@ -1,0 +1,86 @@
+"""Failure anatomy, re-solves and the perfect-oracle ceiling (pipeline.rhp.anatomy / rescue /
+perfect_oracle): a constructed solver failure is "solver", a constructed unreachable landing is
+"not found", the replayed ground truth is reproduced by LG-RHP within eq. 26's slack."""
+from dataclasses import replace
+
+import numpy as np
+
+from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.kinematics import default_polytopes
+from pipeline.rhp.anatomy import anatomy_task, largest_violation
+from pipeline.rhp.loop import RHPConfig, run_episode
+from pipeline.rhp.perfect_oracle import PerfectOracle
+from pipeline.robots import talos_robot_model
+from pipeline.solvers import SolverConfig
+from pipeline.terrain import TerrainConfig, sample_terrain, terrain_rows
+
+NK = 4
+FCFG = FormulationConfig(knots_per_phase=NK)
+
+
+def _terrain(seed=5, n_steps=7):
+    return sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=n_steps), "moderate", f"mod-d{seed}",
+                          np.random.default_rng(seed))
+
+
+def _failed_row(terrain, **solver):
+    cyc, ep, _ = run_episode(terrain, RHPConfig(method="baseline", prediction_steps=1, max_cycles=3), FCFG,
+                             SolverConfig(**solver), talos_robot_model(), default_polytopes())
+    assert not ep["success"]
+    row = cyc[-1]
+    assert not row["success"]
+    return {**row, "split": terrain.split}
+
+
+def _anatomy(terrain, row):
+    task = {"row": row, "patches": terrain_rows(terrain), "source": "rollouts", "rhp": {},
+            "formulation": {"knots_per_phase": NK}, "solver": {}, "polytopes": None, "robot": None}
+    return anatomy_task(task)["anatomy"][0]
+
+
+def test_a_cycle_failed_by_a_3_iteration_cap_is_a_solver_failure():
+    t = _terrain()
+    row = _failed_row(t, max_iter=3)
+    assert row["cycle"] == 0 and row["status"] == "Maximum_Iterations_Exceeded"
+    a = _anatomy(t, row)  # re-solved with the default cap
+    assert a["cause"] == "solver" and a["rescued_by"] == "cold" and a["cold_verified"]
+    assert a["largest_violation"] != "" and a["iterations"] == 3
+
+
+def test_an_unreachable_landing_patch_is_not_found():
+    t = _terrain()
+    p = list(t.patches)
+    far = p[2].vertices + np.array([2.5, 0.0, 0.0])  # step 0's landing patch 2.5 m further ahead
+    p[2] = replace(p[2], vertices=far)
+    t_far = replace(t, patches=tuple(p))
+    assert np.allclose(t_far.patches[2].vertices, far)
+    row = _failed_row(t_far)
+    assert row["cycle"] == 0
+    a = _anatomy(t_far, row)
+    assert a["cause"] == "not found" and a["rescued_by"] == ""
+    assert not any(a[f"{k}_verified"] for k in ("cold", "perturbed_0", "perturbed_1", "perturbed_2",
+                                                  "iterations_x3", "more_prediction"))
+
+
+def test_largest_violation_is_relative_to_the_tolerance():
+    # friction 5e-3 is 5x its 1e-3 tolerance; dynamics_c 1e-4 is 10x its 1e-5 one
+    assert largest_violation("friction=0.005; dynamics_c=0.0001") == ("dynamics_c", 1e-4)
+    assert largest_violation("ok")[0].startswith("none")
+
+
+def test_replayed_ground_truth_is_reproduced_within_the_eq26_slack():
+    t = _terrain(seed=3)
+    gt_rcfg = RHPConfig(method="baseline", prediction_steps=2, max_cycles=3)
+    gt, gt_ep, _ = run_episode(t, gt_rcfg, FCFG, SolverConfig(), talos_robot_model(), default_polytopes())
+    assert gt_ep["success"]
+    oracle = PerfectOracle("replay", ground_truth_rows=gt)
+    lg, ep, _ = run_episode(t, RHPConfig(method="lg", prediction_steps=0, max_cycles=3), FCFG, SolverConfig(),
+                            talos_robot_model(), default_polytopes(), oracle=oracle)
+    assert ep["success"] and not oracle.missing
+    eps = RHPConfig().lg_slack["moderate"]
+    for a, b in zip(lg, gt):
+        np.testing.assert_allclose(a["local_objective"][:9], b["x_terminal"])  # the target is the ground truth's
+        assert np.linalg.norm(np.subtract(a["footstep"], b["footstep"])) < 0.02  # eq. 25 weight 1e4
+        assert np.linalg.norm(np.subtract(a["x_terminal"][:3], b["x_terminal"][:3])) < 0.02
+        ta, tb = np.cumsum(a["phase_durations"]), np.cumsum(b["phase_durations"])
+        assert np.all(np.abs(ta - tb) <= eps * tb + 1e-6)  # eq. 26
