@@ -27,7 +27,7 @@ $(STAMP): pyproject.toml
 
 all: setup ## run every stage in dependency order (default experiment=demo), then render docs/results.md
 	$(PY) -m pipeline all $(ARGS)
-	$(PY) -m pipeline.results $(ARGS)
+	$(PY) -m pipeline.results --readme README.md $(ARGS)
 
 test: setup ## run the test suite (small configs, real solvers)
 	$(PY) -m pytest -n $(TEST_JOBS) --dist loadfile $(PYTEST_ARGS)
@@ -36,7 +36,7 @@ lint: setup ## ruff check (rules and line length in pyproject.toml)
 	$(VENV)/bin/ruff check .
 
 results: setup ## render docs/results.md from the store's reports and artifacts/bench/*.json (ARGS="paths.artifacts=...")
-	$(PY) -m pipeline.results $(ARGS)
+	$(PY) -m pipeline.results --readme README.md $(ARGS)
 
 RELEASE_SRC ?= artifacts/publish
 release-demo: setup ## copy the store's LATEST publish release (RELEASE_SRC) into releases/demo/, hashes verified before and after

@@ -83,6 +83,13 @@ class Store:
         return os.path.relpath(path, out_dir)
 
 
+def source(stage: str, m: dict | None, what: str = "From") -> str:
+    """'From `stage` <provenance>.' or, for a stage the store lacks, that it is not built."""
+    return (
+        f"{what} `{stage}` {provenance(m)}." if m else f"{what} `{stage}`: not built in this store."
+    )
+
+
 def provenance(m: dict | None) -> str:
     """'version v, commit c (dirty), 2026-12-23 17:02 UTC' of a manifest."""
     if not m:
@@ -294,12 +301,12 @@ def rhp_section(store: Store) -> list[str]:
     out = [
         "## Receding-horizon planning (thesis Tables 2-5)",
         "",
-        f"From `rhp-report` {provenance(m)}.",
+        source("rhp-report", m, "From"),
         "",
     ]
     succ = _success_rows(store)
     if not succ:
-        return out + ["Not built: run `make all` (or `make rhp-report`).", ""]
+        return out + []
     out += [
         "Episodic and cycle-wise success in %, ours with the thesis's number in brackets where it "
         "reports one. Offline: every cycle converged and verified; online: also within its time budget. "
@@ -409,11 +416,11 @@ def augment_section(store: Store) -> list[str]:
     out = [
         "## Oracle and its augmentation (thesis Table 6)",
         "",
-        f"From `augment` {provenance(m)}.",
+        source("augment", m, "From"),
         "",
     ]
     f = store.file("augment", "table6.md")
-    out += (demote(f.read_text(), 2) + [""]) if f else ["Not built.", ""]
+    out += (demote(f.read_text(), 2) + [""]) if f else []
     t = store.manifest("train-oracle")
     fams = (t or {}).get("metrics", {}).get("families", {})
     if fams:
@@ -437,10 +444,10 @@ def augment_section(store: Store) -> list[str]:
 
 def gait_section(store: Store) -> list[str]:
     m = store.manifest("gait-map")
-    out = ["## Gait maps (thesis ch. 9, Fig. 40-46)", "", f"From `gait-map` {provenance(m)}.", ""]
+    out = ["## Gait maps (thesis ch. 9, Fig. 40-46)", "", source("gait-map", m, "From"), ""]
     groups = (m or {}).get("metrics", {}).get("groups", {})
     if not groups:
-        return out + ["Not built.", ""]
+        return out + []
     out += [
         "Each map is scored on tasks drawn at random in its (v, T) box, unseen by the map. The thesis shows "
         "its maps as figures, without held-out scores.",
@@ -468,11 +475,11 @@ def evaluate_section(store: Store) -> list[str]:
     out = [
         "## The published planner on held-out tasks (thesis Tables 7, 8 and 2, 4, 5)",
         "",
-        f"From `evaluate` {provenance(m)}.",
+        source("evaluate", m, "From"),
         "",
     ]
     f = store.file("evaluate", "report.md")
-    return out + ((demote(f.read_text(), 2)[1:] + [""]) if f else ["Not built.", ""])
+    return out + ((demote(f.read_text(), 2)[1:] + [""]) if f else [])
 
 
 def validate_section(store: Store) -> list[str]:
@@ -480,7 +487,7 @@ def validate_section(store: Store) -> list[str]:
     out = [
         "## Whole-body validation in PyBullet",
         "",
-        f"Talos from `validate` {provenance(m)}.",
+        source("validate", m, "Talos from"),
         "",
     ]
     rows = store.csv("validate", "summary.csv")
@@ -488,11 +495,11 @@ def validate_section(store: Store) -> list[str]:
         cols = list(rows[0])
         out += table(cols, [[_cell(r[c]) for c in cols] for r in rows]) + [""]
     else:
-        out += ["Not built.", ""]
+        out += []
     g = store.manifest("validate-gait")
-    out += [f"ANYmal from `validate-gait` {provenance(g)}.", ""]
+    out += [source("validate-gait", g, "ANYmal from"), ""]
     f = store.file("validate-gait", "report.md")
-    out += (demote(f.read_text(), 2)[1:] + [""]) if f else ["Not built.", ""]
+    out += (demote(f.read_text(), 2)[1:] + [""]) if f else []
     return out
 
 
@@ -681,6 +688,8 @@ def update_readme(
     readme: Path, head: list[list[str]], results_link: str = "docs/results.md"
 ) -> bool:
     """Replace the README's results block by the headline table; False when it has no markers."""
+    if not readme.is_file():
+        return False
     text = readme.read_text()
     if BEGIN not in text or END not in text:
         return False

@@ -9,10 +9,21 @@ from pathlib import Path
 
 from pipeline.results import BEGIN, END, main, render, update_readme
 
-SUCCESS_COLS = ["family", "method", "prediction_steps", "evaluated_on", "episodes",
-                "ep_success_offline", "thesis_ep_success_offline", "ep_success_online",
-                "thesis_ep_success_online", "cy_success_offline", "thesis_cy_success_offline",
-                "cy_success_online", "thesis_cy_success_online"]
+SUCCESS_COLS = [
+    "family",
+    "method",
+    "prediction_steps",
+    "evaluated_on",
+    "episodes",
+    "ep_success_offline",
+    "thesis_ep_success_offline",
+    "ep_success_online",
+    "thesis_ep_success_online",
+    "cy_success_offline",
+    "thesis_cy_success_offline",
+    "cy_success_online",
+    "thesis_cy_success_online",
+]
 
 
 def _artifact(root: Path, stage: str, version: str, metrics=None, files=None, commit="abc1234567"):
@@ -20,9 +31,15 @@ def _artifact(root: Path, stage: str, version: str, metrics=None, files=None, co
     d.mkdir(parents=True)
     for name, text in (files or {}).items():
         (d / name).write_text(text)
-    man = {"stage": stage, "version": version, "created_at": "2026-12-23T17:02:03+00:00",
-           "git": {"commit": commit, "dirty": False}, "wall_s": 120.0, "metrics": metrics or {},
-           "files": {n: {} for n in files or {}}}
+    man = {
+        "stage": stage,
+        "version": version,
+        "created_at": "2026-12-23T17:02:03+00:00",
+        "git": {"commit": commit, "dirty": False},
+        "wall_s": 120.0,
+        "metrics": metrics or {},
+        "files": {n: {} for n in files or {}},
+    }
     (d / "manifest.json").write_text(json.dumps(man))
     (root / stage / "LATEST").write_text(version + "\n")
     return d
@@ -41,32 +58,94 @@ def _csv(rows, cols) -> str:
 def _store(tmp_path: Path) -> Path:
     root = tmp_path / "store"
     success = [
-        dict(zip(SUCCESS_COLS, ["moderate", "baseline", 1, "all", 6, 83.33, 100.0, 50.0, 0.0, 97.5,
-                                100.0, 61.25, 51.31])),
-        dict(zip(SUCCESS_COLS, ["large", "lg", 0, "train", 29, 62.07, 79.9, 55.17, 76.1, 91.0, 95.99,
-                                90.0, 95.0])),
+        dict(
+            zip(
+                SUCCESS_COLS,
+                [
+                    "moderate",
+                    "baseline",
+                    1,
+                    "all",
+                    6,
+                    83.33,
+                    100.0,
+                    50.0,
+                    0.0,
+                    97.5,
+                    100.0,
+                    61.25,
+                    51.31,
+                ],
+            )
+        ),
+        dict(
+            zip(
+                SUCCESS_COLS,
+                ["large", "lg", 0, "train", 29, 62.07, 79.9, 55.17, 76.1, 91.0, 95.99, 90.0, 95.0],
+            )
+        ),
     ]
-    lg_cols = ["family", "method", "evaluated_on", "cycles", "solve_time_mean", "solve_time_std",
-               "solve_time_median", "solve_time_p90", "time_budget_mean", "time_budget_std"]
+    lg_cols = [
+        "family",
+        "method",
+        "evaluated_on",
+        "cycles",
+        "solve_time_mean",
+        "solve_time_std",
+        "solve_time_median",
+        "solve_time_p90",
+        "time_budget_mean",
+        "time_budget_std",
+    ]
     lg = [dict(zip(lg_cols, ["large", "lg", "test", 40, 0.08, 0.05, 0.0631, 0.19, 2.0, 0.3]))]
-    old = _artifact(root, "rhp-report", "0ld0ld0ld0ld0ld0",
-                    files={"success.csv": _csv([dict(success[0], ep_success_offline=11.11)],
-                                               SUCCESS_COLS)})
+    old = _artifact(
+        root,
+        "rhp-report",
+        "0ld0ld0ld0ld0ld0",
+        files={"success.csv": _csv([dict(success[0], ep_success_offline=11.11)], SUCCESS_COLS)},
+    )
     assert old.is_dir()  # an older version the LATEST pointer no longer names
     (root / "rhp-report" / "LATEST").unlink()
-    _artifact(root, "rhp-report", "1234abcd1234abcd",
-              files={"success.csv": _csv(success, SUCCESS_COLS), "timing.csv": "",
-                     "lg_timing.csv": _csv(lg, lg_cols), "episode.png": "png"})
-    _artifact(root, "gait-map", "feedfeedfeedfeed", metrics={"groups": {"half_cheetah_J1_0deg": {
-        "n_train": 40, "n_test": 50, "test_accuracy": 0.94, "test_accuracy_within_0.01": 1.0,
-        "temperature": 1.7}}})
+    _artifact(
+        root,
+        "rhp-report",
+        "1234abcd1234abcd",
+        files={
+            "success.csv": _csv(success, SUCCESS_COLS),
+            "timing.csv": "",
+            "lg_timing.csv": _csv(lg, lg_cols),
+            "episode.png": "png",
+        },
+    )
+    _artifact(
+        root,
+        "gait-map",
+        "feedfeedfeedfeed",
+        metrics={
+            "groups": {
+                "half_cheetah_J1_0deg": {
+                    "n_train": 40,
+                    "n_test": 50,
+                    "test_accuracy": 0.94,
+                    "test_accuracy_within_0.01": 1.0,
+                    "temperature": 1.7,
+                }
+            }
+        },
+    )
     bench = root / "bench"
     bench.mkdir()
-    (bench / "planner.json").write_text(json.dumps({
-        "benchmark": "planner", "created_at": "2026-12-22T10:00:00+00:00",
-        "git": {"commit": "9876543210fedcba", "dirty": True},
-        "machine": {"cores": 2, "cpu": "AMD EPYC"},
-        "results": {"import_s": 0.56, "load_s": 0.14, "later_plan_cycle_median_s": 0.07}}))
+    (bench / "planner.json").write_text(
+        json.dumps(
+            {
+                "benchmark": "planner",
+                "created_at": "2026-12-22T10:00:00+00:00",
+                "git": {"commit": "9876543210fedcba", "dirty": True},
+                "machine": {"cores": 2, "cpu": "AMD EPYC"},
+                "results": {"import_s": 0.56, "load_s": 0.14, "later_plan_cycle_median_s": 0.07},
+            }
+        )
+    )
     return root
 
 
@@ -83,7 +162,8 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     assert "`1234abcd1234abcd`, commit abc12345, 2026-12-23 17:02 UTC" in text
     assert "half_cheetah_J1_0deg | 40 | 50 | 94 % | 100 % | 1.70" in text
     # stages the store lacks are named as not built, nothing is invented for them
-    assert text.count("Not built") >= 3 and "validate-gait` not built" in text
+    assert "ANYmal from `validate-gait`: not built in this store." in text
+    assert "From `evaluate`: not built in this store." in text
     # the bench JSON: its commit, machine and headline times
     assert "| 2026-12-22 | 98765432+dirty | 2 cores, AMD EPYC |" in text
     assert "import 0.560 s; load 0.140 s; later cycle median 0.070 s" in text
@@ -92,7 +172,9 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     assert base[1] == "83.3 (6 episodes)" and base[2] == "100.0"
     # the figure link resolves from the rendered file's folder
     link = text.split("[episode.png](")[1].split(")")[0]
-    assert (out.parent / link).resolve() == (root / "rhp-report" / "1234abcd1234abcd" / "episode.png")
+    assert (out.parent / link).resolve() == (
+        root / "rhp-report" / "1234abcd1234abcd" / "episode.png"
+    )
     text2, _ = render(root, root / "bench", out, link_prefix="../artifacts", now=when)
     assert "(../artifacts/rhp-report/1234abcd1234abcd/episode.png)" in text2
 
@@ -110,8 +192,13 @@ def test_cli_writes_the_file_and_the_readme_block(tmp_path):
     assert main(["--out", str(out), "--readme", str(readme), f"paths.artifacts={root}"]) == 0
     assert "83.3 (100.0)" in out.read_text()
     r = readme.read_text()
-    assert "old table" not in r and r.startswith("# x\n\nbefore\n") and r.endswith(f"{END}\nafter\n")
-    assert "| baseline, 1 prediction step, moderate: episodes succeeded % | 83.3 (6 episodes) | 100.0 |" in r
+    assert (
+        "old table" not in r and r.startswith("# x\n\nbefore\n") and r.endswith(f"{END}\nafter\n")
+    )
+    assert (
+        "| baseline, 1 prediction step, moderate: episodes succeeded % | 83.3 (6 episodes) | 100.0 |"
+        in r
+    )
     other = tmp_path / "OTHER.md"
     other.write_text("no markers\n")
     assert update_readme(other, []) is False and other.read_text() == "no markers\n"
