@@ -1,4 +1,4 @@
-"""Feasibility benchmark of model options (issue 11 items 3 and 6): do REFERENCE's CoM-height and
+"""Feasibility benchmark of model options: do the authors' CoM-height and
 L-rate bounds, the 0.05 m foot-polytope margin, or the inner friction pyramid break RHP episodes,
 and how far do plans leave the TRUE friction cone? Fixed terrains (4 moderate, 3 large), 8 cycles,
 N_k 6, every variant in one run.

@@ -1,4 +1,4 @@
-"""Held-out evaluation of a gait map (issue 16): accuracy on independent random tasks, confusion,
+"""Held-out evaluation of a gait map: accuracy on independent random tasks, confusion,
 reliability of the map's probabilities, and the warm-started TO on those tasks.
 
 The map is trained as `gait-map` trains it (GaitMapClassifier, 3 hidden layers / 230 neurons) on
@@ -117,7 +117,7 @@ def heldout_report(objective="J1", slope_deg=0.0, n_speeds=8, n_durations=5, n_t
 
 def main(argv=None):
     from benchmarks.common import write_bench
-    ap = argparse.ArgumentParser(description="held-out gait-map accuracy (issue 16)")
+    ap = argparse.ArgumentParser(description="held-out gait-map accuracy")
     ap.add_argument("out", nargs="?", default="artifacts/bench/gait_heldout.json")
     ap.add_argument("--objective", default="J1")
     ap.add_argument("--slope", type=float, default=0.0)

@@ -1,4 +1,4 @@
-"""Summary of the gait maps of an artifact store (issue 16): per map, the held-out numbers of
+"""Summary of the gait maps of an artifact store: per map, the held-out numbers of
 stage `gait-map` (groups.json) and the search time per task of its `gait-search` input; JSON under
 artifacts/bench/ and a markdown table on stdout.
 

@@ -1,4 +1,4 @@
-"""Benchmark of the gait searches (issue 16): the local search (pipeline.gait.local_search) against
+"""Benchmark of the gait searches: the local search (pipeline.gait.local_search) against
 the exhaustive enumeration, on random tasks, in one run (ratios measured side by side).
 
 2-D half-cheetah (J1 flat, J2 flat, J2 20 deg): per task the local search (parametric NLP, one
@@ -31,7 +31,7 @@ CASES_2D = {"J1_flat": ("J1", 0.0), "J2_flat": ("J2", 0.0), "J2_20deg": ("J2", 2
 # thesis ranges: half-cheetah v 0.1-2.3 m/s, T 0.4-1.6 s (Fig. 40-43)
 RANGE_2D = ((0.1, 2.3), (0.4, 1.6))
 RANGE_3D = ((0.2, 0.8), (0.6, 0.9))
-# the 2-D local search's screening settings (measured, issue 16): one descent from the cheapest
+# the 2-D local search's screening settings (measured): one descent from the cheapest
 # seed, no random restart, screening solves capped at 60 IPOPT iterations (converged screening
 # solves took 22-60), a neighbour whose warm start fails retried from a random guess, then
 # the 2 cheapest classes polished from 2 fresh guesses (cap 400)

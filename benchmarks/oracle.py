@@ -3,7 +3,7 @@
     python -m benchmarks.oracle [--oracle PATH ...] [--out artifacts/bench/oracle.json] [--calls 1000]
 
 PATH: a trained oracle (`oracle_<family>.json` or `.safetensors` from `train-oracle`). Without
-one, a 4 x 256 ReLU network of the REFERENCE architecture with random weights is timed (the time
+one, a 4 x 256 ReLU network of the thesis's architecture (ch. 6.2.2) with random weights is timed (the time
 does not depend on the weights' values). Reported per oracle, each call timed on its own
 (perf_counter_ns), median / p90 of `--calls` calls after 100 warm-up calls:
     predict_single        OracleNetwork.predict on one (85,) input

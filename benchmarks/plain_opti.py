@@ -1,4 +1,4 @@
-"""The peer a user would otherwise write (issue 11, item 8): the baseline centroidal NLP of one RHP
+"""The peer a user would otherwise write: the baseline centroidal NLP of one RHP
 cycle (thesis ch. 4.4, eq. 11-18, one execution step + `prediction_steps` predicted steps) built
 THE PLAIN WAY with CasADi `Opti` and solved with IPOPT at its defaults.
 
@@ -20,7 +20,7 @@ straightforward script does not make):
 
 The mathematical problem is the project's (`pipeline.formulations.centroidal.build_nlp`, method
 "baseline", terminal "goal"): same decision variables up to that change of force coordinates, the
-same constraints eq. 14-18 plus the REFERENCE CoM-height band and L-rate bound when the
+same constraints eq. 14-18 plus the CoM-height band and L-rate bound of docs/thesis-reference.md when the
 FormulationConfig switches them on (`bound_com_height`, `bound_L_rate`; absent fields = off), the
 same bounds, the same cost eq. 12 + eq. 13. `tests/test_plain_opti.py` checks that both reach the
 same optimum on the same cycle.
@@ -241,11 +241,11 @@ def build_and_solve_plain(prob: CycleProblem, fcfg: FormulationConfig, robot: Ro
                 for s, (pf, Rf) in geo.items():
                     K = polytopes.com(s)
                     opti.subject_to(ca.DM(K.A) @ (Rf.T @ (X[0:3] - pf)) <= ca.DM(K.b))
-                if bound_z:  # REFERENCE: CoM height above the stance foot, in its frame
+                if bound_z:  # authors' code: CoM height above the stance foot, in its frame
                     pz, Rz = feet[stance]
                     h = (Rz.T @ (X[0:3] - pz))[2]
                     opti.subject_to(opti.bounded(fcfg.com_height[0], h, fcfg.com_height[1]))
-                if bound_Ld:  # REFERENCE: |L_{k+1} - L_k| <= L_rate_max tau
+                if bound_Ld:  # authors' code: |L_{k+1} - L_k| <= L_rate_max tau
                     dL = X[6:9] - L
                     opti.subject_to(dL <= fcfg.L_rate_max * tau)
                     opti.subject_to(-dL <= fcfg.L_rate_max * tau)

@@ -1,4 +1,4 @@
-"""The project's RHP against the plain peer (issue 11, item 8), side by side in one process.
+"""The project's RHP against the plain peer, side by side in one process.
 
     python -m benchmarks.rhp_plain [--moderate 3] [--cycles 6] [--nk 8] [--ps 1 3] [--out PATH]
 

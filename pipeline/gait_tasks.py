@@ -40,7 +40,7 @@ class GaitTasksConfig:
     duration_min: float = 0.4
     duration_max: float = 1.6
     test_fraction: float = 0.2  # held out for the gait-map classifier (when n_test_random = 0)
-    # independent held-out tasks (ours, issue 16): per (model, slope, objective), tasks drawn
+    # independent held-out tasks (ours): per (model, slope, objective), tasks drawn
     # uniformly in the (v, T) box from `heldout_seed` (no grid uses it): `n_calibration_random`
     # for the map's temperature scaling (split "calibration"), then `n_test_random` scored only
     # (split "test"). With n_test_random > 0 every grid task is "train" (the map sees them all).

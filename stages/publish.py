@@ -13,7 +13,7 @@ from pipeline.rhp.loop import RHPConfig
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 
-# the oracle: augment's final iteration per family (issue 14)
+# the oracle: augment's final iteration per family
 _ORACLE = ("augment",)
 
 STAGE = Stage(

@@ -1,4 +1,4 @@
-"""Gait-map calibration and the independent held-out task set (issue 16)."""
+"""Gait-map calibration and the independent held-out task set."""
 import json
 
 import numpy as np

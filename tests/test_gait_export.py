@@ -1,5 +1,5 @@
 """The numpy gait-map loader (pipeline.gait.export) refuses damaged maps and bad inputs with a
-ValueError that names what is wrong, at load and at predict (issue 15, defect 9)."""
+ValueError that names what is wrong, at load and at predict."""
 import json
 
 import numpy as np

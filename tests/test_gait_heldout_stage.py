@@ -1,4 +1,4 @@
-"""gait-map on an independent held-out set (issue 16): the published map never sees the test
+"""gait-map on an independent held-out set: the published map never sees the test
 or calibration tasks; it is scored and calibrated on them (smoke config, seconds)."""
 import json
 

@@ -1,4 +1,4 @@
-"""Our whole-body QP with a centroidal momentum task (pipeline/sim/momentum_qp.py, issue 13): it
+"""Our whole-body QP with a centroidal momentum task (pipeline/sim/momentum_qp.py): it
 walks the flat plan, tracks the plan's angular momentum better than placo's solver, calls the
 infeasible plan a failure, and every solved step satisfies the dynamics, the friction pyramids and
 the torque limits it was given."""

@@ -1,4 +1,4 @@
-"""The plain Opti peer (issue 11, item 8) solves the same problem as the project's NLP."""
+"""The plain Opti peer solves the same problem as the project's NLP."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -54,10 +54,10 @@ def test_same_optimum_as_project(both):
 
 
 def test_bounds_and_pyramid_are_the_projects(setup):
-    """A tighter REFERENCE CoM-height band and the inner pyramid with a lower mu, both active here
+    """A tighter CoM-height band and the inner pyramid with a lower mu, both active here
     (they move the optimum by > COST_ATOL): the peer still lands on the project's optimum."""
     robot, poly, fcfg, terrain = setup
-    assert fcfg.bound_L_rate  # the REFERENCE L-rate bound is on by default (the CoM band is not)
+    assert fcfg.bound_L_rate  # the L-rate bound is on by default (the CoM band is not)
     tight = replace(fcfg, bound_com_height=True, com_height=(0.66, 0.78), friction_pyramid="inner", mu=0.2)
     scfg = SolverConfig(warm_start=False, tol=1e-9, constr_viol_tol=1e-9)
     rc = RHPConfig(prediction_steps=1, max_cycles=1)

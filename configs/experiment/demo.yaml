@@ -12,7 +12,7 @@ gait_tasks:
   slopes_deg: [0.0]
   n_speeds: 8
   n_durations: 5
-  extra_groups:        # a small ANYmal J3 flat map for the release (issue 16): 2 x 2 tasks in the
+  extra_groups:        # a small ANYmal J3 flat map for the release: 2 x 2 tasks in the
                        # thesis's 3-D range, by the local search (gait_search.per_model below)
     - {models: [anymal], objectives: [J3], slopes_deg: [0.0], speed_min: 0.2, speed_max: 0.8,
        duration_min: 0.6, duration_max: 0.9, n_speeds: 2, n_durations: 2, test_fraction: 0.0}

@@ -5,9 +5,9 @@ force_max: 400.0              # N per component
 friction_cone: generators     # eq. 18 as pyramid-edge weights >= 0 (bounds); "rows": 4 inequality rows per point
 L_max: 5.0                    # |L| per component
 friction_pyramid: outer       # eq. 18 as written (|f_t1|,|f_t2| <= mu f_n); inner: mu/sqrt(2) per axis, inside the true cone
-bound_L_rate: true            # REFERENCE: |dL/dt| <= L_rate_max per component
+bound_L_rate: true            # authors' code: |dL/dt| <= L_rate_max per component
 L_rate_max: 5.0
-bound_com_height: false       # REFERENCE: CoM 0.6-0.8 m above the stance foot (its frame); off: breaks LG-RHP / mf2-L (README)
+bound_com_height: false       # authors' code: CoM 0.6-0.8 m above the stance foot (its frame); off: breaks LG-RHP / mf2-L (docs/thesis-reference.md)
 com_height: [0.6, 0.8]
 com_vel_x: [0.0, 1.5]
 com_vel_yz: 1.5
@@ -19,11 +19,11 @@ local_objective_weight: 1.0e4 # eq. 25 of the locally-guided 1-step NLP (termina
 foot_inside_patch: true
 lateral_patch_margin: 0.0       # m, landing contact points kept off the side edges (ours; thesis 0; baseline-wb: wb_lateral_patch_margin)
 prediction_phase_durations: [0.2, 0.5, 0.2]   # mf1-3: fixed in the prediction horizon
-mf_com_height: [0.65, 0.75]   # mf1-3 prediction steps: CoM above the stance foot (REFERENCE, ch. 5)
+mf_com_height: [0.65, 0.75]   # mf1-3 prediction steps: CoM above the stance foot (authors' code, ch. 5)
 psi_max: 0.55                 # trust region of eq. 21b-c
 lever_scale: 1.5
 force_scale: 400.0
-psi_weight: 1000.0            # mf2/mf3: psi+/psi- squares in the running cost (ch. 5.2.2 gives no weight; 1 fails every episode, README)
+psi_weight: 1000.0            # mf2/mf3: psi+/psi- squares in the running cost (ch. 5.2.2 gives no weight; 1 fails every episode, docs/thesis-reference.md)
 # our extensions mf1-L0, mf2-L, mf3-L (named apart from the thesis's mf1-3):
 ext_com_height: [0.5, 0.9]    # with bound_com_height on, set it to com_height (0.5-0.9 then fails 4/4 moderate episodes)
 ext_psi_weight: 1000.0        # keeps eq. 21b-c tight (psi+ - psi- ~ a*b)

@@ -11,7 +11,7 @@ speed_max: 2.3
 duration_min: 0.4
 duration_max: 1.6
 test_fraction: 0.2
-# independent held-out tasks (issue 16): per map, uniform in the (v, T) box from heldout_seed (no
+# independent held-out tasks (ours): per map, uniform in the (v, T) box from heldout_seed (no
 # grid uses it); n_calibration_random for the map's temperature scaling, n_test_random scored only
 n_test_random: 0
 n_calibration_random: 0

@@ -1,4 +1,4 @@
-"""Calibration of a gait map's class probabilities (ours, issue 16; not in the thesis).
+"""Calibration of a gait map's class probabilities (ours; not in the thesis).
 
 Temperature scaling (Guo et al. 2017): the map's logits are divided by one scalar t > 0 fitted by
 maximum likelihood on a calibration split (tasks neither the map nor the test set uses); the

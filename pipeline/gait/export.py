@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "gait-map-mlp/1"
-FOREST_FORMAT = "gait-map-forest/1"  # ours (issue 16): a random forest, gait_map.classifier
+FOREST_FORMAT = "gait-map-forest/1"  # ours: a random forest, gait_map.classifier
 FEATURES = ("vT", "log")
 ACTIVATIONS = ("relu", "tanh", "logistic", "identity")
 OUT_ACTIVATIONS = ("softmax", "logistic")
@@ -140,7 +140,7 @@ class NumpyGaitMap(_GaitMap):
         self.activation = meta["activation"]
         self.out_activation = meta["out_activation"]
         self.features = meta.get("features", "vT")
-        # calibration (ours, issue 16): the logits are divided by a temperature fitted on held-out
+        # calibration (ours): the logits are divided by a temperature fitted on held-out
         # calibration tasks (GaitMapClassifier.calibrate); 1.0 = the MLP's own probabilities
         self.temperature = _temperature(meta)
         self._validate()

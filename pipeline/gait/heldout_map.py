@@ -1,4 +1,4 @@
-"""Held-out scoring of a published gait map (issue 16, ours): `gait-map` fits the map on the
+"""Held-out scoring of a published gait map (ours): `gait-map` fits the map on the
 grid's training tasks only and scores it here on tasks it never saw.
 
 Per test task (split "test" of `gait-tasks`): the map's top class against the search's answer

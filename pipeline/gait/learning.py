@@ -27,11 +27,11 @@ class GaitMapConfig:
     max_iter: int = 2000
     test_fraction: float = 0.2
     seed: int = 0
-    # ours (issue 16): k-NN warm-start data beyond the training solutions, at the centres of an
+    # ours: k-NN warm-start data beyond the training solutions, at the centres of an
     # n_v x n_T grid over the train tasks' (v, T) range, each point the map's gait solved from the
     # k-NN start and verified (pipeline.gait.warmstart.densify_knn_regions); [0, 0]: training only
     knn_densify: tuple = (0, 0)
-    # ours (issue 16): "mlp" (the thesis), "random-forest" (n_trees trees, published as node
+    # ours: "mlp" (the thesis), "random-forest" (n_trees trees, published as node
     # arrays), or "cv": the one of {mlp on `features`, random-forest on vT, random-forest on log}
     # with the best 5-fold cross-validated accuracy on the training tasks (3 shuffles)
     classifier: str = "mlp"

@@ -1,5 +1,5 @@
 """Reachability polytopes from sampled Talos standing configurations (thesis ch. 4.3 assumption 6,
-Fig. 13; eq. 15-16; REFERENCE.md, Kinematic polytopes).
+Fig. 13; eq. 15-16; docs/thesis-reference.md, Kinematic polytopes).
 
 Sampling: the base is upright at the origin, hip yaw is 0 (footstep yaw is zero, ch. 4.4.1), hip
 roll / hip pitch / knee are uniform within the URDF limits and the ankle is solved so that the sole
@@ -43,7 +43,7 @@ def __getattr__(name):
 
 @dataclass
 class KinematicsConfig:
-    """Config group `kinematics/` (REFERENCE.md, Kinematic polytopes)."""
+    """Config group `kinematics/` (docs/thesis-reference.md, Kinematic polytopes)."""
 
     n_samples: int = 18000  # accepted samples (authors: ~18 000; smoke: a few thousand)
     min_lateral: float = 0.18  # feet at least this far apart laterally
@@ -53,7 +53,7 @@ class KinematicsConfig:
     max_facets_foot: int = 16  # inequalities per relative-foot polytope
     max_tries_factor: int = 50  # give up after n_samples * factor draws
     foot_margin: float = 0.0  # relative-footstep polytopes (eq. 15) shrunk by this on every facet
-    #   (REFERENCE: a "0.05 m side margin"; 0.05 on every facet makes the first step infeasible from
+    #   (the authors' code: a "0.05 m side margin"; 0.05 on every facet makes the first step infeasible from
     #   feet 0.2 m apart, see README; off by default)
 
     def __post_init__(self):
@@ -346,7 +346,7 @@ def tilted_polytopes(base: "KinematicPolytopes", rotations: dict, n_samples: int
     polytope in its frame (eq. 15). A flat patch (R = I) keeps `base`'s. Facet counts are capped
     at `base`'s, so the sets fit the NLP built for `base`; cached per rotation (rounded to 1e-6).
     Why: the flat-sole samples let a plan put the CoM where a Talos with a level trunk cannot
-    reach on a tilted patch (docs/benchmarks.md, session 9)."""
+    reach on a tilted patch (docs/history.md, 2026-12-21)."""
     out = {}
     for side, (com_name, foot_name) in {"L": ("com_in_left", "right_in_left"),
                                         "R": ("com_in_right", "left_in_right")}.items():

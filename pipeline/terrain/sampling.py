@@ -1,4 +1,4 @@
-"""Terrain sampling (thesis ch. 7.1; REFERENCE.md, Terrains) and the patch table layout."""
+"""Terrain sampling (thesis ch. 7.1; docs/thesis-reference.md, Experiments) and the patch table layout."""
 from __future__ import annotations
 
 import hashlib

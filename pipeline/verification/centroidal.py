@@ -17,9 +17,9 @@ Checks (max violation each; all must be <= their tolerance):
   footstep_polytope: eq. 15
   step_width: |y| of the footstep in the stance foot's frame - max_step_width (ours), when configured
   com_polytope: eq. 16 for every foot in contact at every knot 1..K
-  com_height: full-model CoM height band above the stance foot (REFERENCE), when configured
+  com_height: full-model CoM height band above the stance foot (docs/thesis-reference.md), when configured
   com_height_mf: the multi-fidelity prediction steps' CoM height band (ch. 5 / our extension)
-  L_rate: |L_{k+1} - L_k| - L_rate_max tau (REFERENCE), when configured
+  L_rate: |L_{k+1} - L_k| - L_rate_max tau (docs/thesis-reference.md), when configured
   relaxation: eq. 21b-c, psi+ >= (a+b)^2/4 and psi- >= (a-b)^2/4 for every bilinear term of the
       mf2/mf3 prediction steps, recomputed from the plan's CoM and world forces
   psi_bounds: the trust region 0 <= psi <= psi_max (eq. 21b-c)
