@@ -115,6 +115,14 @@ gait-maps-paper: setup ## stage gait-map at thesis scale: Fig. 40-43 maps (exper
 gait-map-3d-paper: setup ## stage gait-map at thesis scale: ANYmal J3 Fig. 46 map (experiment=gait_map_3d_paper, 98 tasks, ~75 min on 2 cores)
 	$(RUN) gait-map experiment=gait_map_3d_paper $(ARGS)
 
+.PHONY: medium rhp-diagnosis
+medium: setup ## the learned planner at medium scale (experiment=medium: 300 + 300 train, 100 + 100 fixed test terrains, N_k 8, 5 DAgger iterations); resumes
+	$(RUN) rhp-report experiment=medium $(ARGS)
+	$(RUN) rhp-diagnosis experiment=medium $(ARGS)
+
+rhp-diagnosis: setup ## stage: failure anatomy (solver vs not found) and the perfect-oracle ceiling of LG-RHP
+	$(RUN) $@ $(ARGS)
+
 # --- benchmarks (JSON under artifacts/bench/; BENCH_ARGS pass through) ---
 BENCH_ARGS ?=
 BENCHES := bench-rhp bench-plain bench-feasibility bench-oracle bench-planner bench-sim bench-gait \

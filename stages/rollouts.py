@@ -89,7 +89,7 @@ def check_terrains_match(typed: dict) -> None:
     rcfg, tcfg = typed["rollouts"], typed["terrain"]
     for i, r in enumerate(rcfg.runs):
         for f in r.families:
-            ids = [t for fam, t in terrain_ids(tcfg.counts) if fam == f]
+            ids = [t for fam, t in terrain_ids(tcfg.counts, tcfg.test_counts) if fam == f]
             if not ids:
                 raise ConfigError(f"rollouts.runs[{i}].families: no {f!r} terrains are sampled (terrain.counts: "
                                   f"{dict(tcfg.counts)}); give terrain.counts.{f} a positive count or drop {f!r}")

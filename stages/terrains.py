@@ -27,7 +27,7 @@ def compute(ctx: StageContext) -> dict:
     from pipeline.config import to_container
 
     tcfg = to_container(cfg)
-    tasks = [Task(tid, {"family": fam, "terrain_id": tid, "terrain": tcfg}) for fam, tid in terrain_ids(cfg.counts)]
+    tasks = [Task(tid, {"family": fam, "terrain_id": tid, "terrain": tcfg}) for fam, tid in terrain_ids(cfg.counts, cfg.test_counts)]
     tables = ctx.map_tasks(sample_task, tasks, {"patches": PATCH_SCHEMA})
     df = tables["patches"].to_pandas()
     terrains = terrains_from_table(df)

@@ -14,3 +14,4 @@ large_max_deg: 26.0
 large_first_step: 2
 large_last_step: 25   # the large slope within reach of 28-cycle episodes (it must be left by the last cycle)
 test_fraction: 0.2
+test_counts: {}      # ours: a fixed held-out set per family (ids <family>-test-<i>); needs test_fraction 0

@@ -116,15 +116,20 @@ def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
 
 
 def lg_timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
-    """Thesis Table 4: LG-RHP computation time vs time budget of the cycles that converged online."""
+    """Thesis Table 4: LG-RHP computation time vs time budget. The thesis's columns are over the
+    cycles that converged online; `all_*` are over every cycle the planner ran (failed and late
+    ones included), the time a user of the planner sees."""
     cy = with_evaluated_on(cycles)
-    cy = cy[cy.method.isin(GUIDED) & cy.online.fillna(False).astype(bool)]
+    cy = cy[cy.method.isin(GUIDED)]
     rows = []
-    for key, g in cy.groupby(["family", "method", "evaluated_on"], sort=True):
+    for key, every in cy.groupby(["family", "method", "evaluated_on"], sort=True):
+        g = every[every.online.fillna(False).astype(bool)]
         rows.append({**dict(zip(["family", "method", "evaluated_on"], key)), "cycles": len(g),
                      "solve_time_mean": g.solve_time.mean(), "solve_time_std": g.solve_time.std(ddof=0),
                      "solve_time_median": g.solve_time.median(), "solve_time_p90": g.solve_time.quantile(0.9),
-                     "oracle_time_median": g.oracle_time.median(),
+                     "all_cycles": len(every), "all_solve_time_median": every.solve_time.median(),
+                     "all_solve_time_p90": every.solve_time.quantile(0.9),
+                     "oracle_time_median": every.oracle_time.median(),
                      "time_budget_mean": g.time_budget.mean(), "time_budget_std": g.time_budget.std(ddof=0),
                      "budget_used_mean": (g.solve_time / g.time_budget).mean()})
     return pd.DataFrame(rows)
@@ -174,14 +179,19 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataF
                    f"{r.solve_time_mean:.3f} +/- {r.solve_time_std:.3f} | {r.solve_time_median:.3f} | "
                    f"{r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f} |")
     if lg_timing is not None and len(lg_timing):
-        out += ["", "## LG-RHP computation time vs time budget, cycles converged online (thesis Table 4)", "",
-                "| terrain | method | terrains | cycles | solve time [s] [thesis] | median / p90 [s] | oracle call median [ms] | "
-                "time budget [s] [thesis] | budget used |", "|---|---|---|---|---|---|---|---|---|"]
+        out += ["", "## LG-RHP computation time vs time budget (thesis Table 4)", "",
+                "Cycle time is the wall time of the whole cycle (oracle, NLP builds, every solve and verification, "
+                "the fallback chain's links). The thesis's columns are over the cycles that converged online; "
+                "'all cycles' is over every cycle run, failed and late ones included.", "",
+                "| terrain | method | terrains | all cycles | median / p90, all cycles [s] | cycles converged online | "
+                "solve time, converged online [s] [thesis] | median / p90, converged online [s] | oracle call median [ms] | "
+                "time budget [s] [thesis] | budget used |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in lg_timing.itertuples():
             t = THESIS_TABLE4.get(r.family)
             ts = f" [{t[0]:.2f} +/- {t[1]:.2f}]" if t else ""
             tb = f" [{t[2]:.2f} +/- {t[3]:.2f}]" if t else ""
-            out.append(f"| {r.family} | {r.method} | {r.evaluated_on} | {r.cycles} | {r.solve_time_mean:.3f} +/- "
+            out.append(f"| {r.family} | {r.method} | {r.evaluated_on} | {r.all_cycles} | {r.all_solve_time_median:.3f} / "
+                       f"{r.all_solve_time_p90:.3f} | {r.cycles} | {r.solve_time_mean:.3f} +/- "
                        f"{r.solve_time_std:.3f}{ts} | {r.solve_time_median:.3f} / {r.solve_time_p90:.3f} | "
                        f"{1000 * r.oracle_time_median:.3f} | {r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f}{tb} | "
                        f"{100 * r.budget_used_mean:.1f}% |")

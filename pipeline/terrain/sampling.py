@@ -31,6 +31,9 @@ class TerrainConfig:
     large_last_step: int = 25  # keep k + 2 (the cycle that leaves it) < the episode's cycles: the
     #   rollouts stage refuses terrains whose large slope its episodes never reach (thesis ch. 7.4)
     test_fraction: float = 0.2
+    # ours: a fixed held-out set per family, ids "<family>-test-<i>", sampled from their own seed
+    # streams and never trained on; with it every terrain of `counts` is a train terrain
+    test_counts: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self):
         fams = tuple(self.counts)
@@ -49,6 +52,13 @@ class TerrainConfig:
         check_range("terrain.init_x_min", self.init_x_min, lo=-5.0, hi=0.0)
         check_range("terrain.init_x_max", self.init_x_max, lo=0.0, hi=5.0)
         check_range("terrain.test_fraction", self.test_fraction, lo=0.0, hi=1.0)
+        for f, n in dict(self.test_counts).items():
+            if f not in FAMILIES:
+                raise ConfigError(f"terrain.test_counts: unknown terrain family {f!r}; allowed: {list(FAMILIES)}")
+            check_range(f"terrain.test_counts.{f}", n, lo=0)
+        if any(dict(self.test_counts).values()) and self.test_fraction != 0.0:
+            raise ConfigError(f"terrain.test_counts: a fixed test set is given, so terrain.test_fraction must be 0 "
+                              f"(got {self.test_fraction}); every terrain of terrain.counts is then a train terrain")
         for name in ("moderate", "large"):
             lo, hi = getattr(self, f"{name}_min_deg"), getattr(self, f"{name}_max_deg")
             check_range(f"terrain.{name}_min_deg", lo, lo=0.0, hi=60.0)
@@ -63,13 +73,20 @@ class TerrainConfig:
                         hi=self.n_steps - 1)
 
 
-def terrain_ids(counts: dict[str, int]) -> list[tuple[str, str]]:
+TEST_TAG = "-test-"  # in the ids of the fixed held-out set (terrain.test_counts)
+
+
+def terrain_ids(counts: dict[str, int], test_counts: dict[str, int] | None = None) -> list[tuple[str, str]]:
     """(family, terrain id) of every terrain the `terrains` stage samples, in its order."""
-    return [(fam, f"{fam}-{i:05d}") for fam, n in sorted(counts.items()) for i in range(n)]
+    ids = [(fam, f"{fam}-{i:05d}") for fam, n in sorted(counts.items()) for i in range(n)]
+    return ids + [(fam, f"{fam}{TEST_TAG}{i:05d}") for fam, n in sorted((test_counts or {}).items()) for i in range(n)]
 
 
 def split_of(terrain_id: str, test_fraction: float) -> str:
-    """Train/test split by terrain id: stable whatever the number of terrains sampled."""
+    """Train/test split by terrain id: stable whatever the number of terrains sampled; the fixed
+    held-out set (terrain.test_counts) is always test."""
+    if TEST_TAG in terrain_id:
+        return "test"
     h = int.from_bytes(hashlib.sha256(terrain_id.encode()).digest()[:8], "big") / 2**64
     return "test" if h < test_fraction else "train"
 

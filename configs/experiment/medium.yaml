@@ -1,0 +1,32 @@
+# @package _global_
+# Medium scale (ours) for the learned planner on both families: 300 + 300 train terrains and a
+# fixed held-out set of 100 + 100 (ids <family>-test-<i>, their own seed streams, never trained
+# on), N_k 8 as the thesis, the whole chain ground truth -> dataset -> oracle -> 5 augmentation
+# iterations -> lg-rollouts -> reports (`make medium`; every stage resumes by shard and iteration).
+# A cluster run: make cluster STAGE=ground-truth JOBS=32 ARGS="experiment=medium", then make medium.
+terrain:
+  counts: {moderate: 300, large: 300}
+  test_counts: {moderate: 100, large: 100}
+  test_fraction: 0.0
+  n_steps: 14          # 10 cycles + the 3-step ground-truth horizon / the oracle's 4-patch preview
+  large_last_step: 7   # left at cycle 9, the last of rhp.max_cycles 10 (thesis ch. 7.4 window)
+formulation:
+  knots_per_phase: 8   # thesis ch. 7
+rhp:
+  max_cycles: 10
+ground_truth:
+  rescue: [cold, perturbed, iterations_x3, more_prediction]   # ours: offline time is unlimited
+augment:
+  iterations: 5
+rollouts:
+  split: test
+  runs:
+    - {method: baseline, prediction_steps: 1, families: [moderate, large]}
+    - {method: baseline, prediction_steps: 2, families: [large]}
+lg_rollouts:
+  split: all
+diagnosis:
+  ceiling_families: [large, moderate]
+  max_terrains_per_family: 100
+oracle:
+  batch_size: 128
