@@ -52,6 +52,14 @@ def _train(ctx: StageContext, dataset: pd.DataFrame, it: int, cfg: OracleConfig)
     return {fam: f["path"] for fam, f in fits.items()}
 
 
+def window_end(patch_rows: list) -> int:
+    """The cycle that takes the foot off the terrain's large slope (thesis ch. 7.4); -1 without one."""
+    from pipeline.terrain import terrain_from_rows
+
+    step = terrain_from_rows(patch_rows).large_step
+    return -1 if step is None else int(step) + 2
+
+
 def compute(ctx: StageContext) -> dict:
     acfg: AugmentConfig = ctx.config["augment"]
     dcfg: OracleDatasetConfig = ctx.config["oracle_dataset"]
@@ -110,12 +118,15 @@ def compute(ctx: StageContext) -> dict:
                 rtasks = []
                 for s in starts:
                     p = by_terrain[s["terrain_id"]]
+                    not_before = window_end(p) if acfg.recover_through_window else -1
+                    n_rec = max(acfg.max_recovery_cycles, not_before + 1 - s["cycle"])
                     rtasks.append(Task(
                         f"rec-{s['terrain_id']}-c{s['cycle']}",
+                        # the ground truth's own solve, its re-solves included (its labels)
                         dict(shared, patches=p, method=gt_cfg["method"], prediction_steps=gt_cfg["prediction_steps"],
-                             rhp=dict(shared["rhp"], max_cycles=s["cycle"] + acfg.max_recovery_cycles),
+                             rhp=dict(shared["rhp"], max_cycles=s["cycle"] + n_rec, rescue=list(gt_cfg.get("rescue", []))),
                              initial_state={k: s[k] for k in ("cycle", "x", "foot_pos", "foot_patch_index")},
-                             rejoin={**ref, "cycles": ref["cycles"].get(s["terrain_id"], {})}),
+                             rejoin={**ref, "cycles": ref["cycles"].get(s["terrain_id"], {}), "not_before": not_before}),
                         affinity="recovery"))
                 r = ctx.map_tasks(rollout_episode_task, rtasks, SCHEMAS, name=f"recovery_iter_{it}", write=False)
                 rcy = r["cycles"].to_pandas()

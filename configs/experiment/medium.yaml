@@ -18,6 +18,7 @@ ground_truth:
   rescue: [cold, perturbed, iterations_x3, more_prediction]   # ours: offline time is unlimited
 augment:
   iterations: 5
+  recover_through_window: true   # ours: recoveries label the whole large-slope window
 rollouts:
   split: test
   runs:

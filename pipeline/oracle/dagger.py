@@ -43,6 +43,10 @@ class AugmentConfig:
     noise_velocity: float = 0.05  # ... on the CoM velocity [m/s]
     noise_momentum: float = 0.1  # ... on the angular momentum [kg m^2/s]
     patience: int = 0  # stop when the LG success has not improved for this many iterations (0: off)
+    # ours: on a large-slope terrain a recovery may stop at a rejoin only once it has planned the
+    # cycle that leaves the large slope (its labels then cover the whole window); false: the
+    # first rejoin stops it (the thesis's targeted augmentation)
+    recover_through_window: bool = False
     split: str = "train"  # terrains rolled out each iteration (thesis: the training terrains)
     max_terrains_per_family: int = -1
     seed: int = 0
@@ -76,9 +80,10 @@ def rejoin_reference(gt_cycles: pd.DataFrame, cfg: AugmentConfig) -> dict:
 
 def rejoined(row: dict, ref: dict) -> bool:
     """Has recovery cycle `row` (a cycles row) come back to the ground truth (module docstring)?
-    `ref`: {"cycles": {cycle: (x_terminal, footstep)} for the row's terrain, "position", "velocity"}."""
+    `ref`: {"cycles": {cycle: (x_terminal, footstep)} for the row's terrain, "position", "velocity",
+    optionally "not_before": no rejoin before this cycle (augment.recover_through_window)}."""
     gt = ref["cycles"].get(int(row["cycle"]), ref["cycles"].get(str(int(row["cycle"]))))
-    if gt is None or not row["success"]:
+    if gt is None or not row["success"] or int(row["cycle"]) < int(ref.get("not_before", -1)):
         return False
     x, p = np.asarray(row["x_terminal"]), np.asarray(row["footstep"])
     gx, gp = np.asarray(gt[0]), np.asarray(gt[1])
