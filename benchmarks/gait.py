@@ -17,7 +17,7 @@ tasks are solved by
     map's first choice is a coin toss; inside a region the second solve is wasted),
   * for comparison, the previous fixed-gait transcription (`nlp="full"`: every variable of the
     MINLP kept, the pattern imposed through bounds) from the same random / mean guesses.
-The TO rows all solve the NLP specialised to the pattern (gait_minlp.build_gait_nlp) unless
+The TO rows all solve the NLP specialised to the pattern (formulations.gait.build_gait_nlp) unless
 marked "full NLP". Every TO solution must pass the numpy verifier to count as converged.
 Consistency: converged and verified, the predicted gait is the reference's gait class, and the
 cost is at most (1 + cost_rtol) times the reference cost (a lower cost also counts). The

@@ -135,7 +135,7 @@ def study_map(rows, split, model_name, min_phase_fraction, settings: dict, log=p
 def run(store, log=print) -> dict:
     import pyarrow.parquet as pq
 
-    from pipeline.formulations.gait_minlp import GaitFormulationConfig
+    from pipeline.formulations.gait import GaitFormulationConfig
 
     root = Path(store)
     res = {}

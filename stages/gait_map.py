@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import GaitFormulationConfig
+from pipeline.formulations.gait import GaitFormulationConfig
 from pipeline.gait.calibration import plot_reliability
 from pipeline.gait.heldout_map import score_map, tie_decided, warm_start_on
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig

@@ -3,9 +3,9 @@ non-enumerating local gait search (pipeline.gait.local_search)."""
 import numpy as np
 import pytest
 
-from pipeline.formulations import gait_minlp
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, build_gait_nlp,
-                                              parametric_gait_nlp, random_initial_guess, solve)
+from pipeline.formulations.gait import cache as gait_cache
+from pipeline.formulations.gait import (GaitFormulationConfig, build_gait_nlp,
+                                        parametric_gait_nlp, random_initial_guess, solve)
 from pipeline.gait.local_search import PatternScorer, feasible_by_rule, local_search, neighbours
 from pipeline.gait.patterns import (HALF_CHEETAH_GAITS, as_n_phases, canonical, pattern_key,
                                     thesis_gaits)
@@ -42,12 +42,12 @@ def test_parametric_nlp_is_built_once_per_process():
     model = half_cheetah()
     cfg = GaitFormulationConfig(n_phases=3, knots_per_phase=3)
     a = parametric_gait_nlp(model, "J1", cfg)
-    n = len(gait_minlp._CACHE)
+    n = len(gait_cache._CACHE)
     for G in thesis_gaits("half_cheetah", 3)[:3]:
         assert parametric_gait_nlp(model, "J1", cfg) is a
         solve(a, 1.0, 0.6, 0.0, random_initial_guess(a, 1.0, 0.6, 0.0, np.random.default_rng(0)),
               gait_pattern=G)
-    assert len(gait_minlp._CACHE) == n
+    assert len(gait_cache._CACHE) == n
 
 
 def test_seeds_and_neighbourhood():

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from pipeline.config import ConfigError
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, build_gait_nlp,
-                                              build_gait_problem, foot_structure,
-                                              random_initial_guess, solve)
+from pipeline.formulations.gait import (GaitFormulationConfig, build_gait_nlp,
+                                        build_gait_problem, foot_structure,
+                                        random_initial_guess, solve)
 from pipeline.gait.patterns import (HALF_CHEETAH_GAITS, candidate_patterns, gait_name,
                                     minlp_pattern_cuts, pattern_key, prune_reasons)
 from pipeline.gait.search import (SCHEMAS, GaitSearchConfig, gait_search_task,

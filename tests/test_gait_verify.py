@@ -13,8 +13,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, build_gait_nlp,
-                                              random_initial_guess, solve)
+from pipeline.formulations.gait import (GaitFormulationConfig, build_gait_nlp,
+                                        random_initial_guess, solve)
 from pipeline.gait.verify import CHECKS, CostWeights, gait_cost, verify_gait_trajectory
 from pipeline.robots.half_cheetah import half_cheetah
 
@@ -104,7 +104,7 @@ def test_hip_reach_is_enforced_and_its_check_fails_alone():
     leg_reach of its hip; the verifier's `reach` check fails alone against a shorter reach, and a
     box-only model (reach_ratio 0, the thesis) has no such rows or check."""
     from pipeline.robots.quadruped import AnymalConfig, anymal
-    from pipeline.formulations.gait_minlp import rotation
+    from pipeline.formulations.gait import rotation
     model = anymal()
     assert model.hips is not None
     cfg = CFG3

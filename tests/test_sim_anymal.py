@@ -92,7 +92,7 @@ def _release(groups):
 def _group(slope):
     from pathlib import Path
 
-    from pipeline.formulations.gait_minlp import GaitFormulationConfig
+    from pipeline.formulations.gait import GaitFormulationConfig
     from pipeline.planner.gait import GaitGroup
 
     return GaitGroup(name=f"anymal_J3_{slope:g}deg", model="anymal", objective="J3", slope_deg=slope,

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import GaitSolveResult
+from pipeline.formulations.gait import GaitSolveResult
 from pipeline.gait.local_search import PatternScorer
 
 

@@ -2,7 +2,7 @@
 the thesis, which solves the MINLP with 50 random restarts of KNITRO's branch and bound).
 
 Every contact pattern is scored by one solve of the parametric NLP
-(gait_minlp.parametric_gait_nlp: one IPOPT instance per robot, objective and phase count, the
+(formulations.gait.parametric_gait_nlp: one IPOPT instance per robot, objective and phase count, the
 pattern entering through bounds), and only solutions that pass the independent numpy check
 (verify.py, constraints and recomputed cost) count. Patterns are compared up to cyclic phase
 shift (and the quadruped's left-right mirror): each class is solved once.
@@ -31,7 +31,7 @@ import zlib
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import parametric_gait_nlp, random_initial_guess, solve
+from pipeline.formulations.gait import parametric_gait_nlp, random_initial_guess, solve
 from pipeline.gait.patterns import canonical, prune_reasons, thesis_gaits
 
 

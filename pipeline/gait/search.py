@@ -6,7 +6,7 @@ optionally restricted to a subset of restarts) and returns rows for two tables:
   * "solutions" (SOLUTION_SCHEMA): the best restart of this call (gait pattern, cost, phase
     durations, trajectories). When restarts of a task are split over several calls, the parent
     keeps the lowest-cost row per task_id (`select_best`).
-The built MINLP/NLP is cached per process (pipeline.formulations.gait_minlp.cached_problem), so
+The built MINLP/NLP is cached per process (pipeline.formulations.gait.cached_problem), so
 restarts only re-solve with a new x0 and new (v, T, gamma) parameters.
 """
 from __future__ import annotations
@@ -19,8 +19,8 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_gait_nlp,
-                                              cached_problem, random_initial_guess, solve)
+from pipeline.formulations.gait import (GaitFormulationConfig, cached_gait_nlp,
+                                        cached_problem, random_initial_guess, solve)
 from pipeline.gait.patterns import (all_patterns, candidate_patterns, contact_fraction,
                                     gait_name, minlp_pattern_cuts, pattern_key)
 from pipeline.gait.verify import CostWeights, verify_gait_trajectory

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.robots.half_cheetah import SingleRigidBodyModel
+from pipeline.robots.srb import SingleRigidBodyModel
 
 
 def _R(theta):
@@ -51,7 +51,7 @@ def _cross(a, b):
 
 @dataclass(frozen=True)
 class CostWeights:
-    """The cost constants of eq. 36-38 (defaults: gait_minlp.GaitFormulationConfig's)."""
+    """The cost constants of eq. 36-38 (defaults: gait.GaitFormulationConfig's)."""
 
     j2_scale: float = 1e6  # eq. 37: "we scale all of them by 10^6"
     j3_w1: float = 1e-2  # eq. 38

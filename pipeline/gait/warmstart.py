@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import (GaitFormulationConfig, cached_gait_nlp,
-                                              cached_problem, random_initial_guess, solve,
-                                              terrain_frame)
+from pipeline.formulations.gait import (GaitFormulationConfig, cached_gait_nlp,
+                                        cached_problem, random_initial_guess, solve,
+                                        terrain_frame)
 from pipeline.gait.patterns import canonical, pattern_key
 
 
@@ -315,7 +315,7 @@ def fixed_gait_to(model, objective: str, v: float, T: float, slope_rad: float, g
       stride +- 1 m) or in a box around the task's motion (spread="task");
     * "mean": from the gait region's mean trajectory (`mean`, thesis);
     * "knn": from the k nearest training solutions of the region, primal and dual.
-    nlp="reduced" (default) solves the NLP specialised to the pattern (gait_minlp.build_gait_nlp);
+    nlp="reduced" (default) solves the NLP specialised to the pattern (gait.build_gait_nlp);
     nlp="full" the full transcription with the pattern imposed through bounds (for comparison).
     """
     cfg = cfg or GaitFormulationConfig()

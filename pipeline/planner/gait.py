@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import GaitFormulationConfig
+from pipeline.formulations.gait import GaitFormulationConfig
 from pipeline.gait.export import load_gait_map
 from pipeline.gait.patterns import gait_name
 from pipeline.gait.verify import verify_gait_trajectory
 from pipeline.gait.warmstart import fixed_gait_nlp, fixed_gait_to, load_mean_trajectories
 from pipeline.planner.inputs import InputShapeError, NonFiniteInputError, TaskRangeError
-from pipeline.robots.half_cheetah import SingleRigidBodyModel
+from pipeline.robots.srb import SingleRigidBodyModel
 
 WARM_STARTS = ("knn", "mean", "none")  # "none": random initial guess within the bounds
 

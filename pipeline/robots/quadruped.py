@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.checks import check_range
-from pipeline.robots.half_cheetah import SingleRigidBodyModel
+from pipeline.robots.srb import SingleRigidBodyModel
 
 LEGS = ("LF", "LH", "RF", "RH")
 # m: anymal_b_simple's `*_FOOT` frame lies 0.02325 m below the centre of its 0.031 m collision
@@ -69,7 +69,7 @@ def anymal_urdf_properties() -> dict:
 
 @dataclass
 class AnymalConfig:
-    """Config group `robot/anymal` (REFERENCE.md: box 0.5 x 0.2 x 0.14 m, mu 0.6, 500 N, 2.5 m/s)."""
+    """Config group `robot/anymal`: kinematic box (eq. 34), friction (eq. 33), force and foot-speed bounds."""
 
     box_x: float = 0.5
     box_y: float = 0.2
@@ -79,9 +79,9 @@ class AnymalConfig:
     foot_speed_max: float = 2.5
     use_urdf_inertia: bool = True  # False: the thesis's diag(1.06933, 2.12851, 2.17389)
     # ours, beside eq. 34's box: every foothold within reach_ratio x the straight leg (HFE -> foot
-    # centre) of its hip; 0 = the box only (the thesis). The box alone let the J3 plans put
-    # footholds 0-2 % beyond the URDF leg (pipeline/sim/anymal/reach.py): 0/2 flat demo points
-    # walked in PyBullet; with 0.95 / 0.9 / 0.85: 1/2, 1/2, 2/2 (measured, validate-gait points)
+    # centre) of its hip; 0 = the box only (the thesis). The box alone lets J3 plans put footholds
+    # beyond the URDF leg (pipeline/sim/anymal/reach.py), and such plans did not walk in PyBullet;
+    # 0.85 is the ratio whose plans walked in the validate-gait runs
     reach_ratio: float = 0.85
 
     def __post_init__(self):

@@ -1,10 +1,10 @@
 """Tracked reference for N gait cycles from one periodic single-rigid-body plan (thesis ch. 9, eq. 30-38).
 
 Input: a periodic fixed-gait TO solution (`GaitSelection.trajectory` or `fixed_gait_to(...)
-.trajectory`, pipeline.formulations.gait_minlp) and its gait pattern (legs LF, LH, RF, RH x
+.trajectory`, pipeline.formulations.gait) and its gait pattern (legs LF, LH, RF, RH x
 phases, 1 = contact).
 
-Frames and units of the plan (checked in pipeline/formulations/gait_minlp.py):
+Frames and units of the plan (checked in pipeline/formulations/gait/):
 - World frame: x forward, z up; the slope of angle gamma is a rotation about y through the
   origin, tangent t = (cos g, 0, sin g), normal n = (-sin g, 0, cos g); the clearance of a point
   is n . p (0 on the ground).
@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import body_rate, rotation, terrain_frame
+from pipeline.formulations.gait import body_rate, rotation, terrain_frame
 from pipeline.robots.quadruped import FOOT_RADIUS, LEGS
 
 

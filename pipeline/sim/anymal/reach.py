@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.formulations.gait_minlp import rotation
+from pipeline.formulations.gait import rotation
 from pipeline.sim.anymal.plan import LEGS, GaitPlan
 
 
