@@ -17,6 +17,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,6 +76,37 @@ def atomic_write_text(path: Path, text: str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+REREAD_ATTEMPTS = 20
+
+
+def _stamp(p: Path):
+    """What changes when a version folder or its manifest is replaced."""
+    try:
+        a, m = os.stat(p), os.stat(p / MANIFEST)
+        return a.st_ino, m.st_ino, m.st_mtime_ns, m.st_size
+    except OSError:
+        return None
+
+
+def manifest_sha256(manifest: dict) -> str:
+    """sha256 of the manifest's canonical JSON without this field (it vouches for itself)."""
+    body = {k: v for k, v in manifest.items() if k != "manifest_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux renameat2 RENAME_EXCHANGE); False where unsupported."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    return fn(AT_FDCWD, os.fsencode(str(a)), AT_FDCWD, os.fsencode(str(b)), RENAME_EXCHANGE) == 0
 
 
 @dataclass(frozen=True)
@@ -158,7 +190,30 @@ class ArtifactStore:
         return f.read_text().strip() if f.is_file() else None
 
     def load(self, stage: str, version: str, verify: bool | str = False) -> Artifact:
-        """`verify`: False, True / "full" (sizes and sha256) or "fast" (sizes only)."""
+        """`verify`: False, True / "full" (sizes and sha256) or "fast" (sizes only).
+
+        A forced republish swaps the version folder while we read: a failed check whose manifest
+        was replaced meanwhile (or a folder gone mid-swap) is read again, so a reader never
+        reports a healthy version as damaged."""
+        for attempt in range(REREAD_ATTEMPTS):
+            p = self.path(stage, version)
+            try:
+                stamp = _stamp(p)
+                art = self._load_once(stage, version, verify)
+            except ArtifactError:
+                if attempt + 1 < REREAD_ATTEMPTS and (self._swapping(stage, version)
+                                                      or _stamp(p) != stamp):
+                    time.sleep(0.01 * (attempt + 1))
+                    continue
+                raise
+            return art
+        raise AssertionError("unreachable")
+
+    def _swapping(self, stage: str, version: str) -> bool:
+        """A republish of `version` is under way (its old folder is being moved aside)."""
+        return any(self.stage_dir(stage).glob(f".trash-{version}-*"))
+
+    def _load_once(self, stage: str, version: str, verify: bool | str) -> Artifact:
         p = self.path(stage, version)
         if not (p / MANIFEST).is_file():
             raise ArtifactError(f"no complete artifact {stage}/{version} under {self.root}")
@@ -166,7 +221,7 @@ class ArtifactStore:
             manifest = json.loads((p / MANIFEST).read_text())
             if not isinstance(manifest, dict) or not isinstance(manifest.get("files"), dict):
                 raise ValueError("no 'files' table")
-        except (ValueError, UnicodeDecodeError) as e:
+        except (OSError, ValueError, UnicodeDecodeError) as e:
             raise ArtifactError(f"{p / MANIFEST}: unreadable manifest ({type(e).__name__}: "
                                 f"{str(e)[:120]})") from None
         art = Artifact(stage, version, p, manifest)
@@ -178,34 +233,75 @@ class ArtifactStore:
         return art
 
     def verify(self, art: Artifact, fast: bool = False) -> list[str]:
-        """Re-hash every file listed in the manifest (`fast`: sizes only); one line per problem."""
+        """Re-hash every file listed in the manifest (`fast`: sizes only), check the manifest's own
+        hash (manifests written since 2026-12-23 carry one) and report every file present that the
+        manifest does not list (a dropped entry would leave that file unchecked); one line per
+        problem."""
         problems = []
+        where = f"{art.stage}/{art.version}"
+        own = art.manifest.get("manifest_sha256")
+        if own is not None and own != manifest_sha256(art.manifest):
+            problems.append(f"{where}/{MANIFEST}: changed since it was published (manifest_sha256 does not match)")
         for name, meta in sorted(art.manifest["files"].items()):
             f = art.path / name
-            if not f.is_file():
-                problems.append(f"{art.stage}/{art.version}/{name}: missing")
+            if not isinstance(meta, dict) or not isinstance(meta.get("size"), int):
+                problems.append(f"{where}/{name}: malformed manifest entry")
                 continue
-            if f.stat().st_size != meta["size"]:
-                problems.append(f"{art.stage}/{art.version}/{name}: size {f.stat().st_size} != {meta['size']}")
-            elif not fast and sha256_file(f) != meta["sha256"]:
-                problems.append(f"{art.stage}/{art.version}/{name}: sha256 mismatch (corrupted)")
+            try:
+                inside = f.resolve().is_relative_to(art.path.resolve())
+            except OSError:
+                inside = False
+            if not inside:
+                problems.append(f"{where}/{name}: path leaves the artifact folder")
+                continue
+            try:
+                if not f.is_file():
+                    problems.append(f"{where}/{name}: missing")
+                    continue
+                size = f.stat().st_size
+                if size != meta["size"]:
+                    problems.append(f"{where}/{name}: size {size} != {meta['size']}")
+                elif not fast and sha256_file(f) != meta.get("sha256"):
+                    problems.append(f"{where}/{name}: sha256 mismatch (corrupted)")
+            except OSError as e:  # gone or unreadable while we read it
+                problems.append(f"{where}/{name}: unreadable ({type(e).__name__})")
+        listed = art.manifest["files"]
+        try:
+            present = sorted(art.path.rglob("*"))
+        except OSError as e:
+            present = []
+            problems.append(f"{where}: folder unreadable ({type(e).__name__})")
+        for f in present:
+            rel = f.relative_to(art.path).as_posix()
+            if (f.is_file() or f.is_symlink()) and rel != MANIFEST and rel not in listed:
+                problems.append(f"{where}/{rel}: foreign file (not in the manifest)")
         return problems
 
     # --- publishing ----------------------------------------------------------------------
     def publish(self, stage: str, version: str, out_dir: Path, manifest: dict) -> Artifact:
         """Hash every file of `out_dir`, write the manifest last, rename into place."""
         files = {}
+        mask = current_umask()
         for f in sorted(out_dir.rglob("*")):
-            if f.is_file() and f.name != MANIFEST:
+            if f.is_symlink():
+                continue
+            # readable by whoever the umask allows (some writers, e.g. safetensors, make 0600)
+            f.chmod((0o777 if f.is_dir() else 0o666) & ~mask)
+            if f.is_file() and f.relative_to(out_dir).as_posix() != MANIFEST:
                 fsync_file(f)  # on disk before the manifest that vouches for it
-                files[str(f.relative_to(out_dir))] = {"size": f.stat().st_size, "sha256": sha256_file(f)}
+                files[f.relative_to(out_dir).as_posix()] = {"size": f.stat().st_size, "sha256": sha256_file(f)}
         manifest = dict(manifest, files=files)
+        manifest.pop("manifest_sha256", None)
+        manifest["manifest_sha256"] = manifest_sha256(manifest)
         atomic_write_text(out_dir / MANIFEST, json.dumps(manifest, indent=2, sort_keys=True, default=str))
         dest = self.path(stage, version)
         if dest.exists():  # a forced re-run replaces the old version
             trash = dest.with_name(f".trash-{version}-{os.getpid()}")
-            os.rename(dest, trash)
-            os.rename(out_dir, dest)
+            if exchange(out_dir, dest):  # one atomic swap: a reader sees the old or the new version
+                os.rename(out_dir, trash)
+            else:
+                os.rename(dest, trash)
+                os.rename(out_dir, dest)
             shutil.rmtree(trash, ignore_errors=True)
         else:
             os.rename(out_dir, dest)

@@ -116,7 +116,11 @@ def find_group(groups: list[GaitGroup], robot, objective, slope) -> GaitGroup:
 def _number(v, name) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
         raise InputShapeError(f"select_gait({name}={v!r}): expected a number")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:  # an int beyond the float range (10**400)
+        raise NonFiniteInputError(f"select_gait({name}=<{len(str(v)) if v.bit_length() < 14000 else 'many'} "
+                                  f"digits>): beyond the float range") from None
     if not math.isfinite(v):
         raise NonFiniteInputError(f"select_gait({name}={v}): not finite")
     return v

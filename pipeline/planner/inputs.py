@@ -20,8 +20,10 @@ robot's reach of the patch before it (the relative-foot polytopes, eq. 15).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +35,8 @@ TERRAIN_FORMAT = "mclearn-terrain/1"
 MAX_TILT_DEG = 45.0  # steeper than any terrain family (large slopes: 17-26 deg)
 PLANAR_TOL = 1e-6  # m, distance of the 4th vertex from the plane of the other three
 MAX_COORD = 1e4  # m: coordinates beyond this are garbage, not terrain
+MAX_PATCHES = 2002  # 2 initial + 2000 steps (~600 m of walking): the check is ~0.3 ms a patch
+MAX_TERRAIN_BYTES = 64 << 20  # a terrain.json of MAX_PATCHES patches is ~1 MB
 SIDES = ("L", "R")
 
 
@@ -61,12 +65,25 @@ class TaskRangeError(PlannerInputError):
 
 
 def _array(value, shape: tuple, where: str) -> np.ndarray:
-    """`value` as a float array of `shape`, finite; else the matching error naming `where`."""
+    """`value` as a float array of `shape`, finite; else the matching error naming `where`.
+    Only numbers: strings ('1.5') and booleans, which numpy would convert, are refused."""
     if isinstance(value, (str, bytes, dict)) or value is None:
         raise InputShapeError(f"{where}: expected numbers of shape {shape}, got {type(value).__name__}")
     try:
+        if isinstance(value, np.ndarray):
+            if value.dtype.kind not in "iuf":
+                raise TypeError(f"dtype {value.dtype}")
+        else:  # numpy turns [0.0, True] or [0.0, '1'] into floats: look at each element
+            obj = np.asarray(value, dtype=object)
+            if obj.shape != shape:
+                raise InputShapeError(f"{where}: expected shape {shape}, got {obj.shape}")
+            if not all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+                       for x in obj.ravel()):
+                raise TypeError("not all numbers")
         a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
+    except PlannerInputError:
+        raise
+    except (TypeError, ValueError, OverflowError, RecursionError):
         raise InputShapeError(f"{where}: expected numbers of shape {shape}, got {_short(value)}") from None
     if a.shape != shape:
         raise InputShapeError(f"{where}: expected shape {shape}, got {a.shape}")
@@ -80,14 +97,20 @@ def _array(value, shape: tuple, where: str) -> np.ndarray:
 
 
 def _short(v) -> str:
-    s = repr(v)
+    try:
+        s = repr(v)
+    except (RecursionError, ValueError):  # a deeply nested list, an int too long to print
+        return f"<{type(v).__name__}>"
     return s if len(s) < 60 else s[:57] + "..."
 
 
 def _finite_number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InputShapeError(f"{where}: expected a number, got {type(value).__name__} {_short(value)}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond the float range (10**400)
+        raise NonFiniteInputError(f"{where}: {type(value).__name__} beyond the float range") from None
     if not math.isfinite(v):
         raise NonFiniteInputError(f"{where}: {v} is not finite")
     return v
@@ -176,7 +199,11 @@ def parse_terrain(terrain, reach: Reach | None = None, where: str = "terrain") -
     elif isinstance(terrain, (str, Path)):
         p = Path(terrain)
         try:
+            if p.stat().st_size > MAX_TERRAIN_BYTES:
+                raise ValueError(f"{p.stat().st_size} bytes; at most {MAX_TERRAIN_BYTES}")
             data = json.loads(p.read_text())
+        except RecursionError:
+            raise InputShapeError(f"{where}: {p} nests deeper than any terrain.json") from None
         except (OSError, UnicodeDecodeError, ValueError) as e:
             raise InputShapeError(f"{where}: cannot read {p} as JSON ({e})") from None
         where = str(p)
@@ -197,10 +224,17 @@ def parse_terrain(terrain, reach: Reach | None = None, where: str = "terrain") -
     if len(patches) < 3:
         raise InputShapeError(f"{where}.patches: {len(patches)} patches; need the 2 initial ones and "
                               f"at least one stepping patch")
+    if len(patches) > MAX_PATCHES:
+        raise InputShapeError(f"{where}.patches: {len(patches)} patches; at most {MAX_PATCHES} (2 initial + "
+                              f"{MAX_PATCHES - 2} steps); plan a longer walk as consecutive terrains")
     for key in ("terrain_id", "family"):
         if key in data and not isinstance(data[key], str):
             raise InputShapeError(f"{where}.{key}: expected a string, got {type(data[key]).__name__}")
     foot = reach.foot if reach is not None else (0.0, 0.0)
+    key = _terrain_key(data, patches, reach)
+    if key is not None and key in _CHECKED:  # the same terrain checked before: once per terrain
+        _CHECKED.move_to_end(key)
+        return _CHECKED[key]
     V = [check_patch_vertices(pv, f"{where}.patches[{i}]", foot) for i, pv in enumerate(patches)]
     if reach is not None:
         for i in range(2, len(V)):
@@ -217,9 +251,30 @@ def parse_terrain(terrain, reach: Reach | None = None, where: str = "terrain") -
             raise OutOfReachError(f"{where}.patches[0] and [1] (initial): {gap:.3f} m apart; the feet "
                                   f"reach {reach.horizontal:.3f} m")
     tid = str(data.get("terrain_id", "terrain"))
-    return Terrain(terrain_id=tid, family=str(data.get("family", "custom")),
-                   patches=tuple(_make_patch(v, patch_side(i), i) for i, v in enumerate(V)),
-                   split=str(data.get("split", "custom")))
+    t = Terrain(terrain_id=tid, family=str(data.get("family", "custom")),
+                patches=tuple(_make_patch(v, patch_side(i), i) for i, v in enumerate(V)),
+                split=str(data.get("split", "custom")))
+    if key is not None:
+        _CHECKED[key] = t
+        while len(_CHECKED) > 8:
+            _CHECKED.popitem(last=False)
+    return t
+
+
+_CHECKED: "OrderedDict[bytes, Terrain]" = OrderedDict()  # digest of a checked terrain -> its Terrain
+
+
+def _terrain_key(data: dict, patches, reach) -> bytes | None:
+    """Digest of everything parse_terrain's answer depends on; None (no caching) unless the
+    vertices are plain numbers (strings or booleans must meet the check every time)."""
+    try:
+        raw = np.asarray(patches)
+    except (TypeError, ValueError, OverflowError, RecursionError):
+        return None
+    if raw.dtype.kind not in "iuf" or raw.ndim != 3:
+        return None
+    meta = repr((data.get("terrain_id"), data.get("family"), data.get("split"), reach, raw.shape))
+    return hashlib.sha256(meta.encode() + np.ascontiguousarray(raw, dtype=float).tobytes()).digest()
 
 
 def terrain_to_json(t: Terrain) -> dict:
