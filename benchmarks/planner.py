@@ -76,7 +76,7 @@ print(json.dumps({{"load_s": t1 - t0, "first_plan_cycle_s": t3 - t2, "solve_s": 
     # the same inputs through the offline loop
     from pipeline.rhp.loop import RHPConfig, run_episode
 
-    pb = list(p.rhp(t, n_cycles, mode="baseline"))
+    pb = list(p.plan_episode(t, n_cycles, mode="baseline"))
     rows, _, _ = run_episode(t, RHPConfig(method=p.rhp_cfg["method"], prediction_steps=p.rhp_cfg["prediction_steps"],
                                           max_cycles=n_cycles), p.fcfg, p.scfg, p.robot, p.polytopes)
     diffs = [max(np.abs(c.footstep - r["footstep"]).max(), np.abs(c.phase_durations - r["phase_durations"]).max())

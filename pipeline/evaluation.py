@@ -109,7 +109,7 @@ def evaluate_rhp(planner, terrains, cfg: EvaluateConfig) -> list[dict]:
                                  fallback_cycles=0, median_solve_time_s=math.nan,
                                  note="release has no oracle (stage augment not published)"))
                 continue
-            cyc = list(planner.rhp(t, cfg.max_cycles, mode=mode, method=method, prediction_steps=ps))
+            cyc = list(planner.plan_episode(t, cfg.max_cycles, mode=mode, method=method, prediction_steps=ps))
             ok = [c.success for c in cyc]
             n_planned = min(cfg.max_cycles, t.n_steps - (ps if mode == "baseline" else 3))
             rows.append(dict(row, available=True, success=bool(cyc and all(ok) and len(cyc) == n_planned),

@@ -193,7 +193,7 @@ def model_card(man: dict, robot: dict, groups: list, fams: list, ctx) -> str:
              "`manifest.json`; `Planner.load` refuses a changed, missing or foreign file.", "",
              "## Load and plan", "", "```python", "from pipeline.planner import Planner",
              "planner = Planner.load(\"<this folder>\")",
-             "cycles = list(planner.rhp(\"pipeline/planner/sample_terrain.json\", n_cycles=4))", "```", "",
+             "cycles = list(planner.plan_episode(\"pipeline/planner/sample_terrain.json\", n_cycles=4))", "```", "",
              "or `python -m pipeline.planner plan --release <this folder> --terrain terrain.json`.", "",
              "## What it was built from", ""]
     for st, d in lin.items():  # every upstream stage (direct inputs and theirs)

@@ -33,14 +33,31 @@ import pyarrow.parquet as pq
 from omegaconf import DictConfig
 
 from pipeline.artifacts.store import Artifact, ArtifactError, ArtifactStore
-from pipeline.config import ConfigError, check_range, section, to_container
+from pipeline.config import ConfigError, check_range, check_unique, section, to_container
 from pipeline.parallel import (MapResult, StageFailure, Task, TaskFn, collect_table, failures_table,
                                map_shards, partition_tasks, task_times_table)
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 TRACKED_PACKAGES = ("casadi", "numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "torch", "joblib",
                     "hydra-core", "pybullet", "pin", "example-robot-data", "matplotlib", "tqdm")
-BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra", "cluster"}
+BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra", "cluster", "check_sizes"}
+# upper bounds on the settings that size the work (10-100x the thesis scale of experiment=paper):
+# beyond them a value is a typo (terrain.n_steps=100000000 takes 1 GB per worker before failing);
+# a cluster run past them says so with `+check_sizes=false`. "a.b.*": every value of a dict,
+# "a.b[]": every entry of a list.
+SIZE_LIMITS = {
+    "terrain.n_steps": 1000, "terrain.counts.*": 100_000, "terrain.test_counts.*": 100_000,
+    "kinematics.n_samples": 1_000_000, "kinematics.max_tries_factor": 10_000,
+    "gait_tasks.n_speeds": 1000, "gait_tasks.n_durations": 1000,
+    "gait_search.n_restarts": 10_000, "gait_search.n_phases": 12, "gait_search.knots_per_phase": 100,
+    "rhp.max_cycles": 1000, "formulation.knots_per_phase": 100, "solver.max_iter": 100_000,
+    "oracle.epochs": 100_000, "oracle.hidden[]": 4096, "oracle.batch_size": 1_000_000,
+    "augment.iterations": 100, "augment.max_recovery_cycles": 1000,
+    "gait_map.hidden_layers[]": 4096, "gait_map.max_iter": 1_000_000,
+    "validate.n_episodes": 10_000, "validate.max_cycles": 1000,
+    "ground_truth.max_terrains_per_family": 100_000, "lg_rollouts.max_terrains_per_family": 100_000,
+    "rollouts.max_terrains_per_family": 100_000,
+}
 VERIFY_MODES = ("full", "fast")  # every read of an artifact: size + sha256, or size only
 
 
@@ -95,6 +112,7 @@ class Stage:
     # checks across config sections (the stage's and its inputs'), run with the rest of the
     # config validation before any input is built: `check(typed_sections_by_key)`
     check: Callable[[dict[str, Any]], None] | None = None
+    in_all: bool = True  # run by `python -m pipeline all` (false: a diagnostic run on its own target)
 
     @property
     def module_name(self) -> str:
@@ -251,11 +269,93 @@ def validate(cfg: DictConfig, stages: Iterable[Stage], mods: dict[str, Any] | No
         for key, cls in st.config.items():
             if key not in typed:
                 typed[key] = section(cfg, key, cls)
+    check_sizes(typed, cfg.get("check_sizes", True))
     check_initial_state(typed)
+    check_selections(typed)
     for st in stages:
         if st.check is not None:
             st.check(typed)
     return typed
+
+
+def check_sizes(typed: dict[str, Any], enabled) -> None:
+    """SIZE_LIMITS, each naming its key and how to lift the bounds."""
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"check_sizes: got {enabled!r}; allowed: true, false")
+    if not enabled:
+        return
+    for key, hi in SIZE_LIMITS.items():
+        sec, _, attr = key.partition(".")
+        name = attr.rstrip("*[]").rstrip(".")
+        obj = typed.get(sec)
+        value = getattr(obj, name, None) if obj is not None else None
+        if value is None:
+            continue
+        if key.endswith(".*"):
+            items = [(f"{sec}.{name}.{k}", v) for k, v in dict(value).items()]
+        elif key.endswith("[]"):
+            items = [(f"{sec}.{name}[{i}]", v) for i, v in enumerate(value)]
+        else:
+            items = [(key, value)]
+        for k, v in items:
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and v > hi:
+                raise ConfigError(f"{k}: got {v}; at most {hi} (a size past it is most likely a typo; a run "
+                                  f"meant to be this large sets +check_sizes=false)")
+
+
+def check_selections(typed: dict[str, Any]) -> None:
+    """What a stage selects from its inputs exists, checked before the inputs are built: terrain
+    families listed once and sampled at all in the chosen split, enough terrains per family for
+    the oracle's train / validation split, a gait map to seed from."""
+    terr = typed.get("terrain")
+    avail = None
+    if terr is not None:
+        from pipeline.terrain.sampling import split_of, terrain_ids
+
+        try:
+            ids = terrain_ids(dict(terr.counts), dict(getattr(terr, "test_counts", {}) or {}))
+        except TypeError:  # an older two-argument-free signature
+            ids = terrain_ids(dict(terr.counts))
+        avail = {}
+        for fam, tid in ids:
+            avail.setdefault((fam, split_of(tid, terr.test_fraction)), 0)
+            avail[(fam, split_of(tid, terr.test_fraction))] += 1
+
+    def n_terrains(fam, split):
+        return sum(n for (f, s), n in avail.items() if f == fam and split in (s, "all"))
+
+    for sec in ("ground_truth", "lg_rollouts"):
+        obj = typed.get(sec)
+        fams = getattr(obj, "families", None)
+        if fams is None:
+            continue
+        if not list(fams):
+            raise ConfigError(f"{sec}.families: empty; give at least one terrain family")
+        check_unique(f"{sec}.families", list(fams))
+        split = getattr(obj, "split", "all")
+        if avail is not None:
+            for fam in fams:
+                if n_terrains(fam, split) == 0:
+                    raise ConfigError(f"{sec}.families: {fam!r} has no {split} terrain (terrain.counts "
+                                      f"{dict(terr.counts)}, terrain.test_fraction {terr.test_fraction:g}); "
+                                      f"sampled families: {sorted({f for f, _ in avail})}")
+    gt, oracle = typed.get("ground_truth"), typed.get("oracle")
+    if avail is not None and gt is not None and oracle is not None and hasattr(oracle, "min_terrains"):
+        for fam in gt.families:
+            n = n_terrains(fam, gt.split)
+            if gt.max_terrains_per_family > 0:
+                n = min(n, gt.max_terrains_per_family)
+            if n < oracle.min_terrains:
+                raise ConfigError(f"oracle.min_terrains: {oracle.min_terrains}, but the ground truth holds at most "
+                                  f"{n} {fam} terrain(s) (terrain.counts, ground_truth.split "
+                                  f"{gt.split!r}, ground_truth.max_terrains_per_family {gt.max_terrains_per_family})")
+    gs = typed.get("gait_search")
+    seed_map = str(getattr(gs, "seed_map", "") or "")
+    if seed_map:
+        p = Path(seed_map)
+        if not (p if p.is_absolute() else Path.cwd() / p).is_dir() and not (REPO_ROOT / p).is_dir():
+            raise ConfigError(f"gait_search.seed_map: {seed_map!r} is not a folder (a published gait map "
+                              f"group folder, e.g. <store>/gait-map/<version>/<group>)")
 
 
 def check_initial_state(typed: dict[str, Any]) -> None:
@@ -510,6 +610,8 @@ def run_by_name(name: str, cfg: DictConfig) -> Artifact:
 
 def run_all(cfg: DictConfig, names: list[str] | None = None) -> list[Artifact]:
     mods = registry()
+    if names is None:
+        names = [n for n, m in mods.items() if m.STAGE.in_all]
     order = topological_order(mods, names)
     validate(cfg, [mods[n].STAGE for n in order], mods)  # fail before any work
     return [mods[n].run(cfg) for n in order]

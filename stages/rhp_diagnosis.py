@@ -79,6 +79,7 @@ STAGE = Stage(
     config={"diagnosis": DiagnosisConfig, "rhp": RHPConfig, "formulation": FormulationConfig, "solver": SolverConfig},
     outputs=("anatomy.parquet", "cycles.parquet", "episodes.parquet", "report.md", "anatomy.csv", "ceiling.csv"),
     description="failure anatomy (solver vs not found) and the perfect-oracle ceiling of LG-RHP",
+    in_all=False,  # a diagnosis of the finished store: `make rhp-diagnosis` (~5-10 min on the demo)
 )
 
 

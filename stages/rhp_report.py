@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from pipeline.rhp.report import (lg_timing_table, plot_episode, plot_solve_time_vs_budget, success_table, timing_table,
+from pipeline.rhp.report import (fallback_table, lg_timing_table, plot_episode, plot_solve_time_vs_budget, success_table, timing_table,
                                  to_markdown)
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import terrain_from_rows
@@ -12,7 +12,7 @@ STAGE = Stage(
     name="rhp-report",
     inputs=("rollouts", "terrains", "lg-rollouts", "augment"),
     config={},
-    outputs=("report.md", "success.csv", "timing.csv", "lg_timing.csv", "episode.png", "solve_time_vs_budget.png",
+    outputs=("report.md", "success.csv", "timing.csv", "lg_timing.csv", "fallback.csv", "episode.png", "solve_time_vs_budget.png",
              "augment_success_per_iteration.png"),
     description="Tables 2/5 (success offline/online), 3, 4 (solve time vs budget), 6 (augmentation) + figures",
 )
@@ -27,7 +27,10 @@ def compute(ctx: StageContext) -> dict:
     success.to_csv(ctx.out_dir / "success.csv", index=False)
     timing.to_csv(ctx.out_dir / "timing.csv", index=False)
     lg_timing.to_csv(ctx.out_dir / "lg_timing.csv", index=False)
-    (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, aug.file("table6.md").read_text()))
+    fallback = fallback_table(cycles)
+    fallback.to_csv(ctx.out_dir / "fallback.csv", index=False)
+    (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, aug.file("table6.md").read_text(),
+                                                       fallback))
     import shutil
     shutil.copy2(aug.file("success_per_iteration.png"), ctx.out_dir / "augment_success_per_iteration.png")
     # the figure shows the longest successful baseline episode (else the longest episode)

@@ -114,7 +114,7 @@ class Block(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Block())
 from pipeline.planner import Planner
 p = Planner.load({str(release["folder"])!r})
-cycles = list(p.rhp({str(SAMPLE)!r}, n_cycles=2, mode="baseline"))
+cycles = list(p.plan_episode({str(SAMPLE)!r}, n_cycles=2, mode="baseline"))
 assert len(cycles) == 2 and all(c.success and c.verified for c in cycles), [c.summary() for c in cycles]
 if p.oracle is not None:  # the published oracle runs too (its quality is the smoke model's)
     lg = p.plan_cycle(p.initial_state({str(SAMPLE)!r}), {str(SAMPLE)!r})
@@ -136,7 +136,7 @@ def test_same_plans_as_the_offline_loop(release):
 
     p = Planner.load(release["folder"])
     t = p.check_terrain(SAMPLE)
-    cycles = list(p.rhp(t, n_cycles=4, mode="baseline"))
+    cycles = list(p.plan_episode(t, n_cycles=4, mode="baseline"))
     rc = RHPConfig(method="baseline", prediction_steps=1, max_cycles=4)
     rows, ep, _ = run_episode(t, rc, p.fcfg, p.scfg, p.robot, p.polytopes)
     assert ep["success"] and len(rows) == len(cycles) == 4
@@ -149,7 +149,7 @@ def test_same_plans_as_the_offline_loop(release):
         net = p.oracle.network_for(t.family)
         rows_lg, _, _ = run_episode(t, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=4), p.fcfg,
                                     p.scfg, p.robot, p.polytopes, oracle=net)
-        lg = list(p.rhp(t, n_cycles=4, mode="lg-fallback"))
+        lg = list(p.plan_episode(t, n_cycles=4, mode="lg-fallback"))
         assert len(lg) == len(rows_lg) >= 1
         for c, r in zip(lg, rows_lg):
             assert c.success == r["success"] and c.fallback_used == r["fallback_used"]
@@ -206,18 +206,18 @@ def test_lg_cycles_and_fallback(release):
     p = Planner.load(release["folder"])
     t = p.check_terrain(SAMPLE)
     p.oracle = _replay(p, t, 3)
-    lg = list(p.rhp(t, n_cycles=3, mode="lg-fallback"))
+    lg = list(p.plan_episode(t, n_cycles=3, mode="lg-fallback"))
     assert len(lg) == 3 and all(c.success and c.verified for c in lg), [c.summary() for c in lg]
     assert all(c.mode == "lg-fallback" and not c.fallback_used and not c.fallback_link for c in lg), \
         [c.summary() for c in lg]
     for c in lg:  # the replayed ground truth is tracked (eq. 25 weight 1e4)
         assert np.linalg.norm(c.footstep - np.asarray(c.local_objective["footstep"])) < 0.02
     p.oracle = _replay(p, t, 2, bad=True)
-    fb = list(p.rhp(t, n_cycles=2, mode="lg-fallback"))
+    fb = list(p.plan_episode(t, n_cycles=2, mode="lg-fallback"))
     assert len(fb) == 2 and all(c.success and c.fallback_used and c.fallback_link in ("lg-wide", "baseline-1")
                                 and c.lg_status for c in fb), [c.summary() for c in fb]
     p.oracle.k = 0
-    only = list(p.rhp(t, n_cycles=2, mode="lg"))
+    only = list(p.plan_episode(t, n_cycles=2, mode="lg"))
     assert len(only) == 1 and not only[0].success and only[0].mode == "lg"
 
 
@@ -449,7 +449,7 @@ def test_online_closed_loop_walks_talos_in_pybullet(release):
     p = Planner.load(release["folder"])
     t = p.check_terrain(SAMPLE)
     cfg = SimConfig(settle_time=0.3)
-    ref = list(p.rhp(t, n_cycles=2, mode="baseline"))
+    ref = list(p.plan_episode(t, n_cycles=2, mode="baseline"))
     assert len(ref) == 2 and all(c.success for c in ref)
     m0, _, _, c0 = simulate_online(p, t, cfg, mode="baseline", n_cycles=2, feedback=())
     assert not m0["fell"] and m0["plan_success"] and m0["steps_landed"] == 2, m0
@@ -511,3 +511,15 @@ def test_validate_online_task_row_fits_the_episode_schema(release):
     from pipeline.checks import ConfigError
     with pytest.raises(ConfigError, match="validate.online_methods"):
         ValidateConfig(online_methods=["lgg"])
+
+
+def test_a_terrain_without_a_known_family_is_refused_for_the_oracle(release):
+    """Without its family the planner would take another family's oracle and eq. 26 slack."""
+    p = Planner.load(release["folder"])
+    assert p.oracle is not None and p.oracle.families == ["large", "moderate"]
+    d = json.loads(SAMPLE.read_text())
+    d.pop("family")
+    with pytest.raises(InputShapeError, match=r"terrain.family: got 'custom'; this release has oracles for"):
+        p.plan_cycle(p.initial_state(d), d, mode="lg")
+    base = p.plan_cycle(p.initial_state(d), d, mode="baseline")  # the baseline needs no family
+    assert base.mode == "baseline"

@@ -74,7 +74,7 @@ def main(argv=None) -> int:
             return 0
         terrain = planner.check_terrain(a.terrain)
         cycles = []
-        for c in planner.rhp(terrain, a.cycles, mode=a.mode):
+        for c in planner.plan_episode(terrain, a.cycles, mode=a.mode):
             cycles.append(c)
             print(json.dumps(c.summary()))
     except (PlannerInputError, ReleaseError) as e:

@@ -6,8 +6,13 @@ the same plan as the rollouts, with no copy of the formulation."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pipeline.formulations.centroidal import CentroidalSolution
+    from pipeline.planner.inputs import PlannerState
 
 
 def switching_times_of(phase_durations) -> np.ndarray:
@@ -35,8 +40,8 @@ class CycleResult:
     time: np.ndarray  # (K+1,) knot times of the execution step, s
     com: np.ndarray  # (K+1, 3) m
     com_vel: np.ndarray  # (K+1, 3) m/s
-    angular_momentum: np.ndarray  # (K+1, 3) kg m^2/s
-    forces: np.ndarray  # (K, 8, 3) contact forces per point (L0..L3, R0..R3), patch frame, N
+    L: np.ndarray  # (K+1, 3) kg m^2/s, angular momentum about the CoM
+    forces_patch: np.ndarray  # (K, 8, 3) N per contact slot (L0..L3, R0..R3), each patch's frame [t_x t_y n]
     active: np.ndarray  # (K, 8) bool
     footstep: np.ndarray  # (3,) landing position of the swing foot, m
     phase_durations: np.ndarray  # (3,) s
@@ -48,8 +53,8 @@ class CycleResult:
     oracle_time: float = 0.0  # s: oracle features + forward pass (part of solve_time)
     warm_start: bool = False
     retried_cold: bool = False
-    next_state: object = None  # PlannerState after executing this cycle (None if failed)
-    solution: object = field(default=None, repr=False)  # CentroidalSolution
+    next_state: "PlannerState | None" = None  # the state after executing this cycle (None if failed)
+    solution: "CentroidalSolution | None" = field(default=None, repr=False)  # the whole horizon's plan
 
     @property
     def switching_times(self) -> np.ndarray:

@@ -2,7 +2,7 @@
 
     from pipeline.planner import Planner
     planner = Planner.load("artifacts/publish")           # the LATEST release, hashes verified
-    for cycle in planner.rhp("pipeline/planner/sample_terrain.json", n_cycles=4):
+    for cycle in planner.plan_episode("pipeline/planner/sample_terrain.json", n_cycles=4):
         print(cycle.summary())
 
 Modes of a cycle: "lg-fallback" (default when the release has an oracle): the locally-guided
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,15 +39,40 @@ def _tuples(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
 
 
+@dataclass(frozen=True)
+class ReleaseContents:
+    """What a verified release holds, as the planner uses it (the model: constant across solves)."""
+
+    folder: Path
+    manifest: dict
+    robot: RobotModel
+    polytopes: KinematicPolytopes
+    formulation: FormulationConfig
+    solver: SolverConfig
+    rhp: dict  # planner.json's rhp settings (baseline method, fallback chain, eq. 26 slack per family)
+    gait_groups: list = field(default_factory=list)
+    gait_models: dict = field(default_factory=dict)
+    oracle: object = None  # ReleaseOracle, or None for a release without one
+
+
 class Planner:
-    def __init__(self, folder: Path, manifest: dict, robot: RobotModel, polytopes: KinematicPolytopes,
-                 fcfg: FormulationConfig, scfg: SolverConfig, rhp: dict, gait_groups: list, gait_models: dict,
-                 oracle=None):
-        self.folder, self.manifest = folder, manifest
-        self.robot, self.polytopes, self.fcfg, self.scfg, self.rhp_cfg = robot, polytopes, fcfg, scfg, rhp
-        self.gait_groups, self.gait_models = gait_groups, gait_models
-        self.oracle = oracle  # anything with local_objective(CycleInputs) -> dict (see planner.oracle)
-        self.reach = Reach.from_polytopes(polytopes, (robot.foot_length, robot.foot_width))
+    """A published release loaded for online planning.
+
+    Build it with `Planner.load(path)` (every file's sha256 checked). Locomotion: `plan_episode`
+    runs the receding-horizon loop on a terrain and yields one `CycleResult` per cycle;
+    `plan_cycle` plans one cycle from a `PlannerState`. Gaits: `select_gait` picks the gait map's
+    pattern for a task and solves its warm-started periodic TO. Terrains and states are JSON-like
+    dicts (pipeline/planner/schema/planner-input.schema.json) or the parsed objects; bad inputs raise
+    PlannerInputError subclasses naming the field."""
+
+    def __init__(self, contents: ReleaseContents):
+        c = contents
+        self.folder, self.manifest = c.folder, c.manifest
+        self.robot, self.polytopes, self.fcfg, self.scfg, self.rhp_cfg = c.robot, c.polytopes, c.formulation, c.solver, c.rhp
+        self.gait_groups, self.gait_models = c.gait_groups, c.gait_models
+        self.oracle = c.oracle  # ReleaseOracle: the family's network (pipeline.planner.oracle)
+        rhp = c.rhp
+        self.reach = Reach.from_polytopes(c.polytopes, (c.robot.foot_length, c.robot.foot_width))
         from pipeline.rhp.loop import RHPConfig  # numpy + casadi (the loop the rollouts run)
 
         rc = {k: (tuple(v) if isinstance(v, list) else v) for k, v in rhp.items()
@@ -90,7 +115,7 @@ class Planner:
         fams = man.get("oracle_families") or []
         if fams:
             oracle = ReleaseOracle.load(folder / "oracle", list(fams))
-        return cls(folder, man, robot, polytopes, fcfg, scfg, rhp, groups, models, oracle)
+        return cls(ReleaseContents(folder, man, robot, polytopes, fcfg, scfg, rhp, groups, models, oracle))
 
     @property
     def name(self) -> str:
@@ -138,10 +163,18 @@ class Planner:
             self._memory = cyc.Memory(terrain_key=key)
         return self._cycle(st, t, mode, method, ps, self._memory)
 
-    def rhp(self, terrain, n_cycles: int | None = None, mode: str | None = None, method: str | None = None,
-            prediction_steps: int | None = None, state=None):
-        """Run the RHP loop from the initial state (or `state`); yields each CycleResult, stops
-        after n_cycles (default: as many as the terrain has patches for) or at a failed cycle."""
+    def rhp(self, *args, **kwargs):
+        """Deprecated alias of `plan_episode` (kept for one release)."""
+        import warnings
+
+        warnings.warn("Planner.rhp is deprecated; use Planner.plan_episode", DeprecationWarning, stacklevel=2)
+        return self.plan_episode(*args, **kwargs)
+
+    def plan_episode(self, terrain, n_cycles: int | None = None, mode: str | None = None, method: str | None = None,
+                     prediction_steps: int | None = None, state=None):
+        """Run the receding-horizon loop from the initial state (or `state`); yields each
+        CycleResult, stops after n_cycles (default: as many as the terrain has patches for) or at
+        a failed cycle."""
         t = self.check_terrain(terrain)
         mode, method, ps = self.resolve_method(mode, method, prediction_steps)
         st = self.initial_state(t) if state is None else check_state(state, t, self.reach)
@@ -184,7 +217,10 @@ class Planner:
                 raise InputShapeError(f"state.step: {i}; the oracle needs {N_PREVIEW} patches from the landing "
                                       f"patch on (terrain.patches[{2 + i}..{1 + i + N_PREVIEW}]), the terrain has "
                                       f"{len(t.patches)}")
-            net = self.oracle.network_for(t.family) if hasattr(self.oracle, "network_for") else self.oracle
+            try:
+                net = self.oracle.network_for(t.family) if hasattr(self.oracle, "network_for") else self.oracle
+            except ValueError as e:  # UnknownFamilyError: another family's oracle and eq. 26 slack
+                raise InputShapeError(str(e)) from None
             g = plan_guided_cycle(mode, net, t, i, st.x, swing, feet, foot_patch, rc, self.fcfg, self.scfg,
                                   self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built)
             att, lo, oracle_time, spent, lg_status = g.attempt, g.local_objective, g.oracle_time, g.wall_time, g.lg_status
@@ -227,7 +263,7 @@ class Planner:
             prediction_steps=att.built.shape.prediction_steps, status=res.status, success=ok,
             verified=bool(rep is not None and rep.passed), verification="no solution" if rep is None else rep.summary(),
             solve_time=float(spent), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
-            angular_momentum=L, forces=forces, active=active, footstep=step, phase_durations=T,
+            L=L, forces_patch=forces, active=active, footstep=step, phase_durations=T,
             cost=float(res.f) if np.isfinite(res.f) else math.nan, local_objective=lo_d, lg_status=lg_status,
             fallback_used=bool(link), fallback_link=link, oracle_time=float(oracle_time), warm_start=bool(att.warm),
             retried_cold=bool(att.retried),

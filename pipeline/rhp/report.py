@@ -135,11 +135,32 @@ def lg_timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def fallback_table(cycles: pd.DataFrame) -> pd.DataFrame:
+    """lg-fallback (ours): per family and split, the cycles the LG solve planned, those each link
+    of the fallback chain rescued, those nothing planned, and the online rate at budgets f = 1 and
+    0.25 (a cycle is online if the whole chain it ran fit in f x its budget)."""
+    cy = cycles[cycles.method == "lg-fallback"]
+    if "fallback_link" not in cy:
+        cy = cy.assign(fallback_link=np.where(cy.fallback_used, "baseline-1", ""))
+    rows = []
+    for (fam, split), g in cy.groupby(["family", "split"], sort=True):
+        timed = g[g.time_budget.notna()]
+        link = g.fallback_link.fillna("")
+        row = {"family": fam, "split": split, "cycles": len(g), "lg": int((g.success & (link == "")).sum())}
+        for name in ("lg-wide", "baseline-1", "baseline-2"):
+            row[name] = int((g.success & (link == name)).sum())
+        row["failed"] = int((~g.success).sum())
+        for f in (1.0, 0.25):
+            row[f"online_f{int(100 * f):03d}"] = _pct(timed.success & (timed.solve_time < f * timed.time_budget))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 THESIS_TABLE4 = {"moderate": (0.37, 0.19, 1.97, 0.23), "large": (0.36, 0.23, 2.01, 0.48)}
 
 
 def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataFrame | None = None,
-                table6: str = "") -> str:
+                table6: str = "", fallback: pd.DataFrame | None = None) -> str:
     def f(x):
         return "-" if pd.isna(x) else f"{x:.2f}%"
 
@@ -195,6 +216,15 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataF
                        f"{r.solve_time_std:.3f}{ts} | {r.solve_time_median:.3f} / {r.solve_time_p90:.3f} | "
                        f"{1000 * r.oracle_time_median:.3f} | {r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f}{tb} | "
                        f"{100 * r.budget_used_mean:.1f}% |")
+    if fallback is not None and len(fallback):
+        out += ["", "## lg-fallback's chain (ours): which link planned each cycle", "",
+                "After a failed LG cycle the chain tries lg-wide (eq. 26 slack widened), baseline-1, baseline-2, "
+                "each from the same start state. Online at f: the whole chain the cycle ran fit in f x its budget.", "",
+                "| terrain | split | cycles | LG | lg-wide | baseline-1 | baseline-2 | failed | online f=1 | online f=0.25 |",
+                "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in fallback.itertuples():
+            out.append(f"| {r.family} | {r.split} | {r.cycles} | {r.lg} | {getattr(r, '_5')} | {getattr(r, '_6')} | "
+                       f"{getattr(r, '_7')} | {r.failed} | {r.online_f100:.1f}% | {r.online_f025:.1f}% |")
     if table6:
         out += ["", table6.replace("# Incremental", "## Incremental")]
     return "\n".join(out) + "\n"
