@@ -208,8 +208,9 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
         if t["method"] == "lg" and t["evaluated_on"] == "test":
             rows.append(
                 [
-                    f"LG-RHP cycle solve time, {t['family']}, test: median / p90 [s]",
-                    f"{fmt(t['solve_time_median'], 3)} / {fmt(t['solve_time_p90'], 3)}",
+                    f"LG-RHP cycle time, {t['family']}, test, all cycles: median / p90 [s]",
+                    f"{fmt(t.get('all_solve_time_median', float('nan')), 3)} / "
+                    f"{fmt(t.get('all_solve_time_p90', float('nan')), 3)}",
                     f"{THESIS_TABLE4[t['family']][0]:.2f} mean"
                     if t["family"] in THESIS_TABLE4
                     else "-",
@@ -376,8 +377,8 @@ def rhp_section(store: Store) -> list[str]:
     lg = store.csv("rhp-report", "lg_timing.csv") or []
     if lg:
         out += [
-            "LG-RHP cycles that converged online (thesis Table 4: solve time / time budget, mean +/- std, in "
-            "brackets) [s]:",
+            "LG-RHP cycle time (thesis Table 4: solve time / time budget of the cycles that converged online, "
+            "mean +/- std, in brackets) [s]; 'all cycles' counts every cycle run, failed and late ones included:",
             "",
         ]
         rows = []
@@ -392,6 +393,8 @@ def rhp_section(store: Store) -> list[str]:
                     f"{fmt(t['solve_time_mean'], 3)} +/- {fmt(t['solve_time_std'], 3)}"
                     + (f" ({th[0]:.2f} +/- {th[1]:.2f})" if th else ""),
                     f"{fmt(t['solve_time_median'], 3)} / {fmt(t['solve_time_p90'], 3)}",
+                    f"{fmt(t.get('all_solve_time_median', float('nan')), 3)} / "
+                    f"{fmt(t.get('all_solve_time_p90', float('nan')), 3)} ({t.get('all_cycles', '-')})",
                     f"{fmt(t['time_budget_mean'], 2)} +/- {fmt(t['time_budget_std'], 2)}"
                     + (f" ({th[2]:.2f} +/- {th[3]:.2f})" if th else ""),
                 ]
@@ -401,9 +404,10 @@ def rhp_section(store: Store) -> list[str]:
                 "terrain",
                 "method",
                 "terrains",
-                "cycles",
-                "solve time",
-                "median / p90",
+                "cycles converged online",
+                "solve time, converged online",
+                "median / p90, converged online",
+                "median / p90, all cycles (cycles)",
                 "time budget",
             ],
             rows,
@@ -480,6 +484,16 @@ def evaluate_section(store: Store) -> list[str]:
     ]
     f = store.file("evaluate", "report.md")
     return out + ((demote(f.read_text(), 2)[1:] + [""]) if f else [])
+
+
+def diagnosis_section(store: Store) -> list[str]:
+    """rhp-diagnosis (not part of make all): failure anatomy and the perfect-oracle ceiling."""
+    f = store.file("rhp-diagnosis", "report.md")
+    if f is None:
+        return []
+    out = ["## Why LG-RHP fails: failure anatomy and the perfect-oracle ceiling", "",
+           source("rhp-diagnosis", store.manifest("rhp-diagnosis"), "From"), ""]
+    return out + demote(f.read_text(), 2)[1:] + [""]
 
 
 def validate_section(store: Store) -> list[str]:
@@ -676,7 +690,8 @@ def render(
     ) + [""]
     lines += provenance_section(store, bench, list(STAGES))
     lines += (
-        rhp_section(store) + augment_section(store) + gait_section(store) + evaluate_section(store)
+        rhp_section(store) + diagnosis_section(store) + augment_section(store) + gait_section(store)
+        + evaluate_section(store)
     )
     lines += (
         validate_section(store) + bench_section(bench, out_dir) + figures_section(store, out_dir)
