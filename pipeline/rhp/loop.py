@@ -30,7 +30,7 @@ from pipeline.solvers.nlp import SolverConfig
 from pipeline.terrain.geometry import Terrain
 
 # locally-guided RHP (thesis ch. 6.2.3): the execution horizon alone towards the oracle's local
-# objective; "lg-fallback" (ours) re-plans a failed cycle with the baseline 1-step-prediction RHP
+# objective; "lg-fallback" (ours) re-plans a failed cycle through rhp.fallback_chain (pipeline.rhp.guided)
 GUIDED_METHODS = ("lg", "lg-fallback")
 RHP_METHODS = METHODS + GUIDED_METHODS
 
@@ -102,7 +102,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
     on_cycle: optional callable(built, problem, parameters, solve_result, solution, landing patches,
     foot patches (side -> Patch)), called after every verified cycle (benchmarks re-solve the same
     NLP from it). oracle: for the locally-guided methods (`lg`, `lg-fallback`), an object whose
-    `predict(inputs (85,))` returns the 14 outputs of pipeline.oracle.features. initial_state:
+    `predict(inputs (85,))` returns the 14 outputs of pipeline.oracle.features, or a perfect oracle
+    (pipeline.rhp.perfect_oracle: `local_objective(...)` from the ground truth). initial_state:
     start mid-terrain (DAgger recovery): dict(cycle, x, foot_pos, foot_patch_index). stop_when:
     optional callable(cycle row) -> bool; True after a successful cycle ends the episode there
     (a recovery that rejoined the ground truth), counted as a success."""
