@@ -62,6 +62,10 @@ class SolverConfig:
             raise ConfigError(f"solver.extra: got {self.extra!r}; give a mapping of solver options")
         if self.name == "ipopt":
             check_ipopt_options(self)
+        elif self.name == "fatrop":  # fatrop's own option registry, before work
+            from pipeline.solvers.fatrop import check_fatrop_options
+
+            check_fatrop_options(self)
 
 
 def _ipopt_rejects(opts_repr: str, ipopt: dict) -> str | None:
@@ -168,10 +172,10 @@ def _options(cfg: SolverConfig, warm: bool) -> dict:
             ip["warm_start_slack_bound_push"] = cfg.warm_bound_push
         ip.update(cfg.extra)
         return {"expand": True, "print_time": False, "ipopt": ip, "error_on_fail": False}
-    # fatrop: structure detection from the NLP's variable / constraint order
-    return {"expand": True, "print_time": False, "error_on_fail": False,
-            "structure_detection": "auto", "fatrop": {"max_iter": cfg.max_iter, "tol": cfg.tol,
-                                                      "print_level": cfg.print_level, **cfg.extra}}
+    # fatrop: on the stage-wise form, structure given explicitly (pipeline.solvers.fatrop)
+    from pipeline.solvers.fatrop import fatrop_options
+
+    return {"fatrop": fatrop_options(cfg)}
 
 
 def derivative_functions(built) -> dict:
@@ -194,13 +198,15 @@ def derivative_functions(built) -> dict:
 
 def get_solver(built, cfg: SolverConfig, warm: bool):
     """casadi nlpsol for `built` (a BuiltNLP), cached on it per (solver, warm, options)."""
+    if cfg.name == "fatrop":  # the stage-wise form's solver (cached on it)
+        from pipeline.solvers.fatrop import get_fatrop_solver
+
+        return get_fatrop_solver(built, cfg)
     key = (cfg.name, warm, repr(sorted(_options(cfg, warm).items(), key=lambda t: t[0])))
     if key not in built.solvers:
         opts = _options(cfg, warm)
         if cfg.name == "ipopt" and isinstance(built.nlp["x"], ca.SX):
             opts.update(derivative_functions(built))
-        if cfg.name == "fatrop":  # structure detection needs the equality rows of g
-            opts["equality"] = [bool(e) for e in np.asarray(built.lbg) == np.asarray(built.ubg)]
         built.solvers[key] = ca.nlpsol(f"rhp_{cfg.name}", cfg.name, built.nlp, opts)
     return built.solvers[key]
 
@@ -208,6 +214,10 @@ def get_solver(built, cfg: SolverConfig, warm: bool):
 def solve(built, cfg: SolverConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, lam_x0=None,
           warm: bool = False) -> SolveResult:
     """Solve once. Never raises for solver trouble: the status string says what happened."""
+    if cfg.name == "fatrop":  # the primal guess only: fatrop takes no multipliers here
+        from pipeline.solvers.fatrop import solve_fatrop
+
+        return solve_fatrop(built, cfg, p, x0)
     warm = bool(warm and cfg.name == "ipopt")
     try:
         S = get_solver(built, cfg, warm)
