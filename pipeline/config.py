@@ -100,6 +100,9 @@ def compose(overrides: list[str] | None = None, config_name: str = "config") -> 
         msg = str(e)
         if msg.startswith("Could not override"):
             key = msg.split("'")[1]
+            fixed = _as_addition(overrides, key)
+            if fixed is not None:  # a setting of the section's dataclass the YAML files do not list
+                return compose(fixed, config_name)
             msg = f"{key}: unknown config key. " + _allowed_near(key, config_name)
         elif msg.startswith("Error merging override") and e.__cause__ is not None:
             # Hydra keeps the reason (wrong type, not a dict, ...) in the cause only
@@ -109,6 +112,25 @@ def compose(overrides: list[str] | None = None, config_name: str = "config") -> 
     except OmegaConfBaseException as e:
         raise ConfigError(str(e).splitlines()[0]) from None
     return cfg
+
+
+def _as_addition(overrides: list[str], key: str) -> list[str] | None:
+    """`overrides` with `key=...` turned into `+key=...` when `key` is a field of its section's
+    dataclass (e.g. gait_search.per_model, absent from configs/solver/bonmin.yaml): a legal
+    setting is not an unknown key. None when it is not such a field."""
+    section_key, _, leaf = key.partition(".")
+    if not leaf or "." in leaf:
+        return None
+    try:
+        from pipeline.stage import registry
+
+        classes = {cls for m in registry().values() for k, cls in m.STAGE.config.items() if k == section_key}
+    except Exception:  # noqa: BLE001 - no registry (a bare checkout): keep Hydra's verdict
+        return None
+    if not any(leaf in {f.name for f in dataclasses.fields(c)} for c in classes):
+        return None
+    out = [f"+{o}" if o.split("=", 1)[0] == key else o for o in overrides]
+    return out if out != overrides else None
 
 
 def replace_dict_overrides(cfg: DictConfig, overrides: list[str]) -> None:

@@ -33,8 +33,10 @@ class PublishConfig:
     prediction_steps: int = 1
 
     def __post_init__(self):
-        if not isinstance(self.name, str) or not self.name or any(c in self.name for c in "/\\\n"):
-            raise ConfigError(f"publish.name: got {self.name!r}; allowed: a non-empty tag without / or newlines")
+        if (not isinstance(self.name, str) or not self.name.strip() or self.name != self.name.strip()
+                or any(c in self.name for c in "/\\\n")):
+            raise ConfigError(f"publish.name: got {self.name!r}; allowed: a non-blank tag without / or newlines "
+                              f"and without leading or trailing spaces")
         check_range("publish.method", self.method, choices=METHODS)
         check_range("publish.prediction_steps", self.prediction_steps, lo=0, hi=5)
 

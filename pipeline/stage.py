@@ -349,6 +349,12 @@ def check_selections(typed: dict[str, Any]) -> None:
                 raise ConfigError(f"oracle.min_terrains: {oracle.min_terrains}, but the ground truth holds at most "
                                   f"{n} {fam} terrain(s) (terrain.counts, ground_truth.split "
                                   f"{gt.split!r}, ground_truth.max_terrains_per_family {gt.max_terrains_per_family})")
+    aug, rhp = typed.get("augment"), typed.get("rhp")
+    if aug is not None and rhp is not None and getattr(aug, "cycles_before", None):
+        for k in aug.cycles_before:
+            if k > rhp.max_cycles:
+                raise ConfigError(f"augment.cycles_before: {k} cycles before a failure is more than an episode "
+                                  f"has (rhp.max_cycles {rhp.max_cycles}); allowed: 1 .. {rhp.max_cycles}")
     gs = typed.get("gait_search")
     seed_map = str(getattr(gs, "seed_map", "") or "")
     if seed_map:

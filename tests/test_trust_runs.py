@@ -60,3 +60,46 @@ def test_unphysical_initial_state_is_refused_before_work(make_cfg, override, key
 def test_the_default_initial_state_passes(make_cfg):
     mods = st.registry()
     st.validate(make_cfg("rhp.initial_com=[0.05,0,0.8]", "rhp.initial_foot_y=0.12"), [mods["rollouts"].STAGE], mods)
+
+
+@pytest.mark.parametrize("stage, override, key", [
+    ("ground-truth", "ground_truth.families=[moderate,moderate]", "ground_truth.families"),
+    ("lg-rollouts", "lg_rollouts.families=[moderate,moderate]", "lg_rollouts.families"),
+    ("ground-truth", "ground_truth.families=[flat]", "ground_truth.families"),
+    ("lg-rollouts", "lg_rollouts.families=[]", "lg_rollouts.families"),
+    ("train-oracle", "oracle.min_terrains=100", "oracle.min_terrains"),
+    ("gait-search", "gait_search.seed_map=/nonexistent/map", "gait_search.seed_map"),
+    ("terrains", "terrain.n_steps=100000000", "terrain.n_steps"),
+    ("terrains", "terrain.counts={moderate:100000000}", "terrain.counts.moderate"),
+    ("kinematics", "kinematics.n_samples=100000000", "kinematics.n_samples"),
+    ("terrains", "+check_sizes=maybe", "check_sizes"),
+])
+def test_selections_and_sizes_fail_before_any_input_is_built(make_cfg, stage, override, key):
+    cfg = make_cfg(override)
+    with pytest.raises(ConfigError, match=key):
+        st.run_by_name(stage, cfg)
+    assert st.store_of(cfg).stages() == []  # nothing ran, no input was built
+
+
+def test_a_size_bound_is_lifted_by_its_named_key(make_cfg):
+    mods = st.registry()
+    st.validate(make_cfg("terrain.n_steps=1500", "+check_sizes=false"), [mods["terrains"].STAGE], mods)
+
+
+def test_a_dataclass_setting_missing_from_the_yaml_is_legal(make_cfg):
+    cfg = make_cfg("gait_search.per_model={half_cheetah: {method: exhaustive}}")
+    mods = st.registry()
+    typed = st.validate(cfg, [mods["gait-search"].STAGE], mods)
+    assert typed["gait_search"].for_model("half_cheetah").method == "exhaustive"
+    with pytest.raises(ConfigError, match="gait_search.per_modelx: unknown config key"):
+        make_cfg("gait_search.per_modelx=1")
+
+
+@pytest.mark.parametrize("stage, override, key", [
+    ("augment", "augment.cycles_before=[1,100]", "augment.cycles_before"),
+    ("publish", "publish.name=' '", "publish.name"),
+])
+def test_minor_settings_fail_before_work(make_cfg, stage, override, key):
+    mods = st.registry()
+    with pytest.raises(ConfigError, match=key):
+        st.validate(make_cfg(override), [mods[stage].STAGE], mods)
