@@ -9,6 +9,11 @@
    empty, typo of the key): rejected by `compose` + `validate` (before any work) naming the key.
 3. every file of a published artifact corrupted in turn (flip a byte, truncate, delete): caught
    by `verify` and by the stage's own read of it (a cache hit verifies).
+4. settings checked across sections (selections, sizes): rejected before work naming the key;
+   settings that used to publish runs whose every solve failed: rejected, or refused to publish.
+5. consistent release forgeries (LATEST, names that become paths, lineage, values; the release
+   and its store manifest re-hashed): each a ReleaseError naming the file; a release written
+   under umask 022 read by another user; a reader racing forced republishes: no false reports.
 """
 from __future__ import annotations
 
@@ -414,12 +419,20 @@ def release_readability(work: Path) -> dict:
     import stat
 
     old = os.umask(0o022)
+    top = Path(tempfile.mkdtemp(prefix="mclearn-umask-"))  # 0700 like every mkdtemp: opened below
     try:
-        rel = synthetic_release_store(work / "umask-store")
+        rel = synthetic_release_store(top / "store")
+        res = _readability(rel.parent, top)
     finally:
         os.umask(old)
-    os.chmod(work, 0o755)
-    art = rel.parent
+        shutil.rmtree(top, ignore_errors=True)
+    return res
+
+
+def _readability(art: Path, top: Path) -> dict:
+    import stat
+
+    os.chmod(top, 0o755)  # the folder above the store is the user's choice, not the release's
     bad = [str(p.relative_to(art)) for p in [art, *art.rglob("*")]
            if not (p.stat().st_mode & stat.S_IROTH) or (p.is_dir() and not p.stat().st_mode & stat.S_IXOTH)]
     other_user = None
@@ -442,58 +455,147 @@ def release_readability(work: Path) -> dict:
             "read_by_nobody": other_user}
 
 
-def reader_race(work: Path, n_publishes: int = 300) -> dict:
+def reader_race(work: Path, n_loads: int = 2000) -> dict:
     """A forced republish of one version, over and over in a child process, while this process
-    loads (and fully verifies) it in a loop: every failed load is a false corruption report."""
+    loads (and fully verifies) it `n_loads` times: every failed load is a false corruption report."""
     import multiprocessing as mp
 
     from pipeline.artifacts.store import ArtifactError, ArtifactStore
 
     store = ArtifactStore(work / "race")
     _publish_files(store, "race", "v1", {"f0.bin": b"x"})
-    stop = mp.get_context("fork").Event()
-    p = mp.get_context("fork").Process(target=_republish, args=(str(work / "race"), n_publishes, stop))
+    ctx = mp.get_context("fork")
+    stop, count = ctx.Event(), ctx.Value("i", 0)
+    p = ctx.Process(target=_republish, args=(str(work / "race"), stop, count))
     p.start()
-    loads = false_reports = 0
-    examples = []
-    while not stop.is_set():
-        try:
-            store.load("race", "v1", verify="full")
-        except ArtifactError as e:
-            false_reports += 1
-            examples = examples[:2] + [str(e)[:200]]
-        loads += 1
-    p.join()
-    return {"republishes": n_publishes, "loads": loads, "false_corruption_reports": false_reports,
+    false_reports, examples = 0, []
+    try:
+        for _ in range(n_loads):
+            try:
+                store.load("race", "v1", verify="full")
+            except ArtifactError as e:
+                false_reports += 1
+                examples = examples[:2] + [str(e)[:200]]
+    finally:
+        stop.set()
+        p.join()
+    return {"loads": n_loads, "republishes": int(count.value), "false_corruption_reports": false_reports,
             "examples": examples}
 
 
-def _republish(root: str, n: int, stop) -> None:
+def _republish(root: str, stop, count) -> None:
     from pipeline.artifacts.store import ArtifactStore
 
     store = ArtifactStore(root)
-    try:
-        for i in range(n):
-            _publish_files(store, "race", "v1", {f"f{k}.bin": os.urandom(4000 + i) for k in range(3)})
-    finally:
-        stop.set()
+    i = 0
+    while not stop.is_set():
+        _publish_files(store, "race", "v1", {f"f{k}.bin": os.urandom(4000 + i % 97) for k in range(3)})
+        i += 1
+        count.value = i
+
+
+# --- runs whose every solve failed -----------------------------------------------------------------
+# the settings that passed validation and published runs of build_error cycles (2026-12-23)
+EVERY_SOLVE_FAILED = ["+solver.extra.print_level=99", "+solver.extra.sb=maybe", "+solver.extra.linear_solver=ma27",
+                      "solver.name=fatrop", "rhp.initial_foot_y=5.0", "rhp.initial_foot_y=-0.5",
+                      "rhp.initial_com=[0,0,-0.75]", "solver.max_iter=1", "solver.max_wall_time=1e-6",
+                      "rhp.initial_com=[0,0,1.2]"]
+# settings checked only after inputs were built, or not at all (2026-12-23)
+LATE_SETTINGS = ["ground_truth.families=[moderate,moderate]", "lg_rollouts.families=[moderate,moderate]",
+                 "oracle.min_terrains=100", "ground_truth.families=[flat]", "lg_rollouts.families=[]",
+                 "gait_search.seed_map=/nonexistent/map", "augment.cycles_before=[1,100]", "publish.name=' '",
+                 "terrain.n_steps=100000000", "terrain.counts={moderate:100000000}", "kinematics.n_samples=100000000"]
+
+
+def failed_solve_figures(work: Path) -> dict:
+    """Each setting: rejected before work (ConfigError), or run as a one-episode `rollouts` (smoke):
+    refused to publish (StageFailure) or published; a published run must have a verified cycle."""
+    import pyarrow.parquet as pq
+
+    from pipeline import stage as st
+    from pipeline.config import ConfigError, compose
+    from pipeline.parallel import StageFailure
+
+    base = ["experiment=smoke", f"paths.artifacts={work / 'failed-solves'}", "progress=false", "parallel.n_jobs=1",
+            "rollouts.runs=[{method: baseline, prediction_steps: 1, families: [moderate]}]"]
+    out = {"settings": len(EVERY_SOLVE_FAILED), "rejected_before_work": 0, "refused_to_publish": 0,
+           "published_with_a_verified_solve": 0, "published_with_every_solve_failed": [], "detail": {}}
+    for o in EVERY_SOLVE_FAILED:
+        try:
+            art = st.run_by_name("rollouts", compose(base + [o]))
+        except ConfigError as e:
+            out["rejected_before_work"] += 1
+            out["detail"][o] = f"rejected: {str(e)[:160]}"
+            continue
+        except StageFailure as e:
+            out["refused_to_publish"] += 1
+            out["detail"][o] = f"refused: {str(e)[:160]}"
+            continue
+        cy = pq.read_table(art.path / "cycles.parquet", columns=["verified"]).column("verified").to_pylist()
+        if any(cy):
+            out["published_with_a_verified_solve"] += 1
+            out["detail"][o] = f"published, {sum(cy)}/{len(cy)} cycles verified"
+        else:
+            out["published_with_every_solve_failed"].append(o)
+    return out
+
+
+def late_setting_figures(store: Path) -> dict:
+    """Settings whose check needs several sections: rejected by `validate` (before any work) naming
+    the key."""
+    from pipeline import stage as st
+    from pipeline.config import ConfigError, compose
+
+    mods = st.registry()
+    stages = [mods[n].STAGE for n in st.topological_order(mods)]
+    rejected, named, accepted = 0, 0, []
+    for o in LATE_SETTINGS:
+        try:
+            st.validate(compose(["experiment=smoke", f"paths.artifacts={store}", o]), stages, mods)
+            accepted.append(o)
+        except ConfigError as e:
+            rejected += 1
+            named += int(o.split("=", 1)[0].lstrip("+") in str(e))
+    return {"settings": len(LATE_SETTINGS), "rejected_before_work": rejected, "key_named": named, "accepted": accepted}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--kills", type=int, default=20)
-    ap.add_argument("--configs", type=int, default=100)
+    ap.add_argument("--configs", type=int, default=150)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="")
+    ap.add_argument("--race-loads", type=int, default=100_000)
+    ap.add_argument("--no-solves", action="store_true", help="skip the every-solve-failed runs")
     a = ap.parse_args(argv)
     rng = random.Random(a.seed)
     with tempfile.TemporaryDirectory(prefix="mclearn-chaos-") as tmp:
         work = Path(tmp)
         res = {"bad_configs": config_figures(a.configs, rng, work / "cfg"),
-               "corruption": corruption_figures(work)}
+               "late_settings": late_setting_figures(work / "late"),
+               "corruption": corruption_figures(work),
+               "release_forgeries": release_forgeries(work / "forgeries"),
+               "release_readability": release_readability(work / "umask"),
+               "reader_race": reader_race(work / "race", a.race_loads)}
+        if not a.no_solves:
+            res["every_solve_failed"] = failed_solve_figures(work)
         if a.kills:
             res["kill9"] = kill_figures(a.kills, rng, work)
     b, c = res["bad_configs"], res["corruption"]
+    late, f, u, r = res["late_settings"], res["release_forgeries"], res["release_readability"], res["reader_race"]
+    print(f"late settings: {late['rejected_before_work']}/{late['settings']} rejected before work, key named in "
+          f"{late['key_named']}; accepted: {late['accepted']}")
+    print(f"release forgeries: {f['refused_with_release_error']}/{f['forgeries']} refused with a ReleaseError naming "
+          f"the file; accepted: {f['accepted']}; other errors: {f['other_errors']}")
+    print(f"release under umask 022: {u['files']} files, not world-readable: {u['not_world_readable']}, read by "
+          f"nobody: {u['read_by_nobody']}")
+    print(f"reader race: {r['false_corruption_reports']} false corruption reports in {r['loads']} loads "
+          f"({r['republishes']} republishes)")
+    if "every_solve_failed" in res:
+        e = res["every_solve_failed"]
+        print(f"every-solve-failed settings: {e['rejected_before_work']} rejected before work, {e['refused_to_publish']} "
+              f"refused to publish, {e['published_with_a_verified_solve']} published with a verified solve, "
+              f"published with every solve failed: {e['published_with_every_solve_failed']}")
     print(f"bad configs: {b['rejected_before_work']}/{b['configs']} rejected before work, key named in "
           f"{b['key_named']}; accepted: {b['accepted']}")
     print(f"corruption: {c['caught_by_verify']}/{c['cases']} caught by verify, {c['caught_by_stage']}/{c['cases']} "
@@ -506,6 +608,10 @@ def main(argv=None) -> int:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         Path(a.out).write_text(json.dumps(res, indent=2))
     ok = (b["rejected_before_work"] == b["configs"] and not c["missed"]
+          and late["rejected_before_work"] == late["settings"] == late["key_named"]
+          and f["refused_with_release_error"] == f["forgeries"] and not u["not_world_readable"]
+          and u["read_by_nobody"] is not False and r["false_corruption_reports"] == 0
+          and not res.get("every_solve_failed", {}).get("published_with_every_solve_failed")
           and ("kill9" not in res or (res["kill9"]["finished_shards_redone"] == 0
                                       and res["kill9"]["published_equal_to_uninterrupted"] == res["kill9"]["kills"])))
     return 0 if ok else 1

@@ -44,7 +44,7 @@ def test_a_file_added_to_a_published_artifact_is_reported(make_cfg):
 
 
 def test_reader_racing_a_forced_republish_sees_no_false_corruption(tmp_path):
-    res = chaos.reader_race(tmp_path, n_publishes=60)
+    res = chaos.reader_race(tmp_path, n_loads=1500)
     assert res["loads"] > 0 and res["false_corruption_reports"] == 0, res["examples"]
 
 
