@@ -130,6 +130,13 @@ validate:                    # Talos whole-body validation in PyBullet (pipeline
   online_feedback: [com, com_vel, L, feet]     # measured quantities the next cycle starts from ([] = the prediction)
   online_n_episodes: 2
   online_max_cycles: -1      # -1: the rollouts' rhp.max_cycles
+  # real-time closed loop (ours, pipeline/sim/realtime.py): the online methods / terrains again with the sim on
+  # its own clock and the planner in its own process; a plan not ready when its cycle ends is late
+  realtime: false
+  realtime_factor: 1.0       # simulated seconds per wall-clock second
+  realtime_budget_s: -1.0    # > 0: also ready this long after the request (the authors' cap: 0.8); -1: off
+  terrain_change: false      # ours (needs realtime): once more with the patch two steps ahead re-tilted mid-episode
+  terrain_change_cycle: 2    # at the start of this cycle
   thresholds: {fall_base_height: 0.45, fall_tilt_deg: 45.0, com_rms_max: 0.05, landing_error_max: 0.05, mu: 0.3}
 verify: full       # every read of a published artifact (inputs, cache hits) checks sizes and sha256; fast: sizes only
 cluster:           # pipeline.cluster (make cluster): which stage, which step, which partition of how many

@@ -7,12 +7,15 @@ are declared inputs, so a missing one is produced first and its version is part 
 of each family online in closed loop, every cycle from the simulated state (variant `online`)."""
 from __future__ import annotations
 
+import os
+
 import pandas as pd
 
 from pipeline.checks import ConfigError
 from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, infeasible_called_failure, online_tasks,
                                    picture_names,
-                                   summary_table, to_markdown, validate_episode_task, validate_online_task)
+                                   realtime_tasks, summary_table, to_markdown, validate_episode_task,
+                                   validate_online_task, validate_realtime_task)
 from pipeline.parallel import Task
 from pipeline.stage import Stage, StageContext, execute
 
@@ -46,6 +49,8 @@ def _planned(ctx: StageContext, vcfg: ValidateConfig) -> tuple[pd.DataFrame, pd.
 
 
 def _episode_or_online(task: dict, seed=None):
+    if task.get("realtime"):
+        return validate_realtime_task(task, seed)
     return (validate_online_task if "release" in task else validate_episode_task)(task, seed)
 
 
@@ -77,6 +82,11 @@ def compute(ctx: StageContext) -> dict:
         online = online_tasks(episodes_in[episodes_in.source == "rollouts"], patches, vcfg,
                               str(ctx.inputs["publish"].path), n_cycles)
         tasks += [Task.of(t, task_id=f"online-{t['method']}-{t['terrain_id']}", cost=400.0 * n_cycles) for t in online]
+        if vcfg.realtime:
+            ranges = ctx.inputs["terrains"].manifest.get("config", {}).get("terrain", {})
+            tasks += [Task.of(t, task_id=f"realtime{'-change' if 'terrain_change' in t else ''}-{t['method']}-"
+                                         f"{t['terrain_id']}", cost=400.0 * n_cycles)
+                      for t in realtime_tasks(online, vcfg, ranges)]
     tables = ctx.map_tasks(_episode_or_online, tasks, SCHEMAS)
     episodes = tables["episodes"].to_pandas()
     if episodes.empty:
@@ -95,7 +105,16 @@ def compute(ctx: StageContext) -> dict:
                   "plan_success_pct": float(100 * g.plan_success.mean()),
                   "past_large_slope": int(g.past_large_slope.fillna(False).sum()),
                   "large_episodes": int(g.past_large_slope.notna().sum())} for m, g in on.groupby("method")}
-    return {"episodes": len(episodes), "sources": list(vcfg.sources),
+    rt = episodes[episodes.variant.isin(["realtime", "realtime-change"])]
+    realtime = {f"{v}/{m}": {"episodes": int(len(g)), "no_fall_pct": float(100 * (~g.fell).mean()),
+                             "cycles_in_time": int(g.cycles_in_time.sum()), "cycles_late": int(g.cycles_late.sum()),
+                             "cycles_failed": int(g.cycles_failed.sum()),
+                             "past_large_slope": int(g.past_large_slope.fillna(False).sum()),
+                             "large_episodes": int(g.past_large_slope.notna().sum()),
+                             "lag_max_s": float(g.realtime_lag_max.max())}
+                for (v, m), g in rt.groupby(["variant", "method"])}
+    return {"episodes": len(episodes), "sources": list(vcfg.sources), "realtime": realtime,
+            "load_average": list(os.getloadavg()),
             "no_fall_pct_plan": float(100 * (~plan_rows.fell).mean()),
             "no_body_contact_pct_plan": float(100 * (~plan_rows.body_contact).mean()),
             "success_pct_plan": float(100 * plan_rows.success.mean()),

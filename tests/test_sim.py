@@ -399,3 +399,118 @@ def test_footsteps_moved_by_the_validator_are_recorded():
     terr, _, trajs = _flat_plan()
     plan = plan_from_rows(trajs, terr, landing_margin=-1.0)  # off: nothing moved
     assert all(np.allclose(w.p1_target, w.p1) for w in plan.swings)
+
+
+class _ReplayClient:
+    """The realtime loop's planner client over real solved cycles (the flat plan's rows): a
+    payload is delivered at once, except `withhold`'s, which never arrives (a constructed late
+    plan: the lateness rule, not the machine's speed, decides)."""
+
+    initial_foot_y, initial_com = 0.1, (0.0, 0.0, 0.75)
+
+    def __init__(self, trajs, withhold=(), prediction_of=None):
+        self.trajs, self.withhold, self.prediction_of = trajs, set(withhold), prediction_of or {}
+        self.out, self.n, self.states = [], 0, []
+
+    def _payload(self, i):
+        import time
+
+        tr = self.trajs[i]
+        K = len(tr["time"]) - 1
+        x = np.r_[np.reshape(tr["com"], (-1, 3))[K], np.reshape(tr["com_vel"], (-1, 3))[K], np.reshape(tr["L"], (-1, 3))[K]]
+        swing = tr["swing_side"]
+        feet = {swing: np.asarray(tr["footstep"]), ("R" if swing == "L" else "L"): np.asarray(tr["stance_foot"])}
+        fp = {swing: 2 + i, ("R" if swing == "L" else "L"): (1 if swing == "L" else 0) if i == 0 else 1 + i}
+        x0 = np.r_[np.reshape(tr["com"], (-1, 3))[0], np.reshape(tr["com_vel"], (-1, 3))[0], np.reshape(tr["L"], (-1, 3))[0]]
+        j = self.prediction_of.get(i)
+        return {"cycle": i, "success": True, "summary": {}, "solve_time": 0.01, "x_init": x0.tolist(), "row": tr,
+                "next_state": {"x": x, "feet": feet, "foot_patch": fp, "step": i + 1},
+                "pred_row": None if j is None else self.trajs[j], "pred_state": None, "t_done": time.time()}
+
+    def submit(self, state, terrain_rows=None):
+        self.n += 1
+        self.states.append(state)
+        i = int(state["step"])
+        if i not in self.withhold:
+            self.out.append({**self._payload(i), "request_id": self.n})
+        return self.n
+
+    def poll(self):
+        return self.out.pop(0) if self.out else None
+
+    def wait(self):
+        return self.poll()
+
+
+def test_realtime_loop_counts_a_withheld_plan_late():
+    """pipeline.sim.realtime's bookkeeping: plans that arrive are in time; a plan withheld past
+    its cycle's end is late: with the previous plan's prediction the robot walks it (counted on
+    the prediction), without one the plan ends there (the episode fails, the robot stands)."""
+    from pipeline.sim.realtime import simulate_realtime
+
+    terr, _, trajs = _flat_plan()
+    kw = dict(label="baseline", n_cycles=2, realtime_factor=50.0)
+    m, _, _, rec = simulate_realtime(_ReplayClient(trajs), terr, SMOKE, **kw)
+    assert [r.in_time for r in rec] == [True, True] and m["cycles_late"] == 0 and m["plan_success"], rec
+    assert m["steps_landed"] == 2 and not m["fell"]
+    late, _, _, rec = simulate_realtime(_ReplayClient(trajs, withhold={1}), terr, SMOKE, **kw)
+    assert [r.source for r in rec] == ["plan", "none"] and late["cycles_late"] == 1 and late["cycles_in_time"] == 1
+    assert not late["plan_success"] and not late["success"] and late["steps_planned"] == 1
+    pred, _, _, rec = simulate_realtime(_ReplayClient(trajs, withhold={1}, prediction_of={0: 1}), terr, SMOKE, **kw)
+    assert [r.source for r in rec] == ["plan", "prediction"] and pred["cycles_on_prediction"] == 1
+    assert pred["cycles_late"] == 1 and pred["steps_landed"] == 2 and not pred["fell"]
+
+
+def test_retilted_patch_moves_in_the_scene_and_in_the_planners_terrain_at_the_same_step():
+    """pipeline.sim.terrain_change: at the start of cycle 0 the patch two steps ahead (4) is
+    re-tilted; the PyBullet box's top face passes through the new vertices, and the planner's
+    next request (cycle 1, sent at that same simulator step) carries the new patch."""
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.sim.episode import EpisodeSim
+    from pipeline.sim.realtime import simulate_realtime
+    from pipeline.sim.terrain_change import TerrainChange
+    from pipeline.terrain import terrain_from_rows
+
+    terr, _, trajs = _flat_plan()
+    sim = EpisodeSim(plan_from_rows(trajs, terr), terr, SMOKE)
+    try:
+        ch = TerrainChange(at_cycle=0, seed=1)
+        assert ch.maybe_apply(sim, cycle=0) and not ch.maybe_apply(sim, cycle=0)  # once
+        new = sim.scene.terrain.patches[4]
+        assert new.tilt_axis != "flat" and 5.0 <= np.degrees(new.tilt_angle) <= 12.0
+        bid = sim.scene.patch_ids[4]
+        pos, quat = pb.getBasePositionAndOrientation(bid, physicsClientId=sim.cid)
+        half = np.asarray(pb.getCollisionShapeData(bid, -1, physicsClientId=sim.cid)[0][3]) / 2
+        corners = box_top_corners(half, np.asarray(pos), Rotation.from_quat(quat).as_matrix())
+        d = np.linalg.norm(new.vertices[:, None, :] - corners[None, :, :], axis=2)
+        assert d.min(axis=1).max() < 1e-3 and np.ptp(new.vertices[:, 2]) > 0.01
+    finally:
+        sim.scene.disconnect()
+
+    class Recording(_ReplayClient):
+        def submit(self, state, terrain_rows=None):
+            self.terrains = getattr(self, "terrains", []) + [terrain_rows]
+            return super().submit(state, terrain_rows)
+
+    ch = TerrainChange(at_cycle=0, seed=1)
+    client = Recording(trajs)
+    m, _, _, rec = simulate_realtime(client, terr, SMOKE, label="baseline", n_cycles=2, realtime_factor=50.0,
+                                     terrain_change=ch)
+    assert ch.applied_k == rec[1].request_k == 0  # the change and the request at the same step
+    sent = terrain_from_rows(client.terrains[1]).patches[4]
+    assert np.allclose(sent.vertices, new.vertices) and client.terrains[0] is not None
+    assert not np.allclose(terr.patches[4].vertices, new.vertices)
+
+
+def test_realtime_config_is_checked_before_work():
+    with pytest.raises(ConfigError, match="validate.terrain_change: needs validate.realtime"):
+        ValidateConfig(terrain_change=True, online_methods=["baseline"])
+    with pytest.raises(ConfigError, match="validate.realtime: needs validate.online_methods"):
+        ValidateConfig(realtime=True)
+    with pytest.raises(ConfigError, match="validate.realtime_budget_s"):
+        ValidateConfig(realtime=True, online_methods=["baseline"], realtime_budget_s=0.0)
+    with pytest.raises(ConfigError, match="validate.realtime_factor"):
+        ValidateConfig(realtime=True, online_methods=["baseline"], realtime_factor=0.0)
+    assert ValidateConfig(realtime=True, online_methods=["baseline"], terrain_change=True).realtime

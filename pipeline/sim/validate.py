@@ -51,6 +51,11 @@ EPISODE_SCHEMA = pa.schema([
     ("large_step", pa.int32()), ("past_large_slope", pa.bool_()),  # metrics.past_large_slope; null off large terrains
     # the validator's repair of the plan, reported (metrics.py): footsteps it moved inside their patch, largest move (m)
     ("footsteps_moved", pa.int32()), ("footstep_move_max", F64),
+    # real-time closed loop (variant realtime / realtime-change, pipeline.sim.realtime, ours): cycles whose plan
+    # came in time, late (the previous plan's prediction walked, or the plan ended), failed solves, walked
+    # predictions, the simulation's largest lag behind the wall clock (s), the terrain change applied
+    ("cycles_in_time", pa.int32()), ("cycles_late", pa.int32()), ("cycles_failed", pa.int32()),
+    ("cycles_on_prediction", pa.int32()), ("realtime_lag_max", F64), ("terrain_change", pa.string()),
 ])
 SCHEMAS = {"episodes": EPISODE_SCHEMA}
 
@@ -84,6 +89,15 @@ class ValidateConfig:
     online_feedback: list = field(default_factory=lambda: list(FEEDBACK))
     online_n_episodes: int = 2
     online_max_cycles: int = -1  # -1: the rollouts' rhp.max_cycles
+    # real-time closed loop (ours, pipeline.sim.realtime): the online methods / terrains once more with the
+    # simulation on its own clock and the planner in its own process (variant realtime); off by default
+    realtime: bool = False
+    realtime_factor: float = 1.0  # simulated seconds per wall-clock second
+    realtime_budget_s: float = -1.0  # > 0: a plan must also be ready this long after its request (authors: 0.8); -1: off
+    # terrain changed on the fly (ours, pipeline.sim.terrain_change; needs realtime): each realtime episode once
+    # more with the patch two steps ahead re-tilted at the start of cycle terrain_change_cycle (variant realtime-change)
+    terrain_change: bool = False
+    terrain_change_cycle: int = 2
     thresholds: Thresholds = field(default_factory=Thresholds)
     gains: ControllerGains = field(default_factory=ControllerGains)
 
@@ -117,6 +131,15 @@ class ValidateConfig:
             self.online_feedback = list(check_feedback(self.online_feedback))
         except ConfigError as e:
             raise ConfigError(f"validate.{e}") from None
+        check_range("validate.realtime_factor", self.realtime_factor, lo=0.05, hi=20.0)
+        if not (self.realtime_budget_s == -1.0 or 0.0 < self.realtime_budget_s <= 10.0):
+            raise ConfigError(f"validate.realtime_budget_s: got {self.realtime_budget_s}; allowed: -1 (off) or (0, 10] s")
+        check_range("validate.terrain_change_cycle", self.terrain_change_cycle, lo=0, hi=100)
+        if self.terrain_change and not self.realtime:
+            raise ConfigError("validate.terrain_change: needs validate.realtime=true (the change happens on the "
+                              "simulator's clock)")
+        if self.realtime and not self.online_methods:
+            raise ConfigError("validate.realtime: needs validate.online_methods (the methods it plans with); got []")
         check_range("validate.infeasible_force_scale", self.infeasible_force_scale, lo=0.0, hi=1.0)
         check_range("validate.gif_fps", self.gif_fps, lo=1.0, hi=60.0)
         try:
@@ -209,6 +232,57 @@ def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
     return {"episodes": [row]}
 
 
+def validate_realtime_task(task: dict, seed=None) -> dict[str, list[dict]]:
+    """One terrain walked in the real-time closed loop (pipeline.sim.realtime), the planner in its
+    own process; with task['terrain_change'] a patch re-tilted mid-episode (pipeline.sim.terrain_change)."""
+    import zlib
+
+    from pipeline.sim.online import n_cycles_available
+    from pipeline.sim.realtime import realtime_client, simulate_realtime
+    from pipeline.sim.terrain_change import TerrainChange
+
+    terrain = terrain_from_rows(task["patches"])
+    method = task["method"]
+    client = realtime_client(task["release"], method)
+    change = None
+    try:
+        n = min(int(task["n_cycles"]), n_cycles_available(None, terrain, client.mode, client.prediction_steps))
+        if task.get("terrain_change") is not None:
+            tc = task["terrain_change"]
+            change = TerrainChange(at_cycle=int(tc["cycle"]), seed=zlib.crc32(terrain.terrain_id.encode()),
+                                   moderate_deg=tuple(tc["moderate_deg"]), large_deg=tuple(tc["large_deg"]))
+        m, _, _, _ = simulate_realtime(client, terrain, sim_config_from_dict(task["sim"]), label=method, n_cycles=n,
+                                       realtime_factor=float(task["realtime_factor"]),
+                                       budget_s=None if task["budget_s"] <= 0 else float(task["budget_s"]),
+                                       feedback=task["feedback"], terrain_change=change)
+    finally:
+        client.close()
+    row = {"terrain_id": task["terrain_id"], "family": task["family"], "method": method,
+           "prediction_steps": client.prediction_steps if client.mode == "baseline" else 0,
+           "variant": "realtime-change" if change is not None else "realtime",
+           "plan_success": bool(m["plan_success"]), "cycles": int(m["cycles_in_time"] + m["cycles_on_prediction"])}
+    row.update({k: m[k] for k in EPISODE_SCHEMA.names if k in m and k not in row})
+    row.update(execution="closed-loop real-time", feedback=",".join(task["feedback"]), large_step=terrain.large_step,
+               past_large_slope=past_large_slope(m["fell"], m["steps_landed"], terrain.large_step),
+               terrain_change=change.summary() if change is not None else "")
+    return {"episodes": [row]}
+
+
+def realtime_tasks(online: list[dict], vcfg: ValidateConfig, terrain_ranges: dict | None = None) -> list[dict]:
+    """The online tasks once more in real time (and, with terrain_change, once more with a change)."""
+    r = terrain_ranges or {}
+    change = {"cycle": vcfg.terrain_change_cycle,
+              "moderate_deg": [r.get("moderate_min_deg", 5.0), r.get("moderate_max_deg", 12.0)],
+              "large_deg": [r.get("large_min_deg", 17.0), r.get("large_max_deg", 26.0)]}
+    out = []
+    for t in online:
+        base = {**t, "realtime": True, "realtime_factor": vcfg.realtime_factor, "budget_s": vcfg.realtime_budget_s}
+        out.append(base)
+        if vcfg.terrain_change:
+            out.append({**base, "terrain_change": change})
+    return out
+
+
 def online_tasks(episodes: pd.DataFrame, patches: pd.DataFrame, vcfg: ValidateConfig, release: str,
                  n_cycles: int) -> list[dict]:
     """One task per online method and terrain: per family, the first online_n_episodes terrains
@@ -274,6 +348,9 @@ def summary_table(df: pd.DataFrame) -> pd.DataFrame:
                                           f"({int((g.steps_planned >= steps_past_large_slope(g.large_step)).sum())} planned past it)"
                                           if g.past_large_slope.notna().any() else "-"),
                      "falls_by_cause": _cause_counts(g),
+                     "cycles_in_time": (f"{int(g.cycles_in_time.sum())}/{int((g.cycles_in_time + g.cycles_late + g.cycles_failed).sum())}"
+                                        f" ({int(g.cycles_late.sum())} late, {int(g.cycles_failed.sum())} failed)"
+                                        if "cycles_in_time" in g and g.cycles_in_time.notna().any() else "-"),
                      # the validator's repair, reported: footsteps sent inside their patch / steps, largest move
                      "footsteps_moved": (f"{int(g.footsteps_moved.fillna(0).sum())}/{int(g.steps_planned.sum())} "
                                          f"(max {100 * float(g.footstep_move_max.fillna(0).max()):.1f} cm)"),
@@ -319,19 +396,25 @@ def _md_table(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+EXECUTION_LABELS = {"plan": "open loop", "online": "closed loop (online, the sim waits)",
+                    "realtime": "closed loop (real time)", "realtime-change": "closed loop (real time, terrain changed)"}
+
+
 def side_by_side(summary: pd.DataFrame) -> pd.DataFrame:
     """One row per method and execution (open loop: the published plan; online: closed loop), one
     column group per family (the issue's baseline vs LG-RHP table)."""
-    s = summary[summary.variant.isin(["plan", "online"])]
+    s = summary[summary.variant.isin(["plan", "online", "realtime", "realtime-change"])]
     if s.empty:
         return pd.DataFrame()
     rows = []
     for (variant, method, ps), g in s.groupby(["variant", "method", "prediction_steps"], sort=True):
-        row = {"method": f"{method}-ps{ps}", "execution": "closed loop (online)" if variant == "online" else "open loop"}
+        row = {"method": f"{method}-ps{ps}", "execution": EXECUTION_LABELS.get(variant, "open loop")}
         for r in g.itertuples():
             row[f"{r.family}: no fall"] = f"{r.no_fall_pct:.0f} % ({r.episodes})"
             if r.past_large_slope != "-":
                 row[f"{r.family}: past the large slope"] = r.past_large_slope
+            if r.cycles_in_time != "-":
+                row[f"{r.family}: cycles in time"] = r.cycles_in_time
             row[f"{r.family}: no leg-terrain contact"] = f"{r.no_body_contact_pct:.0f} %"
             row[f"{r.family}: CoM RMS"] = f"{r.com_rms_mean:.3f}"
             row[f"{r.family}: steps"] = r.steps_landed
@@ -352,6 +435,10 @@ def to_markdown(summary: pd.DataFrame, episodes: pd.DataFrame, notes: str = "") 
            "## Side by side (planned episodes: variant `plan` open loop, `online` closed loop)", "",
            "`online` columns (ours): the published release plans each cycle from the simulated state "
            "(pipeline/sim/online.py; no latency: the simulation waits for the planner). "
+           "`realtime` (ours, `validate.realtime`): the simulation on its own clock, the planner in its own process "
+           "planning cycle i+1 while cycle i is walked; a plan not ready when its cycle ends is late (the previous "
+           "plan's prediction walked, else the plan ends; pipeline/sim/realtime.py); `realtime-change`: the same with "
+           "the patch two steps ahead re-tilted mid-episode (pipeline/sim/terrain_change.py). "
            "Past the large slope: no fall and the foot on the large patch landed beyond it "
            "(pipeline/sim/metrics.py); a plan that ends before does not count. "
            "Per family and method: episodes walked without a fall (%: pelvis height or trunk tilt), "
