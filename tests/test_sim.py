@@ -514,3 +514,22 @@ def test_realtime_config_is_checked_before_work():
     with pytest.raises(ConfigError, match="validate.realtime_factor"):
         ValidateConfig(realtime=True, online_methods=["baseline"], realtime_factor=0.0)
     assert ValidateConfig(realtime=True, online_methods=["baseline"], terrain_change=True).realtime
+
+
+def test_large_terrains_are_simulated_to_the_end_of_their_window():
+    """validate.large_to_window: a large terrain's cycle limit is raised to large_step + 3 (the
+    steps past the large slope), a moderate one keeps max_cycles."""
+    import pandas as pd
+
+    from pipeline.sim.validate import cycles_limit
+    from pipeline.terrain.sampling import terrain_rows
+
+    terr = sample_terrain(TerrainConfig(counts={"large": 1}, n_steps=12, large_first_step=5, large_last_step=5),
+                          "large", "large-w", np.random.default_rng(0))
+    rows = pd.DataFrame(terrain_rows(terr))
+    assert terr.large_step == 5
+    assert cycles_limit(4, rows, True) == 8 and cycles_limit(4, rows, False) == 4 and cycles_limit(-1, rows, True) == -1
+    assert cycles_limit(9, rows, True) == 9
+    mod = pd.DataFrame(terrain_rows(sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate",
+                                                   "m-w", np.random.default_rng(0))))
+    assert cycles_limit(4, mod, True) == 4

@@ -44,6 +44,7 @@ validate:
   methods: [baseline, baseline-wb, lg]   # the issue's table: baseline (thesis, ours) vs LG-RHP; lg-fallback walks online
   n_episodes: 1      # per method / family: 6 episodes + 2 infeasible copies + 2 picture runs
   max_cycles: 4      # the first 4 executed cycles (~9 s simulated) of each planned episode
+  large_to_window: true   # ours: large terrains up to the end of their large-slope window (large_step + 3 <= 10 cycles), so the large row tests the slope
   online_n_episodes: 1   # closed loop: baseline-wb and lg-fallback on 1 moderate + 1 large test terrain
   online_max_cycles: 4   # the same 4 cycles
 validate_gait:

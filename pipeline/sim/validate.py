@@ -77,6 +77,9 @@ class ValidateConfig:
     landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch's front/back edges; < 0: off
     landing_margin_lateral: float = 0.01  # m, the same for the side edges (seam between left and right patches)
     max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
+    # ours: on large terrains max_cycles / online_max_cycles are raised to the end of the large-slope
+    # window (large_step + 3 cycles: metrics.steps_past_large_slope), so that a large row tests the slope
+    large_to_window: bool = False
     gui: bool = False
     infeasible_force_scale: float = 0.5  # one perturbed copy per family (plan forces x this); 1: none
     gif: bool = True
@@ -296,10 +299,22 @@ def online_tasks(episodes: pd.DataFrame, patches: pd.DataFrame, vcfg: ValidateCo
             ids = ids[:vcfg.online_n_episodes]
         for method in vcfg.online_methods:
             for tid in ids:
+                pt = patches[patches.terrain_id == tid]
                 tasks.append({"terrain_id": tid, "family": fam, "method": method, "release": release,
-                              "patches": patches[patches.terrain_id == tid].to_dict("records"),
-                              "feedback": list(vcfg.online_feedback), "n_cycles": n_cycles, "sim": sim})
+                              "patches": pt.to_dict("records"), "feedback": list(vcfg.online_feedback),
+                              "n_cycles": cycles_limit(n_cycles, pt, vcfg.large_to_window), "sim": sim})
     return tasks
+
+
+def cycles_limit(limit: int, patches: pd.DataFrame, large_to_window: bool) -> int:
+    """Cycles to simulate on a terrain (patch rows): `limit` (-1: all), raised on a large terrain
+    to the end of its large-slope window when large_to_window (ValidateConfig)."""
+    if not large_to_window or limit <= 0 or "large_slope" not in patches:
+        return limit
+    large = patches[patches.large_slope.astype(bool)]
+    if large.empty:
+        return limit
+    return max(limit, steps_past_large_slope(int(large.patch_index.iloc[0]) - 2))
 
 
 def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, patches: pd.DataFrame,
@@ -315,14 +330,15 @@ def episode_tasks(episodes: pd.DataFrame, trajectories: pd.DataFrame, patches: p
             sel = ((trajectories.terrain_id == ep.terrain_id) & (trajectories.method == method)
                    & (trajectories.prediction_steps == ps))
             tr = trajectories[sel].sort_values("cycle")
-            if vcfg.max_cycles > 0:
-                tr = tr[tr.cycle < vcfg.max_cycles]
+            pt = patches[patches.terrain_id == ep.terrain_id]
+            limit = cycles_limit(vcfg.max_cycles, pt, vcfg.large_to_window)
+            if limit > 0:
+                tr = tr[tr.cycle < limit]
             if tr.empty:
                 continue
             base = {"terrain_id": ep.terrain_id, "family": fam, "method": method, "prediction_steps": int(ps),
                     "plan_success": bool(ep.success),
-                    "patches": patches[patches.terrain_id == ep.terrain_id].to_dict("records"),
-                    "trajectories": tr.to_dict("records"), "sim": sim}
+                    "patches": pt.to_dict("records"), "trajectories": tr.to_dict("records"), "sim": sim}
             tasks.append({**base, "variant": "plan"})
             if vcfg.infeasible_force_scale < 1.0 and fam not in perturbed:
                 perturbed.add(fam)
