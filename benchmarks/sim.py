@@ -34,7 +34,8 @@ import numpy as np
 from benchmarks.common import stats, write_bench
 from pipeline.sim.metrics import FALL_CAUSES, past_large_slope
 
-METRICS = ("large_step", "past_large_slope", "plan_success", "cycles_from_prediction", "fell", "fall_reason", "fall_time", "fall_cause", "joint_limit_fraction", "joint_limit_joint", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
+METRICS = ("terrain_change", "cycles_in_time", "cycles_late", "cycles_failed", "cycles_on_prediction",
+           "realtime_lag_max", "large_step", "past_large_slope", "plan_success", "cycles_from_prediction", "fell", "fall_reason", "fall_time", "fall_cause", "joint_limit_fraction", "joint_limit_joint", "body_contact", "body_contact_detail", "success", "com_rms", "com_max", "L_rms", "steps_landed",
            "steps_planned", "landing_error_max", "slip_max", "torque_ratio_max", "torque_ratio_joint",
            "friction_violation_fraction", "real_time_factor", "qp_failures", "sim_time")
 
@@ -245,6 +246,48 @@ def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str
     return out, planner.name
 
 
+def _realtime_runs(root: str, terrains: list, methods, feedback, n_cycles: int, factor: float, budget_s,
+                   change_cycle: int | None):
+    """(label, family, terrain, metrics) of the real-time closed loop (pipeline.sim.realtime): the
+    release's planner in its own process, the simulation on the wall clock; with `change_cycle`
+    each terrain once more with the patch two steps ahead re-tilted at that cycle."""
+    import os
+    import zlib
+
+    from pipeline.sim.episode import SimConfig
+    from pipeline.sim.online import n_cycles_available
+    from pipeline.sim.realtime import realtime_client, simulate_realtime
+    from pipeline.sim.terrain_change import TerrainChange
+
+    release = str(Path(root) / "publish")
+    out = []
+    for method in methods:
+        client = realtime_client(release, method)
+        try:
+            for fam, terr in terrains:
+                for change in ([None] if change_cycle is None else [None, change_cycle]):
+                    label = f"realtime{'-change' if change is not None else ''}[x{factor:g}]/{method}"
+                    tc = None if change is None else TerrainChange(at_cycle=change,
+                                                                   seed=zlib.crc32(terr.terrain_id.encode()))
+                    n = n_cycles_available(None, terr, client.mode, client.prediction_steps)
+                    n = min(n, n_cycles) if n_cycles > 0 else n
+                    load0 = os.getloadavg()[0]
+                    t0 = time.perf_counter()
+                    m, _, _, _ = simulate_realtime(client, terr, SimConfig(), label=method, n_cycles=n,
+                                                   realtime_factor=factor, budget_s=budget_s, feedback=feedback,
+                                                   terrain_change=tc)
+                    m["wall_total"], m["load_average"] = time.perf_counter() - t0, [load0, os.getloadavg()[0]]
+                    m["terrain_change"] = tc.summary() if tc is not None else ""
+                    out.append((label, fam, terr, m))
+                    print(f"{label} {fam} {terr.terrain_id}: fell={m['fell']} ({m.get('fall_reason') or '-'}) steps "
+                          f"{m['steps_landed']}/{m['steps_planned']} in time {m['cycles_in_time']}/{n} late "
+                          f"{m['cycles_late']} failed {m['cycles_failed']} lag {m['realtime_lag_max']:.2f} s "
+                          f"RTF {m['real_time_factor']:.2f} load {load0:.1f} {m['terrain_change']}", flush=True)
+        finally:
+            client.close()
+    return out
+
+
 def main(argv=None) -> int:
     from pipeline.sim.episode import SimConfig, simulate_episode
     from pipeline.sim.plan import plan_from_rows
@@ -269,6 +312,16 @@ def main(argv=None) -> int:
                          "(repeatable; 'none': the prediction, default com,com_vel,L,feet)")
     ap.add_argument("--online-cycles", type=int, default=-1, help="online cycles (-1: the rollouts' max_cycles)")
     ap.add_argument("--online-only", action="store_true", help="simulate only the online episodes")
+    ap.add_argument("--realtime", action="store_true",
+                    help="also walk the terrains in the real-time closed loop (ours, pipeline/sim/realtime.py): "
+                         "planner in its own process, simulation on the wall clock")
+    ap.add_argument("--realtime-factor", type=float, default=1.0, help="simulated s per wall-clock s")
+    ap.add_argument("--realtime-budget", type=float, default=-1.0,
+                    help="s: a plan must also be ready this long after its request (the authors' cap 0.8); -1 off")
+    ap.add_argument("--terrain-change", type=int, default=-1,
+                    help="with --realtime: each terrain once more with the patch two steps ahead re-tilted at "
+                         "the start of this cycle (-1: off)")
+    ap.add_argument("--realtime-only", action="store_true", help="simulate only the real-time episodes")
     ap.add_argument("--gains", action="append", default=[],
                     help="controller variant key=value[,...] (ControllerGains fields, e.g. controller=momentum_qp): "
                          "every published / re-solved plan is also simulated with it, as method "
@@ -301,16 +354,32 @@ def main(argv=None) -> int:
     if args.online:
         online, release = _online_runs(args.plans, sources, plans, fams, args.episodes, args.split,
                                        args.online_methods.split(","), feedbacks, args.online_cycles, rates[0])
-    if args.online_only:
+    realtime = []
+    if args.realtime:
+        seen, terrs = set(), []
+        for _, fam, terr, _ in plans:
+            if fam != "flat" and terr.terrain_id not in seen:
+                seen.add(terr.terrain_id)
+                terrs.append((fam, terr))
+        realtime = _realtime_runs(args.plans, terrs, args.online_methods.split(","), feedbacks[0],
+                                  args.online_cycles, args.realtime_factor,
+                                  None if args.realtime_budget <= 0 else args.realtime_budget,
+                                  None if args.terrain_change < 0 else args.terrain_change)
+        online += realtime
+    if args.online_only or args.realtime_only:
         plans = []
-    if not plans and not online:
+    if not plans and not online and not realtime:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
                "split": args.split, "gains": gain_sets,
                "plans": sources, "replan": variants, "groups": {},
                "online": {"release": release, "feedback": [list(f) for f in feedbacks],
                           "methods": args.online_methods.split(","), "control_rate_hz": rates[0],
-                          "latency": "none (the simulation waits while the planner solves)"} if args.online else None}
+                          "latency": "none (the simulation waits while the planner solves)"} if args.online else None,
+               "realtime": {"factor": args.realtime_factor, "budget_s": args.realtime_budget,
+                            "terrain_change_cycle": args.terrain_change, "methods": args.online_methods.split(","),
+                            "note": "planner in its own process; a plan not ready when its cycle ends is late"}
+               if args.realtime else None}
     rows = {}
     for label, fam, terr, m in online:
         m["terrain_id"], m["large_step"] = terr.terrain_id, terr.large_step
@@ -348,6 +417,14 @@ def main(argv=None) -> int:
             "slip_max": float(max(r.get("slip_max", 0.0) for r in rs)),
             "torque_ratio_max": float(max(r.get("torque_ratio_max", 0.0) for r in rs)),
             "real_time_factor": stats([r["real_time_factor"] for r in rs if "real_time_factor" in r]),
+            **({"cycles_in_time": int(sum(r["cycles_in_time"] for r in rs)),
+                "cycles": int(sum(r["cycles_in_time"] + r["cycles_late"] + r["cycles_failed"] for r in rs)),
+                "cycles_late": int(sum(r["cycles_late"] for r in rs)),
+                "cycles_failed": int(sum(r["cycles_failed"] for r in rs)),
+                "realtime_lag_max_s": float(max(r["realtime_lag_max"] for r in rs)),
+                "load_average": [float(min(r["load_average"][0] for r in rs)),
+                                 float(max(r["load_average"][1] for r in rs))]}
+               if all("cycles_in_time" in r for r in rs) else {}),
             "sim_time_s": float(sum(r.get("sim_time", 0.0) for r in rs)),
             "episodes_detail": [{k: r.get(k) for k in ("terrain_id",) + METRICS} for r in rs],
         }
