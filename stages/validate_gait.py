@@ -27,10 +27,12 @@ def compute(ctx: StageContext) -> dict:
     checked = check_points(planner, cfg)  # fails before work, naming the point and the maps held
     raw = episode_tasks(release, checked, cfg)
     pictures = []
-    if cfg.gif or cfg.snapshots:  # point 0's planned episode and its com_lowered variant render
+    if cfg.gif or cfg.snapshots:  # point 0's planned episode, its com_lowered variant and the first sloped point render
+        sloped = next((p["point"] for p in checked if abs(p["slope_deg"]) > 1e-9), None)
         for t in raw:
-            if t["point"] == 0 and (t["variant"] == "plan" or t["variant"].startswith("com_lowered")):
-                tag = "point0" if t["variant"] == "plan" else f"point0_{t['variant']}"
+            if ((t["point"] == 0 and (t["variant"] == "plan" or t["variant"].startswith("com_lowered")))
+                    or (t["point"] == sloped and t["variant"] == "plan")):
+                tag = f"point{t['point']}" if t["variant"] == "plan" else f"point{t['point']}_{t['variant']}"
                 t["pictures"] = {"out_dir": str(ctx.out_dir), "tag": tag, "snapshots": cfg.snapshots,
                                  "gif": cfg.gif, "fps": cfg.gif_fps}
                 pictures += ([f"snapshots_{tag}.png"] if cfg.snapshots else []) + \
@@ -40,7 +42,7 @@ def compute(ctx: StageContext) -> dict:
     if df.empty:
         raise RuntimeError("validate-gait: every episode task failed (see failures.parquet)")
     pictures = [p for p in pictures if (ctx.out_dir / p).is_file()]  # an unverified plan renders none
-    notes = ("Pictures (point 0: the planned episode; `_com_lowered_...`: its diagnostic variant): "
+    notes = ("Pictures (point 0 and the first sloped point: the planned episodes; `_com_lowered_...`: point 0's diagnostic variant): "
              + ", ".join(pictures)) if pictures else ""
     (ctx.out_dir / "report.md").write_text(to_markdown(df, notes))
     plans = df[df.variant == "plan"]
