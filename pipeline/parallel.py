@@ -248,6 +248,25 @@ def _active_elsewhere(claim_dir: Path, worker: int) -> set[str]:
     return keys
 
 
+_WATCHDOG: list = []
+
+
+def _exit_with_parent(parent_pid: int | None) -> None:
+    """In a pool worker: a daemon thread ends the process once the stage's main process is gone
+    (kill -9 included), so idle pool workers do not outlive it (loky keeps them 300 s)."""
+    if parent_pid is None or _WATCHDOG or os.getpid() == parent_pid:
+        return
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(0)
+
+    th = threading.Thread(target=watch, name="exit-with-parent", daemon=True)
+    th.start()
+    _WATCHDOG.append(th)
+
+
 def _worker_loop(fn: TaskFn, tasks: list[Task], shard_dir: str, schemas: dict[str, pa.Schema],
                  root_seed: int, stage: str, claim_dir: str, worker: int, n_workers: int,
                  parent_pid: int | None = None, on_status: Callable[[dict], None] | None = None) -> list[dict]:
@@ -255,6 +274,7 @@ def _worker_loop(fn: TaskFn, tasks: list[Task], shard_dir: str, schemas: dict[st
     its parent (`parent_pid`) is gone or the call's claim folder was removed, so a killed stage
     leaves no orphan claiming work that a resumed run would redo."""
     claim_dir = Path(claim_dir)
+    _exit_with_parent(parent_pid)
     groups: dict[str, list[Task]] = {}
     for t in tasks:
         groups.setdefault(t.affinity, []).append(t)

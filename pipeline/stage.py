@@ -634,7 +634,11 @@ def verify_store(store: ArtifactStore) -> list[str]:
             #   manifest inside: a version folder without one was damaged afterwards
             if d.is_dir() and not d.name.startswith(".") and not (d / "manifest.json").exists():
                 problems.append(f"{st}/{d.name}: no manifest.json (damaged; rebuild with force=true)")
-        latest = store.latest(st)
+        try:
+            latest = store.latest(st)
+        except ArtifactError as e:
+            problems.append(str(e))
+            continue
         if latest and not store.exists(st, latest):
             problems.append(f"{st}/LATEST points to {latest}, which is not a complete artifact")
     problems += [why for _, why in sorted(store.broken.items())]

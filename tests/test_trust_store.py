@@ -60,3 +60,10 @@ def test_published_files_follow_the_umask(tmp_path):
         os.umask(old)
     assert stat.S_IMODE((art.path / "a" / "b.bin").stat().st_mode) == 0o644
     assert stat.S_IMODE((art.path / "a").stat().st_mode) == 0o755
+
+
+def test_a_store_latest_that_is_a_path_is_reported(make_cfg):
+    art = st.run_by_name("terrains", make_cfg())
+    (art.path.parent / "LATEST").write_text("../gait-tasks/" + art.version)
+    problems = st.verify_store(st.store_of(make_cfg()))
+    assert any("LATEST" in p and "bare version id" in p for p in problems), problems

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -79,6 +80,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 REREAD_ATTEMPTS = 20
+VERSION_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")
 
 
 def _stamp(p: Path):
@@ -186,8 +188,18 @@ class ArtifactStore:
         return sorted(arts, key=lambda a: str(a.manifest.get("created_at", "")))
 
     def latest(self, stage: str) -> str | None:
+        """The version LATEST names: a bare id (a path there would lead out of the stage folder)."""
         f = self.stage_dir(stage) / "LATEST"
-        return f.read_text().strip() if f.is_file() else None
+        if not f.is_file():
+            return None
+        try:
+            text = f.read_bytes().decode("ascii").strip()
+        except (OSError, UnicodeDecodeError) as e:
+            raise ArtifactError(f"{f}: unreadable ({type(e).__name__})") from None
+        if not VERSION_ID.fullmatch(text):
+            raise ArtifactError(f"{f}: names {text[:80]!r}; LATEST holds a bare version id (letters, digits, "
+                                f"'-', '_'): re-run the stage to rewrite it")
+        return text
 
     def load(self, stage: str, version: str, verify: bool | str = False) -> Artifact:
         """`verify`: False, True / "full" (sizes and sha256) or "fast" (sizes only).

@@ -373,7 +373,7 @@ def _same_file(release_file: Path, man: dict, rel: str, upstream: Path) -> None:
     meta = man["files"].get(rel)
     if not isinstance(meta, dict) or meta.get("sha256") != sha256_file(release_file):
         raise ReleaseError(f"{release_file}: differs from {rel} of {upstream} (its lineage says it was "
-                           f"copied from there: a foreign file)")
+                           f"copied from there: a foreign file, or that stage was rebuilt after publishing)")
 
 
 def check_lineage(folder: Path, man: dict, groups: list, fams: list) -> None:
@@ -409,7 +409,9 @@ def check_lineage(folder: Path, man: dict, groups: list, fams: list) -> None:
         if not m.is_file():
             continue  # pruned or copied elsewhere: nothing to compare with
         if hashlib.sha256(m.read_bytes()).hexdigest() != d["manifest_sha256"]:
-            raise ReleaseError(f"{folder / MANIFEST}: lineage.{stage}.manifest_sha256 does not match {m}")
+            raise ReleaseError(f"{folder / MANIFEST}: lineage.{stage}.manifest_sha256 does not match {m} (the "
+                               f"lineage is forged, or {stage} was rebuilt after this release was published: "
+                               f"publish again with force=true)")
         ups[stage] = (_store_manifest(m), m.parent)
     if "augment" in ups:
         aman, adir = ups["augment"]
