@@ -67,3 +67,13 @@ def test_a_store_latest_that_is_a_path_is_reported(make_cfg):
     (art.path.parent / "LATEST").write_text("../gait-tasks/" + art.version)
     problems = st.verify_store(st.store_of(make_cfg()))
     assert any("LATEST" in p and "bare version id" in p for p in problems), problems
+
+
+def test_an_old_format_artifact_with_a_nested_manifest_still_verifies(tmp_path):
+    store = ArtifactStore(tmp_path / "s")
+    art = chaos._publish_files(store, "x", "v1", {"release/manifest.json": b"{}", "a.bin": b"x"})
+    assert "release/manifest.json" in art.manifest["files"] and store.verify(art) == []
+    m = json.loads((art.path / "manifest.json").read_text())  # as written before 2026-12-23
+    del m["manifest_sha256"], m["files"]["release/manifest.json"]
+    (art.path / "manifest.json").write_text(json.dumps(m))
+    assert store.verify(store.load("x", "v1")) == []

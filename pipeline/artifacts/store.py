@@ -283,8 +283,11 @@ class ArtifactStore:
         except OSError as e:
             present = []
             problems.append(f"{where}: folder unreadable ({type(e).__name__})")
+        old_format = own is None  # before 2026-12-23 every file named manifest.json was left out
         for f in present:
             rel = f.relative_to(art.path).as_posix()
+            if old_format and f.name == MANIFEST:
+                continue
             if (f.is_file() or f.is_symlink()) and rel != MANIFEST and rel not in listed:
                 problems.append(f"{where}/{rel}: foreign file (not in the manifest)")
         return problems
