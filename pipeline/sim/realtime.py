@@ -129,11 +129,12 @@ def _worker(release: str, conn, mode_args: dict, label: str) -> None:
 
 
 class ProcessPlanner:
-    """The release's planner in its own process (multiprocessing, spawn: no PyBullet or solver
-    state is shared). submit() sends a request, poll() returns a finished payload or None."""
+    """The release's planner in its own process. submit() sends a request, poll() returns a
+    finished payload or None. Forked (Linux), before the episode's PyBullet client exists: a spawned
+    child of a joblib (loky) worker cannot start (it inherits the start method 'loky')."""
 
     def __init__(self, release: str, mode_args: dict, label: str):
-        ctx = mp.get_context("spawn")
+        ctx = mp.get_context("fork")
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_worker, args=(str(release), child, mode_args, label), daemon=True)
         self.proc.start()
