@@ -205,7 +205,7 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
             ]
         )
     for t in store.csv("rhp-report", "lg_timing.csv") or []:
-        if t["method"] == "lg" and t["evaluated_on"] == "test":
+        if t["method"] == "lg" and t["evaluated_on"] == "test" and "all_solve_time_median" in t:
             rows.append(
                 [
                     f"LG-RHP cycle time, {t['family']}, test, all cycles: median / p90 [s]",
@@ -219,6 +219,8 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
             )
     gm = (store.manifest("gait-map") or {}).get("metrics", {}).get("groups", {})
     for g, m in sorted(gm.items()):
+        if not m.get("n_test"):  # a map without held-out tasks has no score to show
+            continue
         rows.append(
             [
                 f"gait map {g}: held-out tasks, same gait / within 1 %",
@@ -538,7 +540,7 @@ def load_bench(folder: Path) -> dict:
     return out
 
 
-def bench_section(bench: dict, out_dir: Path) -> list[str]:
+def bench_section(bench: dict, out_dir: Path, store: Store | None = None) -> list[str]:
     out = [
         "## Benchmarks (artifacts/bench/)",
         "",
@@ -554,7 +556,7 @@ def bench_section(bench: dict, out_dir: Path) -> list[str]:
         git = d.get("git") or {}
         rows.append(
             [
-                f"[{name}]({os.path.relpath(d['path'], out_dir)})",
+                f"[{name}]({_bench_link(d['path'], out_dir, store)})",
                 str(d.get("created_at", ""))[:10],
                 str(git.get("commit") or "?")[:8] + ("+dirty" if git.get("dirty") else ""),
                 f"{mach.get('cores', '?')} cores, {mach.get('cpu', '?')}",
@@ -562,6 +564,13 @@ def bench_section(bench: dict, out_dir: Path) -> list[str]:
             ]
         )
     return out + table(["benchmark", "date", "commit", "machine", "headline"], rows) + [""]
+
+
+def _bench_link(path: Path, out_dir: Path, store: Store | None) -> str:
+    """Through the store's link prefix when the bench folder is the store's, else relative."""
+    if store is not None and store.link_prefix is not None and Path(path).is_relative_to(store.root):
+        return store.link(Path(path), out_dir)
+    return os.path.relpath(path, out_dir)
 
 
 def bench_summary(name: str, res: dict) -> str:
@@ -694,7 +703,7 @@ def render(
         + evaluate_section(store)
     )
     lines += (
-        validate_section(store) + bench_section(bench, out_dir) + figures_section(store, out_dir)
+        validate_section(store) + bench_section(bench, out_dir, store) + figures_section(store, out_dir)
     )
     return "\n".join(lines).rstrip() + "\n", head
 

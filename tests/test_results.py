@@ -177,6 +177,7 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     )
     text2, _ = render(root, root / "bench", out, link_prefix="../artifacts", now=when)
     assert "(../artifacts/rhp-report/1234abcd1234abcd/episode.png)" in text2
+    assert "[planner](../artifacts/bench/planner.json)" in text2
 
 
 def test_empty_store_renders_without_inventing_numbers(tmp_path):
