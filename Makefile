@@ -136,6 +136,10 @@ bench-rhp: setup ## benchmark: RHP solve time / iterations / success per method 
 bench-plain: setup ## benchmark: the project's RHP vs the plain CasADi Opti peer, same terrains, one run (BENCH_ARGS=--cycles 3)
 	$(PY) -m benchmarks.rhp_plain --out artifacts/bench/rhp_plain.json $(BENCH_ARGS)
 
+.PHONY: bench-solvers
+bench-solvers: setup ## benchmark: IPOPT vs fatrop (stage-wise NLP) on the same RHP cycles, time split per iteration (artifacts/bench/solvers.json)
+	$(PY) -m benchmarks.solvers --out artifacts/bench/solvers.json $(BENCH_ARGS)
+
 bench-feasibility: setup ## benchmark: the optional CoM-height and L-rate bounds, polytope margin and friction pyramids vs episode success
 	$(PY) -m benchmarks.feasibility artifacts/bench/feasibility.json
 
