@@ -1,8 +1,8 @@
 """2-D half-cheetah single-rigid-body model with two mass-less legs (thesis ch. 9.4.2, Fig. 37).
 
 Sagittal plane (x forward, z up); the pitch angle theta is counter-clockwise in the x-z plane
-(nose up for theta > 0 with the front leg at +x). The thesis text does not list the body's
-values; the defaults of HalfCheetahConfig are the ones this project uses.
+(nose up for theta > 0 with the front leg at +x). The body's values are not in the thesis text;
+HalfCheetahConfig's defaults are the authors' code's (docs/thesis-reference.md).
 """
 from __future__ import annotations
 

@@ -69,7 +69,8 @@ def anymal_urdf_properties() -> dict:
 
 @dataclass
 class AnymalConfig:
-    """Config group `robot/anymal`: kinematic box (eq. 34), friction (eq. 33), force and foot-speed bounds."""
+    """Config group `robot/anymal`: kinematic box (eq. 34), friction (eq. 33), force and foot-speed
+    bounds; the values are the authors' code's (docs/thesis-reference.md)."""
 
     box_x: float = 0.5
     box_y: float = 0.2
