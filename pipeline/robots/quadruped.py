@@ -78,7 +78,7 @@ class AnymalConfig:
     mu: float = 0.6
     f_max: float = 500.0
     foot_speed_max: float = 2.5
-    use_urdf_inertia: bool = True  # False: the thesis's diag(1.06933, 2.12851, 2.17389)
+    use_urdf_inertia: bool = True  # False: the authors' diag(1.06933, 2.12851, 2.17389)
     # ours, beside eq. 34's box: every foothold within reach_ratio x the straight leg (HFE -> foot
     # centre) of its hip; 0 = the box only (the thesis). The box alone lets J3 plans put footholds
     # beyond the URDF leg (pipeline/sim/anymal/reach.py), and such plans did not walk in PyBullet;
