@@ -1,4 +1,4 @@
-"""How well can any classifier do on a gait map's held-out tasks? (issue 16, accuracy target)
+"""How well can any classifier do on a gait map's held-out tasks? (the accuracy target)
 
 For every map of an artifact store's `gait-map` stage (its `gait-search` and `gait-tasks` inputs):
 - the thesis's MLP (pipeline.gait.learning, eq. 29) fitted with 10 seeds on the same train tasks:

@@ -28,7 +28,7 @@ kinematics:                  # reachability polytopes from sampled Talos configu
   max_facets_com: 24
   max_facets_foot: 16
   max_tries_factor: 50
-  foot_margin: 0.0         # m, relative-footstep polytopes shrunk on every facet (REFERENCE "side margin" 0.05: infeasible first step, off)
+  foot_margin: 0.0         # m, relative-footstep polytopes shrunk on every facet (the authors' 0.05 m side margin: infeasible first step, off; docs/thesis-reference.md)
 rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   max_cycles: 28
   initial_com: [0.0, 0.0, 0.75]
@@ -71,10 +71,10 @@ ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): tradit
   families: [moderate, large]
   split: train
   max_terrains_per_family: -1
-oracle_dataset:              # REFERENCE outlier limits, contact frame, on x_0 and x*
+oracle_dataset:              # the authors' outlier limits, contact frame, on x_0 and x*
   drop_outliers: true
   outlier_limits: {vx: 0.5, vy: 0.5, vz: 0.225, Lx: 0.75, Ly: 0.75, Lz: 0.35}
-oracle:                      # the oracle MLP (REFERENCE: 4 x 256 ReLU, MSE, Adam lr 1e-4, 20 % validation)
+oracle:                      # the oracle MLP (ch. 6.2.2: 4 x 256 ReLU; MSE, Adam lr 1e-4, 20 % validation: authors' code)
   hidden: [256, 256, 256, 256]
   learning_rate: 1.0e-4
   epochs: 2000
@@ -108,7 +108,7 @@ lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch
   split: all                 # train (as the thesis reports) and test (held out) rows apart
   max_terrains_per_family: -1
   reuse_augment: true        # lg on augment's train terrains with the final oracle: taken from augment (same rollout)
-validate:                    # Talos whole-body validation in PyBullet (pipeline/sim, issue 13)
+validate:                    # Talos whole-body validation in PyBullet (pipeline/sim)
   n_episodes: 2              # per method / prediction steps / family; -1 = all
   sources: [rollouts, lg-rollouts]   # planned episodes from these stages (same trajectories.parquet schema)
   methods: []                # only these methods (e.g. [baseline, lg, lg-fallback]); [] = every method found
@@ -156,7 +156,7 @@ evaluate:                    # held-out evaluation through the published planner
   terrain_split: test
   max_terrains_per_family: 2
   max_cycles: 10
-validate_gait:               # ANYmal executes map-selected gaits in PyBullet (pipeline/sim/anymal, issue 13 item 4)
+validate_gait:               # ANYmal executes map-selected gaits in PyBullet (pipeline/sim/anymal)
   robot: anymal
   objective: J3
   points:                    # (v m/s, T s, slope deg); each slope needs a map in the release (or slope_fallback)

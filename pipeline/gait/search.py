@@ -32,7 +32,7 @@ TRAJ_FIELDS = ("c", "c_dot", "Theta", "Theta_dot", "p", "p_dot", "f")
 
 @dataclass
 class GaitSearchConfig:
-    """Config section `gait_search` (thesis: 50 restarts per task; REFERENCE.md Bonmin facts)."""
+    """Config section `gait_search` (thesis ch. 9.4: 50 restarts per task; Bonmin B-BB: docs/thesis-reference.md)."""
 
     n_restarts: int = 50
     method: str = "bonmin"  # or "exhaustive" (2-D: every contact pattern as an NLP, IPOPT)
@@ -80,7 +80,7 @@ class GaitSearchConfig:
     # verified result kept). Measured on the J1 paper maps (one guess): walk had no verified
     # cost on 3 of the 33 flat grid tasks labelled walk or gallop-walk, where its neighbours tie
     # the two, so the tie rule did not see it and those labels read gallop-walk; from one guess
-    # walk can also stop ~60 % above its optimum (docs/benchmarks.md, session 12)
+    # walk can also stop ~60 % above its optimum (docs/history.md, 2026-12-22)
     local_seed_inits: int = 1
     verify_tol: float = 1e-4
     # the task's answer when gaits (nearly) tie: among the verified solutions within this relative

@@ -368,7 +368,7 @@ def verified(w: WarmTOResult, model, objective: str, v: float, T: float, slope_r
 
 def densify_knn_regions(means: dict, predict, points, model, objective: str, slope_rad: float,
                         cfg: GaitFormulationConfig, verify_tol: float, k: int = 3) -> dict:
-    """Ours (issue 16): more k-NN warm-start data than the training solutions. At each (v, T) of
+    """Ours: more k-NN warm-start data than the training solutions. At each (v, T) of
     `points` the map's gait (`predict`: (n, 2) -> gait keys) is solved by the k-NN warm-started
     fixed-gait TO of that gait's region (what the planner runs online), verified independently
     (pipeline.gait.verify), and added to the region's k-NN data; the region's mean trajectory
