@@ -125,7 +125,7 @@ rhp-diagnosis: setup ## stage: failure anatomy (solver vs not found) and the per
 
 # --- benchmarks (JSON under artifacts/bench/; BENCH_ARGS pass through) ---
 BENCH_ARGS ?=
-BENCHES := bench-rhp bench-plain bench-feasibility bench-oracle bench-planner bench-sim bench-gait \
+BENCHES := bench-rhp bench-plain bench-solvers bench-feasibility bench-oracle bench-planner bench-sim bench-gait \
 	bench-gait-search gait-heldout
 .PHONY: bench $(BENCHES)
 bench: $(BENCHES) ## run every benchmark (after make all: bench-sim and bench-planner read the store)
