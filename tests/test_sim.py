@@ -533,3 +533,18 @@ def test_large_terrains_are_simulated_to_the_end_of_their_window():
     mod = pd.DataFrame(terrain_rows(sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate",
                                                    "m-w", np.random.default_rng(0))))
     assert cycles_limit(4, mod, True) == 4
+
+
+def test_realtime_loop_reports_a_failed_first_cycle():
+    """A first cycle without a solution: nothing walked, every count present (the bench reads them)."""
+    from pipeline.sim.realtime import simulate_realtime
+
+    terr, _, trajs = _flat_plan()
+
+    class Failing(_ReplayClient):
+        def _payload(self, i):
+            return {**super()._payload(i), "success": False, "row": None}
+
+    m, _, _, rec = simulate_realtime(Failing(trajs), terr, SMOKE, label="baseline", n_cycles=2, realtime_factor=50.0)
+    assert not m["plan_success"] and m["cycles_failed"] == 1 and m["cycles_in_time"] == 0 and m["steps_landed"] == 0
+    assert [r.source for r in rec] == ["none"] and not m["fell"]

@@ -234,9 +234,12 @@ def simulate_realtime(client, terrain: Terrain, cfg: SimConfig, label: str, n_cy
     records.append(CycleRecord(0, "plan" if first["success"] else "none", bool(first["success"]),
                                not first["success"], first["solve_time"], 0.0))
     if not first["success"]:
-        return ({"fell": False, "success": False, "plan_success": False, "cycles_in_time": 0, "cycles_late": 0,
+        return ({"fell": False, "fall_reason": "", "fall_cause": "-", "joint_limit_fraction": 0.0,
+                 "joint_limit_joint": "", "body_contact": False, "body_contact_detail": "", "success": False,
+                 "plan_success": False, "cycles_in_time": 0, "cycles_late": 0, "cycles_failed": 1,
                  "cycles_on_prediction": 0, "cycles_planned": n_cycles, "steps_planned": 0, "steps_landed": 0,
-                 "realtime_lag_max": 0.0, "first_plan_wall": time.time() - t0}, {}, [], records)
+                 "realtime_lag_max": 0.0, "real_time_factor": float("nan"), "realtime_factor_target": float(realtime_factor),
+                 "solve_time_median": float(first["solve_time"]), "first_plan_wall": time.time() - t0}, {}, [], records)
     rows.append(first["row"])
     plan = plan_from_rows(rows, terrain, swing_height=cfg.swing_height, landing_margin=cfg.landing_margins)
     sim = EpisodeSim(plan, terrain, cfg, camera)
