@@ -69,6 +69,13 @@ class DiagnosisConfig:
             v = getattr(self, name)
             if v == 0 or v < -1:
                 raise ConfigError(f"diagnosis.{name}: got {v}; allowed: a positive count or -1 (all)")
+        if self.anatomy and not self.anatomy_methods:
+            raise ConfigError("diagnosis.anatomy_methods: empty; give some of [baseline, lg, lg-fallback] "
+                              "or set diagnosis.anatomy=false")
+        if self.ceiling and not (self.ceiling_families and dict(self.ceiling_oracles) and self.ceiling_slacks):
+            raise ConfigError("diagnosis.ceiling_families / ceiling_oracles / ceiling_slacks: each needs at least "
+                              "one entry (families of [moderate, large], {train|test: replay|expert}, slacks "
+                              "'family' | a number | 'off') or set diagnosis.ceiling=false")
         if not (self.anatomy or self.ceiling):
             raise ConfigError("diagnosis: anatomy and ceiling are both false; nothing to run")
 

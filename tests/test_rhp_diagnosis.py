@@ -84,3 +84,18 @@ def test_replayed_ground_truth_is_reproduced_within_the_eq26_slack():
         assert np.linalg.norm(np.subtract(a["x_terminal"][:3], b["x_terminal"][:3])) < 0.02
         ta, tb = np.cumsum(a["phase_durations"]), np.cumsum(b["phase_durations"])
         assert np.all(np.abs(ta - tb) <= eps * tb + 1e-6)  # eq. 26
+
+
+def test_diagnosis_config_refuses_empty_lists_naming_the_key():
+    import pytest
+
+    from pipeline.checks import ConfigError
+    from stages.rhp_diagnosis import DiagnosisConfig
+
+    with pytest.raises(ConfigError, match="diagnosis.ceiling_families"):
+        DiagnosisConfig(ceiling_families=[])
+    with pytest.raises(ConfigError, match="diagnosis.anatomy_methods"):
+        DiagnosisConfig(anatomy_methods=[])
+    with pytest.raises(ConfigError, match="diagnosis.ceiling_slacks"):
+        DiagnosisConfig(ceiling_slacks=[1.5])
+    DiagnosisConfig(ceiling=False, ceiling_families=[])  # nothing to check when the ceiling is off
