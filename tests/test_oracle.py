@@ -295,3 +295,25 @@ def test_ground_truth_rolls_out_only_its_split(chain):
     patches = st.store_of(cfg).load("terrains", chain["ground_truth"].manifest["inputs"]["terrains"]).read_table("patches")
     train = set(patches[patches.split == "train"].terrain_id)
     assert set(chain["cycles"].terrain_id) <= train
+
+
+def test_oracle_weights_file_is_the_same_bytes_for_the_same_weights():
+    """Identical runs give identical releases: the safetensors header is written with sorted keys."""
+    import json as _json
+
+    from safetensors.numpy import load_file
+
+    from pipeline.oracle.network import canonical_safetensors
+
+    t = {"layers.1.bias": np.arange(3.0), "layers.0.weight": np.ones((3, 2))}
+    a = canonical_safetensors(t, {"format": "f", "family": "large", "layout_hash": "h"})
+    b = canonical_safetensors(dict(reversed(list(t.items()))), {"layout_hash": "h", "family": "large", "format": "f"})
+    assert a == b
+    n = int.from_bytes(a[:8], "little")
+    header = _json.loads(a[8:8 + n])
+    assert list(header) == sorted(header) and list(header["__metadata__"]) == sorted(header["__metadata__"])
+    import tempfile
+    from pathlib import Path
+    p = Path(tempfile.mkdtemp()) / "w.safetensors"
+    p.write_bytes(a)
+    np.testing.assert_array_equal(load_file(str(p))["layers.0.weight"], np.ones((3, 2)))

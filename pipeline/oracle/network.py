@@ -42,6 +42,18 @@ def oracle_paths(path) -> tuple[Path, Path]:
     return stem.with_suffix(".safetensors"), stem.with_suffix(".json")
 
 
+def canonical_safetensors(tensors: dict, metadata: dict) -> bytes:
+    """safetensors bytes with the JSON header's keys sorted, so the same weights give the same
+    file (safetensors writes its metadata map in an order that changes from run to run)."""
+    from safetensors.numpy import save
+
+    raw = save(tensors, metadata=metadata)
+    n = int.from_bytes(raw[:8], "little")
+    header = json.dumps(json.loads(raw[8:8 + n]), sort_keys=True, separators=(",", ":")).encode()
+    header += b" " * (-len(header) % 8)  # the format pads the header to 8 bytes with spaces
+    return len(header).to_bytes(8, "little") + header + raw[8 + n:]
+
+
 class OracleNetwork:
     """ReLU MLP y = W_n relu(... relu(W_1 s(x) + b_1) ...) + b_n, un-standardised outputs.
 
@@ -108,15 +120,13 @@ class OracleNetwork:
 
     def save(self, path, family: str, metrics: dict | None = None, extra: dict | None = None) -> tuple[Path, Path]:
         """Write `<path>.safetensors` + `<path>.json` (path: the stem, or either file name)."""
-        from safetensors.numpy import save_file
-
         st_path, js_path = oracle_paths(path)
         tensors = {}
         for i, (w, v) in enumerate(zip(self.weights, self.biases)):
             tensors[f"layers.{i}.weight"] = np.ascontiguousarray(w)
             tensors[f"layers.{i}.bias"] = np.ascontiguousarray(v)
-        save_file(tensors, str(st_path), metadata={"format": FORMAT, "layout_hash": features.layout_hash(),
-                                                   "family": str(family)})
+        st_path.write_bytes(canonical_safetensors(tensors, {"format": FORMAT, "layout_hash": features.layout_hash(),
+                                                            "family": str(family)}))
         meta = {
             "format": FORMAT,
             "family": str(family),
