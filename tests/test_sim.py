@@ -548,3 +548,15 @@ def test_realtime_loop_reports_a_failed_first_cycle():
     m, _, _, rec = simulate_realtime(Failing(trajs), terr, SMOKE, label="baseline", n_cycles=2, realtime_factor=50.0)
     assert not m["plan_success"] and m["cycles_failed"] == 1 and m["cycles_in_time"] == 0 and m["steps_landed"] == 0
     assert [r.source for r in rec] == ["none"] and not m["fell"]
+
+
+def test_realtime_loop_drops_a_previous_episodes_late_plan():
+    """A reused client may still hold the last episode's late payload: the first cycle waits for
+    its own request."""
+    from pipeline.sim.realtime import simulate_realtime
+
+    terr, _, trajs = _flat_plan()
+    client = _ReplayClient(trajs)
+    client.out.append({**client._payload(1), "success": False, "request_id": -7})  # stale, another request
+    m, _, _, rec = simulate_realtime(client, terr, SMOKE, label="baseline", n_cycles=2, realtime_factor=50.0)
+    assert m["plan_success"] and m["cycles_in_time"] == 2 and m["steps_landed"] == 2, rec

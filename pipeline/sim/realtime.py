@@ -229,8 +229,10 @@ def simulate_realtime(client, terrain: Terrain, cfg: SimConfig, label: str, n_cy
     records: list[CycleRecord] = []
     rows = []
     t0 = time.time()
-    client.submit(_initial_state(terrain, client), terrain_rows(terrain))
+    rid0 = client.submit(_initial_state(terrain, client), terrain_rows(terrain))
     first = client.wait()  # cycle 0: planned before the clock starts
+    while first.get("request_id") != rid0:  # a reused client: the previous episode's late plans are dropped
+        first = client.wait()
     records.append(CycleRecord(0, "plan" if first["success"] else "none", bool(first["success"]),
                                not first["success"], first["solve_time"], 0.0))
     if not first["success"]:
