@@ -23,12 +23,12 @@ from pipeline.solvers import SolverConfig
 from pipeline.terrain import TerrainConfig, sample_terrain
 
 VARIANTS = {  # name -> (formulation overrides, foot-polytope margin)
-    "REFERENCE bounds (CoM height + L rate)": ({}, 0.0),
+    "thesis-reference bounds (CoM height + L rate)": ({}, 0.0),
     "+ foot polytope margin 0.05": ({}, 0.05),
     "CoM height bound off": ({"bound_com_height": False}, 0.0),
     "L rate bound off": ({"bound_L_rate": False}, 0.0),
     "neither bound": ({"bound_com_height": False, "bound_L_rate": False}, 0.0),
-    "inner pyramid (+ REFERENCE bounds)": ({"friction_pyramid": "inner"}, 0.0),
+    "inner pyramid (+ thesis-reference bounds)": ({"friction_pyramid": "inner"}, 0.0),
 }
 RUNS = {"moderate": [("baseline", 1), ("mf2-L", 1), ("mf3-L", 1)], "large": [("baseline", 2)]}
 SEEDS = {"moderate": range(4), "large": range(3)}

@@ -32,7 +32,7 @@ def random_network(hidden=(256, 256, 256, 256), seed: int = 0) -> OracleNetwork:
     W = [rng.normal(scale=np.sqrt(2.0 / a), size=(b, a)) for a, b in zip(sizes[:-1], sizes[1:])]
     b = [rng.normal(scale=0.01, size=n) for n in sizes[1:]]
     return OracleNetwork(W, b, np.zeros(sizes[0]), np.ones(sizes[0]), np.zeros(sizes[-1]), np.ones(sizes[-1]),
-                         meta={"family": "random", "source": "random weights, REFERENCE architecture"})
+                         meta={"family": "random", "source": "random weights, the thesis's architecture"})
 
 
 def _scene(rng) -> dict:

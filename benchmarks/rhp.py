@@ -396,7 +396,7 @@ def main(argv=None) -> int:
         oracle = None if args.oracle == "none" else (Path(args.oracle) if args.oracle else default_oracle_dir())
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle)
     if not args.no_plain and not args.throughput_only:
-        # the peer a user would otherwise write, on the same terrains in the same run (issue 11)
+        # the peer a user would otherwise write, on the same terrains in the same run
         from benchmarks.rhp_plain import run_plain_vs_project
         n_cyc = args.cycles or (3 if args.quick else 6)
         res["plain_peer"] = run_plain_vs_project(bench_terrains(1 if args.quick else 3, 0, n_cyc + 4, n_cyc),

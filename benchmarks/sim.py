@@ -1,4 +1,4 @@
-"""`make bench-sim`: falls, tracking and simulation speed of Talos walking planned episodes (issue 13).
+"""`make bench-sim`: falls, tracking and simulation speed of Talos walking planned episodes.
 
 Plans: baseline (`rollouts`) and LG-RHP (`lg-rollouts`: `lg`, `lg-fallback`) episodes read from a
 published artifact store (`--plans`, e.g. artifacts/ after `make all`), per family the first

@@ -2,7 +2,7 @@
 
 One row per verified successful ground-truth cycle: ids (terrain, family, split, cycle, origin
 "ground_truth"), the 85 inputs and 14 outputs of pipeline.oracle.features in the stance-foot
-contact frame, outliers (REFERENCE limits) dropped and counted. `feature_layout.json` is
+contact frame, outliers (the thesis's limits) dropped and counted. `feature_layout.json` is
 features.LAYOUT with its hash.
 """
 from __future__ import annotations

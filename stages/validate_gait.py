@@ -1,4 +1,4 @@
-"""Stage `validate-gait`: ANYmal executes the release's map-selected gaits in PyBullet (issue 13, item 4).
+"""Stage `validate-gait`: ANYmal executes the release's map-selected gaits in PyBullet.
 
 Input: the `publish` release (Planner.load, hashes verified). Every configured (v, T, slope) point
 is checked against the release's maps before any work (pipeline.sim.anymal.validate.check_points).

@@ -28,6 +28,11 @@ def test_shipped_release_is_intact_and_small():
     assert size < 8 * 2**20, f"releases/demo is {size / 2**20:.1f} MiB"
 
 
+def test_load_without_a_path_is_the_shipped_release(planner):
+    p = Planner.load()
+    assert p.folder == planner.folder and p.manifest == planner.manifest
+
+
 def test_example_inputs_pass_the_planner_checks(planner):
     from pipeline.planner.inputs import check_state
 

@@ -1,4 +1,4 @@
-"""Reliability defects found by running the smoke configs as a new user would (issue 15, section 2).
+"""Reliability defects found by running the smoke configs as a new user would.
 
 Each test failed before its fix: a bad setting that exited 0 with real-looking results, a cache
 hit or a resume that trusted damaged bytes, a store-wide traceback from one bad file, files other

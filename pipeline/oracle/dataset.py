@@ -12,7 +12,7 @@ matrix, and the names, units and frame travel in `feature_layout.json` (features
 Only cycles with `success` (solver converged) AND `verified` (the independent check passed) enter;
 every other cycle is rejected and counted, never silently kept.
 
-Outliers (REFERENCE.md, thesis ch. 7): a row is dropped if the CoM velocity or angular momentum
+Outliers (thesis ch. 7; docs/thesis-reference.md): a row is dropped if the CoM velocity or angular momentum
 of its initial state x_0 (inputs) OR of its target x* (outputs), both in W_Sigma, exceeds
 |v_x|, |v_y| > 0.5 m/s, |v_z| > 0.225 m/s, |L_x|, |L_y| > 0.75, |L_z| > 0.35 kg m^2/s.
 """
@@ -33,7 +33,7 @@ ORIGIN_RE = re.compile(r"^(ground_truth|augment-\d+)$")
 
 @dataclass
 class OutlierLimits:
-    """|component| limits in W_Sigma (REFERENCE.md); a row beyond any of them is dropped."""
+    """|component| limits in W_Sigma (docs/thesis-reference.md); a row beyond any of them is dropped."""
 
     vx: float = 0.5
     vy: float = 0.5

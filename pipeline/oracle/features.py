@@ -1,4 +1,4 @@
-"""Oracle feature layout (thesis ch. 6.2.1, eq. 22-23; REFERENCE.md "Oracle (ch. 6)").
+"""Oracle feature layout (thesis ch. 6.2.1, eq. 22-23; docs/thesis-reference.md, oracle).
 
 The oracle maps (delta_l/r, x_0, p_0, Omega) to (x*, p*, T*) (eq. 22). This module fixes how those
 quantities become the network's 85 inputs and 14 outputs, and back. It is imported by the slim

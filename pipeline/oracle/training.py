@@ -1,6 +1,6 @@
 """Training the oracle (thesis ch. 6.2.2): a torch MLP regressor with a sklearn-like interface.
 
-REFERENCE.md: 4 x 256 ReLU, linear output, MSE, Adam (lr ~1e-4), 20 % validation. Inputs and
+docs/thesis-reference.md: 4 x 256 ReLU, linear output, MSE, Adam (lr ~1e-4), 20 % validation. Inputs and
 targets are standardised with the training split's mean / std; the validation split holds out
 whole terrains (`groups`), so the validation loss measures new terrains, not neighbouring cycles
 of a terrain it trained on. Early stopping keeps the weights of the best validation epoch.
@@ -26,7 +26,7 @@ DTYPES = ("float64", "float32")
 
 @dataclass
 class OracleConfig:
-    """Config section `oracle`: network and training hyper-parameters (REFERENCE defaults)."""
+    """Config section `oracle`: network and training hyper-parameters (the thesis's defaults)."""
 
     hidden: list[int] = field(default_factory=lambda: [256, 256, 256, 256])
     learning_rate: float = 1.0e-4

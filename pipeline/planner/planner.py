@@ -33,6 +33,7 @@ from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig
 
 MODES = ("lg-fallback", "lg", "baseline")
+SHIPPED_RELEASE = Path(__file__).resolve().parents[2] / "releases" / "demo"  # `make release-demo` refreshes it
 
 
 def _tuples(d: dict) -> dict:
@@ -86,9 +87,15 @@ class Planner:
 
     # --- loading ------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path) -> "Planner":
-        """Load a release (a release folder, a publish artifact, or a folder with LATEST): every
-        file's sha256 and the schema version are checked first (ReleaseError names the file)."""
+    def load(cls, path=None) -> "Planner":
+        """Load a release (a release folder, a publish artifact, or a folder with LATEST; default:
+        the demo release shipped in the repository, releases/demo): every file's sha256 and the
+        schema version are checked first (ReleaseError names the file)."""
+        if path is None:
+            path = SHIPPED_RELEASE
+            if not path.is_dir():
+                raise ReleaseError(f"{path}: no shipped release here (an installed package has none); "
+                                   "give Planner.load the path of a release, e.g. artifacts/publish")
         folder = resolve_release(path)
         man = verify_release(folder)
         robot = RobotModel(**load_json(folder / "robot.json"))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY = 9.80665  # REFERENCE.md, Humanoid centroidal TO
+GRAVITY = 9.80665  # docs/thesis-reference.md, humanoid centroidal TO
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class RobotModel:
         return self.mass * self.gravity
 
 
-# The values of REFERENCE.md (authors' 95 kg replaced by the URDF sum): used when Pinocchio or
+# The values of docs/thesis-reference.md (authors' 95 kg replaced by the URDF sum): used when Pinocchio or
 # the URDF are not importable; `talos_robot_model()` measures them from the model.
 TALOS_REFERENCE = RobotModel(name="talos", mass=90.272192, foot_length=0.22, foot_width=0.12,
                              source="reference")
@@ -107,7 +107,7 @@ def foot_rectangle_from_model(side: str = "left", contact_height: float = 0.005)
 @functools.lru_cache(maxsize=4)
 def talos_robot_model(foot: str = "model") -> RobotModel:
     """Talos with the mass summed from the URDF; foot = "model" (measured on the collision mesh)
-    or "reference" (0.22 x 0.12 m, REFERENCE.md)."""
+    or "reference" (0.22 x 0.12 m, docs/thesis-reference.md)."""
     import pinocchio as pin
 
     model, _ = load_talos_pinocchio()

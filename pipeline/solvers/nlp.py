@@ -1,6 +1,6 @@
 """IPOPT (MUMPS) / fatrop option sets, warm starts, and a failure-tolerant `solve`.
 
-REFERENCE.md, Solver facts: `expand=True` (SX) is 2.5-3.5x faster; warm start with the shifted
+Solver facts measured here: `expand=True` (SX) is 2.5-3.5x faster; warm start with the shifted
 previous solution, `warm_start_init_point` and `mu_init` 1e-4; `mumps_pivot_order`.
 A solver failure (or an exception inside CasADi) is a recorded outcome, never an exception.
 """

@@ -27,7 +27,7 @@ NX_FULL, NX_LIN = 9, 6
 
 @dataclass
 class FormulationConfig:
-    """Config group `formulation/` (REFERENCE.md, Humanoid centroidal TO and Multi-fidelity)."""
+    """Config group `formulation/` (docs/thesis-reference.md: humanoid centroidal TO, multi-fidelity)."""
 
     knots_per_phase: int = 8  # N_k
     mu: float = 0.3  # eq. 18

@@ -124,7 +124,7 @@ def initial_guess(built: BuiltNLP, prob: CycleProblem, previous: CentroidalSolut
     """Primal guess.
 
     Cold (no `previous`): footsteps `stride` ahead of the same foot projected on their patches,
-    CoM interpolated 0.75 m above the feet, forces carrying the body weight (REFERENCE.md: ~40 %
+    CoM interpolated 0.75 m above the feet, forces carrying the body weight (the authors' code: ~40 %
     fewer iterations), L = 0, mid-range durations.
     Warm: the previous cycle's horizon shifted by one step (steps 1.. become 0..), and the new last
     step a translated copy of the previous step with the same swing foot."""
