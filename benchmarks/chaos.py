@@ -416,7 +416,6 @@ def release_forgeries(work: Path, names=None) -> dict:
 def release_readability(work: Path) -> dict:
     """A release written under umask 022 is readable by another user: every file of the store's
     publish artifact o+r, every folder o+rx; as root, a child switched to `nobody` reads each one."""
-    import stat
 
     old = os.umask(0o022)
     top = Path(tempfile.mkdtemp(prefix="mclearn-umask-"))  # 0700 like every mkdtemp: opened below

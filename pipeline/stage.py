@@ -381,7 +381,7 @@ def check_initial_state(typed: dict[str, Any]) -> None:
     P = default_polytopes()
     V = P.right_in_left.vertices()
     y_lo, y_hi = -V[:, 1].max() / 2, -V[:, 1].min() / 2  # the feet 2y apart, eq. 15
-    why = f"the feet 2y apart within the relative-foot reach (eq. 15)"
+    why = "the feet 2y apart within the relative-foot reach (eq. 15)"
     terr = typed.get("terrain")
     if terr is not None:  # the initial patches: x in [init_x_min, init_x_max], |y| in [0, patch_width]
         y_lo, y_hi = max(y_lo, hw), min(y_hi, terr.patch_width - hw)
