@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.checks import ConfigError, check_range
+from pipeline.checks import ConfigError, check_range, check_unique
 
 WARM_STARTS = ("knn", "mean", "none")
 THESIS_TABLE7 = {"MINLP": "93.66 +- 53.7 s, 30/30", "TO (gait pattern only)": "3.05 +- 3.26 s, 25/30, 13/30 consistent",
@@ -40,13 +40,16 @@ class EvaluateConfig:
     max_cycles: int = 10
 
     def __post_init__(self):
+        if not self.gait_warm_starts:
+            raise ConfigError(f"evaluate.gait_warm_starts: empty; give some of {list(WARM_STARTS)}")
+        check_unique("evaluate.gait_warm_starts", self.gait_warm_starts)
         for w in self.gait_warm_starts:
             check_range("evaluate.gait_warm_starts", w, choices=WARM_STARTS)
         for v in self.rhp_variants:
             check_range("evaluate.rhp_variants", v, choices=tuple(RHP_VARIANTS))
         check_range("evaluate.gait_split", self.gait_split, choices=("train", "test", "all"))
         check_range("evaluate.terrain_split", self.terrain_split, choices=("train", "test", "all"))
-        check_range("evaluate.cost_rtol", self.cost_rtol, lo=0.0)
+        check_range("evaluate.cost_rtol", self.cost_rtol, lo=0.0, hi=1.0)  # a relative tolerance: at most 100 %
         check_range("evaluate.max_cycles", self.max_cycles, lo=1)
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"evaluate.max_terrains_per_family: got {self.max_terrains_per_family}; "

@@ -55,3 +55,16 @@ def test_every_shipped_config_validates_for_every_stage(tmp_path, experiment):
     cfg = compose(([f"experiment={experiment}"] if experiment else []) + [f"paths.artifacts={tmp_path}"])
     mods = st.registry()
     st.validate(cfg, [mods[n].STAGE for n in st.topological_order(mods, None)], mods)
+
+
+@pytest.mark.parametrize("override, key", [
+    ("evaluate.gait_warm_starts=[]", "evaluate.gait_warm_starts"),
+    ("evaluate.cost_rtol=1e12", "evaluate.cost_rtol"),
+    ("oracle_dataset.outlier_limits.vx=1e12", "oracle_dataset.outlier_limits.vx"),
+    ("oracle_dataset.outlier_limits.Lz=1e6", "oracle_dataset.outlier_limits.Lz"),
+])
+def test_out_of_range_settings_are_refused_before_work_naming_the_key(make_cfg, override, key):
+    from pipeline import stage as st
+
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        st.run_all(make_cfg(override))

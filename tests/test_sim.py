@@ -1,4 +1,4 @@
-"""Whole-body validation (issue 13): the scene matches the terrain, a planned flat walk is walked,
+"""Whole-body validation: the scene matches the terrain, a planned flat walk is walked,
 a deliberately infeasible plan is called a failure, bad configs fail naming the field."""
 import functools
 

@@ -1,4 +1,4 @@
-"""ANYmal whole-body validation (issue 13, items 4-5): pipeline/sim/anymal, stage validate-gait."""
+"""ANYmal whole-body validation: pipeline/sim/anymal, stage validate-gait."""
 from __future__ import annotations
 
 import types
@@ -61,7 +61,7 @@ def test_controller_walks_a_nominal_trot(model):
 
 
 def test_forces_x05_is_a_failure(model):
-    """The plan that walks with its forces is called a failure with them halved (issue 13 item 5)."""
+    """The plan that walks with its forces is called a failure with them halved."""
     plan = nominal_trot(model, 0.45, 0.75, swing_fraction=0.152, n_cycles=2)
     cfg = AnymalSimConfig()
     ok, _, _ = simulate_gait(plan, cfg)

@@ -43,8 +43,11 @@ class OutlierLimits:
     Lz: float = 0.35
 
     def __post_init__(self):
-        for k in ("vx", "vy", "vz", "Lx", "Ly", "Lz"):
-            check_range(f"oracle_dataset.outlier_limits.{k}", getattr(self, k), lo=0.0)
+        # physical ranges: the formulation bounds |c_dot| by 1.5 m/s and |L| by 5 kg m^2/s
+        for k in ("vx", "vy", "vz"):
+            check_range(f"oracle_dataset.outlier_limits.{k}", getattr(self, k), lo=0.0, hi=5.0)
+        for k in ("Lx", "Ly", "Lz"):
+            check_range(f"oracle_dataset.outlier_limits.{k}", getattr(self, k), lo=0.0, hi=50.0)
 
     def as_array(self) -> np.ndarray:
         """Limits on (v_x, v_y, v_z, L_x, L_y, L_z), i.e. x[3:9]."""

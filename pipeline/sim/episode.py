@@ -1,4 +1,4 @@
-"""Simulate one planned episode: Talos in PyBullet, torque-controlled by placo (issue 13).
+"""Simulate one planned episode: Talos in PyBullet, torque-controlled by placo.
 
 `simulate_episode(plan, terrain, cfg)` builds the scene, puts Talos in the plan's initial posture
 (IK, at rest), runs the controller at `control_rate_hz` with PyBullet stepping at `sim_rate_hz`

@@ -1,4 +1,4 @@
-"""Per-episode validation metrics of a simulated plan (issue 13, item 3).
+"""Per-episode validation metrics of a simulated plan.
 
 Definitions (all from the simulator's state, world frame):
 - fell (the issue's definition, a loss of balance): at any time (a) the pelvis (`base_link`

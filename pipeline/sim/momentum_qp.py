@@ -1,5 +1,5 @@
 """Talos whole-body torque controller on our own inverse-dynamics QP with a centroidal momentum
-task (issue 13, item 2: "placo has no momentum task; track it another way"). Ours, by name:
+task. Ours, by name:
 `validate.gains.controller: momentum_qp`; the default stays placo's DynamicsSolver
 (pipeline/sim/talos_controller.py).
 
@@ -28,14 +28,8 @@ minimise, each task a weighted least-squares residual of the accelerations:
 tau is then read from the actuated rows of the dynamics. Joint limits: every joint but a stance
 leg's is bounded so that it stops at its URDF limit (`_joint_limit_bounds`).
 
-Measured (session 9, the 6 moderate / 10 large `baseline-wb` test plans of a 40 + 40 demo store,
-1 kHz; docs/benchmarks.md): it tracks the plan's angular momentum 2.5-3x better than placo (L RMS
-median 1.7 vs 4.6 kg m^2/s large, 2.4 vs 3.6 moderate), but it does not walk more: large 5/10
-without a fall and 2/10 past the large slope, the same episodes falling at the same steps as with
-placo; moderate 2/6 against placo's 6/6 (3/6 with momentum_weight 0, so the rest of this QP, not the
-momentum task, loses most of them: falls after a shin touches the patch across the seam, which
-placo's solver avoids on these plans). Per step 0.17 ms in daqp plus ~0.5 ms of Python / pinocchio
-building it: RTF median 0.69 vs 1.26 for placo on the same episodes. So placo stays the default.
+How it compares with placo on the same plans (L tracking, falls, speed): docs/history.md. placo
+stays the default.
 """
 from __future__ import annotations
 

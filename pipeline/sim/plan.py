@@ -178,7 +178,7 @@ def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin=0.0) -> 
     """The footstep moved (in the patch plane) just enough that the simulated sole, a box of
     half extents `half_sole` facing the patch's t_x, lies `margin` inside the patch's edges.
 
-    Why: the planner's foot is 0.22 x 0.12 m (REFERENCE.md) and may touch a patch edge; the
+    Why: the planner's foot is 0.22 x 0.12 m (docs/thesis-reference.md) and may touch a patch edge; the
     URDF's box sole is 0.21 x 0.13 m, so such a sole overhangs the seam onto the neighbouring
     patch, which is often centimetres higher there, and lands on its edge (measured: the
     moderate falls of the first commit). `margin`: one value, or (along t_x, along t_y). Moving

@@ -1,4 +1,4 @@
-"""PyBullet scene: the terrain's contact patches as boxes and the robots' URDFs (issue 13, item 1).
+"""PyBullet scene: the terrain's contact patches as boxes and the robots' URDFs.
 
 Each patch (thesis ch. 7: a tilted rectangle) becomes a static box whose top face passes through
 the patch's 4 sampled vertices: the box frame is the patch frame (`Patch.rotation`, [t_x t_y n])
@@ -6,7 +6,7 @@ at the patch centre, lowered by half the box thickness along the normal. The pat
 are rectangles in 3-D (tilted about one world axis), so the top face matches all four corners.
 
 Friction: PyBullet multiplies the two bodies' lateral friction coefficients, so the patches get
-mu = 0.3 (the planner's, REFERENCE.md) and the robot links 1.0; the product is the planner's mu.
+mu = 0.3 (the planner's, docs/thesis-reference.md) and the robot links 1.0; the product is the planner's mu.
 """
 from __future__ import annotations
 

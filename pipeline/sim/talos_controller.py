@@ -1,4 +1,4 @@
-"""Talos whole-body torque controller on placo's DynamicsSolver (issue 13, item 2).
+"""Talos whole-body torque controller on placo's DynamicsSolver.
 
 Every control step placo solves one QP (inverse dynamics with contact forces as variables) for
 joint torques, given the simulator's state:
@@ -9,7 +9,7 @@ joint torques, given the simulator's state:
   schedule has the foot in contact, soft on the swing spline (position and angular-velocity
   feed-forward) otherwise. Contact model `corners` (default): four unilateral point contacts at the
   corners of the 0.21 x 0.13 m box sole of `talos_reduced_box.urdf` (inset `corner_inset`), each
-  with a friction pyramid |f_x|, |f_y| <= `mu` f_n (0.3, the planner's, REFERENCE.md) in the landing
+  with a friction pyramid |f_x|, |f_y| <= `mu` f_n (0.3, the planner's, docs/thesis-reference.md) in the landing
   patch's frame; together they bound the CoP, the tangential force and the yaw moment, like the
   planner's 4 contact points per foot.
   `planar` (placo's Contact6D) bounds the CoP and friction but not the yaw moment: with it the
@@ -24,76 +24,8 @@ joint torques, given the simulator's state:
   with a centroidal momentum task is `gains.controller: momentum_qp` (pipeline/sim/momentum_qp.py):
   it tracks L 2.5-3x better, the large-slope falls stay the same, and it walks fewer moderate plans.
 
-Tried and dropped (demo plans, 1 kHz; baseline moderate-00003, large-00007, large-00015, the
-falls without a leg-terrain contact; mu 0.212 unless noted): trunk_weight 10 or 100, torque_cost
-1e-4, posture_weight 1, upper_body_weight 10, swing_weight 1000, corner_inset 0 (mu 0.3): the
-same falls, same steps or fewer; joint_limits True: all three fall earlier (2-3 of 10 steps); a
-soft joint-limit posture task (joints within 0.05 rad of a limit pulled back, weight 10 / 100):
-earlier falls; swing apex above the terrain under the swept sole (+4 / +8 cm around it): no
-change (the shin contacts happen at landing, next to the higher patch across the seam); the sole
-rising for 20 % of the swing before moving (mu 0.3): no change in falls; landing_margin_lateral
-0.03 (mu 0.3): 3 of 4 shin contacts gone, but moderate-00016/-00020 fall earlier (3/10 steps).
-A pelvis orientation weight of 0.01 (trunk 1, mu 0.3; the hip free to roll towards the swing
-side): fewer steps (moderate-00003 5 vs 7 of 10, -00021 5 vs 6).
-What is left (measured): the swing leg reaches its joint limits on long or wide steps (knee
-straight, hip roll at -0.52 rad, moderate-00003), which PyBullet enforces and the QP does not
-know, and the shin (`leg_*_4_link`) touches the neighbouring patch at landing.
-Planner-side, tried on the same 5 moderate + 5 large demo terrains (baseline PS1 re-solved, 1 kHz;
-published plans: 4/5 and 4/5 fall): kinematic polytopes sampled 0.2 rad inside the joint limits
-(2/5, 4/5 fall), 0.35 rad (most episodes infeasible for the planner), feet <= 0.35 m apart
-laterally (2/5), CoM polytopes shrunk 4 cm (5/5, 4/5), REFERENCE's CoM height band 0.6-0.8 m
-(`formulation.bound_com_height`: 3/5, 4/5; stance knee no longer straight). The one that removes
-the swing sole scraping the seam (a foot landing 1 cm from a neighbouring patch up to 10 cm
-higher, e.g. moderate-00003 at t 10.9 s): `formulation.lateral_patch_margin` 0.05 (ours, 2/5 and
-4/5 fall; with the height band 2/5, 3/5); 0.08: no better. `make bench-sim` measures it on more
-episodes with `--replan` (README): with the band narrowed to 0.7-0.85 m (a 0.6 m CoM puts the
-stance knee at its 300 N m limit in single support, large-00025) moderate 6/7 walk; large stays
-1-2/8 (also with the planner's contact rectangle shrunk to 0.17 x 0.10 m, inside the QP's sole
-corners). Large falls without a leg contact: the swing toe starts next to the next patch's raised
-edge (up to 11 cm higher, large-00007) and the CoM falls behind from lift-off. A terrain-aware
-swing (apex over the highest terrain under the swept sole, 30 % of the swing rising before the
-sole moves): 0/8 large walk vs 1/8 (the faster horizontal swing), dropped.
-Since then the band and the 5 cm side margin are the named planner variant `baseline-wb` (ours),
-rolled out beside the baseline (make all at b773261, all 7 moderate / 11 large test episodes,
-1 kHz): baseline 3/7 and 2/11 walk, baseline-wb 6/7 and 2/11. Most falls follow a shin contact
-at the seam (y ~ 0: the rows' 1 m patches meet there, and a tilt raises a patch's seam edge up
-to 16 cm). A larger margin on the seam edge alone (feet >= 0.12 / 0.2 m from it; the outer edge
-kept at 0.05): moderate 5/7 and 1/7, large 1/11 and 0/11, the shin contacts gone but the wider
-stance tips the trunk: dropped. The one baseline-wb moderate fall (-00021) comes 0.06 s after the
-plan's last knot with all 10 steps landed, the trunk already tilting (the plan ends with the CoM
-rising at 0.38 m/s); a CoM reference braking to rest after the last knot (tau 0.25 s) instead of
-stopping at once: the same fall. Large-slope falls without a leg contact come while standing on,
-or stepping off, the large patch (17-25 deg, steeper than the friction angle of mu 0.3, 16.7 deg).
-Planned with 0.9 mu (0.27; 0.8: 0.24) on the same terrain (mu 0.3), a friction reserve for the
-QP and the simulated contacts: moderate 7/7 (7/7) walk, large 2/11 (1/11) past the large slope,
-but 6 (7) of the 11 large plans end before it (the RHP fails); these were re-solved with
-mu=0.27 given, which is baseline-wb. (The rollouts of 02b277f applied the 0.9 twice, mu 0.243:
-moderate 7/7, large 1/11, like the 0.8 row; fixed in plan_cycle.)
-Session 8, the 10 large baseline-wb test episodes of a 40 + 40 demo store (1 kHz; 5/10 no fall, 2/10
-past the large slope, 4 of the 10 plans ending at or before it): the scene's friction raised to
-0.8 (planner 0.27, QP 0.3): the same falls, 2/10 past, so the falls are not slips; QP mu 0.27 (the
-plan's): 1/10; an early-touchdown switch (a swing sole loaded > 50 N on its landing patch after
-half its swing becomes a stance foot): 1/10; the CoM task's error saturated at 2 cm / 0.15 m/s
-(gentler recovery): 2/10, dropped. In large-00025 (large step 3, fall at 8.34 s) the right sole
-meets the 21 deg patch 0.14 s before its planned touchdown (649 N), its normal force collapses
-from ~900 to 250 N late in the following single support while the CoM falls 8 cm behind and 6 cm
-low, and at the next touchdown the two soles carry 1770 N with +-200 N of lateral internal force
-that flips sign within 40 ms; both soles leave the ground 0.2 s later. The measured centroidal
-angular momentum swings by 2-8 kg m^2/s against the plan's ~0: the QP has no momentum task.
-Session 9: that is not what makes them fall. Our momentum QP (momentum_qp) cuts the L RMS from 4.6 to
-1.7 kg m^2/s on the same 10 large episodes, and the same 5 fall at the same steps. In those falls the
-CoM stays within 1 cm of the plan while the trunk tilts (large-00035: tilt 10 -> 46 deg, CoM error
-< 1 cm), with swing-leg joints at their URDF limits: in the last second before the fall a leg joint
-sits within 0.01 rad of a limit 100 % of the time in large-00031 / -00035 (hip roll leg_*_2, hip yaw
-leg_*_1), 14-27 % in the other three, against 3-23 % over the whole of the non-falling episodes.
-The polytopes (pipeline/kinematics) are sampled with the sole flat under an upright base, and the
-TO applies them in the stance patch's frame: on a 17-26 deg patch a level trunk needs that tilt in
-the ankle and hip roll / pitch, whose limits the flat samples never meet. Checked with samples at
-each stance patch's tilt (`sample_standing_configurations(sole_rotation=R)`): the plan's CoM leaves
-that polytope by > 1 cm in 3 of the 5 falls (large-00035 by 12.5 cm before its fall) and in 1 of
-the 5 others (docs/benchmarks.md). Planned with them (`formulation.tilt_polytopes`, ours; re-solved,
-the same 10 terrains): no fall 5/10, past the large slope 1/10 (2/10 published): no gain either. With trunk_weight 1000
-(momentum_qp) the trunk stays level but the pelvis sinks instead: 6/10 large episodes fall (5 before).
+What was tried against the falls (gains, contact models, planner variants) and what it measured:
+docs/history.md ("controller and planner-side variants, 1 kHz").
 """
 from __future__ import annotations
 
@@ -130,7 +62,7 @@ class ControllerGains:
     weight_tangentials: float = 0.0
     sole_length: float = 0.21  # the box sole; smaller values keep the QP's CoP off the edges
     sole_width: float = 0.13
-    # placo bounds |f_x|, |f_y| <= mu f_z separately (a pyramid), like the planner (REFERENCE.md:
+    # placo bounds |f_x|, |f_y| <= mu f_z separately (a pyramid), like the planner (docs/thesis-reference.md:
     # linearised pyramid, mu 0.3): with the same pyramid the plan's forces are feasible for the QP.
     # The inscribed 0.3 / sqrt(2) = 0.212 (resultant inside mu 0.3 in every direction) rejects plan
     # forces along a patch axis: measured, demo plans, CoM lagging 20-30 cm behind the plan in

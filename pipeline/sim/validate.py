@@ -1,4 +1,4 @@
-"""Validation tasks and tables: planned episodes simulated on Talos (issue 13, item 3).
+"""Validation tasks and tables: planned episodes simulated on Talos.
 
 `validate_episode_task(task, seed)` is the shard worker (module level, picklable). `task` holds
 plain values: terrain patches (PATCH_SCHEMA rows), the episode's `trajectories.parquet` rows (the

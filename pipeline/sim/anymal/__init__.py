@@ -1,1 +1,1 @@
-"""ANYmal whole-body validation of map-selected gaits in PyBullet (issue 13, item 4)."""
+"""ANYmal whole-body validation of map-selected gaits in PyBullet."""

@@ -1,4 +1,4 @@
-"""ANYmal whole-body torque controller on placo's DynamicsSolver (issue 13, item 4).
+"""ANYmal whole-body torque controller on placo's DynamicsSolver.
 
 One QP per control step (inverse dynamics, contact forces as variables, URDF torque limits 80 Nm):
 - CoM task: the SRB plan's CoM position and velocity (the single rigid body's position is the

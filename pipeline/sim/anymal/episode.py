@@ -1,4 +1,4 @@
-"""Simulate one ANYmal gait plan in PyBullet (DIRECT), torque-controlled by placo (issue 13, item 4).
+"""Simulate one ANYmal gait plan in PyBullet (DIRECT), torque-controlled by placo.
 
 Scene: one static box whose top face is the slope plane n . p = 0 (flat: the ground), friction
 `mu` (the gait model's 0.6) x the robot links' 1.0 (PyBullet multiplies them; load_robot sets

@@ -155,7 +155,7 @@ class GaitPlan:
         return swing_point(w, t, self.normal, self.swing_height, self.lift, acc)
 
     def scaled(self, force_scale: float) -> "GaitPlan":
-        """The same plan with its forces scaled (the validator's must-fail copy, issue 13 item 5)."""
+        """The same plan with its forces scaled (the validator's must-fail copy)."""
         from dataclasses import replace
 
         return replace(self, f=self.f * force_scale, force_scale=self.force_scale * force_scale)

@@ -1,4 +1,4 @@
-"""Stage `validate-gait` science: map-selected ANYmal gaits executed in PyBullet (issue 13 items 4-5).
+"""Stage `validate-gait` science: map-selected ANYmal gaits executed in PyBullet.
 
 Per configured point (v, T, slope_deg): `Planner.select_gait('anymal', objective, slope, v, T)` of
 the release (gait map -> gait pattern; warm-started periodic SRB TO), the N-cycle reference
