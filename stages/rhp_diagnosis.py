@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import pandas as pd
+import pyarrow as pa
 
 from pipeline.config import ConfigError, check_range, check_unique
 from pipeline.formulations.centroidal import FormulationConfig
@@ -148,7 +149,7 @@ def compute(ctx: StageContext) -> dict:
     patches = ctx.inputs["terrains"].read_table("patches")
     by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
     shared = shared_task_params(ctx)
-    metrics, notes = {}, []
+    metrics = {}
     anatomy = pd.DataFrame(columns=ANATOMY_SCHEMA.names)
     if cfg.anatomy:
         tasks = _anatomy_tasks(ctx, cfg, shared, by_terrain)
@@ -160,7 +161,6 @@ def compute(ctx: StageContext) -> dict:
     ana_tab.to_csv(ctx.out_dir / "anatomy.csv", index=False)
     metrics["anatomy"] = ana_tab.to_dict("records")
 
-    import pyarrow as pa
     schemas = {k: s.append(pa.field("variant", pa.string())) for k, s in SCHEMAS.items()}
     rows = []
     if cfg.ceiling:
@@ -194,7 +194,7 @@ def compute(ctx: StageContext) -> dict:
                  "cycle_success", "online_f1", "solve_time_median", "solve_time_p90"])
     ceiling.to_csv(ctx.out_dir / "ceiling.csv", index=False)
     metrics["ceiling"] = ceiling.drop(columns=["variant"], errors="ignore").to_dict("records")
-    (ctx.out_dir / "report.md").write_text(to_markdown(ana_tab, ceiling, notes))
+    (ctx.out_dir / "report.md").write_text(to_markdown(ana_tab, ceiling))
     return metrics
 
 

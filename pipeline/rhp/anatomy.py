@@ -95,11 +95,6 @@ def anatomy_task(task: dict, seed=None) -> dict[str, list[dict]]:
     poly = polytopes_from(task.get("polytopes"))
     start = cycle_start(row, terrain, rcfg.lg_slack)
     shape = failed_cycle_shape(row, fcfg.knots_per_phase)
-    if shape.terminal == "local_objective":
-        from dataclasses import replace
-
-        from pipeline.rhp.cycle import GUIDED_SOLVER
-        scfg = replace(scfg, **GUIDED_SOLVER)
     check, value = largest_violation(row["verification"])
     out = {"terrain_id": row["terrain_id"], "family": row["family"], "split": row["split"], "source": task["source"],
            "method": row["method"], "prediction_steps": int(row["prediction_steps"]), "cycle": int(row["cycle"]),

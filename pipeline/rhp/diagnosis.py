@@ -58,7 +58,7 @@ def _f(x, fmt="{:.1f}"):
     return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else fmt.format(x)
 
 
-def to_markdown(anatomy_tab: pd.DataFrame, ceiling_tab: pd.DataFrame, notes: list[str]) -> str:
+def to_markdown(anatomy_tab: pd.DataFrame, ceiling_tab: pd.DataFrame) -> str:
     out = ["# RHP diagnosis: failure anatomy and the perfect-oracle ceiling", ""]
     out += ["## Failure anatomy", "",
             "Every failed cycle, re-solved from its own start state (pipeline.rhp.rescue): cold guess, 3 "
@@ -84,5 +84,4 @@ def to_markdown(anatomy_tab: pd.DataFrame, ceiling_tab: pd.DataFrame, notes: lis
         out.append(f"| {r.family} | {r.split} | {r.driven_by} | {r.slack} | {r.episodes} | {_f(r.success)} "
                    f"({r.succeeded}) | {r.cycles} | {_f(r.cycle_success)} | {_f(r.online_f1)} | "
                    f"{_f(r.solve_time_median, '{:.3f}')} / {_f(r.solve_time_p90, '{:.3f}')} |")
-    out += [""] + notes
     return "\n".join(out) + "\n"

@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pipeline.formulations.centroidal import HorizonShape, initial_guess
-from pipeline.rhp.cycle import CycleAttempt, prepare_cycle, unpack_and_verify
+from pipeline.rhp.cycle import GUIDED_SOLVER, CycleAttempt, prepare_cycle, unpack_and_verify
 from pipeline.solvers.nlp import solve
 
 RESOLVES = ("cold", "perturbed", "iterations_x3", "more_prediction")
@@ -67,6 +67,8 @@ def resolve(kind: str, shape: HorizonShape, start: CycleStart, rcfg, fcfg, scfg,
         if shape is None or start.cycle + shape.n_steps > start.terrain.n_steps:
             return None
         lo = None if shape.terminal != "local_objective" else lo
+    if shape.terminal == "local_objective":  # the locally-guided NLP's own solver settings
+        scfg = replace(scfg, **GUIDED_SOLVER)
     if kind == "iterations_x3":
         scfg = replace(scfg, max_iter=3 * scfg.max_iter, max_wall_time=3 * scfg.max_wall_time)
     pc = prepare_cycle(shape, start.terrain, start.cycle, start.x, start.foot_pos, start.foot_patch, fcfg, robot,
