@@ -39,8 +39,8 @@ import numpy as np
 
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
 from pipeline.gait.patterns import ANYMAL_GAITS, canonical, gait_name, pattern_key, to_four_phases
-from pipeline.gait.search import (GaitSearchConfig, exhaustive_search, gait_model,
-                                  gait_search_task, tie_broken, verify_result)
+from pipeline.gait.search import GaitSearchConfig, exhaustive_search, gait_model, gait_search_task, tie_broken
+from pipeline.gait.verify import verify_result
 from pipeline.gait.warmstart import (NT_FIELDS, align_to, fixed_gait_to, knn_region_data,
                                      mean_trajectories)
 

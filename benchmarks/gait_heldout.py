@@ -23,8 +23,8 @@ import numpy as np
 
 from pipeline.gait.learning import GaitMapClassifier, GaitMapConfig
 from pipeline.gait.patterns import pattern_key
-from pipeline.gait.search import (GaitSearchConfig, class_costs, exhaustive_search, gait_model,
-                                  tie_broken, verify_result)
+from pipeline.gait.search import GaitSearchConfig, class_costs, exhaustive_search, gait_model, tie_broken
+from pipeline.gait.verify import verify_result
 
 BINS = (0.0, 0.5, 0.7, 0.9, 0.99, 1.0 + 1e-12)
 

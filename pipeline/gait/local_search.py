@@ -33,6 +33,7 @@ import numpy as np
 
 from pipeline.formulations.gait import parametric_gait_nlp, random_initial_guess, solve
 from pipeline.gait.patterns import canonical, prune_reasons, thesis_gaits
+from pipeline.gait.verify import verify_result
 
 
 def _key(P, mirror):
@@ -71,7 +72,6 @@ class PatternScorer:
     """Solves (once per pattern class) the parametric NLP for a task and verifies the result."""
 
     def __init__(self, model, objective, v, T, slope_rad, cfg, seed=0):
-        from pipeline.gait.search import verify_result  # search imports this module
         self.model, self.objective, self.cfg = model, objective, cfg
         self.v, self.T, self.slope = v, T, slope_rad
         self.mirror = model.n_legs == 4

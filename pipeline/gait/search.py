@@ -23,7 +23,7 @@ from pipeline.formulations.gait import (GaitFormulationConfig, cached_gait_nlp,
                                         cached_problem, random_initial_guess, solve)
 from pipeline.gait.patterns import (all_patterns, candidate_patterns, contact_fraction,
                                     gait_name, minlp_pattern_cuts, pattern_key)
-from pipeline.gait.verify import CostWeights, verify_gait_trajectory
+from pipeline.gait.verify import verify_result
 
 MODELS = ("half_cheetah", "anymal")
 METHODS = ("bonmin", "exhaustive", "local")
@@ -185,17 +185,6 @@ SOLUTION_SCHEMA = pa.schema([
 ] + [(k, pa.list_(pa.float64())) for k in TRAJ_FIELDS])
 
 SCHEMAS = {"restarts": RESTART_SCHEMA, "solutions": SOLUTION_SCHEMA}
-
-
-def verify_result(res, model, objective: str, v: float, T: float, slope_rad: float,
-                  cfg: "GaitSearchConfig", fcfg: GaitFormulationConfig | None = None) -> dict:
-    """The independent numpy check of one solve: constraints (eq. 30-35, bounds) and the
-    reported cost against eq. 36-38 recomputed from the trajectory (1e-6 relative)."""
-    fcfg = fcfg or cfg.formulation()
-    return verify_gait_trajectory(res.trajectory, model, v, T, slope_rad, cfg.knots_per_phase,
-                                  tol=cfg.verify_tol, min_phase_fraction=fcfg.min_phase_fraction,
-                                  objective=objective, reported_cost=res.cost,
-                                  weights=CostWeights.of(fcfg))
 
 
 def robot_model(name: str):

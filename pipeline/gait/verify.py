@@ -245,3 +245,14 @@ def verify_gait_trajectory(traj: dict, model: SingleRigidBodyModel, v: float, T:
     viol = {k: float(max(v_, 0.0)) for k, v_ in viol.items()}
     failed = [k for k, v_ in viol.items() if v_ > (cost_rtol if k == "cost" else tol)]
     return {"ok": not failed, "max_violation": viol, "failed": failed, "cost": cost}
+
+
+def verify_result(res, model, objective: str, v: float, T: float, slope_rad: float,
+                  cfg, fcfg=None) -> dict:
+    """The independent numpy check of one solve of the gait search (`cfg`: its GaitSearchConfig): constraints (eq. 30-35, bounds) and the
+    reported cost against eq. 36-38 recomputed from the trajectory (1e-6 relative)."""
+    fcfg = fcfg or cfg.formulation()
+    return verify_gait_trajectory(res.trajectory, model, v, T, slope_rad, cfg.knots_per_phase,
+                                  tol=cfg.verify_tol, min_phase_fraction=fcfg.min_phase_fraction,
+                                  objective=objective, reported_cost=res.cost,
+                                  weights=CostWeights.of(fcfg))

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from pipeline.checks import ConfigError
+from pipeline.solvers.result import SolveResult
 
 # fatrop 1.1.8's registered options (fatrop_ocp_c_option_type >= 0), for the error message only:
 # the check itself asks the library
@@ -108,8 +109,6 @@ def reference_cost(built):
 
 def solve_fatrop(built, cfg, p, x0):
     """One fatrop solve of `built` from x0 (reference layout). Never raises for solver trouble."""
-    from pipeline.solvers.nlp import SolveResult
-
     try:
         S = get_fatrop_solver(built, cfg)
         sw = stagewise_of(built)

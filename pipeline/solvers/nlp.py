@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from pipeline.checks import ConfigError, check_range
+from pipeline.solvers.result import SolveResult
 
 SOLVERS = ("ipopt", "fatrop")
 SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Succeeded")
@@ -139,20 +140,6 @@ def check_ipopt_options(cfg: "SolverConfig") -> None:
                 raise ConfigError(f"solver.extra.{k}: got {v!r}; IPOPT rejects it: {why}")
         why = _ipopt_rejects(repr(sorted(ipopt.items(), key=lambda t: t[0])), ipopt)
         raise ConfigError(f"solver: IPOPT rejects the option set{' (warm start)' if warm else ''}: {why}")
-
-
-@dataclass
-class SolveResult:
-    status: str
-    success: bool
-    iterations: int
-    wall_time: float
-    x: np.ndarray | None
-    f: float
-    lam_g: np.ndarray | None
-    lam_x: np.ndarray | None
-    warm: bool
-    error: str = ""
 
 
 def _options(cfg: SolverConfig, warm: bool) -> dict:
