@@ -16,11 +16,24 @@ from pipeline.sim.metrics import Thresholds, episode_metrics, fall_reason, frict
 from pipeline.sim.plan import Plan
 from pipeline.sim.scene import build_scene, load_robot, talos_urdf
 from pipeline.sim.state import build_joint_map, read_state, write_state
-from pipeline.sim.talos_controller import SOLES, ControllerGains, initial_posture, load_placo_talos, make_controller
+from pipeline.sim.talos_controller import (SOLES, ControllerGains, TalosController, check_gains, initial_posture,
+                                           load_placo_talos)
 from pipeline.terrain.geometry import Terrain
 
 
 JOINT_LIMIT_TOL = 0.01  # rad: a joint this close to its URDF limit is "at its limit" (PyBullet stops it there)
+
+
+def make_controller(robot, plan: Plan, q0: np.ndarray, dt: float, gains: ControllerGains | None = None):
+    """The controller `gains.controller` names: placo's (TalosController) or ours (MomentumQPController)."""
+    g = gains or ControllerGains()
+    check_gains(g)
+    if g.controller == "momentum_qp":
+        from pipeline.sim.momentum_qp import MomentumQPController
+
+        return MomentumQPController(robot, plan, q0, dt, g)
+    return TalosController(robot, plan, q0, dt, g)
+
 
 
 def check_rates(sim_rate_hz: float, control_rate_hz: float, prefix: str = "") -> None:
@@ -225,7 +238,7 @@ class EpisodeSim:
 
     def run(self, t_end: float) -> bool:
         """Simulate until t_end (or a fall); returns False once the robot has fallen."""
-        pb, cid, rid, jm, robot, plan, th = self.pb, self.cid, self.rid, self.jm, self.robot, self.plan, self.th
+        pb, cid, rid, jm, robot = self.pb, self.cid, self.rid, self.jm, self.robot
         wall0, render0 = time.perf_counter(), self.render_wall
         n_end = int(np.ceil(t_end / self.dt))
         while self.k < n_end and not self.fell:

@@ -297,14 +297,3 @@ class TalosController:
             else:
                 out[side] = np.asarray(cs[0].wrench)
         return out
-
-
-def make_controller(robot, plan: Plan, q0: np.ndarray, dt: float, gains: ControllerGains | None = None):
-    """The controller `gains.controller` names: placo's (TalosController) or ours (MomentumQPController)."""
-    g = gains or ControllerGains()
-    check_gains(g)
-    if g.controller == "momentum_qp":
-        from pipeline.sim.momentum_qp import MomentumQPController
-
-        return MomentumQPController(robot, plan, q0, dt, g)
-    return TalosController(robot, plan, q0, dt, g)
