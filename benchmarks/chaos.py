@@ -603,9 +603,11 @@ def main(argv=None) -> int:
         k = res["kill9"]
         print(f"kill -9: {k['kills']} kills ({k['killed_mid_run']} mid-run), finished shards redone: "
               f"{k['finished_shards_redone']}, published equal to uninterrupted: {k['published_equal_to_uninterrupted']}/{k['kills']}")
-    if a.out:
+    if a.out:  # with the machine, git state and packages, like every benchmark
+        from benchmarks.common import write_bench
+
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out).write_text(json.dumps(res, indent=2))
+        write_bench(Path(a.out).stem, res, Path(a.out).parent)
     ok = (b["rejected_before_work"] == b["configs"] and not c["missed"]
           and late["rejected_before_work"] == late["settings"] == late["key_named"]
           and f["refused_with_release_error"] == f["forgeries"] and not u["not_world_readable"]
