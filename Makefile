@@ -115,10 +115,14 @@ gait-maps-paper: setup ## stage gait-map at thesis scale: Fig. 40-43 maps (exper
 gait-map-3d-paper: setup ## stage gait-map at thesis scale: ANYmal J3 Fig. 46 map (experiment=gait_map_3d_paper, 98 tasks, ~75 min on 2 cores)
 	$(RUN) gait-map experiment=gait_map_3d_paper $(ARGS)
 
-.PHONY: medium rhp-diagnosis
+.PHONY: medium rhp-diagnosis learning-curve
 medium: setup ## the learned planner at medium scale (experiment=medium: 300 + 300 train, 100 + 100 fixed test terrains, N_k 8, 5 DAgger iterations); resumes
+	$(RUN) learning-curve experiment=medium $(ARGS)
 	$(RUN) rhp-report experiment=medium $(ARGS)
 	$(RUN) rhp-diagnosis experiment=medium $(ARGS)
+
+learning-curve: setup ## stage: LG-RHP success on the test terrains vs the oracle's train terrains, perfect-oracle line
+	$(RUN) $@ $(ARGS)
 
 rhp-diagnosis: setup ## stage: failure anatomy (solver vs not found) and the perfect-oracle ceiling of LG-RHP
 	$(RUN) $@ $(ARGS)

@@ -188,3 +188,12 @@ diagnosis:                   # rhp-diagnosis: failure anatomy and the perfect-or
   expert_prediction_steps: 3
   expert_rescue: [cold, perturbed, iterations_x3, more_prediction]
   max_terrains_per_family: -1
+learning_curve:              # learning-curve: LG-RHP success on the test terrains vs oracle train terrains
+  train_terrains: [6, 12, 24]   # per family, nested subsets of the ground truth's train terrains
+  families: [moderate, large]
+  rmse_holdout_fraction: 0.2    # of each family's train terrains: the fixed RMSE hold-out, never fitted on
+  subset_seed: 0
+  max_test_terrains_per_family: -1
+  ceiling: true                 # the perfect-oracle (expert) line on the same test terrains
+  expert_prediction_steps: 3
+  expert_rescue: [cold, perturbed, iterations_x3, more_prediction]

@@ -29,5 +29,7 @@ lg_rollouts:
 diagnosis:
   ceiling_families: [large, moderate]
   max_terrains_per_family: 100
+learning_curve:
+  train_terrains: [15, 30, 60, 120, 240]   # of the 240 left after the 20 % RMSE hold-out
 oracle:
   batch_size: 128

@@ -235,7 +235,7 @@ class OracleRegressor:
         return {"safetensors": st, "json": js}
 
 
-def _fit_schemas():
+def fit_schemas():
     """`fit_families`' task table: one row per fitted family (metrics and learning curve, JSON)."""
     import pyarrow as pa
     return {"fits": pa.schema([("family", pa.string()), ("metrics", pa.string()), ("history", pa.string())])}
@@ -259,15 +259,31 @@ def fit_families(ctx, dataset, cfg: OracleConfig, out_dir, name: str, desc: str,
     """One oracle per family of `dataset`, fitted in parallel through the stage's task map
     (resumable: a finished family is not refitted) and saved to `out_dir` as
     oracle_<family>.safetensors / .json. `extra(family, rows)`: the JSON's extra fields.
-    Returns family -> {"path", "metrics", "history"}."""
+    Returns family -> {"path", "metrics", "history"}.
+
+    The fits write next to their shards (kept when a killed stage resumes, unlike the stage's
+    out dir, which is rebuilt) and are copied to `out_dir`, so a resumed stage has every oracle."""
+    import shutil
+
     from pipeline.parallel import Task
+    kept = Path(ctx.shard_root) / name / "oracles"
     tasks = [Task(f"oracle-{fam}", {"rows": g, "family": fam, "regressor": cfg.regressor_kwargs(),
                                     "progress": ctx.progress, "desc": f"{desc} {fam}",
-                                    "out_dir": str(out_dir), "extra": extra(fam, g)},
+                                    "out_dir": str(kept), "extra": extra(fam, g)},
                   cost=float(len(g)))
              for fam, g in dataset.groupby("family", sort=True)]
-    fits = ctx.map_tasks(fit_family_task, tasks, _fit_schemas(), name=name, write=False)["fits"].to_pylist()
-    return {r["family"]: {"path": str(Path(out_dir) / f"oracle_{r['family']}.safetensors"),
+    fits = ctx.map_tasks(fit_family_task, tasks, fit_schemas(), name=name, write=False)["fits"].to_pylist()
+    out_dir = Path(out_dir)
+    for r in fits:
+        for suffix in (".safetensors", ".json"):
+            src = kept / f"oracle_{r['family']}{suffix}"
+            if not src.is_file():
+                raise FileNotFoundError(f"{name}: the fit of {r['family']} is recorded but {src} is missing; "
+                                        f"delete {kept.parent} to refit")
+            if src.resolve() != (out_dir / src.name).resolve():
+                out_dir.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(src, out_dir / src.name)
+    return {r["family"]: {"path": str(out_dir / f"oracle_{r['family']}.safetensors"),
                           "metrics": json.loads(r["metrics"]), "history": json.loads(r["history"])}
             for r in fits}
 
