@@ -1,0 +1,3 @@
+from pipeline.results.render import main
+
+raise SystemExit(main())
