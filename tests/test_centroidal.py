@@ -233,6 +233,21 @@ def test_lateral_patch_margin_keeps_the_landing_feet_off_the_side_edges():
         FormulationConfig(lateral_patch_margin=-0.1)
 
 
+def test_for_method_is_idempotent():
+    """Applied twice, for_method gives what applying it once gives (mu scaled once), for every
+    method; the marker that makes it so is no config field (asdict unchanged)."""
+    from dataclasses import asdict
+
+    cfg = FormulationConfig(knots_per_phase=NK)
+    for method in ("baseline", "mf2", "baseline-wb"):
+        once = cfg.for_method(method)
+        twice = once.for_method(method)
+        assert twice == once and asdict(twice) == asdict(once)
+    wb = cfg.for_method("baseline-wb")
+    assert wb.for_method("baseline-wb").mu == pytest.approx(0.9 * cfg.mu)
+    assert set(asdict(wb)) == set(asdict(cfg))
+
+
 def test_baseline_wb_plans_with_its_own_margin_and_com_band():
     """baseline-wb (ours) = the baseline with wb_lateral_patch_margin and the wb_com_height band on,
     through the RHP loop's plan_cycle (the rollouts and the planner's path): verified cycles whose

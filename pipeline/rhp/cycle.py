@@ -96,8 +96,7 @@ def prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polyt
                   local_objective=None) -> PreparedCycle:
     """Build (cached) the NLP of `shape` and pack cycle i's parameters."""
     built = get_nlp(shape, fcfg, robot, polytopes)  # applies for_method itself
-    fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin, band and mu (ours): once
-    #   (for_method is not idempotent: applied twice it scales mu twice)
+    fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin, band and mu (ours)
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
     prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
                                     lateral_patch_margin=fcfg.lateral_patch_margin)

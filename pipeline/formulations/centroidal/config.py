@@ -126,12 +126,16 @@ class FormulationConfig:
     def for_method(self, method: str) -> "FormulationConfig":
         """The settings `method` plans with: baseline-wb (ours) replaces the side margin, turns
         the CoM height band on with its own values and scales mu; every other method plans with
-        these."""
+        these. Idempotent: the derived settings remember the method they were derived for (an
+        attribute, not a field: not in asdict, the config or the NLP cache key), so applying it
+        again returns them unchanged instead of scaling mu twice."""
         check_range("method", method, choices=METHODS)
-        if method != "baseline-wb":
+        if method != "baseline-wb" or getattr(self, "_derived_for", None) == method:
             return self
-        return replace(self, lateral_patch_margin=self.wb_lateral_patch_margin, bound_com_height=True,
-                       com_height=tuple(self.wb_com_height), mu=self.wb_mu_scale * self.mu)
+        out = replace(self, lateral_patch_margin=self.wb_lateral_patch_margin, bound_com_height=True,
+                      com_height=tuple(self.wb_com_height), mu=self.wb_mu_scale * self.mu)
+        out._derived_for = method
+        return out
 
     def prediction_settings(self, method: str) -> "PredictionSettings":
         """How `method`'s prediction horizon is modelled (thesis ch. 5.2, or our extension)."""
