@@ -118,8 +118,11 @@ def plot(curve: pd.DataFrame, ceiling: pd.DataFrame):
         rm = c[[f"rmse_{n}" for n in features.OUTPUT_NAMES if n.startswith("terminal_com_")
                  and "vel" not in n]].pow(2).sum(axis=1).pow(0.5)
         axes[1].plot(c.train_terrains, 100 * rm, "o-", color=col, label=fam)
+    sizes = sorted(int(n) for n in curve.train_terrains.unique())
     for ax in axes:
         ax.set_xscale("log")
+        ax.minorticks_off()
+        ax.set_xticks(sizes, [str(n) for n in sizes])
         ax.set_xlabel("ground-truth train terrains per family")
     axes[0].set_ylabel("LG-RHP episodic success, test terrains (%)")
     axes[0].set_ylim(-3, 103)
