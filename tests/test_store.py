@@ -94,3 +94,23 @@ def test_show_lists_versions(make_cfg, tmp_path, capsys):
     assert cli(["show", "terrains", "experiment=smoke", f"paths.artifacts={tmp_path / 'artifacts'}"]) == 0
     out = capsys.readouterr().out
     assert "published" in out and "LATEST" in out
+
+
+def test_latest_has_one_reader_with_each_callers_error(tmp_path):
+    """The store and the planner's release resolution read LATEST through the one reader
+    (pipeline.artifacts.latest): a bare version id is read alike, a path is refused by each with
+    its own error type, naming the file."""
+    from pipeline.artifacts.store import ArtifactError, ArtifactStore
+    from pipeline.planner.release import ReleaseError, latest_version_folder
+
+    store = ArtifactStore(tmp_path)
+    (tmp_path / "publish" / "abc123").mkdir(parents=True)
+    (tmp_path / "publish" / "LATEST").write_text("abc123\n")
+    assert store.latest("publish") == "abc123"
+    assert latest_version_folder(tmp_path / "publish") == tmp_path / "publish" / "abc123"
+    (tmp_path / "publish" / "LATEST").write_text("../abc123")
+    for call, err in ((lambda: store.latest("publish"), ArtifactError),
+                      (lambda: latest_version_folder(tmp_path / "publish"), ReleaseError)):
+        with pytest.raises(err, match="bare version id") as e:
+            call()
+        assert str(tmp_path / "publish" / "LATEST") in str(e.value)

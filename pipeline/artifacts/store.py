@@ -15,12 +15,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import shutil
 import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+from pipeline.artifacts.latest import LATEST, read_latest
 
 MANIFEST = "manifest.json"
 
@@ -80,7 +81,6 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 REREAD_ATTEMPTS = 20
-VERSION_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")
 
 
 def _stamp(p: Path):
@@ -189,17 +189,7 @@ class ArtifactStore:
 
     def latest(self, stage: str) -> str | None:
         """The version LATEST names: a bare id (a path there would lead out of the stage folder)."""
-        f = self.stage_dir(stage) / "LATEST"
-        if not f.is_file():
-            return None
-        try:
-            text = f.read_bytes().decode("ascii").strip()
-        except (OSError, UnicodeDecodeError) as e:
-            raise ArtifactError(f"{f}: unreadable ({type(e).__name__})") from None
-        if not VERSION_ID.fullmatch(text):
-            raise ArtifactError(f"{f}: names {text[:80]!r}; LATEST holds a bare version id (letters, digits, "
-                                f"'-', '_'): re-run the stage to rewrite it")
-        return text
+        return read_latest(self.stage_dir(stage), ArtifactError, ": re-run the stage to rewrite it")
 
     def load(self, stage: str, version: str, verify: bool | str = False) -> Artifact:
         """`verify`: False, True / "full" (sizes and sha256) or "fast" (sizes only).
@@ -320,5 +310,5 @@ class ArtifactStore:
             shutil.rmtree(trash, ignore_errors=True)
         else:
             os.rename(out_dir, dest)
-        atomic_write_text(self.stage_dir(stage) / "LATEST", version + "\n")
+        atomic_write_text(self.stage_dir(stage) / LATEST, version + "\n")
         return self.load(stage, version)

@@ -23,17 +23,15 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import shutil
 import tempfile
 from pathlib import Path
 
+from pipeline.artifacts.latest import BARE_NAME, LATEST, read_latest
+
 SCHEMA_VERSION = "mclearn-release/1"
 MANIFEST = "manifest.json"
 ALLOWED_SUFFIXES = (".json", ".md", ".npz", ".safetensors")
-# a name read from a release file that becomes a path part (gait group, model, oracle family,
-# LATEST's version): no separators, no '.' / '..', no leading dot
-BARE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")
 
 
 class ReleaseError(ValueError):
@@ -58,9 +56,9 @@ def resolve_release(path) -> Path:
         return p
     if (p / "release" / MANIFEST).is_file():
         return p / "release"
-    if (p / "LATEST").is_file():
+    if (p / LATEST).is_file():
         return _release_in(latest_version_folder(p))
-    if (p / "publish" / "LATEST").is_file():  # an artifact store root
+    if (p / "publish" / LATEST).is_file():  # an artifact store root
         return _release_in(latest_version_folder(p / "publish"))
     raise ReleaseError(f"{p} is not a release: no {MANIFEST} with schema_version, no release/ "
                        f"subfolder, no LATEST")
@@ -69,14 +67,10 @@ def resolve_release(path) -> Path:
 def latest_version_folder(stage_dir: Path) -> Path:
     """The version folder `stage_dir/LATEST` names: a bare version id (no path: not '.', '..', '/'
     or an absolute path, which would lead out of the store) of an existing sibling folder."""
-    f = Path(stage_dir) / "LATEST"
-    try:
-        name = f.read_bytes().decode("ascii").strip()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ReleaseError(f"{f}: unreadable ({type(e).__name__})") from None
-    if not BARE_NAME.fullmatch(name):
-        raise ReleaseError(f"{f}: names {name[:80]!r}; LATEST must hold a bare version id "
-                           f"(letters, digits, '-', '_'), the name of a folder beside it")
+    f = Path(stage_dir) / LATEST
+    name = read_latest(stage_dir, ReleaseError, ", the name of a folder beside it")
+    if name is None:
+        raise ReleaseError(f"{f}: missing (a publish stage folder holds LATEST, the version to load)")
     target = Path(stage_dir) / name
     if target.is_symlink() or not target.is_dir():
         raise ReleaseError(f"{f}: names {name!r}, which is not a version folder in {stage_dir}")
