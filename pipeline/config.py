@@ -121,8 +121,8 @@ def _as_addition(overrides: list[str], key: str) -> list[str] | None:
     section_key, _, leaf = key.partition(".")
     if not leaf or "." in leaf:
         return None
-    try:
-        from pipeline.stage import registry
+    try:  # the registry imports neither this module nor the stage runner (no import circle)
+        from pipeline.stage_registry import registry
 
         classes = {cls for m in registry().values() for k, cls in m.STAGE.config.items() if k == section_key}
     except Exception:  # noqa: BLE001 - no registry (a bare checkout): keep Hydra's verdict
