@@ -277,6 +277,7 @@ def test_layout_mismatch_and_bad_files_are_refused(chain, tmp_path):
     ("oracle.dtype=float16", "oracle.dtype"),
     ("oracle.hidden=[]", "oracle.hidden"),
     ("oracle.target_std_floor=0", "oracle.target_std_floor"),
+    ("oracle.ensemble=0", "oracle.ensemble"),
     ("oracle_dataset.outlier_limits.vx=-1", "oracle_dataset.outlier_limits.vx"),
 ])
 def test_bad_config_names_the_field(tmp_path, override, field):
@@ -317,3 +318,31 @@ def test_oracle_weights_file_is_the_same_bytes_for_the_same_weights():
     p = Path(tempfile.mkdtemp()) / "w.safetensors"
     p.write_bytes(a)
     np.testing.assert_array_equal(load_file(str(p))["layers.0.weight"], np.ones((3, 2)))
+
+
+def test_a_folded_ensemble_predicts_the_mean_of_its_members():
+    from pipeline.oracle.training import _fold_ensemble
+    rng = np.random.default_rng(0)
+    sizes = [features.N_INPUTS, 8, 6, features.N_OUTPUTS]
+    members = [([rng.normal(size=(o, i)) for i, o in zip(sizes[:-1], sizes[1:])],
+                [rng.normal(size=o) for o in sizes[1:]]) for _ in range(3)]
+    ident = (np.zeros(features.N_INPUTS), np.ones(features.N_INPUTS), np.zeros(features.N_OUTPUTS),
+             np.ones(features.N_OUTPUTS))
+    X = rng.normal(size=(5, features.N_INPUTS))
+    mean = np.mean([OracleNetwork(W, b, *ident).predict(X) for W, b in members], axis=0)
+    W, b = _fold_ensemble(members)
+    assert [w.shape[0] for w in W[:-1]] == [24, 18]
+    np.testing.assert_allclose(OracleNetwork(W, b, *ident).predict(X), mean, rtol=1e-12, atol=1e-12)
+
+
+def test_ensemble_fit_averages_members_trained_from_their_own_seeds(chain):
+    df = chain["df"]
+    g = df[df.family == df.family.iloc[0]]
+    X, Y = design_matrices(g)
+    one = OracleRegressor(**SMALL).fit(X, Y, g.terrain_id.to_numpy())
+    two = OracleRegressor(**SMALL, ensemble=2).fit(X, Y, g.terrain_id.to_numpy())
+    assert [w.shape[0] for w in two.net_.weights[:-1]] == [32, 32]
+    assert len(two.history_["member_best_epochs"]) == 2 and two.metrics_["ensemble"] == 2
+    # member 0 is the single network: the first block of the folded first layer is its layer
+    np.testing.assert_array_equal(two.net_.weights[0][:16], one.net_.weights[0])
+    assert not np.allclose(two.predict(X), one.predict(X))

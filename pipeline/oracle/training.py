@@ -44,6 +44,10 @@ class OracleConfig:
     # early stopping (measured: large-family validation loss 87 vs 0.07 moderate at 1e-3).
     # 0.01 (1 cm, 1 cm/s, 10 ms) is an order below what LG-RHP resolves (eq. 26 slack 0.15 s).
     target_std_floor: float = 0.01
+    # ours: K MLPs of the same architecture on the same data and split, seeds seed .. seed + K - 1,
+    # averaged; folded into one block-diagonal MLP (hidden sizes x K) so the planner runs it as any
+    # oracle. 1: the thesis's single network.
+    ensemble: int = 1
 
     def __post_init__(self):
         if not self.hidden:
@@ -60,12 +64,14 @@ class OracleConfig:
         check_range("oracle.dtype", self.dtype, choices=DTYPES)
         check_range("oracle.min_terrains", self.min_terrains, lo=2)
         check_range("oracle.target_std_floor", self.target_std_floor, lo=1e-6, hi=1.0)
+        check_range("oracle.ensemble", self.ensemble, lo=1, hi=16)
 
     def regressor_kwargs(self) -> dict:
         return {"hidden": tuple(self.hidden), "lr": self.learning_rate, "epochs": self.epochs,
                 "batch_size": self.batch_size, "patience": self.patience,
                 "validation_fraction": self.validation_fraction, "weight_decay": self.weight_decay,
-                "seed": self.seed, "dtype": self.dtype, "target_std_floor": self.target_std_floor}
+                "seed": self.seed, "dtype": self.dtype, "target_std_floor": self.target_std_floor,
+                "ensemble": self.ensemble}
 
 
 def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
@@ -99,14 +105,15 @@ class OracleRegressor:
     def __init__(self, hidden=(256, 256, 256, 256), lr: float = 1e-4, epochs: int = 2000,
                  batch_size: int = 64, patience: int = 100, validation_fraction: float = 0.2,
                  weight_decay: float = 0.0, seed: int = 0, dtype: str = "float64",
-                 target_std_floor: float = 0.01, progress: bool = True, desc: str = "oracle"):
+                 target_std_floor: float = 0.01, ensemble: int = 1, progress: bool = True,
+                 desc: str = "oracle"):
         OracleConfig(hidden=list(hidden), learning_rate=lr, epochs=epochs, batch_size=batch_size,
                      patience=patience, validation_fraction=validation_fraction, weight_decay=weight_decay,
-                     seed=seed, dtype=dtype, target_std_floor=target_std_floor)  # validates
+                     seed=seed, dtype=dtype, target_std_floor=target_std_floor, ensemble=ensemble)  # validates
         self.hidden, self.lr, self.epochs, self.batch_size = tuple(int(h) for h in hidden), lr, epochs, batch_size
         self.patience, self.validation_fraction, self.weight_decay = patience, validation_fraction, weight_decay
         self.seed, self.dtype, self.progress, self.desc = seed, dtype, progress, desc
-        self.target_std_floor = target_std_floor
+        self.target_std_floor, self.ensemble = target_std_floor, int(ensemble)
         self.net_: OracleNetwork | None = None
         self.history_: dict = {}
         self.metrics_: dict = {}
@@ -125,7 +132,6 @@ class OracleRegressor:
     def fit(self, X, y, groups) -> "OracleRegressor":
         """Train on X (n, 85), y (n, 14) in physical units; `groups` (n,) the terrain id of each row."""
         import torch
-        from pipeline.progress import progress_bar
 
         X, y = np.asarray(X, dtype=np.float64), np.asarray(y, dtype=np.float64)
         if X.ndim != 2 or y.ndim != 2 or len(X) != len(y) or len(X) != len(groups):
@@ -145,50 +151,22 @@ class OracleRegressor:
         torch.set_num_threads(1)
         torch.use_deterministic_algorithms(True)
         try:
-            torch.manual_seed(self.seed)
-            model = self._module(X.shape[1], y.shape[1]).to(tdt)
-            opt = torch.optim.Adam(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-            loss_fn = torch.nn.MSELoss()
-            gen = torch.Generator().manual_seed(self.seed)
-            best, best_epoch, best_state = np.inf, -1, None
-            train_curve, val_curve = [], []
-            n = len(Xt)
-            bar = progress_bar(range(self.epochs), desc=self.desc, disable=not self.progress, leave=False)
-            for epoch in bar:
-                model.train()
-                perm = torch.randperm(n, generator=gen)
-                total = 0.0
-                for s in range(0, n, self.batch_size):
-                    idx = perm[s:s + self.batch_size]
-                    opt.zero_grad()
-                    loss = loss_fn(model(Xt[idx]), yt[idx])
-                    loss.backward()
-                    opt.step()
-                    total += float(loss.detach()) * len(idx)
-                model.eval()
-                with torch.no_grad():
-                    vl = float(loss_fn(model(Xv), yv))
-                train_curve.append(total / n)
-                val_curve.append(vl)
-                if vl < best:
-                    best, best_epoch = vl, epoch
-                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-                bar.set_postfix(train=f"{total / n:.4f}", val=f"{vl:.4f}", best=best_epoch, refresh=False)
-                if epoch - best_epoch >= self.patience:
-                    break
-            bar.close()
-            model.load_state_dict(best_state)
+            members = [self._train_member(Xt, yt, Xv, yv, self.seed + k, tdt) for k in range(self.ensemble)]
         finally:
             torch.set_num_threads(threads)
             torch.use_deterministic_algorithms(det)
 
-        lin = [m for m in model if isinstance(m, torch.nn.Linear)]
-        W = [m.weight.detach().to(torch.float64).numpy().copy() for m in lin]
-        b = [m.bias.detach().to(torch.float64).numpy().copy() for m in lin]
+        W, b = _fold_ensemble([_linear_layers(m) for m, _ in members])
+        model, history = members[0]
         self.model_ = model
         self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y)
-        self.history_ = {"train_loss": train_curve, "validation_loss": val_curve, "best_epoch": best_epoch,
-                         "epochs_run": len(train_curve)}
+        self.history_ = {k: v for k, v in history.items() if k != "best_validation_loss"}
+        if self.ensemble > 1:  # member 0's curves; every member's stopping epoch
+            self.history_["member_best_epochs"] = [h["best_epoch"] for _, h in members]
+        best_epoch, best = history["best_epoch"], history["best_validation_loss"]
+        if self.ensemble > 1:  # the averaged network's loss, on the same standardised targets
+            best = float(np.mean(((self.net_.predict(X[val]) - mu_y) / sd_y - ys[val]) ** 2))
+        train_curve = history["train_loss"]
         self.validation_terrains_ = sorted(set(np.asarray(groups).astype(str)[val].tolist()))
         pred = self.net_.predict(X[val])
         rmse = np.sqrt(np.mean((pred - y[val]) ** 2, axis=0))
@@ -197,12 +175,55 @@ class OracleRegressor:
             "n_rows": int(len(X)), "n_train_rows": int(tr.sum()), "n_validation_rows": int(val.sum()),
             "n_terrains": int(len(np.unique(np.asarray(groups).astype(str)))),
             "n_validation_terrains": len(self.validation_terrains_),
-            "best_epoch": int(best_epoch), "epochs_run": len(train_curve),
+            "best_epoch": int(best_epoch), "epochs_run": len(train_curve), "ensemble": self.ensemble,
             "best_validation_loss": float(best), "train_loss_at_best": float(train_curve[best_epoch]),
             "validation_rmse": {nm: float(r) for nm, r in zip(features.OUTPUT_NAMES, rmse)},
             "validation_target_std": {nm: float(s) for nm, s in zip(features.OUTPUT_NAMES, std)},
         }
         return self
+
+    def _train_member(self, Xt, yt, Xv, yv, seed: int, tdt):
+        """One MLP by Adam on the standardised MSE, early-stopped on the held-out terrains; returns
+        (the module at its best validation epoch, its history)."""
+        import torch
+        from pipeline.progress import progress_bar
+
+        torch.manual_seed(seed)
+        model = self._module(Xt.shape[1], yt.shape[1]).to(tdt)
+        opt = torch.optim.Adam(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        loss_fn = torch.nn.MSELoss()
+        gen = torch.Generator().manual_seed(seed)
+        best, best_epoch, best_state = np.inf, -1, None
+        train_curve, val_curve = [], []
+        n = len(Xt)
+        desc = self.desc if self.ensemble == 1 else f"{self.desc} [{seed - self.seed + 1}/{self.ensemble}]"
+        bar = progress_bar(range(self.epochs), desc=desc, disable=not self.progress, leave=False)
+        for epoch in bar:
+            model.train()
+            perm = torch.randperm(n, generator=gen)
+            total = 0.0
+            for s in range(0, n, self.batch_size):
+                idx = perm[s:s + self.batch_size]
+                opt.zero_grad()
+                loss = loss_fn(model(Xt[idx]), yt[idx])
+                loss.backward()
+                opt.step()
+                total += float(loss.detach()) * len(idx)
+            model.eval()
+            with torch.no_grad():
+                vl = float(loss_fn(model(Xv), yv))
+            train_curve.append(total / n)
+            val_curve.append(vl)
+            if vl < best:
+                best, best_epoch = vl, epoch
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            bar.set_postfix(train=f"{total / n:.4f}", val=f"{vl:.4f}", best=best_epoch, refresh=False)
+            if epoch - best_epoch >= self.patience:
+                break
+        bar.close()
+        model.load_state_dict(best_state)
+        return model, {"train_loss": train_curve, "validation_loss": val_curve, "best_epoch": best_epoch,
+                       "epochs_run": len(train_curve), "best_validation_loss": float(best)}
 
     def predict(self, X) -> np.ndarray:
         """Physical-unit outputs via the numpy forward pass (what the planner runs)."""
@@ -226,13 +247,42 @@ class OracleRegressor:
                              "batch_size": self.batch_size, "patience": self.patience,
                              "validation_fraction": self.validation_fraction,
                              "weight_decay": self.weight_decay, "seed": self.seed, "dtype": self.dtype,
-                             "target_std_floor": self.target_std_floor,
+                             "target_std_floor": self.target_std_floor, "ensemble": self.ensemble,
                              "loss": "MSE on standardised targets", "optimizer": "Adam",
                              "validation_terrains": self.validation_terrains_},
                 "learning_curve": self.history_}
         meta.update(extra or {})
         st, js = self.net_.save(d / f"oracle_{family}", family, metrics=self.metrics_, extra=meta)
         return {"safetensors": st, "json": js}
+
+
+def _linear_layers(model) -> tuple[list, list]:
+    import torch
+    lin = [m for m in model if isinstance(m, torch.nn.Linear)]
+    return ([m.weight.detach().to(torch.float64).numpy().copy() for m in lin],
+            [m.bias.detach().to(torch.float64).numpy().copy() for m in lin])
+
+
+def _fold_ensemble(members: list[tuple[list, list]]) -> tuple[list, list]:
+    """K MLPs (weights, biases) of one architecture -> one MLP whose output is their mean: the
+    first layers stacked, the hidden ones block-diagonal, the last ones side by side over K.
+    One member is returned as it is."""
+    if len(members) == 1:
+        return members[0]
+    from scipy.linalg import block_diag
+
+    k, n = len(members), len(members[0][0])
+    W, b = [], []
+    for i in range(n):
+        Ws, bs = [m[0][i] for m in members], [m[1][i] for m in members]
+        if i == 0:
+            W.append(np.vstack(Ws))
+        elif i < n - 1:
+            W.append(block_diag(*Ws))
+        else:
+            W.append(np.hstack(Ws) / k)
+        b.append(np.concatenate(bs) if i < n - 1 else np.mean(bs, axis=0))
+    return W, b
 
 
 def fit_schemas():
