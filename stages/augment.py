@@ -2,9 +2,10 @@
 
 Iteration i = 1..augment.iterations: train O_i on D_i (one oracle per family, as train-oracle),
 roll out LG-RHP (`lg`) with O_i on the training terrains, then (except after the last iteration)
-add recovery demonstrations of the ground-truth RHP from the states the strategy picks
-(pipeline.oracle.dagger): D_{i+1} = D_i + new. Every LG rollout, recovery and trained oracle is
-kept in the stage's shards, so a killed run resumes at the iteration and shard where it stopped.
+add recovery demonstrations of the ground-truth RHP from the states the strategy picks:
+D_{i+1} = D_i + new. The loop is pipeline.oracle.dagger.run_augmentation; this stage reads its
+inputs and writes what it returns. Every LG rollout, recovery and trained oracle is kept in the
+stage's shards, so a killed run resumes at the iteration and shard where it stopped.
 
 Outputs: iterations.parquet + table6.md (episodic LG success per iteration and family, dataset
 size, points added, recovery lengths), lg_cycles / lg_episodes / recoveries.parquet (with an
@@ -18,17 +19,13 @@ from __future__ import annotations
 
 import shutil
 
-import numpy as np
 import pandas as pd
 
-from pipeline.oracle.dagger import AugmentConfig, noisy_copies, recovery_starts, rejoin_reference, rejoined
-from pipeline.oracle.dataset import OracleDatasetConfig, dataset_from_cycles, drop_outliers
-from pipeline.oracle.training import OracleConfig, fit_families
-from pipeline.parallel import Task
-from pipeline.rhp.loop import RHPConfig
-from pipeline.rhp.report import scored_episodes
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.oracle.dagger import AugmentConfig, run_augmentation, window_end  # noqa: F401 (window_end re-exported)
+from pipeline.oracle.dataset import OracleDatasetConfig
+from pipeline.oracle.training import OracleConfig
+from pipeline.rhp.loop import RHPConfig
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 
@@ -43,138 +40,33 @@ STAGE = Stage(
 )
 
 
-def _train(ctx: StageContext, dataset: pd.DataFrame, it: int, cfg: OracleConfig) -> dict:
-    """O_it per family, fitted in parallel and kept in the shards (a resumed run reloads instead
-    of retraining)."""
-    fits = fit_families(ctx, dataset, cfg, ctx.shard_root / f"oracle_iter_{it}" / "oracles", f"oracle_iter_{it}",
-                        f"augment O_{it}", lambda fam, g: {"iteration": it, "rows": int(len(g)),
-                                                          "origins": sorted(g.origin.unique().tolist())})
-    return {fam: f["path"] for fam, f in fits.items()}
-
-
-def window_end(patch_rows: list) -> int:
-    """The cycle that takes the foot off the terrain's large slope (thesis ch. 7.4); -1 without one."""
-    from pipeline.terrain import terrain_from_rows
-
-    step = terrain_from_rows(patch_rows).large_step
-    return -1 if step is None else int(step) + 2
-
-
 def compute(ctx: StageContext) -> dict:
-    acfg: AugmentConfig = ctx.config["augment"]
-    dcfg: OracleDatasetConfig = ctx.config["oracle_dataset"]
-    patches = ctx.inputs["terrains"].read_table("patches")
-    dataset = ctx.inputs["oracle-dataset"].read_table("dataset")
     gt = ctx.inputs["ground-truth"]
-    gt_cycles = gt.read_table("cycles")
-    gt_cfg = gt.manifest["config"]["ground_truth"]
-    if acfg.split != "all":
-        patches = patches[patches.split == acfg.split]
-    families = sorted(dataset.family.unique())
-    by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)
-                  if g.family.iloc[0] in families}
-    if acfg.max_terrains_per_family > 0:
-        keep = []
-        for fam in families:
-            keep += [t for t, rows in by_terrain.items() if rows[0]["family"] == fam][:acfg.max_terrains_per_family]
-        by_terrain = {t: by_terrain[t] for t in keep}
-    if not by_terrain:
-        raise RuntimeError(f"augment: no {acfg.split} terrain of the dataset's families {families}")
-    shared = shared_task_params(ctx)
-    ref = rejoin_reference(gt_cycles, acfg)
-    rows, lg_cy, lg_ep, recs, lg_tr = [], [], [], [], {}
-    best = {}  # family -> (success, iteration)
-    stale = 0
-    for it in range(1, acfg.iterations + 1):
-        oracles = _train(ctx, dataset, it, ctx.config["oracle"])
-        tasks = [Task(f"lg-{tid}", dict(shared, patches=p, method="lg", prediction_steps=0,
-                                        oracle=oracles[p[0]["family"]]), affinity="lg")
-                 for tid, p in by_terrain.items()]
-        t = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS, name=f"lg_iter_{it}", write=False)
-        ep, cy = t["episodes"].to_pandas().assign(iteration=it), t["cycles"].to_pandas().assign(iteration=it)
-        lg_ep.append(ep), lg_cy.append(cy)
-        lg_tr[it] = t["trajectories"].to_pandas().assign(iteration=it)
-        row = {"iteration": it, "strategy": acfg.strategy, "dataset_rows": int(len(dataset))}
-        for fam in families:
-            whole = ep[ep.family == fam]
-            e, n_approach = scored_episodes(whole, fam)  # large: over the large-slope window (ch. 7.4)
-            row[f"success_{fam}"] = float(e.success.mean()) if len(e) else float("nan")
-            row[f"episodes_{fam}"] = int(len(e))
-            row[f"approach_failed_{fam}"] = n_approach
-            row[f"whole_episode_success_{fam}"] = float(whole.success.mean()) if len(whole) else float("nan")
-            if len(e) and (fam not in best or row[f"success_{fam}"] >= best[fam][0]):
-                best[fam] = (row[f"success_{fam}"], it)
-        mean_success = float(np.nanmean([row[f"success_{fam}"] for fam in families]))
-        improved = not rows or mean_success > max(r["mean_success"] for r in rows)
-        stale = 0 if improved else stale + 1
-        row["mean_success"] = mean_success
-        last = it == acfg.iterations or (acfg.patience and stale >= acfg.patience)
-        new = pd.DataFrame()
-        if not last:
-            if acfg.strategy == "noise":
-                new = noisy_copies(dataset, acfg, it)
-            else:
-                starts = recovery_starts(ep, cy, acfg)
-                rtasks = []
-                for s in starts:
-                    p = by_terrain[s["terrain_id"]]
-                    not_before = window_end(p) if acfg.recover_through_window else -1
-                    n_rec = max(acfg.max_recovery_cycles, not_before + 1 - s["cycle"])
-                    rtasks.append(Task(
-                        f"rec-{s['terrain_id']}-c{s['cycle']}",
-                        # the ground truth's own solve, its re-solves included (its labels)
-                        dict(shared, patches=p, method=gt_cfg["method"], prediction_steps=gt_cfg["prediction_steps"],
-                             rhp=dict(shared["rhp"], max_cycles=s["cycle"] + n_rec, rescue=list(gt_cfg.get("rescue", []))),
-                             initial_state={k: s[k] for k in ("cycle", "x", "foot_pos", "foot_patch_index")},
-                             rejoin={**ref, "cycles": ref["cycles"].get(s["terrain_id"], {}), "not_before": not_before}),
-                        affinity="recovery"))
-                r = ctx.map_tasks(rollout_episode_task, rtasks, SCHEMAS, name=f"recovery_iter_{it}", write=False)
-                rcy = r["cycles"].to_pandas()
-                for tid, g in rcy.groupby("task_id"):
-                    g = g.sort_values("cycle")
-                    last_row = g.iloc[-1].to_dict()
-                    terr = str(g.terrain_id.iloc[0])
-                    recs.append({"iteration": it, "task_id": tid, "terrain_id": terr, "family": g.family.iloc[0],
-                                 "start_cycle": int(g.cycle.min()), "cycles": int(len(g)),
-                                 "succeeded": int(g.success.sum()),
-                                 "rejoined": rejoined(last_row, {**ref, "cycles": ref["cycles"].get(terr, {})})})
-                new = dataset_from_cycles(rcy, origin=f"augment-{it}") if len(rcy) else pd.DataFrame()
-            if len(new) and dcfg.drop_outliers:
-                new, _ = drop_outliers(new, dcfg.outlier_limits)
-            dataset = pd.concat([dataset, new], ignore_index=True) if len(new) else dataset
-        row["points_added"] = int(len(new))
-        it_recs = [r for r in recs if r["iteration"] == it]
-        row["recoveries"] = len(it_recs)
-        row["recoveries_rejoined"] = int(sum(r["rejoined"] for r in it_recs))
-        row["recovery_cycles_median"] = float(pd.Series([r["cycles"] for r in it_recs]).median()) if it_recs else float("nan")
-        rows.append(row)
-        out = ctx.out_dir / f"iter_{it}"
-        out.mkdir(exist_ok=True)
-        for fam, pth in oracles.items():
-            for ext in ("safetensors", "json"):
-                shutil.copy2(pth.replace(".safetensors", f".{ext}"), out / f"oracle_{fam}.{ext}")
-        if last:
-            break
+    run = run_augmentation(ctx, ctx.config["augment"], ctx.config["oracle"], ctx.config["oracle_dataset"],
+                           ctx.inputs["terrains"].read_table("patches"),
+                           ctx.inputs["oracle-dataset"].read_table("dataset"), gt.read_table("cycles"),
+                           gt.manifest["config"]["ground_truth"])
     final = ctx.out_dir / "final"
     final.mkdir()
-    for fam, (_, it) in best.items():
+    for fam, (_, it) in run.best.items():
         for ext in ("safetensors", "json"):
             shutil.copy2(ctx.out_dir / f"iter_{it}" / f"oracle_{fam}.{ext}", final / f"oracle_{fam}.{ext}")
-    table = pd.DataFrame(rows)
+    table = pd.DataFrame(run.rows)
     ctx.write_table("iterations", table)
-    ctx.write_table("lg_cycles", pd.concat(lg_cy, ignore_index=True).drop(columns=["task_id"]))
-    ctx.write_table("lg_episodes", pd.concat(lg_ep, ignore_index=True).drop(columns=["task_id"]))
+    ctx.write_table("lg_cycles", pd.concat(run.lg_cycles, ignore_index=True).drop(columns=["task_id"]))
+    ctx.write_table("lg_episodes", pd.concat(run.lg_episodes, ignore_index=True).drop(columns=["task_id"]))
     # the trajectories of each family's published oracle (lg-rollouts reuses these train episodes)
-    kept = [lg_tr[it][lg_tr[it].family == fam] for fam, (_, it) in sorted(best.items())]
-    ctx.write_table("lg_trajectories", pd.concat(kept or [lg_tr[max(lg_tr)].iloc[:0]], ignore_index=True)
+    tr = run.lg_trajectories
+    kept = [tr[it][tr[it].family == fam] for fam, (_, it) in sorted(run.best.items())]
+    ctx.write_table("lg_trajectories", pd.concat(kept or [tr[max(tr)].iloc[:0]], ignore_index=True)
                     .drop(columns=["task_id"]))
-    ctx.write_table("recoveries", pd.DataFrame(recs, columns=["iteration", "task_id", "terrain_id", "family",
-                                                              "start_cycle", "cycles", "succeeded", "rejoined"]))
-    ctx.write_table("dataset", dataset)
-    (ctx.out_dir / "table6.md").write_text(table6_markdown(table, families, best))
-    ctx.savefig(_plot(table, families), "success_per_iteration.png")
-    return {"iterations": rows, "final_oracle_iteration": {f: it for f, (_, it) in best.items()},
-            "dataset_rows": int(len(dataset))}
+    ctx.write_table("recoveries", pd.DataFrame(run.recoveries, columns=[
+        "iteration", "task_id", "terrain_id", "family", "start_cycle", "cycles", "succeeded", "rejoined"]))
+    ctx.write_table("dataset", run.dataset)
+    (ctx.out_dir / "table6.md").write_text(table6_markdown(table, run.families, run.best))
+    ctx.savefig(_plot(table, run.families), "success_per_iteration.png")
+    return {"iterations": run.rows, "final_oracle_iteration": {f: it for f, (_, it) in run.best.items()},
+            "dataset_rows": int(len(run.dataset))}
 
 
 THESIS_TABLE6 = {"moderate": [67.2, 76.2, 80.3, 81.8, 82.1], "large": [71.5, 75.3, 79.5, 80.4, 81.0]}

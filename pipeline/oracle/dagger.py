@@ -11,19 +11,32 @@ Strategies (`augment.strategy`):
            `dagger_max_starts` per episode;
   noise    (Fig. 21-b): no solves; D_0's inputs with uniform noise on the CoM state, outputs kept.
 
-Rejoin (our numerical reading of "until the cycle converges back to the ground-truth trajectory"):
-a recovery cycle c rejoins when its executed terminal CoM position, velocity and footstep are
-within `rejoin_position` [m], `rejoin_velocity` [m/s] and `rejoin_position` [m] of the ground
-truth's cycle c on the same terrain. The recovery's cycles up to and including that one are added.
+Rejoin (pipeline.oracle.rejoin, our numerical reading of "until the cycle converges back to the
+ground-truth trajectory"): a recovery cycle rejoins when its executed terminal CoM state and
+footstep are close to the ground truth's same cycle. The recovery's cycles up to and including
+that one are added.
+
+`run_augmentation` is the loop itself (the stage `augment` reads its inputs and writes what it
+returns). Its task maps are named lg_iter_<i> / recovery_iter_<i> and its oracle fits
+oracle_iter_<i>, one shard folder each in the stage's staging area: a killed run resumes at the
+iteration and shard where it stopped.
 """
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from pipeline.checks import ConfigError, check_range
+from pipeline.oracle.dataset import OracleDatasetConfig, dataset_from_cycles, drop_outliers
+from pipeline.oracle.rejoin import rejoined
+from pipeline.oracle.training import OracleConfig, fit_families
+from pipeline.parallel import Task
+from pipeline.rhp.report import scored_episodes
+from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 
 STRATEGIES = ("targeted", "dagger", "noise")
 
@@ -78,19 +91,6 @@ def rejoin_reference(gt_cycles: pd.DataFrame, cfg: AugmentConfig) -> dict:
     return {"cycles": ref, "position": cfg.rejoin_position, "velocity": cfg.rejoin_velocity}
 
 
-def rejoined(row: dict, ref: dict) -> bool:
-    """Has recovery cycle `row` (a cycles row) come back to the ground truth (module docstring)?
-    `ref`: {"cycles": {cycle: (x_terminal, footstep)} for the row's terrain, "position", "velocity",
-    optionally "not_before": no rejoin before this cycle (augment.recover_through_window)}."""
-    gt = ref["cycles"].get(int(row["cycle"]), ref["cycles"].get(str(int(row["cycle"]))))
-    if gt is None or not row["success"] or int(row["cycle"]) < int(ref.get("not_before", -1)):
-        return False
-    x, p = np.asarray(row["x_terminal"]), np.asarray(row["footstep"])
-    gx, gp = np.asarray(gt[0]), np.asarray(gt[1])
-    return bool(np.linalg.norm(x[:3] - gx[:3]) <= ref["position"] and np.linalg.norm(x[3:6] - gx[3:6]) <= ref["velocity"]
-                and np.linalg.norm(p - gp) <= ref["position"])
-
-
 def recovery_starts(episodes: pd.DataFrame, cycles: pd.DataFrame, cfg: AugmentConfig) -> list[dict]:
     """Where the recoveries start: one dict per start (terrain_id, family, cycle, the LG state
     there: x, feet, patches under the feet). `targeted`: failed episodes only, `cycles_before`
@@ -134,3 +134,176 @@ def noisy_copies(dataset: pd.DataFrame, cfg: AugmentConfig, iteration: int) -> p
     base["inputs"] = [x.tolist() for x in X]
     base["origin"] = f"augment-{iteration}"
     return base.reset_index(drop=True)
+
+
+def window_end(patch_rows: list) -> int:
+    """The cycle that takes the foot off the terrain's large slope (thesis ch. 7.4); -1 without one."""
+    from pipeline.terrain import terrain_from_rows
+
+    step = terrain_from_rows(patch_rows).large_step
+    return -1 if step is None else int(step) + 2
+
+
+# --- the loop ---------------------------------------------------------------------------------
+@dataclass
+class AugmentRun:
+    """What the iterations produced; the stage writes it out."""
+
+    families: list  # the dataset's families, sorted
+    rows: list  # one per iteration (Table 6): success per family, dataset size, recoveries
+    lg_episodes: list  # per iteration: the LG episodes (an `iteration` column)
+    lg_cycles: list
+    lg_trajectories: dict  # iteration -> its LG trajectories
+    recoveries: list  # one dict per recovery run
+    best: dict  # family -> (success, iteration) of its best oracle (later iterations win ties)
+    dataset: pd.DataFrame  # D of the last iteration
+
+
+def augment_terrains(patches: pd.DataFrame, families: list, cfg: AugmentConfig) -> dict:
+    """terrain_id -> its patch rows: the `augment.split` terrains of the dataset's families, at
+    most `max_terrains_per_family` each (the first by terrain id)."""
+    if cfg.split != "all":
+        patches = patches[patches.split == cfg.split]
+    by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)
+                  if g.family.iloc[0] in families}
+    if cfg.max_terrains_per_family > 0:
+        keep = []
+        for fam in families:
+            keep += [t for t, rows in by_terrain.items() if rows[0]["family"] == fam][:cfg.max_terrains_per_family]
+        by_terrain = {t: by_terrain[t] for t in keep}
+    if not by_terrain:
+        raise RuntimeError(f"augment: no {cfg.split} terrain of the dataset's families {families}")
+    return by_terrain
+
+
+def train_oracles(ctx, dataset: pd.DataFrame, it: int, cfg: OracleConfig) -> dict:
+    """O_it per family, fitted in parallel and kept in the shards (a resumed run reloads instead
+    of retraining): family -> path of its .safetensors."""
+    fits = fit_families(ctx, dataset, cfg, ctx.shard_root / f"oracle_iter_{it}" / "oracles", f"oracle_iter_{it}",
+                        f"augment O_{it}", lambda fam, g: {"iteration": it, "rows": int(len(g)),
+                                                          "origins": sorted(g.origin.unique().tolist())})
+    return {fam: f["path"] for fam, f in fits.items()}
+
+
+def lg_rollouts(ctx, by_terrain: dict, shared: dict, oracles: dict, it: int):
+    """LG-RHP with O_it on every terrain: (episodes, cycles, trajectories), each with `iteration`."""
+    tasks = [Task(f"lg-{tid}", dict(shared, patches=p, method="lg", prediction_steps=0,
+                                    oracle=oracles[p[0]["family"]]), affinity="lg")
+             for tid, p in by_terrain.items()]
+    t = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS, name=f"lg_iter_{it}", write=False)
+    return tuple(t[n].to_pandas().assign(iteration=it) for n in ("episodes", "cycles", "trajectories"))
+
+
+def score_iteration(ep: pd.DataFrame, families: list, it: int, cfg: AugmentConfig, dataset_rows: int,
+                    best: dict) -> dict:
+    """Iteration `it`'s row of Table 6 (LG success per family; large slopes over their window,
+    ch. 7.4) and its mean; `best` (family -> (success, iteration)) updated in place."""
+    row = {"iteration": it, "strategy": cfg.strategy, "dataset_rows": int(dataset_rows)}
+    for fam in families:
+        whole = ep[ep.family == fam]
+        e, n_approach = scored_episodes(whole, fam)  # large: over the large-slope window (ch. 7.4)
+        row[f"success_{fam}"] = float(e.success.mean()) if len(e) else float("nan")
+        row[f"episodes_{fam}"] = int(len(e))
+        row[f"approach_failed_{fam}"] = n_approach
+        row[f"whole_episode_success_{fam}"] = float(whole.success.mean()) if len(whole) else float("nan")
+        if len(e) and (fam not in best or row[f"success_{fam}"] >= best[fam][0]):
+            best[fam] = (row[f"success_{fam}"], it)
+    row["mean_success"] = float(np.nanmean([row[f"success_{fam}"] for fam in families]))
+    return row
+
+
+def recovery_tasks(starts: list, by_terrain: dict, shared: dict, gt_cfg: dict, ref: dict,
+                   cfg: AugmentConfig) -> list:
+    """One task per recovery start: the ground truth's own solve (its re-solves included: its
+    labels) from the LG state, until it rejoins (or `max_recovery_cycles`, or with
+    recover_through_window not before the large slope's window ends)."""
+    tasks = []
+    for s in starts:
+        p = by_terrain[s["terrain_id"]]
+        not_before = window_end(p) if cfg.recover_through_window else -1
+        n_rec = max(cfg.max_recovery_cycles, not_before + 1 - s["cycle"])
+        tasks.append(Task(
+            f"rec-{s['terrain_id']}-c{s['cycle']}",
+            dict(shared, patches=p, method=gt_cfg["method"], prediction_steps=gt_cfg["prediction_steps"],
+                 rhp=dict(shared["rhp"], max_cycles=s["cycle"] + n_rec, rescue=list(gt_cfg.get("rescue", []))),
+                 initial_state={k: s[k] for k in ("cycle", "x", "foot_pos", "foot_patch_index")},
+                 rejoin={**ref, "cycles": ref["cycles"].get(s["terrain_id"], {}), "not_before": not_before}),
+            affinity="recovery"))
+    return tasks
+
+
+def recovery_rows(rcy: pd.DataFrame, ref: dict, it: int) -> list:
+    """One row per recovery of iteration `it` (its cycles `rcy`): start, length, rejoined."""
+    out = []
+    for tid, g in rcy.groupby("task_id"):
+        g = g.sort_values("cycle")
+        last_row = g.iloc[-1].to_dict()
+        terr = str(g.terrain_id.iloc[0])
+        out.append({"iteration": it, "task_id": tid, "terrain_id": terr, "family": g.family.iloc[0],
+                    "start_cycle": int(g.cycle.min()), "cycles": int(len(g)), "succeeded": int(g.success.sum()),
+                    "rejoined": rejoined(last_row, {**ref, "cycles": ref["cycles"].get(terr, {})})})
+    return out
+
+
+def demonstrations(ctx, it: int, ep: pd.DataFrame, cy: pd.DataFrame, dataset: pd.DataFrame, by_terrain: dict,
+                   shared: dict, gt_cfg: dict, ref: dict, cfg: AugmentConfig) -> tuple[pd.DataFrame, list]:
+    """The rows iteration `it` adds to D (before the outlier filter) and the recoveries run for
+    them: noisy copies of D_0 (`noise`), else the recoveries' cycles from recovery_starts."""
+    if cfg.strategy == "noise":
+        return noisy_copies(dataset, cfg, it), []
+    rtasks = recovery_tasks(recovery_starts(ep, cy, cfg), by_terrain, shared, gt_cfg, ref, cfg)
+    r = ctx.map_tasks(rollout_episode_task, rtasks, SCHEMAS, name=f"recovery_iter_{it}", write=False)
+    rcy = r["cycles"].to_pandas()
+    new = dataset_from_cycles(rcy, origin=f"augment-{it}") if len(rcy) else pd.DataFrame()
+    return new, recovery_rows(rcy, ref, it)
+
+
+def recovery_summary(recs: list) -> dict:
+    """Table 6's recovery columns of one iteration."""
+    return {"recoveries": len(recs), "recoveries_rejoined": int(sum(r["rejoined"] for r in recs)),
+            "recovery_cycles_median": float(pd.Series([r["cycles"] for r in recs]).median()) if recs else float("nan")}
+
+
+def keep_oracles(folder: Path, oracles: dict) -> None:
+    """Copy each family's oracle (.safetensors and its .json) into `folder` as oracle_<family>.*."""
+    folder.mkdir(exist_ok=True)
+    for fam, pth in oracles.items():
+        for ext in ("safetensors", "json"):
+            shutil.copy2(pth.replace(".safetensors", f".{ext}"), folder / f"oracle_{fam}.{ext}")
+
+
+def run_augmentation(ctx, cfg: AugmentConfig, ocfg: OracleConfig, dcfg: OracleDatasetConfig, patches: pd.DataFrame,
+                     dataset: pd.DataFrame, gt_cycles: pd.DataFrame, gt_cfg: dict) -> AugmentRun:
+    """Iterations 1..cfg.iterations (or until `patience` iterations without a better mean
+    success): train O_i on D_i, roll out LG-RHP with it, then, except after the last, add the
+    iteration's demonstrations: D_{i+1} = D_i + new. Each O_i lands in ctx.out_dir/iter_<i>/.
+    `ctx`: the stage context (map_tasks, shard_root, out_dir, config of the rollouts)."""
+    families = sorted(dataset.family.unique())
+    by_terrain = augment_terrains(patches, families, cfg)
+    shared = shared_task_params(ctx)
+    ref = rejoin_reference(gt_cycles, cfg)
+    run = AugmentRun(families, [], [], [], {}, [], {}, dataset)
+    stale = 0
+    for it in range(1, cfg.iterations + 1):
+        oracles = train_oracles(ctx, run.dataset, it, ocfg)
+        ep, cy, tr = lg_rollouts(ctx, by_terrain, shared, oracles, it)
+        run.lg_episodes.append(ep), run.lg_cycles.append(cy)
+        run.lg_trajectories[it] = tr
+        row = score_iteration(ep, families, it, cfg, len(run.dataset), run.best)
+        improved = not run.rows or row["mean_success"] > max(r["mean_success"] for r in run.rows)
+        stale = 0 if improved else stale + 1
+        last = it == cfg.iterations or (cfg.patience and stale >= cfg.patience)
+        new, recs = pd.DataFrame(), []
+        if not last:
+            new, recs = demonstrations(ctx, it, ep, cy, run.dataset, by_terrain, shared, gt_cfg, ref, cfg)
+            if len(new) and dcfg.drop_outliers:
+                new, _ = drop_outliers(new, dcfg.outlier_limits)
+            run.dataset = pd.concat([run.dataset, new], ignore_index=True) if len(new) else run.dataset
+        run.recoveries += recs
+        row["points_added"] = int(len(new))
+        row.update(recovery_summary(recs))
+        run.rows.append(row)
+        keep_oracles(ctx.out_dir / f"iter_{it}", oracles)
+        if last:
+            break
+    return run

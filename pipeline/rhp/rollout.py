@@ -15,7 +15,7 @@ shard helper. `task` holds plain values only:
     oracle                              lg methods: path of the oracle's .safetensors (loaded once
                                         per process, layout hash checked)
     initial_state, rejoin               DAgger recovery: start state (see run_episode) and the
-                                        reference it stops at (pipeline.oracle.dagger.rejoined)
+                                        reference it stops at (pipeline.oracle.rejoin.rejoined)
 It returns {"cycles": [...], "episodes": [one row], "trajectories": [...]} matching CYCLE_SCHEMA,
 EPISODE_SCHEMA and TRAJECTORY_SCHEMA. The NLPs are cached per process (pipeline.rhp.loop), so a
 worker that runs several episodes builds each horizon shape once. The seed is unused (the planner
@@ -163,7 +163,7 @@ def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     poly = polytopes_from(task.get("polytopes"))
     stop_when = None
     if task.get("rejoin"):
-        from pipeline.oracle.dagger import rejoined
+        from pipeline.oracle.rejoin import rejoined
         ref = task["rejoin"]
         stop_when = lambda row: rejoined(row, ref)  # noqa: E731
     oracle = _oracle(task.get("oracle"))
