@@ -8,6 +8,8 @@ import math
 import os
 from pathlib import Path
 
+from pipeline.artifacts.latest import read_latest
+
 REPO = Path(__file__).resolve().parents[2]
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
@@ -34,11 +36,10 @@ class Store:
         self.link_prefix = link_prefix
 
     def latest(self, stage: str) -> Path | None:
-        f = self.root / stage / "LATEST"
-        if not f.is_file():
-            return None
-        p = self.root / stage / f.read_text().strip()
-        return p if (p / "manifest.json").is_file() else None
+        """The LATEST version folder with its manifest; None without one (a bad LATEST raises)."""
+        name = read_latest(self.root / stage, ValueError)
+        p = None if name is None else self.root / stage / name
+        return p if p is not None and (p / "manifest.json").is_file() else None
 
     def manifest(self, stage: str) -> dict | None:
         p = self.latest(stage)
