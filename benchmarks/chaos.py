@@ -96,16 +96,22 @@ def _leaves(node, prefix=""):
         yield prefix, node
 
 
+# lists whose empty value is a setting, not a mistake (no re-solves)
+EMPTY_ALLOWED = ("rescue", "expert_rescue")
+
+
 def bad_override(key: str, value, rng: random.Random) -> tuple[str, str]:
-    """(kind, override) that no sane config allows for `key` (current `value`)."""
+    """(kind, override) that no sane config allows for `key` (current `value`). Empty is bad
+    only where the key holds something now and is not one of EMPTY_ALLOWED."""
+    empty = ["empty"] if value not in ("", []) and key.rpartition(".")[2] not in EMPTY_ALLOWED else []
     if isinstance(value, bool):
         kinds = ["wrong_type", "typo"]
     elif isinstance(value, (int, float)):
         kinds = ["wrong_type", "nan", "inf", "out_of_range", "typo"]
     elif isinstance(value, list):
-        kinds = ["empty", "wrong_type", "typo"] + (["nan"] if value and isinstance(value[0], float) else [])
+        kinds = empty + ["wrong_type", "typo"] + (["nan"] if value and isinstance(value[0], float) else [])
     else:
-        kinds = ["empty", "wrong_type", "typo"]
+        kinds = empty + ["wrong_type", "typo"]
     kind = rng.choice(kinds)
     if kind == "typo":
         parent, _, leaf = key.rpartition(".")

@@ -18,7 +18,7 @@ from pathlib import Path
 V_KIN, V_AUG, V_PUB = "0000000000000001", "0000000000000002", "0000000000000003"
 
 
-def _publish_files(store, stage: str, version: str, files: dict, manifest: dict | None = None):
+def publish_files(store, stage: str, version: str, files: dict, manifest: dict | None = None):
     """Publish `files` ({relative path: bytes, or a callable(path) writing it}) as stage/version."""
     out = store.staging(stage, version) / "out"
     out.mkdir(parents=True)
@@ -66,13 +66,13 @@ def synthetic_release_store(root: Path) -> Path:
 
     store = ArtifactStore(root)
     robot = json.dumps(dataclasses.asdict(talos_robot_model()), indent=2, sort_keys=True).encode()
-    kin = _publish_files(store, "kinematics", V_KIN, {"robot.json": robot})
+    kin = publish_files(store, "kinematics", V_KIN, {"robot.json": robot})
     oracle = _oracle_writer("moderate")
 
     def both(path: Path):  # the .safetensors and its .json in one go
         oracle(path)
 
-    aug = _publish_files(store, "augment", V_AUG, {"final/oracle_moderate.safetensors": both})
+    aug = publish_files(store, "augment", V_AUG, {"final/oracle_moderate.safetensors": both})
     src = root / "release-src"
     (src / "oracle").mkdir(parents=True)
     (src / "gait").mkdir()
@@ -94,7 +94,7 @@ def synthetic_release_store(root: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         write_release(src, path, man)
 
-    pub = _publish_files(store, "publish", V_PUB, {"release/manifest.json": lambda p: release(p.parent)},
+    pub = publish_files(store, "publish", V_PUB, {"release/manifest.json": lambda p: release(p.parent)},
                          {"inputs": {"kinematics": V_KIN, "augment": V_AUG}})
     return pub.path / "release"
 
@@ -290,7 +290,7 @@ def reader_race(work: Path, n_loads: int = 2000) -> dict:
     from pipeline.artifacts.store import ArtifactError, ArtifactStore
 
     store = ArtifactStore(work / "race")
-    _publish_files(store, "race", "v1", {"f0.bin": b"x"})
+    publish_files(store, "race", "v1", {"f0.bin": b"x"})
     ctx = mp.get_context("fork")
     stop, count = ctx.Event(), ctx.Value("i", 0)
     p = ctx.Process(target=_republish, args=(str(work / "race"), stop, count))
@@ -316,6 +316,6 @@ def _republish(root: str, stop, count) -> None:
     store = ArtifactStore(root)
     i = 0
     while not stop.is_set():
-        _publish_files(store, "race", "v1", {f"f{k}.bin": os.urandom(4000 + i % 97) for k in range(3)})
+        publish_files(store, "race", "v1", {f"f{k}.bin": os.urandom(4000 + i % 97) for k in range(3)})
         i += 1
         count.value = i

@@ -4,7 +4,7 @@ import json
 import os
 import stat
 
-from benchmarks import chaos
+from benchmarks import chaos, chaos_release
 from pipeline import stage as st
 from pipeline.artifacts.store import ArtifactStore, manifest_sha256
 
@@ -55,7 +55,7 @@ def test_published_files_follow_the_umask(tmp_path):
         def private(path):  # as mkstemp / safetensors write: 0600
             path.write_bytes(b"x")
             os.chmod(path, 0o600)
-        art = chaos._publish_files(store, "x", "v1", {"a/b.bin": private})
+        art = chaos_release.publish_files(store, "x", "v1", {"a/b.bin": private})
     finally:
         os.umask(old)
     assert stat.S_IMODE((art.path / "a" / "b.bin").stat().st_mode) == 0o644
@@ -71,7 +71,7 @@ def test_a_store_latest_that_is_a_path_is_reported(make_cfg):
 
 def test_an_old_format_artifact_with_a_nested_manifest_still_verifies(tmp_path):
     store = ArtifactStore(tmp_path / "s")
-    art = chaos._publish_files(store, "x", "v1", {"release/manifest.json": b"{}", "a.bin": b"x"})
+    art = chaos_release.publish_files(store, "x", "v1", {"release/manifest.json": b"{}", "a.bin": b"x"})
     assert "release/manifest.json" in art.manifest["files"] and store.verify(art) == []
     m = json.loads((art.path / "manifest.json").read_text())  # as written before 2026-12-23
     del m["manifest_sha256"], m["files"]["release/manifest.json"]
