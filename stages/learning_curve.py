@@ -13,7 +13,8 @@ import pyarrow as pa
 from pipeline.config import ConfigError
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.oracle.learning_curve import (THESIS_LARGE_TERRAINS, LearningCurveConfig, extrapolate,
-                                            holdout_rmse, nested_subsets, plot, to_markdown)
+                                            holdout_rmse, nested_subsets, plot, size_label,
+                                            to_markdown)
 from pipeline.oracle.network import OracleNetwork
 from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
@@ -66,20 +67,21 @@ def compute(ctx: StageContext) -> dict:
         plan[fam] = (rows, test_ids, hold, subsets)
 
     n_rows = {}
-    for n in cfg.train_terrains:  # one resumable fit per size, both families in parallel
-        sub = pd.concat([rows[rows.terrain_id.isin(subsets[n])] for rows, _, _, subsets in plan.values()])
-        n_rows.update({(f, n): int(c) for f, c in sub.family.value_counts().items()})
-        fit_families(ctx, sub, ocfg, ctx.out_dir / "oracles" / f"n{n}", f"fit-n{n}", f"learning-curve n={n}",
+    labels = [size_label(n) for n in cfg.train_terrains]
+    for lab in labels:  # one resumable fit per size, both families in parallel
+        sub = pd.concat([rows[rows.terrain_id.isin(subsets[lab])] for rows, _, _, subsets in plan.values()])
+        n_rows.update({(f, lab): int(c) for f, c in sub.family.value_counts().items()})
+        fit_families(ctx, sub, ocfg, ctx.out_dir / "oracles" / lab, f"fit-{lab}", f"learning-curve {lab}",
                      lambda fam, g: {"dataset_version": ctx.inputs["oracle-dataset"].version,
                                      "train_terrains": sorted(g.terrain_id.unique().tolist())})
 
     shared = shared_task_params(ctx)
     ep_tasks = []
     for fam, (_, test_ids, _, subsets) in plan.items():
-        for n in subsets:
-            oracle = str(ctx.out_dir / "oracles" / f"n{n}" / f"oracle_{fam}.safetensors")
-            ep_tasks += [Task(f"lg-n{n}-{tid}", dict(shared, patches=by_terrain[tid], method="lg", prediction_steps=0,
-                                                    oracle=oracle, variant=f"n{n}"), affinity=f"n{n}-{fam}")
+        for lab in labels:
+            oracle = str(ctx.out_dir / "oracles" / lab / f"oracle_{fam}.safetensors")
+            ep_tasks += [Task(f"lg-{lab}-{tid}", dict(shared, patches=by_terrain[tid], method="lg", prediction_steps=0,
+                                                     oracle=oracle, variant=lab), affinity=f"{lab}-{fam}")
                          for tid in test_ids]
         if cfg.ceiling:
             spec = {"kind": "expert", "prediction_steps": cfg.expert_prediction_steps,
@@ -95,10 +97,10 @@ def compute(ctx: StageContext) -> dict:
     curve_rows = []
     for fam, (rows, _, hold, subsets) in plan.items():
         hold_rows = rows[rows.terrain_id.isin(hold)]
-        for n in subsets:
-            net = OracleNetwork.load(ctx.out_dir / "oracles" / f"n{n}" / f"oracle_{fam}.safetensors")
-            r = rates[(rates.family == fam) & (rates.variant == f"n{n}")].iloc[0].to_dict()
-            curve_rows.append({**r, "train_terrains": n, "rows": n_rows[(fam, n)],
+        for lab in labels:
+            net = OracleNetwork.load(ctx.out_dir / "oracles" / lab / f"oracle_{fam}.safetensors")
+            r = rates[(rates.family == fam) & (rates.variant == lab)].iloc[0].to_dict()
+            curve_rows.append({**r, "train_terrains": len(subsets[lab]), "rows": n_rows[(fam, lab)],
                                "holdout_terrains": len(hold), "holdout_rows": len(hold_rows),
                                **{f"rmse_{k}": v for k, v in holdout_rmse(net, hold_rows).items()}})
     curve = pd.DataFrame(curve_rows).drop(columns=["variant"])

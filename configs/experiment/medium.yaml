@@ -30,6 +30,6 @@ diagnosis:
   ceiling_families: [large, moderate]
   max_terrains_per_family: 100
 learning_curve:
-  train_terrains: [15, 30, 60, 120, 240]   # of the 240 left after the 20 % RMSE hold-out
+  train_terrains: [15, 30, 60, 120, -1]   # -1: all left after the 20 % RMSE hold-out
 oracle:
   batch_size: 128

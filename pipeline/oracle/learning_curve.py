@@ -28,7 +28,8 @@ THESIS_LARGE_TERRAINS = 6245  # thesis ch. 7.4: large-slope terrains of its data
 class LearningCurveConfig:
     """Config section `learning_curve`."""
 
-    train_terrains: list[int] = field(default_factory=lambda: [6, 12, 24])  # per family; nested subsets
+    # per family, nested subsets; -1: every train terrain left after the RMSE hold-out
+    train_terrains: list[int] = field(default_factory=lambda: [6, 12, 24])
     families: list[str] = field(default_factory=lambda: ["moderate", "large"])
     rmse_holdout_fraction: float = 0.2  # of each family's train terrains, never fitted on
     subset_seed: int = 0
@@ -42,7 +43,8 @@ class LearningCurveConfig:
         if not self.train_terrains:
             raise ConfigError("learning_curve.train_terrains: give at least one terrain count, e.g. [40, 100, 200]")
         for i, n in enumerate(self.train_terrains):
-            check_range(f"learning_curve.train_terrains[{i}]", n, lo=2)
+            if n != -1:
+                check_range(f"learning_curve.train_terrains[{i}] (or -1: all)", n, lo=2)
         check_unique("learning_curve.train_terrains", self.train_terrains)
         if not self.families:
             raise ConfigError(f"learning_curve.families: give at least one of {list(FAMILIES)}")
@@ -62,8 +64,9 @@ class LearningCurveConfig:
 
 
 def nested_subsets(terrain_ids, sizes, holdout_fraction: float, seed: int, family: str) -> tuple[list, dict]:
-    """(hold-out ids, {n: the first n ids of the pool's permutation}) for one family. Raises
-    ConfigError naming `learning_curve.train_terrains` when a size exceeds the pool."""
+    """(hold-out ids, {label: the first n ids of the pool's permutation}) for one family, label
+    "n<n>" or "all" for n = -1 (the whole pool). Raises ConfigError naming
+    `learning_curve.train_terrains` when a size exceeds the pool."""
     ids = np.array(sorted(set(str(t) for t in terrain_ids)))
     rng = np.random.default_rng([seed, FAMILIES.index(family)])
     perm = ids[rng.permutation(len(ids))]
@@ -73,8 +76,13 @@ def nested_subsets(terrain_ids, sizes, holdout_fraction: float, seed: int, famil
     if too_big:
         raise ConfigError(f"learning_curve.train_terrains: {too_big} exceed the {len(pool)} {family} train terrains "
                           f"left after the RMSE hold-out of {n_hold} (of {len(ids)} in the dataset); allowed: "
-                          f"2..{len(pool)}")
-    return hold, {int(n): pool[:int(n)] for n in sorted(sizes)}
+                          f"2..{len(pool)} or -1 (all)")
+    return hold, {size_label(n): pool[:len(pool) if n == -1 else int(n)] for n in sizes}
+
+
+def size_label(n: int) -> str:
+    """The name of a curve point in task ids, folders and variants: n<n>, or all for -1."""
+    return "all" if int(n) == -1 else f"n{int(n)}"
 
 
 def holdout_rmse(network, rows: pd.DataFrame) -> dict[str, float]:
