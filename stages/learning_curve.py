@@ -20,7 +20,7 @@ from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
 from pipeline.rhp.diagnosis import episode_rates
 from pipeline.rhp.loop import RHPConfig
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
+from pipeline.rhp.rollout import SCHEMAS, rollout_with_variant, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 
@@ -36,11 +36,8 @@ STAGE = Stage(
 
 
 def _with_variant(task: dict, seed=None) -> dict:
-    out = rollout_episode_task(task, seed)
+    out = rollout_with_variant(task, seed)
     out.pop("trajectories")  # the curve needs cycles and episodes only
-    for rows in out.values():
-        for r in rows:
-            r["variant"] = task["variant"]
     return out
 
 

@@ -23,7 +23,7 @@ from pipeline.rhp.diagnosis import anatomy_table, episode_rates, to_markdown
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.perfect_oracle import ORACLE_KINDS
 from pipeline.rhp.rescue import RESOLVES
-from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
+from pipeline.rhp.rollout import SCHEMAS, rollout_with_variant, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import FAMILIES
@@ -136,14 +136,6 @@ def _ceiling_tasks(ctx, cfg, shared, by_terrain) -> list:
     return tasks
 
 
-def _with_variant(task: dict, seed=None) -> dict:
-    out = rollout_episode_task(task, seed)
-    for rows in out.values():
-        for r in rows:
-            r["variant"] = task["variant"]
-    return out
-
-
 def compute(ctx: StageContext) -> dict:
     cfg: DiagnosisConfig = ctx.config["diagnosis"]
     patches = ctx.inputs["terrains"].read_table("patches")
@@ -168,7 +160,7 @@ def compute(ctx: StageContext) -> dict:
         if not tasks:
             raise ConfigError("diagnosis.ceiling: no terrain of diagnosis.ceiling_families in the splits of "
                               "diagnosis.ceiling_oracles (replay needs ground-truth episodes on the terrain)")
-        tabs = ctx.map_tasks(_with_variant, tasks, schemas, name="ceiling")
+        tabs = ctx.map_tasks(rollout_with_variant, tasks, schemas, name="ceiling")
         ep, cy = tabs["episodes"].to_pandas(), tabs["cycles"].to_pandas()
         ctx.write_table("episodes", ep)
         ctx.write_table("cycles", cy)

@@ -175,3 +175,13 @@ def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
     for row in cycles + [episode] + trajs:
         row.update(prov)
     return {"cycles": cycles, "episodes": [episode], "trajectories": trajs}
+
+
+def rollout_with_variant(task: dict, seed=None) -> dict[str, list[dict]]:
+    """rollout_episode_task with every row tagged by the task's `variant` (the stages that roll out
+    several versions of one method on the same terrains: rhp-diagnosis, learning-curve)."""
+    out = rollout_episode_task(task, seed)
+    for rows in out.values():
+        for r in rows:
+            r["variant"] = task["variant"]
+    return out
