@@ -99,3 +99,18 @@ def test_diagnosis_config_refuses_empty_lists_naming_the_key():
     with pytest.raises(ConfigError, match="diagnosis.ceiling_slacks"):
         DiagnosisConfig(ceiling_slacks=[1.5])
     DiagnosisConfig(ceiling=False, ceiling_families=[])  # nothing to check when the ceiling is off
+
+
+def test_a_perfect_oracle_without_any_target_fails_the_cycle_unsolved_and_the_fallback_plans_it():
+    t = _terrain(seed=3)
+    args = (FCFG, SolverConfig(), talos_robot_model(), default_polytopes())
+    oracle = PerfectOracle("replay")  # no ground truth: no target at cycle 0 and none before
+    cyc, ep, _ = run_episode(t, RHPConfig(method="lg", prediction_steps=0, max_cycles=2), *args, oracle=oracle)
+    assert not ep["success"] and ep["failure_cycle"] == 0 and len(cyc) == 1
+    assert ep["failure_reason"].startswith("oracle: perfect oracle: no target")
+    assert cyc[0]["status"] == "no local objective" and cyc[0]["iterations"] == 0 and cyc[0]["local_objective"] == []
+    assert oracle.missing == [(t.terrain_id, 0)]
+    oracle = PerfectOracle("replay")
+    cyc, ep, _ = run_episode(t, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=1), *args,
+                             oracle=oracle)
+    assert ep["success"] and cyc[0]["fallback_link"] == "baseline-1"  # lg-wide has no target to widen

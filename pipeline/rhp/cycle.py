@@ -14,6 +14,7 @@ from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, H
 from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import solve
+from pipeline.solvers.result import SolveResult
 from pipeline.verification.centroidal import verify_solution
 
 N_PREVIEW = 4  # patches from the landing patch on that the oracle sees (thesis ch. 6.1, eq. 23)
@@ -73,9 +74,26 @@ class CycleAttempt:
         return bool(self.res.success and self.rep is not None and self.rep.passed)
 
     def failure(self) -> str:
+        if self.res.status == NO_LOCAL_OBJECTIVE:
+            return f"oracle: {self.res.error}"
         if not self.res.success:
             return f"solver: {self.res.status}" + (f" ({self.res.error[:200]})" if self.res.error else "")
         return f"verification: {self.rep.summary() if self.rep is not None else 'no solution'}"
+
+
+NO_LOCAL_OBJECTIVE = "no local objective"
+
+
+class NoLocalObjective(RuntimeError):
+    """An oracle that has no target for this cycle (a perfect oracle whose expert solve failed,
+    with no earlier target to reuse): the guided cycle fails without a solve."""
+
+
+def no_target_attempt(terrain, i: int, reason: str) -> CycleAttempt:
+    """The failed CycleAttempt of a guided cycle whose oracle had no local objective: nothing was
+    built or solved (status NO_LOCAL_OBJECTIVE, no plan, no verification)."""
+    res = SolveResult(NO_LOCAL_OBJECTIVE, False, 0, 0.0, None, float("nan"), None, None, False, reason)
+    return CycleAttempt(None, None, None, [terrain.step_patch(i)], res, None, None, 0.0, 0, False, False)
 
 
 @dataclass

@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass, replace
 
 from pipeline.formulations.centroidal import HorizonShape
-from pipeline.rhp.cycle import GUIDED_SOLVER, plan_cycle, predict_local_objective
+from pipeline.rhp.cycle import GUIDED_SOLVER, NoLocalObjective, no_target_attempt, plan_cycle, predict_local_objective
 
 FALLBACK_LINKS = ("lg-wide", "baseline-1", "baseline-2")
 
@@ -26,7 +26,7 @@ FALLBACK_LINKS = ("lg-wide", "baseline-1", "baseline-2")
 @dataclass
 class GuidedCycle:
     attempt: object  # the CycleAttempt that is kept (the last one tried)
-    local_objective: object  # the oracle's LocalObjective (eq. 22)
+    local_objective: object  # the oracle's LocalObjective (eq. 22); None when it had none
     oracle_time: float  # s: features + forward pass + back to the world frame
     link: str  # "lg" or the fallback link that produced the kept attempt
     lg_status: str  # why the LG solve failed ("" when it did not)
@@ -44,18 +44,22 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
     """Cycle i of `lg` or `lg-fallback` (module docstring)."""
     t0 = time.perf_counter()
     Nk = fcfg.knots_per_phase
-    lo, oracle_time = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
     lg_scfg = replace(scfg, **GUIDED_SOLVER)
     shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
     common = (terrain, i, x, foot_pos, foot_patch, rcfg, fcfg)
-    att = plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
-                     local_objective=lo)
+    try:
+        lo, oracle_time = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
+    except NoLocalObjective as e:  # nothing to guide towards: the LG cycle fails unsolved
+        lo, oracle_time, att = None, time.perf_counter() - t0, no_target_attempt(terrain, i, str(e))
+    else:
+        att = plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
+                         local_objective=lo)
     link, tried, iterations, lg_status = "lg", ["lg"], att.iterations, ""
     if not att.ok and method == "lg-fallback":
         lg_status = att.failure()
         for name in rcfg.fallback_chain:
             if name == "lg-wide":
-                if lo.duration_slack >= rcfg.lg_wide_slack:
+                if lo is None or lo.duration_slack >= rcfg.lg_wide_slack:
                     continue
                 nxt = plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
                                  local_objective=replace(lo, duration_slack=float(rcfg.lg_wide_slack)))

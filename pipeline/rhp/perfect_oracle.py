@@ -12,14 +12,16 @@ Either is passed where a trained oracle goes (`run_episode(oracle=...)`);
 pipeline.rhp.cycle.predict_local_objective calls its `local_objective`. A cycle with no target
 (replay: the ground truth has no verified cycle i; expert: no verified solve) is counted in
 `missing` and planned towards the expert's (or, failing that, the previous) target, so the cycle is
-still attempted; the ceiling reports how many cycles had no target.
+still attempted; the ceiling reports how many cycles had no target. With no earlier target either
+(the expert fails on the episode's first cycle) it raises NoLocalObjective, and the guided cycle
+fails unsolved (`lg-fallback` goes on down its chain).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from pipeline.formulations.centroidal import HorizonShape, LocalObjective
-from pipeline.rhp.cycle import plan_cycle
+from pipeline.rhp.cycle import NoLocalObjective, plan_cycle
 from pipeline.rhp.rescue import CycleStart, rescue
 
 ORACLE_KINDS = ("replay", "expert")
@@ -73,7 +75,7 @@ class PerfectOracle:
                 self.missing.append((terrain.terrain_id, int(i)))
         if lo is None:
             if self._last is None:
-                raise RuntimeError(f"perfect oracle: no target for {terrain.terrain_id} cycle {i} and none before")
+                raise NoLocalObjective(f"perfect oracle: no target for {terrain.terrain_id} cycle {i} and none before")
             lo = self._last
         self._last = lo
         return lo
