@@ -17,7 +17,8 @@ if TYPE_CHECKING:
     from pipeline.stage import Stage
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra", "cluster", "check_sizes"}
+BASE_KEYS = {"seed", "force", "paths", "parallel", "progress", "verify", "hydra", "cluster", "check_sizes",
+             "rti"}  # rti: read by no stage (benchmarks.rhp), checked below
 # upper bounds on the settings that size the work (10-100x the thesis scale of experiment=paper):
 # beyond them a value is a typo (terrain.n_steps=100000000 takes 1 GB per worker before failing);
 # a cluster run past them says so with `+check_sizes=false`. "a.b.*": every value of a dict,
@@ -95,6 +96,10 @@ def validate(cfg: DictConfig, stages: Iterable[Stage], mods: dict[str, Any] | No
             raise ConfigError(f"{key}: got {cfg.get(key)!r}; allowed: true, false")
     check_range("verify", cfg.get("verify", "full"), choices=VERIFY_MODES)
     typed = {"parallel": section(cfg, "parallel", ParallelConfig), "paths": section(cfg, "paths", PathsConfig)}
+    if "rti" in cfg:  # ours (lg-rti): a bad rti section fails before work too
+        from pipeline.solvers.rti import RTIConfig
+
+        typed["rti"] = section(cfg, "rti", RTIConfig)
     for st in stages:
         for key, cls in st.config.items():
             if key not in typed:

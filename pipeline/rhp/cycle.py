@@ -13,6 +13,7 @@ from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, H
                                               build_nlp, initial_guess, other, pack_parameters, unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
 from pipeline.robots.talos import RobotModel
+from pipeline.solvers import rti as rti_solver
 from pipeline.solvers.nlp import solve
 from pipeline.solvers.result import SolveResult
 from pipeline.verification.centroidal import verify_solution
@@ -68,6 +69,8 @@ class CycleAttempt:
     iterations: int
     warm: bool
     retried: bool
+    rti_used: bool = False  # ours (lg-rti): the warm-started real-time iteration ran first
+    rti_accepted: bool = False  # ... and its plan verified, so no IPOPT solve ran
 
     @property
     def ok(self) -> bool:
@@ -140,8 +143,11 @@ def unpack_and_verify(pc: PreparedCycle, res, x, foot_pos, foot_patch, rcfg, rob
 
 
 def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
-                same_side: dict, previous, prev_built, local_objective=None) -> CycleAttempt:
-    """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`."""
+                same_side: dict, previous, prev_built, local_objective=None, rti=None) -> CycleAttempt:
+    """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`. `rti` (ours,
+    an enabled pipeline.solvers.rti.RTIConfig; None = the thesis): on a warm-started cycle, its SQP
+    steps run first and their plan is kept if it verifies; else the full solve below runs from the
+    same warm start, and the attempt's time and iterations count both."""
     pc = prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes, local_objective)
     built, prob, P = pc.built, pc.prob, pc.P
     swing = shape.first_swing
@@ -160,8 +166,17 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
         warm = warm and same_shape
         if warm and scfg.warm_start_duals:
             duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
+    rti_time, rti_iter, rti_used = 0.0, 0, bool(rti is not None and rti.enabled and warm)
+    if rti_used:
+        r = rti_solver.solve_rti(built, rti, P, x0, *(duals or (None, None)))
+        rti_time, rti_iter = r.wall_time, r.iterations
+        if r.success:
+            sol, rep = unpack_and_verify(pc, r, x, foot_pos, foot_patch, rcfg, robot, local_objective)
+            if rep is not None and rep.passed:
+                return CycleAttempt(built, prob, P, pc.landing, r, sol, rep, rti_time, rti_iter, warm, False,
+                                    rti_used=True, rti_accepted=True)
     res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
-    total_time, total_iter, retried = res.wall_time, res.iterations, False
+    total_time, total_iter, retried = rti_time + res.wall_time, rti_iter + res.iterations, False
     if not res.success and warm and rcfg.retry_cold:
         res2 = solve(built, scfg, P, initial_guess(built, prob, None), warm=False)
         total_time += res2.wall_time
@@ -169,7 +184,8 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
         retried = True
         res = res2 if res2.success or res2.x is not None else res
     sol, rep = unpack_and_verify(pc, res, x, foot_pos, foot_patch, rcfg, robot, local_objective)
-    return CycleAttempt(built, prob, P, pc.landing, res, sol, rep, total_time, total_iter, warm, retried)
+    return CycleAttempt(built, prob, P, pc.landing, res, sol, rep, total_time, total_iter, warm, retried,
+                        rti_used=rti_used)
 
 
 def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -> tuple:

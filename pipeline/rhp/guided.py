@@ -33,6 +33,8 @@ class GuidedCycle:
     links_tried: tuple  # in order, "lg" first
     iterations: int  # over every solve of the cycle
     wall_time: float  # s, the whole cycle (see the module docstring)
+    rti_used: bool = False  # ours (lg-rti): the LG solve tried the real-time iteration first
+    rti_accepted: bool = False  # ... and kept its verified plan (no IPOPT solve of the LG NLP)
 
     @property
     def fallback_used(self) -> bool:
@@ -40,8 +42,9 @@ class GuidedCycle:
 
 
 def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
-                      polytopes, same_side, previous, prev_built) -> GuidedCycle:
-    """Cycle i of `lg` or `lg-fallback` (module docstring)."""
+                      polytopes, same_side, previous, prev_built, rti=None) -> GuidedCycle:
+    """Cycle i of `lg` or `lg-fallback` (module docstring). `rti` (ours, pipeline.solvers.rti.RTIConfig;
+    None = the thesis): the LG solve alone tries the warm-started real-time iteration first."""
     t0 = time.perf_counter()
     Nk = fcfg.knots_per_phase
     lg_scfg = replace(scfg, **GUIDED_SOLVER)
@@ -53,7 +56,8 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
         lo, oracle_time, att = None, time.perf_counter() - t0, no_target_attempt(terrain, i, str(e))
     else:
         att = plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
-                         local_objective=lo)
+                         local_objective=lo, rti=rti)
+    rti_used, rti_accepted = att.rti_used, att.rti_accepted
     link, tried, iterations, lg_status = "lg", ["lg"], att.iterations, ""
     if not att.ok and method == "lg-fallback":
         lg_status = att.failure()
@@ -75,4 +79,4 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
             if att.ok:
                 break
     return GuidedCycle(att, lo, oracle_time, link, lg_status, tuple(tried), iterations,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, rti_used, rti_accepted)

@@ -96,7 +96,7 @@ def _vertices(p) -> list:
 
 def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg: SolverConfig,
                 robot: RobotModel, polytopes: KinematicPolytopes, on_cycle=None, oracle=None,
-                initial_state: dict | None = None, stop_when=None) -> tuple[list, dict, list]:
+                initial_state: dict | None = None, stop_when=None, rti=None) -> tuple[list, dict, list]:
     """Roll out one episode. Returns (cycle rows, episode row, trajectory rows).
 
     on_cycle: optional callable(built, problem, parameters, solve_result, solution, landing patches,
@@ -106,7 +106,9 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
     (pipeline.rhp.perfect_oracle: `local_objective(...)` from the ground truth). initial_state:
     start mid-terrain (DAgger recovery): dict(cycle, x, foot_pos, foot_patch_index). stop_when:
     optional callable(cycle row) -> bool; True after a successful cycle ends the episode there
-    (a recovery that rejoined the ground truth), counted as a success."""
+    (a recovery that rejoined the ground truth), counted as a success. rti: ours, an optional
+    pipeline.solvers.rti.RTIConfig for the LG solve of a guided cycle (None = the thesis); a cycle
+    whose real-time iteration verified has its status (RTI_Done) in the row."""
     guided = rcfg.method in GUIDED_METHODS
     if guided and oracle is None:
         raise ValueError(f"rhp.method {rcfg.method}: needs an oracle (the train-oracle / augment artifact)")
@@ -138,7 +140,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         oracle_time, fallback_link, lo, rescued_by = 0.0, "", None, ""
         if guided:
             g = plan_guided_cycle(rcfg.method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg,
-                                  robot, polytopes, same_side, previous, prev_built)
+                                  robot, polytopes, same_side, previous, prev_built, rti=rti)
             att, lo, oracle_time, spent = g.attempt, g.local_objective, g.oracle_time, g.wall_time
             att.iterations = g.iterations
             fallback_link = "" if g.link == "lg" else g.link

@@ -1,0 +1,194 @@
+"""Warm-started real-time iteration (ours, `lg-rti`): a fixed number of full SQP steps on the same
+NLP the cycle would hand to IPOPT (same variables, constraints and costs; for the locally-guided
+cycle the eq. 25 terminal cost and the eq. 26 duration bounds), from the warm start the RHP loop
+builds (the same-swing-side previous solution, translated, and its multipliers).
+
+Each step linearises the constraints and takes the exact Hessian of the Lagrangian
+f + lam_g' g at the current iterate, and solves
+
+    min_dx  1/2 dx' H dx + grad_f' dx   s.t.  lbg - g <= J dx <= ubg - g,  lbx - x <= dx <= ubx - x
+
+with a CasADi conic solver; the QP's multipliers are the next iterate's (full step, no line
+search: the warm start is meant to sit in the region of local convergence). The plan is accepted
+only after the cycle's independent verification (pipeline.rhp.cycle.plan_cycle); a failed QP or a
+rejected plan falls back to the full IPOPT solve from the same warm start.
+
+The derivative functions (one SX Function for f, grad f, g, its Jacobian and the full Hessian) and
+the QP solver are built once per NLP and cached beside it, in `BuiltNLP.solvers` (shared by both
+swing-side views of one build, like the IPOPT instances).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from pipeline.checks import ConfigError, check_range
+from pipeline.solvers.result import SolveResult
+
+# CasADi conic plugins that take a general sparse QP (hpipm and fatrop's conic need the
+# variables ordered stage-wise [x0 u0 x1 u1 ...], which this NLP's layout is not)
+QPSOLS = ("piqp", "proxqp", "osqp", "qrqp", "daqp")
+RTI_STATUS = "RTI_Done"  # every QP of the fixed number of steps solved (not yet verified)
+RTI_QP_FAILED = "RTI_QP_Failed"
+
+
+@dataclass
+class RTIConfig:
+    """Config section `rti:` (ours; off by default: the thesis solves each cycle to convergence)."""
+
+    enabled: bool = False
+    iterations: int = 3  # SQP steps per cycle
+    qpsol: str = "piqp"  # one of QPSOLS
+    qpsol_options: dict = field(default_factory=dict)  # handed to casadi.conic verbatim, e.g. {piqp: {eps_abs: 1e-7}}
+
+    def __post_init__(self):
+        if not isinstance(self.enabled, bool):
+            raise ConfigError(f"rti.enabled: got {self.enabled!r}; allowed: true, false")
+        if isinstance(self.iterations, bool) or not isinstance(self.iterations, int):
+            raise ConfigError(f"rti.iterations: got {self.iterations!r}; must be an integer >= 1 and <= 50")
+        check_range("rti.iterations", self.iterations, lo=1, hi=50)
+        check_range("rti.qpsol", self.qpsol, choices=QPSOLS)
+        if not isinstance(self.qpsol_options, dict):
+            raise ConfigError(f"rti.qpsol_options: got {self.qpsol_options!r}; give a mapping of casadi "
+                              f"conic options for {self.qpsol}")
+        why = _conic_rejects(self.qpsol, self.qpsol_options)
+        if why is not None:
+            raise ConfigError(f"rti.qpsol_options: got {self.qpsol_options!r}; {self.qpsol} rejects them: {why}")
+
+
+_VERDICTS: dict = {}
+
+
+def _qp_options(qpsol: str, options: dict) -> dict:
+    opts = {"error_on_fail": False, "print_time": False}
+    if qpsol == "qrqp":  # quiet unless asked: qrqp prints every iteration by default
+        opts.update(print_iter=False, print_header=False, print_info=False)
+    opts.update(_plain(options))
+    return opts
+
+
+def _plain(v):
+    """OmegaConf containers and tuples as the dicts / lists casadi's option parser takes."""
+    if hasattr(v, "items"):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _conic_rejects(qpsol: str, options: dict) -> str | None:
+    """casadi's complaint about `options` for plugin `qpsol` (None: accepted), from building and
+    solving a 2-variable QP with them (milliseconds): unknown option names fail at construction."""
+    key = (qpsol, repr(_plain(options)))
+    if key not in _VERDICTS:
+        try:
+            S = ca.conic("rti_option_check", qpsol, {"h": ca.Sparsity.diag(2), "a": ca.Sparsity.dense(1, 2)},
+                         _qp_options(qpsol, options))
+            S(h=ca.DM.eye(2), g=ca.DM([1.0, 1.0]), a=ca.DM([[1.0, 1.0]]), lba=-1.0, uba=1.0)
+            _VERDICTS[key] = None
+        except RuntimeError as e:
+            lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
+            _VERDICTS[key] = lines[-1] if lines else repr(e)
+    return _VERDICTS[key]
+
+
+@dataclass
+class RTIResult(SolveResult):
+    """A SolveResult with the split of the RTI's time (s) and each QP's status."""
+
+    eval_time: float = 0.0  # f, grad f, g, J, H evaluations (and f at the last iterate)
+    qp_time: float = 0.0  # the conic solver calls
+    qp_statuses: tuple = ()
+
+
+def rti_functions(built) -> dict:
+    """The SX derivative Function of `built`'s NLP, built once and cached on it: (x, p, lam_g) ->
+    (f, grad f, g, dg/dx, the full symmetric Hessian of f + lam_g' g)."""
+    if "rti_functions" not in built.solvers:
+        t0 = time.perf_counter()
+        nlp = built.nlp
+        x, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        lam_g = ca.SX.sym("lam_g", g.shape[0])
+        J = ca.jacobian(g, x)
+        H = ca.hessian(f + ca.dot(lam_g, g), x)[0]  # exact Hessian of the Lagrangian
+        built.solvers["rti_functions"] = {
+            "eval": ca.Function("rti_eval", [x, p, lam_g], [f, ca.gradient(f, x), g, J, H],
+                                ["x", "p", "lam_g"], ["f", "grad_f", "g", "jac_g", "hess_l"]),
+            "f": ca.Function("rti_f", [x, p], [f], ["x", "p"], ["f"]),
+            "h_sp": H.sparsity(), "a_sp": J.sparsity(),
+            "build_time": time.perf_counter() - t0,
+            "totals": {"calls": 0, "iterations": 0, "eval_time": 0.0, "qp_time": 0.0, "qp_failed": 0}}
+    return built.solvers["rti_functions"]
+
+
+def rti_totals(built) -> dict:
+    """Cumulative counters of the RTI solves of `built` in this process (for the benchmark)."""
+    return dict(rti_functions(built)["totals"])
+
+
+def get_qp_solver(built, cfg: RTIConfig):
+    fn = rti_functions(built)
+    key = ("rti_qp", cfg.qpsol, repr(_plain(cfg.qpsol_options)))
+    if key not in built.solvers:
+        built.solvers[key] = ca.conic("rti_qp", cfg.qpsol, {"h": fn["h_sp"], "a": fn["a_sp"]},
+                                      _qp_options(cfg.qpsol, cfg.qpsol_options))
+    return built.solvers[key]
+
+
+def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, lam_x0=None,
+              iterations: int | None = None) -> RTIResult:
+    """`iterations` (default cfg.iterations) full SQP steps from (x0, lam_g0, lam_x0). Never raises
+    for solver trouble: a failed QP ends it with status RTI_QP_Failed (success False)."""
+    n_it = int(cfg.iterations if iterations is None else iterations)
+    t0 = time.perf_counter()
+    try:
+        fn = rti_functions(built)
+        S = get_qp_solver(built, cfg)
+    except Exception as e:  # noqa: BLE001 - recorded outcome
+        return RTIResult("build_error", False, 0, time.perf_counter() - t0, None, np.nan, None, None, True, repr(e))
+    tot = fn["totals"]
+    x = np.asarray(x0, float).copy()
+    lam_g = np.zeros(built.n_g) if lam_g0 is None else np.asarray(lam_g0, float).copy()
+    lam_x = np.zeros(built.n_x) if lam_x0 is None else np.asarray(lam_x0, float).copy()
+    t_eval = t_qp = 0.0
+    statuses, ok, error, done = [], True, "", 0
+    for _ in range(n_it):
+        t1 = time.perf_counter()
+        _, grad_f, g, J, H = fn["eval"](x, p, lam_g)
+        g = np.asarray(g).reshape(-1)
+        t2 = time.perf_counter()
+        t_eval += t2 - t1
+        try:
+            out = S(h=H, g=grad_f, a=J, lba=built.lbg - g, uba=built.ubg - g, lbx=built.lbx - x,
+                    ubx=built.ubx - x, x0=np.zeros_like(x), lam_a0=lam_g, lam_x0=lam_x)
+            st = S.stats()
+            status, qp_ok = str(st.get("return_status", "unknown")), bool(st.get("success", False))
+        except Exception as e:  # noqa: BLE001 - a QP solver exception is a failed step
+            out, status, qp_ok, error = None, "exception", False, repr(e)
+        t_qp += time.perf_counter() - t2
+        statuses.append(status)
+        if qp_ok:
+            dx = np.asarray(out["x"]).reshape(-1)
+            new_g, new_x = np.asarray(out["lam_a"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1)
+            qp_ok = bool(np.all(np.isfinite(dx)) and np.all(np.isfinite(new_g)) and np.all(np.isfinite(new_x)))
+        if not qp_ok:
+            ok = False
+            break
+        x, lam_g, lam_x = x + dx, new_g, new_x
+        done += 1
+    t1 = time.perf_counter()
+    f = float(fn["f"](x, p)) if ok else np.nan
+    t_eval += time.perf_counter() - t1
+    tot["calls"] += 1
+    tot["iterations"] += done
+    tot["eval_time"] += t_eval
+    tot["qp_time"] += t_qp
+    tot["qp_failed"] += int(not ok)
+    wall = time.perf_counter() - t0
+    if not ok:
+        return RTIResult(RTI_QP_FAILED, False, done, wall, None, np.nan, None, None, True,
+                         error or f"QP {done + 1}/{n_it}: {statuses[-1]}", t_eval, t_qp, tuple(statuses))
+    return RTIResult(RTI_STATUS, True, done, wall, x, f, lam_g, lam_x, True, "", t_eval, t_qp, tuple(statuses))
