@@ -3,6 +3,7 @@
     python -m benchmarks.rhp [--out artifacts/bench/rhp.json] [--quick] [--cycles N] [--nk N_k ...]
                                  [--no-throughput | --throughput-only] [--throughput-repeats R]
                                  [--throughput-overrides k=v ...]
+                                 [--oracle DIR] [--lg-only] [--rti-iterations N ...] [--rti-qpsol NAME]
 
 A fixed terrain set (moderate and large slopes sampled with `pipeline.terrain.sample_terrain` from
 fixed seeds) and a fixed number of cycles per episode. For every case (method, prediction steps)
@@ -12,7 +13,9 @@ median as a ratio to the baseline PS=1 median of the same run, for each N_k give
 cases time the execution horizon alone (PS=0) on the cycles of the baseline PS=1 episodes (see
 `_PS0Probe`): towards the far goal cold / warm re-solved, and the locally-guided 1-step NLP
 (eq. 25-26) cold / warm-started as in the RHP loop. `throughput` times the `rollouts` stage with
-1 and 2 workers.
+1 and 2 workers. With a trained oracle, `lg-rti_trained` (ours) runs the `lg` loop with the
+warm-started real-time iteration (pipeline.solvers.rti) on the same terrains, reporting how often
+its verified plan was enough and its time against the IPOPT `lg` row of the same run.
 
 Per-solve limits (`max_wall_time`, `max_iter`) keep failing cases from dominating the runtime; they
 are recorded in the output. Run it alone on an idle core: the numbers are wall-clock times.
@@ -159,36 +162,77 @@ class _PS0Probe:
         return {k: mk(v, k) for k, v in self.rows.items()}
 
 
-def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly, log=print) -> dict:
+def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly, log=print,
+                rti_runs=()) -> dict:
     """LG-RHP (`lg` and `lg-fallback`) with a trained oracle (`oracle_<family>.safetensors` in
     oracle_dir, e.g. an augment artifact's final/) on the bench terrains; the oracle call's time
-    (features + forward pass + back to the world frame) is reported apart."""
+    (features + forward pass + back to the world frame) is reported apart. rti_runs: (key, RTIConfig)
+    pairs, each an `lg` run with the warm-started real-time iteration (ours, `_rti_summary`)."""
     from pipeline.oracle.network import OracleNetwork
 
     out = {}
-    for method in ("lg", "lg-fallback"):
+    for method, key, rti in [(m, f"{m}_trained", None) for m in ("lg", "lg-fallback")] + \
+            [("lg", k, r) for k, r in rti_runs]:
         cyc_all, eps = [], []
+        before = _rti_counters(fcfg, robot, poly) if rti is not None else None
         for t in terrains:
             path = oracle_dir / f"oracle_{t.family}.safetensors"
             if not path.is_file():
                 continue
             cyc, ep, _ = run_episode(t, RHPConfig(method=method, prediction_steps=0, max_cycles=cycles), fcfg, scfg,
-                                     robot, poly, oracle=OracleNetwork.load(path))
+                                     robot, poly, oracle=OracleNetwork.load(path), rti=rti)
             cyc_all += cyc
             eps.append(ep)
         if not eps:
             return {}
-        key = f"{method}_trained"
         out[key] = {"method": method, "prediction_steps": 0, "oracle": str(oracle_dir),
                     **_summary(cyc_all, eps, cycles * len(eps)),
                     "oracle_call": stats([r["oracle_time"] for r in cyc_all]),
                     "fallback_cycles": int(sum(r["fallback_used"] for r in cyc_all)),
                     "online_cycles": int(sum(bool(r["online"]) for r in cyc_all if r["online"] is not None))}
         s = out[key]
+        if rti is not None:
+            s["rti"] = _rti_summary(rti, cyc_all, before, _rti_counters(fcfg, robot, poly), out.get("lg_trained"))
         log(f"{key:18s} episodes {s['episodes_succeeded']}/{s['episodes']}  cycles {s['cycles_succeeded']}/"
             f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
-            f"oracle {1e3 * s['oracle_call']['median']:.3f} ms")
+            f"oracle {1e3 * s['oracle_call']['median']:.3f} ms"
+            + (f"  RTI accepted {s['rti']['accepted']}/{s['rti']['used']} used ({s['rti']['cycles']} cycles), "
+               f"QP {s['rti']['qp_time_per_call']:.4f} s / eval {s['rti']['eval_time_per_call']:.4f} s per RTI, "
+               f"median x{s['rti']['median_ratio_to_lg']:.2f} of lg" if rti is not None and s["rti"]["used"] else ""))
     return out
+
+
+def _rti_counters(fcfg, robot, poly) -> dict:
+    """This process's RTI counters of the guided 1-step NLP (both swing sides share them)."""
+    from pipeline.solvers.rti import rti_totals
+
+    return rti_totals(get_nlp(HorizonShape("baseline", 0, fcfg.knots_per_phase, "L", terminal="local_objective"),
+                              fcfg, robot, poly))
+
+
+def _rti_summary(rti, cycles: list, before: dict, after: dict, lg: dict | None) -> dict:
+    """How often the real-time iteration's plan was enough (verified, no IPOPT solve) and where its
+    time went. `used`: cycles on which it ran (the warm-started ones; counted by the solver);
+    `accepted`: rows whose plan it produced (status RTI_Done). Times over every cycle run, a
+    failed cycle with its time; the ratio is to the IPOPT `lg` row of the same run."""
+    from pipeline.solvers.rti import RTI_STATUS
+
+    d = {k: after[k] - before[k] for k in after}
+    used, acc = int(d["calls"]), int(sum(r["status"] == RTI_STATUS for r in cycles))
+    med = stats([r["solve_time"] for r in cycles])["median"]
+    lg_med = lg["solve_time"]["median"] if lg else None
+    return {"config": asdict(rti), "cycles": len(cycles), "used": used, "accepted": acc,
+            "accepted_fraction_of_cycles": acc / len(cycles) if cycles else None,
+            "accepted_fraction_of_used": acc / used if used else None, "qp_failed": int(d["qp_failed"]),
+            "sqp_iterations_per_call": d["iterations"] / used if used else None,
+            "eval_time_per_call": d["eval_time"] / used if used else None,
+            "qp_time_per_call": d["qp_time"] / used if used else None,
+            "accepted_cycle_time": stats([r["solve_time"] for r in cycles if r["status"] == RTI_STATUS]),
+            "fallback_cycle_time": stats([r["solve_time"] for r in cycles
+                                          if r["warm_start"] and r["status"] != RTI_STATUS]),
+            "median_ratio_to_lg": (med / lg_med) if (med is not None and lg_med) else None,
+            "p90_ratio_to_lg": (stats([r["solve_time"] for r in cycles])["p90"] / lg["solve_time"]["p90"])
+            if lg and lg["solve_time"]["p90"] else None}
 
 
 def default_oracle_dir() -> Path | None:
@@ -202,12 +246,13 @@ def default_oracle_dir() -> Path | None:
 
 
 def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CASES,
-        max_wall_time: float = 5.0, max_iter: int = 500, log=print, oracle_dir: Path | None = None) -> dict:
+        max_wall_time: float = 5.0, max_iter: int = 500, log=print, oracle_dir: Path | None = None,
+        rti_runs=()) -> dict:
     cycles = cycles or (3 if quick else 8)
     n_mod, n_large = (1, 1) if quick else (3, 3)
-    if quick:
+    if quick and cases:
         cases = tuple(c for c in cases if c != ("baseline", 3)) + (("baseline", 3),)
-    max_ps = max(ps for _, ps in cases)
+    max_ps = max(ps for _, ps in (cases or CASES))  # the same terrains with or without the cases
     terrains = bench_terrains(n_mod, n_large, cycles + max_ps + 1, cycles)
     fcfg = FormulationConfig(knots_per_phase=knots)
     if quick:
@@ -252,7 +297,8 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
             f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
             f"it {s['iterations_median']:.0f}  ({s['wall_s']:.0f} s)")
     if oracle_dir is not None:
-        results["cases"].update(_lg_trained(terrains, Path(oracle_dir), cycles, fcfg, scfg, robot, poly, log))
+        results["cases"].update(_lg_trained(terrains, Path(oracle_dir), cycles, fcfg, scfg, robot, poly, log,
+                                            rti_runs))
     for k, v in probe.results().items():
         if not v["solves"]:
             continue
@@ -332,6 +378,7 @@ LABELS = {"baseline_ps1": "baseline, 1 prediction step", "baseline_ps2": "baseli
           "mf2-L_ps1": "ours: mf2-L (mf2 + relaxed L, psi weight 1000)", "mf3-L_ps1": "ours: mf3-L (mf3 + relaxed L)",
           "ps0_cold": "execution horizon, far goal, cold", "ps0_warm_resolve": "execution horizon, far goal, warm re-solve",
           "lg_trained": "LG-RHP, trained oracle (the `lg` loop)", "lg-fallback_trained": "ours: LG-fallback, trained oracle",
+          "lg-rti_trained": "ours: LG-RTI, trained oracle (SQP steps, verified, else IPOPT; every cycle run, failed ones with their time)",
           "guided_ps0": "locally-guided execution horizon (eq. 25-26), warm", "guided_ps0_cold": "locally-guided execution horizon, cold"}
 
 
@@ -352,9 +399,16 @@ def summary_markdown(res: dict) -> str:
                            f"{w['reached_window']} ({w['episodes'] - w['reached_window']} failed before)")
             else:
                 ok = f"{round(c['solve_success'] * c['solves'])}/{c['solves']} solves verified"
+            if c.get("rti"):  # ours, lg-rti: how often its plan was kept, and its time against lg's
+                r = c["rti"]
+                ok += f"; RTI plan kept on {r['accepted']}/{r['used']} warm cycles ({r['config']['iterations']} SQP steps)"
+                if r["median_ratio_to_lg"] is not None:
+                    ok += f", median x{r['median_ratio_to_lg']:.2f} of `lg`"
             st = c["solve_time"]
+            ratio = c["median_ratio_to_baseline_ps1"]
+            its = c["iterations_median"]
             out.append(f"| {LABELS.get(key, key)} | {ok} | {st['median']:.3f} / {st['p90']:.3f} | "
-                       f"{c['iterations_median']:.0f} | {c['median_ratio_to_baseline_ps1']:.2f} |")
+                       f"{'-' if its is None else f'{its:.0f}'} | {'-' if ratio is None else f'{ratio:.2f}'} |")
         out.append("")
     tp = res.get("throughput")
     if tp and "speedup_2_vs_1" in tp:
@@ -386,6 +440,12 @@ def main(argv=None) -> int:
     ap.add_argument("--oracle", default=None,
                     help="folder with oracle_<family>.safetensors for the trained-oracle LG rows "
                          "(default: the latest augment artifact's final/; 'none' skips them)")
+    ap.add_argument("--rti-iterations", type=int, nargs="*", default=[3],
+                    help="ours, lg-rti: SQP steps of the warm-started real-time iteration; one `lg-rti_trained` "
+                         "row (several values: `lg-rti<n>_trained` each); none given: no lg-rti rows")
+    ap.add_argument("--rti-qpsol", default="piqp", help="casadi conic plugin of the lg-rti QPs")
+    ap.add_argument("--lg-only", action="store_true",
+                    help="only the trained-oracle LG rows (lg, lg-fallback, lg-rti): no baseline / mf cases, no probe")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
                     help="config overrides of the throughput run, e.g. terrain.counts.moderate=6")
     args = ap.parse_args(argv)
@@ -394,7 +454,13 @@ def main(argv=None) -> int:
     for nk in ([] if args.throughput_only else args.nk):
         print(f"--- N_k = {nk}")
         oracle = None if args.oracle == "none" else (Path(args.oracle) if args.oracle else default_oracle_dir())
-        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle)
+        from pipeline.solvers.rti import RTIConfig
+
+        its = args.rti_iterations
+        rti_runs = [("lg-rti_trained" if len(its) == 1 else f"lg-rti{n}_trained",
+                     RTIConfig(enabled=True, iterations=n, qpsol=args.rti_qpsol)) for n in its]
+        res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle,
+                                       cases=() if args.lg_only else CASES, rti_runs=rti_runs)
     if not args.no_plain and not args.throughput_only:
         # the peer a user would otherwise write, on the same terrains in the same run
         from benchmarks.rhp_plain import run_plain_vs_project
