@@ -400,10 +400,10 @@ def summary_markdown(res: dict) -> str:
             else:
                 ok = f"{round(c['solve_success'] * c['solves'])}/{c['solves']} solves verified"
             if c.get("rti"):  # ours, lg-rti: how often its plan was kept, and its time against lg's
-                r = c["rti"]
-                ok += f"; RTI plan kept on {r['accepted']}/{r['used']} warm cycles ({r['config']['iterations']} SQP steps)"
-                if r["median_ratio_to_lg"] is not None:
-                    ok += f", median x{r['median_ratio_to_lg']:.2f} of `lg`"
+                rt = c["rti"]
+                ok += f"; RTI plan kept on {rt['accepted']}/{rt['used']} warm cycles ({rt['config']['iterations']} SQP steps)"
+                if rt["median_ratio_to_lg"] is not None:
+                    ok += f", median x{rt['median_ratio_to_lg']:.2f} of `lg`"
             st = c["solve_time"]
             ratio = c["median_ratio_to_baseline_ps1"]
             its = c["iterations_median"]
