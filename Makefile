@@ -11,7 +11,7 @@ TEST_JOBS ?= 2
 
 RUN    := $(PY) -m pipeline run
 
-.PHONY: help setup all test lint results release-demo verify show clean-artifacts
+.PHONY: help setup all test lint results results-medium release-demo verify show clean-artifacts
 .DEFAULT_GOAL := help
 
 help: ## list the targets (stage targets take ARGS="key=value ...")
@@ -37,6 +37,9 @@ lint: setup ## ruff check (rules and line length in pyproject.toml)
 
 results: setup ## render docs/results.md from the store's reports and artifacts/bench/*.json (ARGS="paths.artifacts=...")
 	$(PY) -m pipeline.results --readme README.md $(ARGS)
+
+results-medium: setup ## copy the medium run's reports into docs/results/medium/ (committed; ARGS: its overrides, paths.artifacts=...)
+	$(PY) -m pipeline.results --snapshot docs/results/medium experiment=medium $(ARGS)
 
 RELEASE_SRC ?= artifacts/publish
 release-demo: setup ## copy the store's LATEST publish release (RELEASE_SRC) into releases/demo/, hashes verified before and after

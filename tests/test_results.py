@@ -203,3 +203,36 @@ def test_cli_writes_the_file_and_the_readme_block(tmp_path):
     other = tmp_path / "OTHER.md"
     other.write_text("no markers\n")
     assert update_readme(other, []) is False and other.read_text() == "no markers\n"
+
+
+def test_snapshot_copies_the_reports_of_the_versions_the_config_resolves_to(tmp_path):
+    import pytest
+
+    from pipeline.checks import ConfigError
+    from pipeline.config import compose
+    from pipeline.results.snapshot import snapshot
+    from pipeline.stage import registry, version_of
+
+    root = tmp_path / "store"
+    over = ["experiment=smoke", f"paths.artifacts={root}"]
+    cfg = compose(over)
+    with pytest.raises(ConfigError, match="no stage of this config is published"):
+        snapshot(cfg, tmp_path / "snap", over)
+    v = version_of("ground-truth", cfg, registry())
+    metrics = {"families": {"large": {"episode_success": 0.8, "episodes": 300}}}
+    _artifact(root, "ground-truth", v, metrics, {"report.md": "# GT report\nbody\n", "curve.csv": "a\n1\n",
+                                                 "cycles.parquet": "not a report"})
+    _artifact(root, "terrains", "0000000000000000", {}, {"report.md": "# another config's\n"})  # not resolved to
+    out = tmp_path / "docs" / "medium"
+    assert snapshot(cfg, out, over) == ["ground-truth"]
+    assert sorted(p.name for p in (out / "ground-truth").iterdir()) == ["curve.csv", "manifest_excerpt.json",
+                                                                         "report.md"]
+    text = (out / "README.md").read_text()
+    assert "`experiment=smoke`" in text and str(root) not in text  # the store's path is not committed
+    assert f"version `{v}`, commit abc12345" in text and "### GT report" in text
+    assert "| large | 0.8 | 300 |" in text and "another config's" not in text
+    ex = json.loads((out / "ground-truth" / "manifest_excerpt.json").read_text())
+    assert ex["version"] == v and ex["metrics"] == metrics
+    with pytest.raises(ConfigError, match=r"exceed 0\.0 MB; largest: ground-truth/"):
+        snapshot(cfg, out, over, max_bytes=10)
+    assert (out / "README.md").read_text() == text  # a refused snapshot leaves the last one

@@ -118,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(REPO / "docs" / "results.md"))
     ap.add_argument("--bench", default=None, help="bench JSON folder (default: <store>/bench)")
     ap.add_argument("--readme", default=None, help="also update this file's results block")
+    ap.add_argument("--snapshot", default=None, metavar="DIR",
+                    help="instead: copy the reports of the stages this config resolves to (e.g. experiment=medium) "
+                         "into DIR with an index (pipeline.results.snapshot)")
     ap.add_argument(
         "--link-prefix",
         default=None,
@@ -127,6 +130,12 @@ def main(argv: list[str] | None = None) -> int:
         "overrides", nargs="*", help="config overrides; paths.artifacts=DIR picks the store"
     )
     a = ap.parse_args(argv)
+    if a.snapshot:
+        from pipeline.config import compose
+        from pipeline.results.snapshot import snapshot
+
+        print(Path(a.snapshot), ", ".join(snapshot(compose(a.overrides), Path(a.snapshot), a.overrides)))
+        return 0
     store_root = REPO / "artifacts"
     for o in a.overrides:
         if o.startswith("paths.artifacts="):
