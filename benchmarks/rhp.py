@@ -38,6 +38,7 @@ from pipeline.rhp.cycle import clear_nlp_cache, get_nlp
 from pipeline.rhp.loop import RHPConfig, run_episode
 from pipeline.robots import talos_robot_model
 from pipeline.solvers.nlp import SolverConfig, solve
+from pipeline.solvers.rti import RTIConfig
 from pipeline.verification import verify_solution
 
 GUIDED_WARM_MU_INIT, GUIDED_WARM_BOUND_PUSH = 1e-5, 1e-6
@@ -48,6 +49,7 @@ GUIDED_SCALING = "gradient-based"
 CASES = (("baseline", 1), ("baseline", 2), ("mf1", 1), ("mf2", 1), ("mf3", 1),
          ("mf1-L0", 1), ("mf2-L", 1), ("mf3-L", 1), ("baseline", 3))
 # eq. 26 slack of the locally-guided NLP per terrain family (thesis ch. 7.3 / 7.4)
+RTI_DEFAULT_ITERATIONS = RTIConfig().iterations
 DURATION_SLACK = {"moderate": 0.6, "large": 0.15, "flat": 0.6}
 
 
@@ -440,7 +442,7 @@ def main(argv=None) -> int:
     ap.add_argument("--oracle", default=None,
                     help="folder with oracle_<family>.safetensors for the trained-oracle LG rows "
                          "(default: the latest augment artifact's final/; 'none' skips them)")
-    ap.add_argument("--rti-iterations", type=int, nargs="*", default=[3],
+    ap.add_argument("--rti-iterations", type=int, nargs="*", default=[RTI_DEFAULT_ITERATIONS],
                     help="ours, lg-rti: SQP steps of the warm-started real-time iteration; one `lg-rti_trained` "
                          "row (several values: `lg-rti<n>_trained` each); none given: no lg-rti rows")
     ap.add_argument("--rti-qpsol", default="piqp", help="casadi conic plugin of the lg-rti QPs")
@@ -454,8 +456,6 @@ def main(argv=None) -> int:
     for nk in ([] if args.throughput_only else args.nk):
         print(f"--- N_k = {nk}")
         oracle = None if args.oracle == "none" else (Path(args.oracle) if args.oracle else default_oracle_dir())
-        from pipeline.solvers.rti import RTIConfig
-
         its = args.rti_iterations
         rti_runs = [("lg-rti_trained" if len(its) == 1 else f"lg-rti{n}_trained",
                      RTIConfig(enabled=True, iterations=n, qpsol=args.rti_qpsol)) for n in its]

@@ -201,6 +201,6 @@ learning_curve:              # learning-curve: LG-RHP success on the test terrai
 rti:                         # ours, lg-rti: warm-started real-time iteration for the LG solve (pipeline.solvers.rti);
                              # no stage reads it yet (benchmarks.rhp runs it); off = the thesis's solve to convergence
   enabled: false
-  iterations: 3              # full SQP steps (exact Lagrangian Hessian) before the verifier; rejected -> IPOPT
+  iterations: 4              # full SQP steps (exact Lagrangian Hessian) before the verifier; rejected -> IPOPT
   qpsol: piqp                # casadi conic plugin: piqp | proxqp | osqp | qrqp | daqp
   qpsol_options: {}          # handed to casadi.conic as is, e.g. {piqp: {eps_abs: 1.0e-7}}

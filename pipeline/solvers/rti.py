@@ -40,7 +40,7 @@ class RTIConfig:
     """Config section `rti:` (ours; off by default: the thesis solves each cycle to convergence)."""
 
     enabled: bool = False
-    iterations: int = 3  # SQP steps per cycle
+    iterations: int = 4  # SQP steps per cycle (picked with bench-rhp --rti-iterations 2 3 4 5)
     qpsol: str = "piqp"  # one of QPSOLS
     qpsol_options: dict = field(default_factory=dict)  # handed to casadi.conic verbatim, e.g. {piqp: {eps_abs: 1e-7}}
 
