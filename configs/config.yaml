@@ -189,6 +189,14 @@ diagnosis:                   # rhp-diagnosis: failure anatomy and the perfect-or
   expert_prediction_steps: 3
   expert_rescue: [cold, perturbed, iterations_x3, more_prediction]
   max_terrains_per_family: -1
+  ceiling_noise: []          # ours: the train split's ceiling again with Gaussian noise on its targets, "<group|all>:<scale>"
+  noise_sd:                  # at scale 1, per output (x, y, z): the large oracle's hold-out RMSE at 235 medium train terrains
+    com: [0.021, 0.018, 0.035]           # m
+    velocity: [0.024, 0.026, 0.030]      # m/s
+    momentum: [0.0087, 0.0039, 0.0011]   # kg m^2/s
+    footstep: [0.03, 0.03, 0.0]          # m, horizontal
+    switching_times: [0.007, 0.10, 0.11] # s, cumulative
+  noise_seed: 0
 learning_curve:              # learning-curve: LG-RHP success on the test terrains vs oracle train terrains
   train_terrains: [6, 12, 24]   # per family, nested subsets of the ground truth's train terrains
   families: [moderate, large]

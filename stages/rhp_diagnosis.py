@@ -5,7 +5,10 @@
    state: "solver" if some re-solve verifies, else "not found".
 2. Perfect-oracle ceiling (pipeline.rhp.perfect_oracle): LG-RHP driven by the ground truth's own
    targets (`replay`, train terrains) or by a ground-truth solve from its current state (`expert`,
-   any terrain), at the family's eq. 26 slack and at the slacks of `diagnosis.ceiling_slacks`.
+   any terrain), at the family's eq. 26 slack and at the slacks of `diagnosis.ceiling_slacks`;
+   and (ours, `diagnosis.ceiling_noise`) the train split's ceiling again with Gaussian noise of
+   `diagnosis.noise_sd` x scale on its targets, per output group: how much of the trained oracle's
+   gap an error of its size explains, and which output's error costs the most.
 The report puts both beside the trained oracle and the ground truth on the same terrains.
 """
 from __future__ import annotations
@@ -21,13 +24,18 @@ from pipeline.parallel import Task
 from pipeline.rhp.anatomy import ANATOMY_SCHEMA, anatomy_task
 from pipeline.rhp.diagnosis import anatomy_table, episode_rates, to_markdown
 from pipeline.rhp.loop import RHPConfig
-from pipeline.rhp.perfect_oracle import ORACLE_KINDS
+from pipeline.rhp.perfect_oracle import NOISE_GROUPS, ORACLE_KINDS
 from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_with_variant, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import FAMILIES
 
+# the target noise at scale 1: the hold-out RMSE of the large oracle fitted on 235 medium train
+# terrains (learning-curve, 2026-12-23), per output in physical units; the footstep's from its
+# eq. 23 border coefficients times the patch size, rounded
+NOISE_SD = {"com": [0.021, 0.018, 0.035], "velocity": [0.024, 0.026, 0.030], "momentum": [0.0087, 0.0039, 0.0011],
+            "footstep": [0.03, 0.03, 0.0], "switching_times": [0.007, 0.10, 0.11]}
 SLACK_OFF = 1e3  # "off": eq. 26's bounds (1 +- eps) t~ never bind; the phase-duration bounds remain
 GT_COLUMNS = ["terrain_id", "cycle", "success", "x_terminal", "footstep", "phase_durations"]
 
@@ -47,8 +55,41 @@ class DiagnosisConfig:
     expert_rescue: list[str] = field(default_factory=lambda: ["cold", "perturbed", "iterations_x3",
                                                               "more_prediction"])
     max_terrains_per_family: int = -1  # per split, ceiling episodes
+    ceiling_noise: list[str] = field(default_factory=list)  # "<group or all>:<scale>", e.g. "all:1.0"
+    noise_sd: dict = field(default_factory=lambda: dict(NOISE_SD))  # per group: a number or 3 (x, y, z)
+    noise_seed: int = 0
+
+    def noise_variants(self) -> list[tuple[str, list[str], float]]:
+        """(label, groups, scale) of every `ceiling_noise` entry."""
+        out = []
+        for e in self.ceiling_noise:
+            g, _, sc = str(e).partition(":")
+            out.append((str(e), list(NOISE_GROUPS) if g == "all" else [g], float(sc)))
+        return out
 
     def __post_init__(self):
+        for e in self.ceiling_noise:
+            g, sep, sc = str(e).partition(":")
+            check_range("diagnosis.ceiling_noise (group)", g, choices=("all",) + NOISE_GROUPS)
+            try:
+                scale = float(sc) if sep else None
+            except ValueError:
+                scale = None
+            if scale is None:
+                raise ConfigError(f"diagnosis.ceiling_noise: got {e!r}; allowed: '<group>:<scale>' with group one "
+                                  f"of {['all', *NOISE_GROUPS]} and scale a number >= 0 (e.g. 'all:1.0')")
+            check_range("diagnosis.ceiling_noise (scale)", scale, lo=0.0, hi=10.0)
+        check_unique("diagnosis.ceiling_noise", [str(e) for e in self.ceiling_noise])
+        if sorted(self.noise_sd) != sorted(NOISE_GROUPS):
+            raise ConfigError(f"diagnosis.noise_sd: got groups {sorted(self.noise_sd)}; allowed: exactly "
+                              f"{list(NOISE_GROUPS)}")
+        for g, v in dict(self.noise_sd).items():
+            vals = [v] if isinstance(v, (int, float)) else (list(v) if hasattr(v, "__iter__") and
+                                                            not isinstance(v, str) else None)
+            if vals is None or len(vals) not in (1, 3):
+                raise ConfigError(f"diagnosis.noise_sd.{g}: got {v!r}; allowed: a number or 3 numbers >= 0")
+            for x in vals:
+                check_range(f"diagnosis.noise_sd.{g}", x, lo=0.0, hi=1.0)
         for m in self.anatomy_methods:
             check_range("diagnosis.anatomy_methods", m, choices=("baseline", "lg", "lg-fallback"))
         check_unique("diagnosis.anatomy_methods", self.anatomy_methods)
@@ -131,6 +172,20 @@ def _ceiling_tasks(ctx, cfg, shared, by_terrain) -> list:
                 for tid in ids:
                     tasks.append(Task(f"ceiling-{kind}-{s}-{tid}", dict(
                         shared, patches=by_terrain[tid], method="lg", prediction_steps=0, variant=f"{kind}/{s}",
+                        perfect_oracle=dict(spec, ground_truth_rows=gt_rows.get(tid, []) if kind == "replay" else [])),
+                        affinity=f"ceiling-{kind}"))
+            if split != "train" or not cfg.ceiling_noise:
+                continue
+            for label, groups, scale in cfg.noise_variants():  # at the family's slack
+                noise = {"sd": {g: (float(v) if isinstance(v, (int, float)) else [float(x) for x in v])
+                                for g, v in cfg.noise_sd.items()},
+                         "groups": groups, "scale": scale, "seed": cfg.noise_seed}
+                spec = {"kind": kind, "prediction_steps": cfg.expert_prediction_steps,
+                        "rescue": list(cfg.expert_rescue), "duration_slack": None, "target_noise": noise}
+                for tid in ids:
+                    tasks.append(Task(f"ceiling-{kind}-noise-{label}-{tid}", dict(
+                        shared, patches=by_terrain[tid], method="lg", prediction_steps=0,
+                        variant=f"{kind} + noise {label}/family",
                         perfect_oracle=dict(spec, ground_truth_rows=gt_rows.get(tid, []) if kind == "replay" else [])),
                         affinity=f"ceiling-{kind}"))
     return tasks

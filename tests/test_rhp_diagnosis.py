@@ -114,3 +114,71 @@ def test_a_perfect_oracle_without_any_target_fails_the_cycle_unsolved_and_the_fa
     cyc, ep, _ = run_episode(t, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=1), *args,
                              oracle=oracle)
     assert ep["success"] and cyc[0]["fallback_link"] == "baseline-1"  # lg-wide has no target to widen
+
+
+def test_target_noise_moves_only_its_group_reproducibly():
+    from pipeline.formulations.centroidal import LocalObjective
+    from pipeline.rhp.perfect_oracle import NOISE_GROUPS, noisy_target
+
+    lo = LocalObjective(np.arange(9.0), np.array([1.0, 2.0, 0.3]), np.array([0.2, 1.0, 1.2]))
+    sd = {g: 0.05 for g in NOISE_GROUPS}
+    a = noisy_target(lo, {"sd": sd, "groups": ["com"], "scale": 1.0, "seed": 0}, ("large-00001", 3))
+    b = noisy_target(lo, {"sd": sd, "groups": ["com"], "scale": 1.0, "seed": 0}, ("large-00001", 3))
+    c = noisy_target(lo, {"sd": sd, "groups": ["com"], "scale": 1.0, "seed": 0}, ("large-00001", 4))
+    np.testing.assert_array_equal(a.x_terminal, b.x_terminal)  # a resumed run draws the same noise
+    assert not np.allclose(a.x_terminal[:3], lo.x_terminal[:3]) and not np.allclose(a.x_terminal[:3], c.x_terminal[:3])
+    np.testing.assert_array_equal(a.x_terminal[3:], lo.x_terminal[3:])
+    np.testing.assert_array_equal(a.footstep, lo.footstep)
+    np.testing.assert_array_equal(a.switching_times, lo.switching_times)
+    t = noisy_target(lo, {"sd": {**sd, "switching_times": 2.0}, "groups": ["switching_times"], "scale": 1.0, "seed": 1},
+                     ("x", 0))
+    assert np.all(np.diff(t.switching_times) >= 0) and t.switching_times[0] >= 0.05  # still a schedule
+    f = noisy_target(lo, {"sd": sd, "groups": ["footstep"], "scale": 1.0, "seed": 0}, ("x", 0))
+    assert f.footstep[2] == lo.footstep[2] and not np.allclose(f.footstep[:2], lo.footstep[:2])
+    z = noisy_target(lo, {"sd": sd, "groups": list(NOISE_GROUPS), "scale": 0.0, "seed": 0}, ("x", 0))
+    np.testing.assert_array_equal(z.x_terminal, lo.x_terminal)
+
+
+def test_ceiling_noise_entries_are_checked_before_work():
+    import pytest
+
+    from pipeline.config import ConfigError
+    from stages.rhp_diagnosis import DiagnosisConfig
+
+    assert DiagnosisConfig(ceiling_noise=["all:0.5", "com:1"]).noise_variants()[1] == ("com:1", ["com"], 1.0)
+    with pytest.raises(ConfigError, match=r"ceiling_noise \(group\): got 'torso'; allowed: \['all', 'com'"):
+        DiagnosisConfig(ceiling_noise=["torso:1"])
+    with pytest.raises(ConfigError, match="'<group>:<scale>'"):
+        DiagnosisConfig(ceiling_noise=["com"])
+    with pytest.raises(ConfigError, match="noise_sd: got groups"):
+        DiagnosisConfig(noise_sd={"com": 0.02})
+    with pytest.raises(ConfigError, match="noise_sd.com: got"):
+        DiagnosisConfig(noise_sd={**DiagnosisConfig().noise_sd, "com": [0.1, 0.2]})
+
+
+def test_a_noise_ceiling_task_plans_towards_the_noisy_ground_truth_targets():
+    import pandas as pd
+
+    from pipeline.rhp.rollout import rollout_with_variant
+    from stages.rhp_diagnosis import DiagnosisConfig, _ceiling_tasks
+
+    t = _terrain(seed=3)
+    gt, gt_ep, _ = run_episode(t, RHPConfig(method="baseline", prediction_steps=2, max_cycles=3), FCFG, SolverConfig(),
+                               talos_robot_model(), default_polytopes())
+    assert gt_ep["success"]
+    cycles = pd.DataFrame([{**r, "terrain_id": t.terrain_id} for r in gt])
+
+    class _In:
+        def read_table(self, name):
+            return cycles
+
+    ctx = type("Ctx", (), {"inputs": {"ground-truth": _In()}})()
+    cfg = DiagnosisConfig(ceiling_families=["moderate"], ceiling_oracles={"train": "replay"}, ceiling_noise=["com:1.0"])
+    by_terrain = {t.terrain_id: [{**r, "split": "train"} for r in terrain_rows(t)]}
+    tasks = _ceiling_tasks(ctx, cfg, {"rhp": {"max_cycles": 3}, "formulation": {"knots_per_phase": NK}}, by_terrain)
+    assert [k.params["variant"] for k in tasks] == ["replay/family", "replay + noise com:1.0/family"]
+    out = rollout_with_variant(tasks[1].params)
+    for a, b in zip(out["cycles"], gt):  # the targets are the ground truth's with the CoM moved, the rest kept
+        assert a["variant"] == "replay + noise com:1.0/family"
+        assert not np.allclose(a["local_objective"][:3], b["x_terminal"][:3])
+        np.testing.assert_allclose(a["local_objective"][3:9], b["x_terminal"][3:])

@@ -29,6 +29,7 @@ lg_rollouts:
 diagnosis:
   ceiling_families: [large, moderate]
   max_terrains_per_family: 100
+  ceiling_noise: [all:0.25, all:0.5, all:1.0, com:1.0, footstep:1.0, switching_times:1.0, velocity:1.0, momentum:1.0]
 learning_curve:
   train_terrains: [15, 30, 60, 120, -1]   # -1: all left after the 20 % RMSE hold-out
 oracle:

@@ -15,8 +15,16 @@ pipeline.rhp.cycle.predict_local_objective calls its `local_objective`. A cycle 
 still attempted; the ceiling reports how many cycles had no target. With no earlier target either
 (the expert fails on the episode's first cycle) it raises NoLocalObjective, and the guided cycle
 fails unsolved (`lg-fallback` goes on down its chain).
+
+`target_noise` (ours) adds zero-mean Gaussian noise to every target it hands out, per output group
+(NOISE_GROUPS), with a seed per (terrain, cycle) so a resumed run draws the same noise: the ceiling
+with noise of the size of a learned oracle's error says how much of the learned gap that error
+alone explains, and which output's error costs the most.
 """
 from __future__ import annotations
+
+import zlib
+from dataclasses import replace
 
 import numpy as np
 
@@ -25,6 +33,28 @@ from pipeline.rhp.cycle import NoLocalObjective, plan_cycle
 from pipeline.rhp.rescue import CycleStart, rescue
 
 ORACLE_KINDS = ("replay", "expert")
+# output groups of the local objective (eq. 22) and their slices: x_terminal (9), footstep (3),
+# switching times (3); a footstep's noise is horizontal (the NLP keeps the foot on its patch)
+NOISE_GROUPS = ("com", "velocity", "momentum", "footstep", "switching_times")
+
+
+def noisy_target(lo: LocalObjective, noise: dict, key: tuple) -> LocalObjective:
+    """lo with Gaussian noise: noise = {"sd": {group: sd, a number or 3 (m, m/s, kg m^2/s, m, s)}, "groups": [...],
+    "scale": float, "seed": int}; key (terrain_id, cycle) seeds the draw."""
+    rng = np.random.default_rng([int(noise.get("seed", 0)), zlib.crc32(str(key[0]).encode()), int(key[1])])
+    x, f, t = lo.x_terminal.copy(), lo.footstep.copy(), lo.switching_times.copy()
+    for g in NOISE_GROUPS:  # a fixed order of draws, whatever the groups
+        e = rng.standard_normal(3) * np.asarray(noise["sd"][g], float) * float(noise["scale"])
+        if g not in noise["groups"]:
+            continue
+        if g == "footstep":
+            f[:2] += e[:2]
+        elif g == "switching_times":  # still increasing, none before 0.05 s (the shortest phase)
+            t = np.maximum.accumulate(np.maximum(t + e, 0.05 * np.arange(1, 4)))
+        else:
+            k = {"com": 0, "velocity": 3, "momentum": 6}[g]
+            x[k:k + 3] += e
+    return replace(lo, x_terminal=x, footstep=f, switching_times=t)
 
 
 class PerfectOracle:
@@ -32,10 +62,11 @@ class PerfectOracle:
     eq. 26 epsilon to impose (None: the family's `rhp.lg_slack`)."""
 
     def __init__(self, kind: str, *, ground_truth_rows=(), rcfg=None, fcfg=None, scfg=None, robot=None,
-                 polytopes=None, prediction_steps: int = 3, duration_slack: float | None = None):
+                 polytopes=None, prediction_steps: int = 3, duration_slack: float | None = None,
+                 target_noise: dict | None = None):
         if kind not in ORACLE_KINDS:
             raise ValueError(f"perfect oracle kind: got {kind!r}; allowed: {list(ORACLE_KINDS)}")
-        self.kind, self.duration_slack = kind, duration_slack
+        self.kind, self.duration_slack, self.target_noise = kind, duration_slack, target_noise
         self.rcfg, self.fcfg, self.scfg, self.robot, self.polytopes = rcfg, fcfg, scfg, robot, polytopes
         self.prediction_steps = int(prediction_steps)
         self.targets = {}
@@ -78,4 +109,6 @@ class PerfectOracle:
                 raise NoLocalObjective(f"perfect oracle: no target for {terrain.terrain_id} cycle {i} and none before")
             lo = self._last
         self._last = lo
+        if self.target_noise:
+            return noisy_target(lo, self.target_noise, (terrain.terrain_id, i))
         return lo

@@ -135,7 +135,8 @@ def _oracle(path):
 
 def _perfect_oracle(spec: dict, rcfg, fcfg, scfg, robot, poly):
     """pipeline.rhp.perfect_oracle from a task's plain values: kind, ground_truth_rows (cycle rows
-    of this terrain), prediction_steps and rescue of the expert, duration_slack (None: rhp.lg_slack)."""
+    of this terrain), prediction_steps and rescue of the expert, duration_slack (None: rhp.lg_slack),
+    target_noise (see PerfectOracle)."""
     from dataclasses import replace
 
     from pipeline.rhp.perfect_oracle import PerfectOracle
@@ -145,7 +146,7 @@ def _perfect_oracle(spec: dict, rcfg, fcfg, scfg, robot, poly):
     return PerfectOracle(spec["kind"], ground_truth_rows=spec.get("ground_truth_rows", ()), rcfg=expert_rcfg,
                          fcfg=fcfg, scfg=scfg, robot=robot, polytopes=poly,
                          prediction_steps=int(spec.get("prediction_steps", 3)),
-                         duration_slack=spec.get("duration_slack"))
+                         duration_slack=spec.get("duration_slack"), target_noise=spec.get("target_noise"))
 
 
 def rollout_episode_task(task: dict, seed=None) -> dict[str, list[dict]]:
