@@ -225,6 +225,8 @@ def test_snapshot_copies_the_reports_of_the_versions_the_config_resolves_to(tmp_
     _artifact(root, "terrains", "0000000000000000", {}, {"report.md": "# another config's\n"})  # not resolved to
     out = tmp_path / "docs" / "medium"
     assert snapshot(cfg, out, over) == ["ground-truth"]
+    with pytest.raises(ConfigError, match="no stage of this config is published"):
+        snapshot(cfg, tmp_path / "only", over, stages=["terrains"])
     assert sorted(p.name for p in (out / "ground-truth").iterdir()) == ["curve.csv", "manifest_excerpt.json",
                                                                          "report.md"]
     text = (out / "README.md").read_text()

@@ -169,6 +169,7 @@ def to_markdown(curve: pd.DataFrame, ceiling: pd.DataFrame, predicted: dict) -> 
                        f"{r.solve_time_median:.3f} / {r.solve_time_p90:.3f} | " + " | ".join("-" for _ in shown) + " |")
         p = predicted.get(fam)
         out += ["", f"Log-linear trend through the measured sizes, at the thesis's {THESIS_LARGE_TERRAINS} terrains "
-                    f"(capped at the ceiling): " + ("-" if p is None else f"{p:.0f} %") + " (an extrapolation, "
+                    + ("(capped at the ceiling): " if len(ce) else "(no ceiling in this run: capped at 100 %): ")
+                    + ("-" if p is None else f"{p:.0f} %") + " (an extrapolation, "
                     "not a measurement).", ""]
     return "\n".join(out) + "\n"

@@ -121,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--snapshot", default=None, metavar="DIR",
                     help="instead: copy the reports of the stages this config resolves to (e.g. experiment=medium) "
                          "into DIR with an index (pipeline.results.snapshot)")
+    ap.add_argument("--stages", default=None, type=lambda s: s.split(","),
+                    help="with --snapshot: only these stages (comma-separated)")
     ap.add_argument(
         "--link-prefix",
         default=None,
@@ -134,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         from pipeline.config import compose
         from pipeline.results.snapshot import snapshot
 
-        print(Path(a.snapshot), ", ".join(snapshot(compose(a.overrides), Path(a.snapshot), a.overrides)))
+        print(Path(a.snapshot), ", ".join(snapshot(compose(a.overrides), Path(a.snapshot), a.overrides,
+                                                     stages=a.stages)))
         return 0
     store_root = REPO / "artifacts"
     for o in a.overrides:

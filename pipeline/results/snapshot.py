@@ -38,15 +38,18 @@ def _families_table(metrics: dict) -> list[str]:
     return table(["family"] + keys, [[f] + [cell(v.get(k, "")) for k in keys] for f, v in sorted(fam.items())]) + [""]
 
 
-def snapshot(cfg, out_dir: Path, overrides=(), max_bytes: int = MAX_BYTES) -> list[str]:
+def snapshot(cfg, out_dir: Path, overrides=(), max_bytes: int = MAX_BYTES, stages=None) -> list[str]:
     """Write the snapshot of `cfg`'s published stages into out_dir (replacing it); returns the
-    stages copied. `overrides`: the ones that composed cfg, named in the index. Fails before writing when nothing is published or the copy exceeds max_bytes."""
+    stages copied. `overrides`: the ones that composed cfg, named in the index; `stages`: only these
+    (default: every stage). Fails before writing when nothing is published or the copy exceeds max_bytes."""
     from pipeline.checks import ConfigError
     from pipeline.stage import registry, store_of, topological_order, version_of
 
     store, mods = store_of(cfg), registry()
     found = []
     for name in topological_order(mods):
+        if stages and name not in stages:
+            continue
         v = version_of(name, cfg, mods)
         d = store.stage_dir(name) / v
         if (d / "manifest.json").is_file():
