@@ -237,14 +237,15 @@ def _rti_summary(rti, cycles: list, before: dict, after: dict, lg: dict | None) 
             if lg and lg["solve_time"]["p90"] else None}
 
 
-def default_oracle_dir() -> Path | None:
-    """The latest published augment artifact's final oracles, if any."""
-    root = Path(__file__).resolve().parents[2] / "artifacts" / "augment"
-    latest = root / "LATEST"
-    if latest.is_file():
-        d = root / latest.read_text().strip() / "final"
-        return d if d.is_dir() else None
-    return None
+def default_oracle_dir(store: Path | None = None) -> Path | None:
+    """The final oracles of the store's (default: the repository's artifacts/) LATEST augment
+    artifact, if any."""
+    from pipeline.artifacts.latest import read_latest
+
+    root = (store or Path(__file__).resolve().parents[1] / "artifacts") / "augment"
+    v = read_latest(root, ValueError)
+    d = root / v / "final" if v else None
+    return d if d is not None and d.is_dir() else None
 
 
 def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CASES,
