@@ -235,6 +235,16 @@ def test_snapshot_copies_the_reports_of_the_versions_the_config_resolves_to(tmp_
     assert "| large | 0.8 | 300 |" in text and "another config's" not in text
     ex = json.loads((out / "ground-truth" / "manifest_excerpt.json").read_text())
     assert ex["version"] == v and ex["metrics"] == metrics
+    # a labelled variant sits beside the default; the index lists both
+    over2 = over + ["seed=7"]
+    v2 = version_of("ground-truth", compose(over2), registry())
+    _artifact(root, "ground-truth", v2, {}, {"report.md": "# GT seed 7\n"})
+    assert snapshot(compose(over2), out, over2, label="seed7") == ["ground-truth--seed7"]
+    text = (out / "README.md").read_text()
+    assert "## ground-truth\n" in text and "## ground-truth--seed7" in text and "### GT seed 7" in text
+    assert "`seed=7`" in text and (out / "ground-truth" / "report.md").is_file()
+    with pytest.raises(ConfigError, match="snapshot label"):
+        snapshot(cfg, out, over, label="../x")
     with pytest.raises(ConfigError, match=r"exceed 0\.0 MB; largest: ground-truth/"):
         snapshot(cfg, out, over, max_bytes=10)
     assert (out / "README.md").read_text() == text  # a refused snapshot leaves the last one

@@ -123,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                          "into DIR with an index (pipeline.results.snapshot)")
     ap.add_argument("--stages", default=None, type=lambda s: s.split(","),
                     help="with --snapshot: only these stages (comma-separated)")
+    ap.add_argument("--label", default=None,
+                    help="with --snapshot: write <stage>--LABEL/ beside the default folders (a variant)")
     ap.add_argument(
         "--link-prefix",
         default=None,
@@ -137,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         from pipeline.results.snapshot import snapshot
 
         print(Path(a.snapshot), ", ".join(snapshot(compose(a.overrides), Path(a.snapshot), a.overrides,
-                                                     stages=a.stages)))
+                                                     stages=a.stages, label=a.label)))
         return 0
     store_root = REPO / "artifacts"
     for o in a.overrides:
