@@ -12,7 +12,7 @@ import pyarrow as pa
 
 from pipeline.config import ConfigError
 from pipeline.formulations.centroidal import FormulationConfig
-from pipeline.oracle.learning_curve import (THESIS_LARGE_TERRAINS, LearningCurveConfig, extrapolate,
+from pipeline.oracle.learning_curve import (THESIS_TERRAINS, LearningCurveConfig, extrapolate,
                                             holdout_rmse, nested_subsets, plot, size_label,
                                             to_markdown)
 from pipeline.oracle.network import OracleNetwork
@@ -102,7 +102,7 @@ def compute(ctx: StageContext) -> dict:
                                **{f"rmse_{k}": v for k, v in holdout_rmse(net, hold_rows).items()}})
     curve = pd.DataFrame(curve_rows).drop(columns=["variant"])
     ceiling = rates[rates.variant == "expert"].drop(columns=["variant"])
-    predicted = {fam: extrapolate(curve[curve.family == fam], THESIS_LARGE_TERRAINS,
+    predicted = {fam: extrapolate(curve[curve.family == fam], THESIS_TERRAINS[fam],
                                   float(ceiling[ceiling.family == fam].success.iloc[0])
                                   if (ceiling.family == fam).any() else None)
                  for fam in plan}

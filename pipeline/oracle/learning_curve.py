@@ -21,7 +21,7 @@ from pipeline.oracle import features
 from pipeline.rhp.rescue import RESOLVES
 from pipeline.terrain import FAMILIES
 
-THESIS_LARGE_TERRAINS = 6245  # thesis ch. 7.4: large-slope terrains of its dataset
+THESIS_TERRAINS = {"moderate": 3852, "large": 6245}  # thesis ch. 7: the train terrains of its datasets
 
 
 @dataclass
@@ -168,7 +168,7 @@ def to_markdown(curve: pd.DataFrame, ceiling: pd.DataFrame, predicted: dict) -> 
             out.append(f"| perfect oracle (expert; its times include its PS3 solve) | - | {r.episodes} | {r.success:.1f} | {r.cycle_success:.1f} | "
                        f"{r.solve_time_median:.3f} / {r.solve_time_p90:.3f} | " + " | ".join("-" for _ in shown) + " |")
         p = predicted.get(fam)
-        out += ["", f"Log-linear trend through the measured sizes, at the thesis's {THESIS_LARGE_TERRAINS} terrains "
+        out += ["", f"Log-linear trend through the measured sizes, at the thesis's {THESIS_TERRAINS[fam]} {fam} terrains "
                     + ("(capped at the ceiling): " if len(ce) else "(no ceiling in this run: capped at 100 %): ")
                     + ("-" if p is None else f"{p:.0f} %") + " (an extrapolation, "
                     "not a measurement).", ""]
