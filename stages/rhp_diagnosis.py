@@ -60,14 +60,8 @@ class DiagnosisConfig:
     noise_seed: int = 0
 
     def noise_variants(self) -> list[tuple[str, list[str], float]]:
-        """(label, groups, scale) of every `ceiling_noise` entry."""
+        """(label, groups, scale) of every `ceiling_noise` entry, each checked."""
         out = []
-        for e in self.ceiling_noise:
-            g, _, sc = str(e).partition(":")
-            out.append((str(e), list(NOISE_GROUPS) if g == "all" else [g], float(sc)))
-        return out
-
-    def __post_init__(self):
         for e in self.ceiling_noise:
             g, sep, sc = str(e).partition(":")
             check_range("diagnosis.ceiling_noise (group)", g, choices=("all",) + NOISE_GROUPS)
@@ -79,6 +73,11 @@ class DiagnosisConfig:
                 raise ConfigError(f"diagnosis.ceiling_noise: got {e!r}; allowed: '<group>:<scale>' with group one "
                                   f"of {['all', *NOISE_GROUPS]} and scale a number >= 0 (e.g. 'all:1.0')")
             check_range("diagnosis.ceiling_noise (scale)", scale, lo=0.0, hi=10.0)
+            out.append((str(e), list(NOISE_GROUPS) if g == "all" else [g], scale))
+        return out
+
+    def __post_init__(self):
+        self.noise_variants()  # every entry parses, before work
         check_unique("diagnosis.ceiling_noise", [str(e) for e in self.ceiling_noise])
         if sorted(self.noise_sd) != sorted(NOISE_GROUPS):
             raise ConfigError(f"diagnosis.noise_sd: got groups {sorted(self.noise_sd)}; allowed: exactly "

@@ -13,7 +13,7 @@ import json
 import shutil
 from pathlib import Path
 
-from pipeline.results.store import demote, table
+from pipeline.results.store import cell, demote, table
 
 REPORT_SUFFIXES = (".md", ".csv", ".png", ".json")
 MAX_BYTES = 5_000_000  # the whole snapshot folder: it is committed
@@ -38,8 +38,7 @@ def _families_table(metrics: dict) -> list[str]:
     if not isinstance(fam, dict) or not fam or not all(isinstance(v, dict) for v in fam.values()):
         return []
     keys = sorted({k for v in fam.values() for k, x in v.items() if isinstance(x, (int, float))})
-    cell = lambda x: f"{x:.4g}" if isinstance(x, float) else str(x)  # noqa: E731
-    return table(["family"] + keys, [[f] + [cell(v.get(k, "")) for k in keys] for f, v in sorted(fam.items())]) + [""]
+    return table(["family"] + keys, [[f] + [cell(str(v.get(k, ""))) for k in keys] for f, v in sorted(fam.items())]) + [""]
 
 
 def _size(d: Path) -> int:
