@@ -7,6 +7,8 @@ every episode is a resumable task; the fitted oracles are kept under oracles/n<t
 """
 from __future__ import annotations
 
+import dataclasses
+
 import pandas as pd
 import pyarrow as pa
 
@@ -20,6 +22,7 @@ from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
 from pipeline.rhp.diagnosis import episode_rates
 from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.report import large_slope_section
 from pipeline.rhp.rollout import SCHEMAS, rollout_with_variant, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
@@ -109,7 +112,8 @@ def compute(ctx: StageContext) -> dict:
     curve.to_csv(ctx.out_dir / "curve.csv", index=False)
     ceiling.to_csv(ctx.out_dir / "ceiling.csv", index=False)
     ctx.savefig(plot(curve, ceiling), "learning_curve.png")
-    (ctx.out_dir / "report.md").write_text(to_markdown(curve, ceiling, predicted))
+    slopes = large_slope_section(ep, patches, dataclasses.asdict(ctx.config["formulation"]))
+    (ctx.out_dir / "report.md").write_text(to_markdown(curve, ceiling, predicted) + ("\n" + slopes if slopes else ""))
     return {"curve": curve.to_dict("records"), "ceiling": ceiling.to_dict("records"),
             "predicted_at_thesis_scale": predicted}
 

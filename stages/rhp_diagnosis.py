@@ -13,6 +13,8 @@ The report puts both beside the trained oracle and the ground truth on the same 
 """
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -25,6 +27,7 @@ from pipeline.rhp.anatomy import ANATOMY_SCHEMA, anatomy_task
 from pipeline.rhp.diagnosis import anatomy_table, episode_rates, to_markdown
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.perfect_oracle import NOISE_GROUPS, ORACLE_KINDS
+from pipeline.rhp.report import large_slope_section
 from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_with_variant, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
@@ -240,7 +243,13 @@ def compute(ctx: StageContext) -> dict:
                  "cycle_success", "online_f1", "solve_time_median", "solve_time_p90"])
     ceiling.to_csv(ctx.out_dir / "ceiling.csv", index=False)
     metrics["ceiling"] = ceiling.drop(columns=["variant"], errors="ignore").to_dict("records")
-    (ctx.out_dir / "report.md").write_text(to_markdown(ana_tab, ceiling))
+    slopes = ""
+    if cfg.ceiling:  # the ceiling's runs beside the trained oracle and the ground truth, by slope orientation
+        keep = lambda e, v: e[e.terrain_id.isin(ep.terrain_id)].assign(variant=v)  # noqa: E731
+        by_run = [ep] + [keep(lg_ep[lg_ep.method == m], f"trained ({m})") for m in ("lg", "lg-fallback")]
+        slopes = large_slope_section(pd.concat(by_run + [keep(gt_ep, "ground truth")], ignore_index=True), patches,
+                                     dataclasses.asdict(ctx.config["formulation"]))
+    (ctx.out_dir / "report.md").write_text(to_markdown(ana_tab, ceiling) + ("\n" + slopes if slopes else ""))
     return metrics
 
 

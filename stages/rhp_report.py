@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from pipeline.rhp.report import (fallback_table, lg_timing_table, plot_episode, plot_solve_time_vs_budget, success_table, timing_table,
-                                 to_markdown)
+from pipeline.rhp.report import (fallback_table, large_slope_section, lg_timing_table, plot_episode, plot_solve_time_vs_budget,
+                                 success_table, timing_table, to_markdown)
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import terrain_from_rows
 
@@ -29,8 +29,11 @@ def compute(ctx: StageContext) -> dict:
     lg_timing.to_csv(ctx.out_dir / "lg_timing.csv", index=False)
     fallback = fallback_table(cycles)
     fallback.to_csv(ctx.out_dir / "fallback.csv", index=False)
+    patches = ctx.inputs["terrains"].read_table("patches")
+    # the formulation the rollouts were planned with (mu, single-support bounds): from their manifest
+    slopes = large_slope_section(episodes, patches, ro.manifest["config"]["formulation"])
     (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, aug.file("table6.md").read_text(),
-                                                       fallback))
+                                                       fallback) + ("\n" + slopes if slopes else ""))
     import shutil
     shutil.copy2(aug.file("success_per_iteration.png"), ctx.out_dir / "augment_success_per_iteration.png")
     # the figure shows the longest successful baseline episode (else the longest episode)
@@ -39,7 +42,6 @@ def compute(ctx: StageContext) -> dict:
     best = ranked.iloc[0]
     sel = lambda df: df[(df.terrain_id == best.terrain_id) & (df.method == best.method)  # noqa: E731
                         & (df.prediction_steps == best.prediction_steps)]
-    patches = ctx.inputs["terrains"].read_table("patches")
     terrain = terrain_from_rows(patches[patches.terrain_id == best.terrain_id].to_dict("records"))
     title = (f"{best.terrain_id}: {best.method}, {best.prediction_steps}-step PH, "
              f"{best.cycles_run} cycles, {'success' if best.success else 'failed: ' + str(best.failure_reason)}")

@@ -83,12 +83,36 @@ def snapshot(cfg, out_dir: Path, overrides=(), max_bytes: int = MAX_BYTES, stage
         for p in files:
             shutil.copy2(p, tmp / p.name)
         m = json.loads((d / "manifest.json").read_text())
+        _large_slopes(d, tmp, m, cfg, store, mods)
         (tmp / EXCERPT).write_text(json.dumps(_excerpt(m, mods[name].STAGE.config, overrides), indent=1,
                                               sort_keys=True, default=str) + "\n")
         shutil.rmtree(out_dir / folder[name], ignore_errors=True)
         tmp.rename(out_dir / folder[name])
     write_index(out_dir, topological_order(mods))
     return [folder[n] for n, *_ in found]
+
+
+def _large_slopes(version_dir: Path, tmp: Path, manifest: dict, cfg, store, mods) -> None:
+    """A stage's episodes by large-slope orientation (pipeline.rhp.report.large_slope_section) as
+    large_slopes.md, for stored versions whose report predates that section; the section is
+    computed from the stored episode table and the terrains it was planned on."""
+    from omegaconf import OmegaConf
+
+    from pipeline.rhp.report import LARGE_SLOPE_HEADING, large_slope_section
+    from pipeline.stage import version_of
+
+    report = version_dir / "report.md"
+    if not (version_dir / "episodes.parquet").is_file() or (report.is_file() and LARGE_SLOPE_HEADING in report.read_text()):
+        return
+    import pandas as pd
+
+    patches_file = store.stage_dir("terrains") / version_of("terrains", cfg, mods) / "patches.parquet"
+    if not patches_file.is_file():
+        return
+    form = (manifest.get("config") or {}).get("formulation") or OmegaConf.to_container(cfg.formulation, resolve=True)
+    text = large_slope_section(pd.read_parquet(version_dir / "episodes.parquet"), pd.read_parquet(patches_file), form)
+    if text:
+        (tmp / "large_slopes.md").write_text(text)
 
 
 def write_index(out_dir: Path, stage_order: list[str]) -> None:

@@ -103,6 +103,71 @@ def success_table(episodes: pd.DataFrame, cycles: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+LARGE_SLOPE_HEADING = "## Large slopes by orientation"
+TILT_BANDS = (17.0, 19.0, 21.0, 23.0, 26.0)  # deg, the large family's 17-26 deg in 4 bands
+
+
+def run_label(episodes: pd.DataFrame) -> pd.Series:
+    """One label per rollout run: the stage's `variant` where it has one (learning curve, diagnosis),
+    else method and prediction steps; the split beside it."""
+    base = (episodes.variant.astype(str) if "variant" in episodes
+            else episodes.method.astype(str) + " PS" + episodes.prediction_steps.astype(str))
+    return base + " (" + episodes.split.astype(str) + ")"
+
+
+def large_slope_table(episodes: pd.DataFrame, slopes: pd.DataFrame) -> pd.DataFrame:
+    """Large-slope windows (ch. 7.4 scoring) per run, by the large patch's orientation and tilt band:
+    `slopes` from pipeline.terrain.slope.large_slopes. Rows: orientation x band with the friction
+    impulse bound's range (large_dv_min); one `k/n` column per run (episodes that reached the
+    window, the windows crossed)."""
+    ep = episodes[episodes.family == "large"]
+    if not len(ep):
+        return pd.DataFrame()
+    ep = ep.merge(slopes, on="terrain_id", how="left").assign(run=lambda d: run_label(d))
+    ep["band"] = pd.cut(ep.large_tilt_deg, TILT_BANDS, include_lowest=True).astype(str)
+    runs = sorted(ep.run.unique())
+    rows = []
+    for (orient, band), g in ep.groupby(["large_orientation", "band"], sort=True):
+        row = {"orientation": orient, "tilt_deg": band,
+               "dv_min": f"{g.large_dv_min.min():.2f}-{g.large_dv_min.max():.2f}"}
+        for r in runs:
+            scored, _ = scored_episodes(g[g.run == r], "large")
+            row[r] = f"{int(scored.success.sum())}/{len(scored)}" if len(scored) else "-"
+        rows.append(row)
+    for orient, g in ep.groupby("large_orientation", sort=True):
+        row = {"orientation": orient, "tilt_deg": "all", "dv_min": f"{g.large_dv_min.min():.2f}-{g.large_dv_min.max():.2f}"}
+        for r in runs:
+            scored, _ = scored_episodes(g[g.run == r], "large")
+            row[r] = f"{int(scored.success.sum())}/{len(scored)}" if len(scored) else "-"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def large_slope_markdown(tab: pd.DataFrame, mu: float, single_support_s: float) -> str:
+    if not len(tab):
+        return ""
+    cols = list(tab.columns)
+    out = [LARGE_SLOPE_HEADING, "",
+           f"Windows crossed / reached, by which way the large patch slopes (pipeline.terrain.slope) and its "
+           f"tilt. dv_min: the least CoM velocity change towards the downhill side that eq. 18 "
+           f"(mu {mu:g}) demands over a single support of {single_support_s:g} s on the patch "
+           f"(g T tan(theta - atan mu), m/s). lateral-outward asks it against the sway of walking.", "",
+           "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    out += ["| " + " | ".join(str(v) for v in r) + " |" for r in tab.itertuples(index=False)]
+    return "\n".join(out) + "\n"
+
+
+def large_slope_section(episodes: pd.DataFrame, patches: pd.DataFrame, formulation: dict) -> str:
+    """The 'Large slopes by orientation' section for these episodes ('' without large ones);
+    `formulation`: the rollouts' formulation config (mu, single_support)."""
+    from pipeline.terrain.slope import large_slopes
+
+    if not (episodes.family == "large").any():
+        return ""
+    mu, t_ss = float(formulation["mu"]), float(list(formulation["single_support"])[0])
+    return large_slope_markdown(large_slope_table(episodes, large_slopes(patches, mu, t_ss)), mu, t_ss)
+
+
 def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
     """Thesis Table 3: mean +- std solve time and time budget of the converged, budgeted cycles."""
     rows = []
