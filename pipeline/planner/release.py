@@ -28,6 +28,7 @@ import tempfile
 from pathlib import Path
 
 from pipeline.artifacts.latest import BARE_NAME, LATEST, read_latest
+from pipeline.artifacts.store import sha256_file  # stdlib only, like the rest of the planner's imports
 
 SCHEMA_VERSION = "mclearn-release/1"
 MANIFEST = "manifest.json"
@@ -36,14 +37,6 @@ ALLOWED_SUFFIXES = (".json", ".md", ".npz", ".safetensors")
 
 class ReleaseError(ValueError):
     """A release folder is missing, incomplete, tampered with or of another schema version."""
-
-
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def resolve_release(path) -> Path:
