@@ -4,6 +4,7 @@
                                  [--no-throughput | --throughput-only] [--throughput-repeats R]
                                  [--throughput-overrides k=v ...]
                                  [--oracle DIR] [--lg-only] [--rti-iterations N ...] [--rti-qpsol NAME]
+                                 [--rti-variants NAME:K=V,... ...]
 
 A fixed terrain set (moderate and large slopes sampled with `pipeline.terrain.sample_terrain` from
 fixed seeds) and a fixed number of cycles per episode. For every case (method, prediction steps)
@@ -176,7 +177,7 @@ def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly
     for method, key, rti in [(m, f"{m}_trained", None) for m in ("lg", "lg-fallback")] + \
             [("lg", k, r) for k, r in rti_runs]:
         cyc_all, eps = [], []
-        before = _rti_counters(fcfg, robot, poly) if rti is not None else None
+        before = _rti_counters(fcfg, robot, poly, rti) if rti is not None else None
         for t in terrains:
             path = oracle_dir / f"oracle_{t.family}.safetensors"
             if not path.is_file():
@@ -194,7 +195,7 @@ def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly
                     "online_cycles": int(sum(bool(r["online"]) for r in cyc_all if r["online"] is not None))}
         s = out[key]
         if rti is not None:
-            s["rti"] = _rti_summary(rti, cyc_all, before, _rti_counters(fcfg, robot, poly), out.get("lg_trained"))
+            s["rti"] = _rti_summary(rti, cyc_all, before, _rti_counters(fcfg, robot, poly, rti), out.get("lg_trained"))
         log(f"{key:18s} episodes {s['episodes_succeeded']}/{s['episodes']}  cycles {s['cycles_succeeded']}/"
             f"{s['cycles_planned']}  median {s['solve_time']['median']:.3f} s  p90 {s['solve_time']['p90']:.3f} s  "
             f"oracle {1e3 * s['oracle_call']['median']:.3f} ms"
@@ -204,12 +205,13 @@ def _lg_trained(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly
     return out
 
 
-def _rti_counters(fcfg, robot, poly) -> dict:
-    """This process's RTI counters of the guided 1-step NLP (both swing sides share them)."""
+def _rti_counters(fcfg, robot, poly, rti=None) -> dict:
+    """This process's RTI counters of the guided 1-step NLP (both swing sides share them; a
+    stage-wise `rti`: those of its stage-wise problem)."""
     from pipeline.solvers.rti import rti_totals
 
     return rti_totals(get_nlp(HorizonShape("baseline", 0, fcfg.knots_per_phase, "L", terminal="local_objective"),
-                              fcfg, robot, poly))
+                              fcfg, robot, poly), rti)
 
 
 def _rti_summary(rti, cycles: list, before: dict, after: dict, lg: dict | None) -> dict:
@@ -229,6 +231,11 @@ def _rti_summary(rti, cycles: list, before: dict, after: dict, lg: dict | None) 
             "sqp_iterations_per_call": d["iterations"] / used if used else None,
             "eval_time_per_call": d["eval_time"] / used if used else None,
             "qp_time_per_call": d["qp_time"] / used if used else None,
+            "convexify_time_per_call": d.get("convexify_time", 0.0) / used if used else None,
+            # the QP's share of the RTI's own time, and of all cycle time (fallback solves included)
+            "qp_share_of_rti_time": d["qp_time"] / (d["qp_time"] + d["eval_time"] + d.get("convexify_time", 0.0))
+            if d["qp_time"] > 0 else None,
+            "qp_share_of_cycle_time": d["qp_time"] / sum(r["solve_time"] for r in cycles) if cycles else None,
             "accepted_cycle_time": stats([r["solve_time"] for r in cycles if r["status"] == RTI_STATUS]),
             "fallback_cycle_time": stats([r["solve_time"] for r in cycles
                                           if r["warm_start"] and r["status"] != RTI_STATUS]),
@@ -404,7 +411,9 @@ def summary_markdown(res: dict) -> str:
                 ok = f"{round(c['solve_success'] * c['solves'])}/{c['solves']} solves verified"
             if c.get("rti"):  # ours, lg-rti: how often its plan was kept, and its time against lg's
                 rt = c["rti"]
-                ok += f"; RTI plan kept on {rt['accepted']}/{rt['used']} warm cycles ({rt['config']['iterations']} SQP steps)"
+                cf = rt["config"]
+                ok += (f"; RTI plan kept on {rt['accepted']}/{rt['used']} warm cycles ({cf['iterations']} SQP steps, "
+                       f"{cf.get('qpsol', 'piqp')}, {cf.get('layout', 'reference')} layout, {cf.get('hessian', 'exact')} Hessian)")
                 if rt["median_ratio_to_lg"] is not None:
                     ok += f", median x{rt['median_ratio_to_lg']:.2f} of `lg`"
             st = c["solve_time"]
@@ -424,6 +433,16 @@ def summary_markdown(res: dict) -> str:
             out.append("All pairs: " + ", ".join(
                 f"{a:.2f}x (solve median x{b:.2f})" for a, b in zip(tp["speedup_2_vs_1_all"], tp["solve_median_ratio_2_vs_1_all"])) + ".")
     return "\n".join(out)
+
+
+def _rti_variant(spec: str) -> tuple:
+    """'NAME:k=v,k=v' -> (`lg-rti-NAME_trained`, an enabled RTIConfig with those fields)."""
+    name, _, body = spec.partition(":")
+    kw = {}
+    for item in filter(None, body.split(",")):
+        k, _, v = item.partition("=")
+        kw[k] = int(v) if k == "iterations" else float(v) if k == "hessian_reg" else v
+    return f"lg-rti-{name}_trained", RTIConfig(enabled=True, **kw)
 
 
 def main(argv=None) -> int:
@@ -447,6 +466,9 @@ def main(argv=None) -> int:
                     help="ours, lg-rti: SQP steps of the warm-started real-time iteration; one `lg-rti_trained` "
                          "row (several values: `lg-rti<n>_trained` each); none given: no lg-rti rows")
     ap.add_argument("--rti-qpsol", default="piqp", help="casadi conic plugin of the lg-rti QPs")
+    ap.add_argument("--rti-variants", nargs="*", default=[], metavar="NAME:K=V,...",
+                    help="ours, lg-rti: more rows `lg-rti-NAME_trained`, each with RTIConfig fields K=V over the "
+                         "default, e.g. sw-proj-hpipm:layout=stagewise,hessian=projected,qpsol=hpipm,iterations=6")
     ap.add_argument("--lg-only", action="store_true",
                     help="only the trained-oracle LG rows (lg, lg-fallback, lg-rti): no baseline / mf cases, no probe")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
@@ -460,6 +482,7 @@ def main(argv=None) -> int:
         its = args.rti_iterations
         rti_runs = [("lg-rti_trained" if len(its) == 1 else f"lg-rti{n}_trained",
                      RTIConfig(enabled=True, iterations=n, qpsol=args.rti_qpsol)) for n in its]
+        rti_runs += [_rti_variant(v) for v in args.rti_variants]
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle,
                                        cases=() if args.lg_only else CASES, rti_runs=rti_runs)
     if not args.no_plain and not args.throughput_only:

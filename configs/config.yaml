@@ -210,5 +210,8 @@ rti:                         # ours, lg-rti: warm-started real-time iteration fo
                              # no stage reads it yet (benchmarks.rhp runs it); off = the thesis's solve to convergence
   enabled: false
   iterations: 4              # full SQP steps (exact Lagrangian Hessian) before the verifier; rejected -> IPOPT
-  qpsol: piqp                # casadi conic plugin: piqp | proxqp | osqp | qrqp | daqp
+  qpsol: piqp                # casadi conic plugin: piqp | proxqp | osqp | qrqp | daqp | hpipm (hpipm: layout stagewise)
   qpsol_options: {}          # handed to casadi.conic as is, e.g. {piqp: {eps_abs: 1.0e-7}}
+  layout: reference          # QP variable order: reference (the NLP's) | stagewise (pipeline.solvers.rti_qp)
+  hessian: exact             # exact | projected | cost (per-stage PSD projection; both need layout stagewise)
+  hessian_reg: 1.0e-6        # eigenvalue floor of the projected Hessians

@@ -1,8 +1,11 @@
 """The warm-started real-time iteration for the LG solve (ours, pipeline.solvers.rti): iterated to
-convergence it reaches IPOPT's optimum of the same NLP; a wrong plan is caught by the verifier and
-the full solve plans the cycle; a bad `rti` section fails before work; rti=None is today's loop."""
+convergence it reaches IPOPT's optimum of the same NLP (reference and stage-wise QP layouts); a
+wrong plan is caught by the verifier and the full solve plans the cycle; a bad `rti` section fails
+before work; rti=None is today's loop. The stage-wise QP (pipeline.solvers.rti_qp): its projected
+Hessians are PSD per stage, and HPIPM's step on it is piqp's step on the same QP."""
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -15,6 +18,7 @@ from pipeline.rhp.perfect_oracle import PerfectOracle
 from pipeline.robots import talos_robot_model
 from pipeline.solvers import SolverConfig
 from pipeline.solvers import rti as rti_mod
+from pipeline.solvers import rti_qp
 from pipeline.solvers.nlp import solve
 from pipeline.solvers.rti import RTI_STATUS, RTIConfig, RTIResult
 from pipeline.terrain import TerrainConfig, sample_terrain
@@ -44,10 +48,11 @@ def _lg(setting, rti=None, on_cycle=None, **kw):
                        **({"rti": rti} if rti is not None or kw.get("pass_none") else {}))
 
 
-def test_rti_to_convergence_reaches_the_ipopt_optimum_both_verified(setting):
+@pytest.mark.parametrize("layout", ["reference", "stagewise"])
+def test_rti_to_convergence_reaches_the_ipopt_optimum_both_verified(setting, layout):
     _, _, robot, poly = setting
     kept = []
-    cyc, ep, _ = _lg(setting, RTIConfig(enabled=True, iterations=12),
+    cyc, ep, _ = _lg(setting, RTIConfig(enabled=True, iterations=12, layout=layout),
                      on_cycle=lambda *a: kept.append(a) if isinstance(a[3], RTIResult) else None)
     assert ep["success"]
     assert kept and sum(r["status"] == RTI_STATUS for r in cyc) == len(kept)  # accepted after verification
@@ -64,7 +69,10 @@ def test_rti_to_convergence_reaches_the_ipopt_optimum_both_verified(setting):
         assert abs(res.f - ref.f) <= 1e-6 * abs(ref.f), (res.f, ref.f)
 
 
-def test_a_wrong_rti_plan_is_rejected_and_the_full_solve_plans_the_cycle(setting, monkeypatch):
+@pytest.mark.parametrize("rti", [RTIConfig(enabled=True, iterations=3),
+                                 RTIConfig(enabled=True, iterations=3, layout="stagewise", hessian="projected",
+                                           qpsol="hpipm")], ids=["reference-piqp", "stagewise-projected-hpipm"])
+def test_a_wrong_rti_plan_is_rejected_and_the_full_solve_plans_the_cycle(setting, monkeypatch, rti):
     real, calls = rti_mod.solve_rti, []
 
     def wrong(built, cfg, p, x0, lam_g0=None, lam_x0=None, iterations=None):
@@ -77,7 +85,7 @@ def test_a_wrong_rti_plan_is_rejected_and_the_full_solve_plans_the_cycle(setting
         return r
 
     monkeypatch.setattr(rti_mod, "solve_rti", wrong)
-    cyc, ep, _ = _lg(setting, RTIConfig(enabled=True, iterations=3))
+    cyc, ep, _ = _lg(setting, rti)
     assert ep["success"] and len(cyc) == CYCLES
     assert any(ok for ok, _ in calls)  # the RTI ran and returned a plan on the warm cycles ...
     assert len(calls) == sum(r["warm_start"] for r in cyc)
@@ -98,10 +106,25 @@ def test_bad_rti_settings_fail_before_work_naming_the_field(make_cfg, tmp_path):
         RTIConfig(iterations=0)
     with pytest.raises(ConfigError, match=r"rti\.qpsol_options.*bogus"):
         RTIConfig(qpsol_options={"piqp": {"bogus": 1}})
-    cfg = make_cfg("rti.qpsol=nope", store=tmp_path / "store")
-    with pytest.raises(ConfigError, match=r"rti\.qpsol"):
-        st.run_by_name("terrains", cfg)
-    assert not (tmp_path / "store").exists()
+    with pytest.raises(ConfigError, match=r"rti\.hessian: got 'gn'; allowed: \['exact', 'projected', 'cost'\]"):
+        RTIConfig(layout="stagewise", hessian="gn")
+    with pytest.raises(ConfigError, match=r"rti\.layout: got 'banded'; allowed: \['reference', 'stagewise'\]"):
+        RTIConfig(layout="banded")
+    # hpipm and a projected Hessian need the stage-wise order: named, with what is allowed
+    with pytest.raises(ConfigError, match=r"rti\.layout: got 'reference'; rti\.qpsol 'hpipm'.*allowed: \['stagewise'\]"):
+        RTIConfig(qpsol="hpipm")
+    with pytest.raises(ConfigError, match=r"rti\.layout: got 'reference'; rti\.hessian 'cost'.*allowed: \['stagewise'\]"):
+        RTIConfig(hessian="cost")
+    with pytest.raises(ConfigError, match=r"rti\.hessian_reg"):
+        RTIConfig(layout="stagewise", hessian="projected", hessian_reg=-1.0)
+    with pytest.raises(ConfigError, match=r"rti\.qpsol_options.*hpipm rejects"):
+        RTIConfig(layout="stagewise", qpsol="hpipm", qpsol_options={"hpipm": {"bogus": 1}})
+    for bad, field in (("rti.qpsol=nope", r"rti\.qpsol"), ("rti.hessian=nope", r"rti\.hessian: got 'nope'"),
+                       ("rti.qpsol=hpipm", r"rti\.layout")):
+        cfg = make_cfg(bad, store=tmp_path / "store")
+        with pytest.raises(ConfigError, match=field):
+            st.run_by_name("terrains", cfg)
+        assert not (tmp_path / "store").exists()
 
 
 def test_rti_none_or_disabled_gives_todays_rows(setting):
@@ -111,3 +134,89 @@ def test_rti_none_or_disabled_gives_todays_rows(setting):
         assert len(rows) == len(today) and ep["success"] == ep0["success"]
         for a, b in zip(rows, today):
             assert {k: v for k, v in a.items() if k not in TIMED} == {k: v for k, v in b.items() if k not in TIMED}
+
+
+@pytest.fixture(scope="module")
+def warm_cycle(setting):
+    """(built, p, x0, lam_g0) of the first warm-started LG cycle of the smoke episode."""
+    got = []
+    real = rti_mod.solve_rti
+
+    def grab(built, cfg, p, x0, lam_g0=None, lam_x0=None, iterations=None):
+        got.append((built, p, x0, lam_g0))
+        return real(built, cfg, p, x0, lam_g0, lam_x0, iterations)
+
+    rti_mod.solve_rti = grab
+    try:
+        _lg(setting, RTIConfig(enabled=True, iterations=1))
+    finally:
+        rti_mod.solve_rti = real
+    assert got
+    return got[-1]
+
+
+def _first_qp(prob, x0, lam_g0, p):
+    sw = prob["sw"]
+    z = sw.from_reference(x0)
+    lam = np.zeros(len(prob["sign"]))
+    sel = sw.g_ref_rows >= 0
+    if lam_g0 is not None:
+        lam[sel] = np.asarray(lam_g0)[sw.g_ref_rows[sel]]
+    grad_f, g, jac_nz, hess_nz = (np.asarray(v).reshape(-1) for v in prob["eval"](z, p, lam * prob["sign"]))
+    return z, grad_f, g, jac_nz, hess_nz
+
+
+def _blocks(prob, H):
+    sizes = np.asarray(prob["nx"]) + np.asarray(prob["nu"])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    return [H[a:a + n, a:a + n] for a, n in zip(starts, sizes)], starts, sizes
+
+
+def test_projected_hessians_are_psd_per_stage_and_block_diagonal(warm_cycle):
+    built, p, x0, lam_g0 = warm_cycle
+    reg = 1e-3
+    exact = rti_qp.stagewise_problem(built, "exact")
+    z, _, _, _, h_exact = _first_qp(exact, x0, lam_g0, p)
+    He = np.asarray(ca.DM(exact["h_sp"], h_exact))
+    assert np.linalg.eigvalsh(He).min() < -1e-3  # the exact Lagrangian Hessian is indefinite here ...
+    for hessian in ("projected", "cost"):
+        prob = rti_qp.stagewise_problem(built, hessian)
+        _, _, _, _, h = _first_qp(prob, x0, lam_g0, p)
+        Hp = np.asarray(ca.DM(prob["h_sp"], rti_qp.convexify(prob, h, reg)))
+        np.testing.assert_allclose(Hp, Hp.T, atol=1e-9)
+        blocks, starts, sizes = _blocks(prob, Hp)
+        off = Hp.copy()
+        for a, n in zip(starts, sizes):
+            off[a:a + n, a:a + n] = 0.0
+        assert not off.any()  # ... the projection keeps the stage structure HPIPM factorises
+        for B in blocks:  # ... and is PSD, every eigenvalue at least the floor
+            assert np.linalg.eigvalsh(B).min() >= reg * (1 - 1e-6)
+        if hessian == "projected":  # a block that was PSD already is left as it was
+            eb, _, _ = _blocks(prob, He)
+            psd = [i for i, B in enumerate(eb) if np.linalg.eigvalsh(B).min() >= reg]
+            for i in psd:
+                np.testing.assert_allclose(blocks[i], eb[i], atol=1e-8 * max(1.0, np.abs(eb[i]).max()))
+
+
+def test_hpipm_step_is_piqps_step_on_the_same_stagewise_qp(warm_cycle):
+    built, p, x0, lam_g0 = warm_cycle
+    prob = rti_qp.stagewise_problem(built, "projected")
+    sw = prob["sw"]
+    z, grad_f, g, jac_nz, h = _first_qp(prob, x0, lam_g0, p)
+    # a floor of 0.1 makes the QP strongly convex, so its step is unique (at 1e-6 the force
+    # directions, which no cost term curves, leave the step ill-determined to ~1e-2)
+    hp = rti_qp.convexify(prob, h, 0.1)
+    qp = dict(h=ca.DM(prob["h_sp"], hp), g=grad_f, a=ca.DM(prob["a_sp"], jac_nz), lba=prob["lbg"] - g,
+              uba=prob["ubg"] - g, lbx=sw.lbz - z, ubx=sw.ubz - z)
+    tight = {"piqp": {"piqp": {"eps_abs": 1e-10, "eps_rel": 1e-12}},
+             "hpipm": {"hpipm": {k: 1e-10 for k in ("res_g_max", "res_b_max", "res_d_max", "res_m_max")} | {"iter_max": 100}}}
+    steps = {}
+    for qpsol in ("piqp", "hpipm"):
+        S = rti_qp.qp_solver(prob, qpsol, rti_mod._qp_options(qpsol, tight[qpsol]))
+        out = S(**qp)
+        assert S.stats()["success"], (qpsol, S.stats()["return_status"])
+        steps[qpsol] = (np.asarray(out["x"]).reshape(-1), np.asarray(out["lam_a"]).reshape(-1))
+    dz, lam = steps["piqp"]
+    assert np.abs(dz).max() > 1.0  # a real step, not a trivial one
+    np.testing.assert_allclose(steps["hpipm"][0], dz, atol=1e-6 * np.abs(dz).max())
+    np.testing.assert_allclose(steps["hpipm"][1], lam, atol=1e-5 * max(1.0, np.abs(lam).max()))

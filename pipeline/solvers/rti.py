@@ -13,6 +13,11 @@ search: the warm start is meant to sit in the region of local convergence). The 
 only after the cycle's independent verification (pipeline.rhp.cycle.plan_cycle); a failed QP or a
 rejected plan falls back to the full IPOPT solve from the same warm start.
 
+With `layout: stagewise` the same steps are taken on the stage-wise form of the NLP
+(pipeline.solvers.rti_qp), where the Hessian can be convexified per stage (`hessian: projected |
+cost`) and the stage-structured HPIPM solves the QP; the iterate is mapped back to this layout
+before the verifier.
+
 The derivative functions (one SX Function for f, grad f, g, its Jacobian and the full Hessian) and
 the QP solver are built once per NLP and cached beside it, in `BuiltNLP.solvers` (shared by both
 swing-side views of one build, like the IPOPT instances).
@@ -27,10 +32,14 @@ import numpy as np
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.solvers.result import SolveResult
+from pipeline.solvers import rti_qp
+from pipeline.solvers.rti_qp import HESSIANS, LAYOUTS
 
-# CasADi conic plugins that take a general sparse QP (hpipm and fatrop's conic need the
-# variables ordered stage-wise [x0 u0 x1 u1 ...], which this NLP's layout is not)
-QPSOLS = ("piqp", "proxqp", "osqp", "qrqp", "daqp")
+# CasADi conic plugins that take a general sparse QP, and hpipm, which needs the variables
+# ordered stage-wise [x0 u0 x1 u1 ...]: only with layout stagewise (pipeline.solvers.rti_qp)
+QPSOLS = ("piqp", "proxqp", "osqp", "qrqp", "daqp", "hpipm")
+STAGEWISE_QPSOLS = ("hpipm",)
+HPIPM_INF = 1e4  # hpipm's stand-in for an infinite bound (see _qp_options)
 RTI_STATUS = "RTI_Done"  # every QP of the fixed number of steps solved (not yet verified)
 RTI_QP_FAILED = "RTI_QP_Failed"
 
@@ -43,6 +52,11 @@ class RTIConfig:
     iterations: int = 4  # SQP steps per cycle (picked with bench-rhp --rti-iterations 2 3 4 5)
     qpsol: str = "piqp"  # one of QPSOLS
     qpsol_options: dict = field(default_factory=dict)  # handed to casadi.conic verbatim, e.g. {piqp: {eps_abs: 1e-7}}
+    # the QP's variable order: the reference NLP's, or the stage-wise form's (rti_qp; hpipm and a
+    # convexified Hessian need it)
+    layout: str = "reference"
+    hessian: str = "exact"  # exact | projected | cost (rti_qp's docstring); all but exact need layout stagewise
+    hessian_reg: float = 1e-6  # floor of the projected Hessian's eigenvalues (projected, cost)
 
     def __post_init__(self):
         if not isinstance(self.enabled, bool):
@@ -51,6 +65,15 @@ class RTIConfig:
             raise ConfigError(f"rti.iterations: got {self.iterations!r}; must be an integer >= 1 and <= 50")
         check_range("rti.iterations", self.iterations, lo=1, hi=50)
         check_range("rti.qpsol", self.qpsol, choices=QPSOLS)
+        check_range("rti.layout", self.layout, choices=LAYOUTS)
+        check_range("rti.hessian", self.hessian, choices=HESSIANS)
+        check_range("rti.hessian_reg", self.hessian_reg, lo=0.0, hi=1e3)
+        if self.qpsol in STAGEWISE_QPSOLS and self.layout != "stagewise":
+            raise ConfigError(f"rti.layout: got {self.layout!r}; rti.qpsol {self.qpsol!r} needs the stage-wise "
+                              f"variable order: allowed: ['stagewise'] (or a qpsol in {[q for q in QPSOLS if q not in STAGEWISE_QPSOLS]})")
+        if self.hessian != "exact" and self.layout != "stagewise":
+            raise ConfigError(f"rti.layout: got {self.layout!r}; rti.hessian {self.hessian!r} projects the "
+                              "Hessian per stage block: allowed: ['stagewise'] (or rti.hessian 'exact')")
         if not isinstance(self.qpsol_options, dict):
             raise ConfigError(f"rti.qpsol_options: got {self.qpsol_options!r}; give a mapping of casadi "
                               f"conic options for {self.qpsol}")
@@ -66,6 +89,11 @@ def _qp_options(qpsol: str, options: dict) -> dict:
     opts = {"error_on_fail": False, "print_time": False}
     if qpsol == "qrqp":  # quiet unless asked: qrqp prints every iteration by default
         opts.update(print_iter=False, print_header=False, print_info=False)
+    if qpsol == "hpipm":
+        # casadi's hpipm interface boxes every variable and row, an infinite bound as +-inf (1e8
+        # by default): such far slacks stall its complementarity test (100 iterations, status 1
+        # on the smoke cycle); a step bound of 1e4 never binds (|dz| ~ 5e2 there)
+        opts["inf"] = HPIPM_INF
     opts.update(_plain(options))
     return opts
 
@@ -102,6 +130,7 @@ class RTIResult(SolveResult):
     eval_time: float = 0.0  # f, grad f, g, J, H evaluations (and f at the last iterate)
     qp_time: float = 0.0  # the conic solver calls
     qp_statuses: tuple = ()
+    convexify_time: float = 0.0  # the per-stage PSD projection of the Hessian (rti_qp.convexify)
 
 
 def rti_functions(built) -> dict:
@@ -124,8 +153,11 @@ def rti_functions(built) -> dict:
     return built.solvers["rti_functions"]
 
 
-def rti_totals(built) -> dict:
-    """Cumulative counters of the RTI solves of `built` in this process (for the benchmark)."""
+def rti_totals(built, cfg: RTIConfig | None = None) -> dict:
+    """Cumulative counters of the RTI solves of `built` in this process (for the benchmark); with
+    a stage-wise `cfg`, those of its stage-wise problem (one per Hessian option)."""
+    if cfg is not None and cfg.layout == "stagewise":
+        return dict(rti_qp.stagewise_problem(built, cfg.hessian)["totals"])
     return dict(rti_functions(built)["totals"])
 
 
@@ -142,6 +174,8 @@ def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None,
               iterations: int | None = None) -> RTIResult:
     """`iterations` (default cfg.iterations) full SQP steps from (x0, lam_g0, lam_x0). Never raises
     for solver trouble: a failed QP ends it with status RTI_QP_Failed (success False)."""
+    if cfg.layout == "stagewise":
+        return solve_rti_stagewise(built, cfg, p, x0, lam_g0, lam_x0, iterations)
     n_it = int(cfg.iterations if iterations is None else iterations)
     t0 = time.perf_counter()
     try:
@@ -192,3 +226,77 @@ def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None,
         return RTIResult(RTI_QP_FAILED, False, done, wall, None, np.nan, None, None, True,
                          error or f"QP {done + 1}/{n_it}: {statuses[-1]}", t_eval, t_qp, tuple(statuses))
     return RTIResult(RTI_STATUS, True, done, wall, x, f, lam_g, lam_x, True, "", t_eval, t_qp, tuple(statuses))
+
+
+def solve_rti_stagewise(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, lam_x0=None,
+                        iterations: int | None = None) -> RTIResult:
+    """solve_rti on the stage-wise form (rti_qp): the warm start mapped in (the globals copied to
+    every stage, the multipliers of the reference rows kept, the identity rows' set to zero), the
+    same full SQP steps with cfg.hessian, the iterate and multipliers mapped back to the reference
+    layout. Never raises for solver trouble."""
+    n_it = int(cfg.iterations if iterations is None else iterations)
+    t0 = time.perf_counter()
+    try:
+        prob = rti_qp.stagewise_problem(built, cfg.hessian)
+        S = rti_qp.qp_solver(prob, cfg.qpsol, _qp_options(cfg.qpsol, cfg.qpsol_options))
+    except Exception as e:  # noqa: BLE001 - recorded outcome (e.g. a horizon with no stage-wise form)
+        return RTIResult("build_error", False, 0, time.perf_counter() - t0, None, np.nan, None, None, True, repr(e))
+    sw, sign, tot = prob["sw"], prob["sign"], prob["totals"]
+    z = sw.from_reference(x0)
+    lam_g = np.zeros(len(sign))
+    if lam_g0 is not None:
+        sel = sw.g_ref_rows >= 0
+        lam_g[sel] = np.asarray(lam_g0, float).reshape(-1)[sw.g_ref_rows[sel]]
+        lam_g *= sign  # the multipliers of the sign-flipped gap rows
+    lam_x = np.zeros(len(z))
+    if lam_x0 is not None:  # bounds live on the primary (stage-0) copy of the globals only
+        lam_x[prob["primary"]] = sw.from_reference(np.asarray(lam_x0, float))[prob["primary"]]
+    h_sp, a_sp = prob["h_sp"], prob["a_sp"]
+    lbg, ubg = prob["lbg"], prob["ubg"]
+    t_eval = t_qp = t_cvx = 0.0
+    statuses, ok, error, done = [], True, "", 0
+    for _ in range(n_it):
+        t1 = time.perf_counter()
+        grad_f, g, jac_nz, hess_nz = (np.asarray(v).reshape(-1) for v in prob["eval"](z, p, lam_g))
+        t2 = time.perf_counter()
+        t_eval += t2 - t1
+        if cfg.hessian != "exact":
+            hess_nz = rti_qp.convexify(prob, hess_nz, cfg.hessian_reg)
+        t3 = time.perf_counter()
+        t_cvx += t3 - t2
+        try:
+            out = S(h=ca.DM(h_sp, hess_nz), g=grad_f, a=ca.DM(a_sp, jac_nz), lba=lbg - g, uba=ubg - g,
+                    lbx=sw.lbz - z, ubx=sw.ubz - z, x0=np.zeros_like(z), lam_a0=lam_g, lam_x0=lam_x)
+            st = S.stats()
+            status, qp_ok = str(st.get("return_status", "unknown")), bool(st.get("success", False))
+        except Exception as e:  # noqa: BLE001 - a QP solver exception is a failed step
+            out, status, qp_ok, error = None, "exception", False, repr(e)
+        t_qp += time.perf_counter() - t3
+        statuses.append(status)
+        if qp_ok:
+            dz = np.asarray(out["x"]).reshape(-1)
+            new_g, new_x = np.asarray(out["lam_a"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1)
+            qp_ok = bool(np.all(np.isfinite(dz)) and np.all(np.isfinite(new_g)) and np.all(np.isfinite(new_x)))
+        if not qp_ok:
+            ok = False
+            break
+        z, lam_g, lam_x = z + dz, new_g, new_x
+        done += 1
+    t1 = time.perf_counter()
+    x = sw.to_reference(z)
+    f = float(prob["f_ref"](x, p)) if ok else np.nan
+    t_eval += time.perf_counter() - t1
+    tot["calls"] += 1
+    tot["iterations"] += done
+    tot["eval_time"] += t_eval
+    tot["qp_time"] += t_qp
+    tot["convexify_time"] += t_cvx
+    tot["qp_failed"] += int(not ok)
+    wall = time.perf_counter() - t0
+    if not ok:
+        return RTIResult(RTI_QP_FAILED, False, done, wall, None, np.nan, None, None, True,
+                         error or f"QP {done + 1}/{n_it}: {statuses[-1]}", t_eval, t_qp, tuple(statuses),
+                         t_cvx)
+    lam_g_ref = sw.lam_g_to_reference(sign * lam_g, built.n_g)
+    return RTIResult(RTI_STATUS, True, done, wall, x, f, lam_g_ref, sw.lam_x_to_reference(lam_x), True, "",
+                     t_eval, t_qp, tuple(statuses), t_cvx)
