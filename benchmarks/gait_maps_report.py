@@ -18,9 +18,11 @@ def summarise_store(root) -> dict:
     import pyarrow.parquet as pq
     root = Path(root)
     out = {}
-    latest = root / "gait-map" / "LATEST"  # a store that ran gait-map more than once: the latest
-    found = [root / "gait-map" / latest.read_text().strip() / "groups.json"] if latest.exists() else \
-        sorted(root.glob("gait-map/*/groups.json"))
+    from pipeline.artifacts import ArtifactError
+    from pipeline.artifacts.latest import read_latest
+
+    latest = read_latest(root / "gait-map", ArtifactError)  # a store that ran gait-map more than once: the latest
+    found = [root / "gait-map" / latest / "groups.json"] if latest else sorted(root.glob("gait-map/*/groups.json"))
     for gj in found:
         man = json.loads((gj.parent / "manifest.json").read_text())
         gs = root / "gait-search" / man["inputs"]["gait-search"]
