@@ -293,7 +293,7 @@ def main(argv=None) -> int:
     from pipeline.sim.plan import plan_from_rows
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=None, help="a path ending in sim.json (default artifacts/bench/sim.json)")
+    ap.add_argument("--out", default=None, help="a .json path (default artifacts/bench/sim.json); its stem names the bench")
     ap.add_argument("--plans", default="artifacts", help="artifact store with published rollouts / lg-rollouts")
     ap.add_argument("--episodes", type=int, default=5, help="per method and family")
     ap.add_argument("--max-cycles", type=int, default=-1, help="executed cycles simulated per episode (-1: all)")
@@ -428,7 +428,9 @@ def main(argv=None) -> int:
             "sim_time_s": float(sum(r.get("sim_time", 0.0) for r in rs)),
             "episodes_detail": [{k: r.get(k) for k in ("terrain_id",) + METRICS} for r in rs],
         }
-    path = write_bench("sim", results, root=None if args.out is None else Path(args.out).parent)
+    # --out's file name names the bench (artifacts/bench/sim_ddp.json: benchmark "sim_ddp")
+    path = write_bench("sim" if args.out is None else Path(args.out).stem, results,
+                       root=None if args.out is None else Path(args.out).parent)
     print(f"wrote {path}")
     return 0
 

@@ -32,6 +32,10 @@ def make_controller(robot, plan: Plan, q0: np.ndarray, dt: float, gains: Control
         from pipeline.sim.momentum_qp import MomentumQPController
 
         return MomentumQPController(robot, plan, q0, dt, g)
+    if g.controller == "ddp":  # ours: receding-horizon whole-body DDP (pipeline/sim/ddp_controller.py)
+        from pipeline.sim.ddp_controller import DDPController
+
+        return DDPController(robot, plan, q0, dt, g)
     return TalosController(robot, plan, q0, dt, g)
 
 

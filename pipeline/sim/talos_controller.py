@@ -142,8 +142,8 @@ def check_gains(g: ControllerGains) -> None:
 
     if g.contact_model not in ("planar", "corners"):
         raise ConfigError(f"validate.gains.contact_model: got {g.contact_model!r}; allowed: 'planar', 'corners'")
-    if g.controller not in ("placo", "momentum_qp"):
-        raise ConfigError(f"validate.gains.controller: got {g.controller!r}; allowed: 'placo', 'momentum_qp'")
+    if g.controller not in ("placo", "momentum_qp", "ddp"):
+        raise ConfigError(f"validate.gains.controller: got {g.controller!r}; allowed: 'placo', 'momentum_qp', 'ddp'")
     if g.controller == "momentum_qp" and g.contact_model != "corners":
         raise ConfigError("validate.gains.contact_model: 'momentum_qp' needs 'corners' (its forces are the sole corners')")
 
