@@ -47,7 +47,7 @@ class DDPConfig:
     knots: int = 16  # look-ahead intervals
     knot_dt: float = 0.025  # s per interval (16 x 0.025 = 0.4 s look-ahead)
     resolve_every: float = 0.025  # s of simulation between re-solves (a multiple of the control period)
-    max_iter: int = 2  # FDDP iterations per re-solve (warm-started)
+    max_iter: int = 4  # FDDP iterations per re-solve (warm-started; 2 stalled at the second touchdown)
     init_iter: int = 50  # iterations of the first solve (at rest)
     com_weight: float = 1e5
     momentum_weight: float = 1e1  # on L (angular); the linear part is the CoM's
@@ -67,6 +67,10 @@ class DDPConfig:
     terminal_weight: float = 10.0  # the terminal knot's com / state cost multiplier
     feedback_scale: float = 1.0  # Riccati gain applied between re-solves (0: feed-forward only)
     min_force: float = 0.0  # N, the wrench cone's lower bound on a stance foot's normal force
+    # FDDP's regularisation at the start of every re-solve: from crocoddyl's 1e-9 the warm-started
+    # MPC's line search took steps of 0.002 and stalled (measured at the first touchdown of the demo
+    # moderate plan: the landing foot pulling at -45 N for 10 solves); from 1e-2 steps of 0.25-1
+    reg_init: float = 1e-2
     cop_scale: float = 0.8  # the wrench cone's CoP box, a fraction of the box sole's half-sizes
 
 
@@ -85,6 +89,7 @@ def check_ddp(cfg: DDPConfig, prefix: str = "validate.ddp.") -> None:
     check_range(f"{prefix}init_iter", cfg.init_iter, lo=1, hi=1000)
     check_range(f"{prefix}limit_margin", cfg.limit_margin, lo=0.0, hi=0.5)
     check_range(f"{prefix}feedback_scale", cfg.feedback_scale, lo=0.0, hi=1.0)
+    check_range(f"{prefix}reg_init", cfg.reg_init, lo=1e-9, hi=1e6)
     check_range(f"{prefix}min_force", cfg.min_force, lo=0.0, hi=1000.0)
     check_range(f"{prefix}cop_scale", cfg.cop_scale, lo=0.05, hi=1.0)
     for f in fields(cfg):
@@ -372,7 +377,7 @@ class DDPController:
         xs[0] = x
         self._update_problem(t, x)
         try:
-            ok = self.solver.solve(xs, us, cfg.max_iter, False)
+            ok = self.solver.solve(xs, us, cfg.max_iter, False, cfg.reg_init)
         except Exception:  # a numerical failure: keep the previous solution (counted)
             self.failures += 1
             return
