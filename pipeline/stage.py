@@ -170,13 +170,25 @@ def store_of(cfg: DictConfig) -> ArtifactStore:
     return ArtifactStore(root if root.is_absolute() else REPO_ROOT / root)
 
 
+# Options added after stores were published, hashed only when they differ from this value (the
+# behaviour before they existed), so adding one leaves every version id, and every store, as it was.
+VERSION_NEUTRAL = {("formulation", "steep_single_support"): None}
+
+
+def hashed_section(name: str, section) -> Any:
+    """A config section as version_of hashes it: VERSION_NEUTRAL keys at their value left out."""
+    if not isinstance(section, dict):
+        return section
+    return {k: v for k, v in section.items() if (name, k) not in VERSION_NEUTRAL or v != VERSION_NEUTRAL[name, k]}
+
+
 def version_of(stage: Stage | str, cfg: DictConfig, mods: dict[str, Any]) -> str:
     """Hash of stage name, its config sections, the root seed and its inputs' version ids."""
     st = mods[stage].STAGE if isinstance(stage, str) else stage
     key = {
         "stage": st.name,
         "seed": int(cfg.seed),
-        "config": {k: to_container(cfg[k]) for k in sorted(st.config)},
+        "config": {k: hashed_section(k, to_container(cfg[k])) for k in sorted(st.config)},
         "inputs": {dep: version_of(dep, cfg, mods) for dep in st.inputs},
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]

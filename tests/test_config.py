@@ -68,3 +68,22 @@ def test_out_of_range_settings_are_refused_before_work_naming_the_key(make_cfg, 
 
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         st.run_all(make_cfg(override))
+
+
+def test_an_option_at_its_neutral_value_changes_no_version_id():
+    """VERSION_NEUTRAL keys (added after stores were published) are hashed only when set, so the
+    stores made before them resume; set, they make a new version."""
+    from omegaconf import OmegaConf
+
+    from pipeline.config import compose
+    from pipeline.stage import VERSION_NEUTRAL, registry, version_of
+
+    mods = registry()
+    cfg = compose(["experiment=smoke"])
+    assert cfg.formulation.steep_single_support is None and ("formulation", "steep_single_support") in VERSION_NEUTRAL
+    base = version_of("ground-truth", cfg, mods)
+    without = OmegaConf.to_container(cfg, resolve=True)
+    del without["formulation"]["steep_single_support"]  # the config as it was before the option
+    assert version_of("ground-truth", OmegaConf.create(without), mods) == base
+    cfg.formulation.steep_single_support = 0.3
+    assert version_of("ground-truth", cfg, mods) != base

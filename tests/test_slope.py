@@ -109,3 +109,48 @@ def test_large_slope_table_scores_windows_per_orientation_and_run():
     assert tab.loc[("pitch-up", "all"), "lg PS0 (test)"] == "-"  # its window never reached
     assert tab.loc[("lateral-outward", "(23.0, 26.0]"), "lg PS0 (test)"] == "0/1"
     assert LARGE_SLOPE_HEADING in large_slope_markdown(tab.reset_index(), 0.3, 0.7)
+
+
+def _two_step_plan(cfg, steep_axis, steep_deg):
+    """2-step plan (N_k 4): the right foot stands on flat ground while the left swings onto a patch
+    tilted `steep_deg`, then stands alone on it while the right swings (step 1)."""
+    robot, poly = talos_robot_model(), default_polytopes()
+    fp = {"L": make_patch((-0.2, 0.2), (0.0, 1.0), "flat", 0.0, "L", 0),
+          "R": make_patch((-0.2, 0.2), (-1.0, 0.0), "flat", 0.0, "R", 1)}
+    landing = [make_patch((0.2, 0.8), (0.0, 1.0), steep_axis, np.deg2rad(steep_deg), "L", 2),
+               make_patch((0.2, 0.8), (-1.0, 0.0), "flat", 0.0, "R", 3)]
+    feet = {"L": np.array([0.0, 0.1, 0.0]), "R": np.array([0.0, -0.1, 0.0])}
+    b = build_nlp(HorizonShape("baseline", 1, NK, "L"), cfg, robot, poly)
+    x0 = np.r_[0, 0, 0.75, np.zeros(6)]
+    prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+    r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
+    sol = unpack(b, r.x, x0, r.f, initial_feet=feet, problem=prob) if r.x is not None else None
+    check = lambda s, c: verify_solution(s, landing, feet, fp, robot, poly, c, x_init=x0)  # noqa: E731
+    return r, sol, check
+
+
+def test_steep_single_support_shortens_only_the_swing_over_a_steep_stance():
+    """formulation.steep_single_support (ours): an outward 24 deg patch, beyond what 0.7 s swings can
+    hold (bound 0.88 m/s), is planned with a shorter single support on it while the flat-stance swing
+    keeps the thesis's 0.7 s; the verifier holds each step to its own bound."""
+    from dataclasses import replace
+
+    thesis = FormulationConfig(knots_per_phase=NK)
+    steep = replace(thesis, steep_single_support=0.3)
+    r, sol, check = _two_step_plan(steep, "X-", 24.0)  # X- on the left column: lateral-outward
+    assert r.success, r.status
+    assert check(sol, steep).passed, check(sol, steep).summary()
+    T = sol.phase_durations
+    assert T[0, 1] >= 0.7 - 1e-6 and T[1, 1] < 0.7  # flat stance: thesis bound; steep stance: shorter
+    assert "phase_durations" in check(sol, thesis).failed_checks  # the thesis's bounds reject the short swing
+    bad = replace(sol, phase_durations=T.copy())
+    bad.phase_durations[0, 1] = 0.5  # a short swing over the flat stance breaks the per-step bound
+    rep = check(bad, steep)
+    assert rep.violations["phase_durations"] == pytest.approx(0.7 - 0.5, abs=1e-9)
+
+
+def test_steep_single_support_checked_before_work():
+    from pipeline.checks import ConfigError
+
+    with pytest.raises(ConfigError, match="formulation.steep_single_support"):
+        FormulationConfig(steep_single_support=2.0)

@@ -13,6 +13,7 @@ com_vel_x: [0.0, 1.5]
 com_vel_yz: 1.5
 double_support: [0.05, 0.5]   # phase-duration bounds [s]
 single_support: [0.7, 1.2]
+steep_single_support: null   # s, ours (off): the single-support lower bound on a stance patch steeper than atan(mu) (eq. 18 impulse bound, pipeline.terrain.slope)
 goal: [30.0, 0.0, 0.75]       # x_g of the terminal cost (eq. 13)
 terminal_weights: [10.0, 10.0, 0.0]
 local_objective_weight: 1.0e4 # eq. 25 of the locally-guided 1-step NLP (terminal="local_objective")

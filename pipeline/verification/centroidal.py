@@ -134,6 +134,7 @@ def verify_solution(sol, patches_by_step, foot_pos, foot_patch, robot, polytopes
             for q in range(3):
                 lo, hi = cfg.phase_bounds(q)
                 upd("phase_durations", max(lo - T[q], T[q] - hi))
+            upd("phase_durations", cfg.single_support_min(Rs) - T[1])  # on this step's stance patch
         else:
             upd("phase_durations", np.abs(T - np.asarray(cfg.prediction_phase_durations)))
         if j == 0 and local_objective is not None:  # eq. 26 on the switching times t^q

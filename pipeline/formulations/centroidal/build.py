@@ -130,7 +130,8 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
     t0 = time.perf_counter()
     n_com = max(len(polytopes.com(s).b) for s in SIDES)
     n_foot = max(len(polytopes.foot(s).b) for s in SIDES)
-    lay, n_p = param_layout = parameter_layout(shape.n_steps, shape.terminal, n_com, n_foot)
+    lay, n_p = param_layout = parameter_layout(shape.n_steps, shape.terminal, n_com, n_foot,
+                                               cfg.steep_single_support is not None)
     P = ca.SX.sym("p", n_p)
     par = {k: P[o:o + s] for k, (o, s) in lay.items()}
     V, C = Vars(), Cons()
@@ -158,6 +159,8 @@ def build_nlp(shape: HorizonShape, cfg: FormulationConfig, robot: RobotModel,
                 "x_start": V.n, "g_start": sum(n for _, n in C.tags)}
         # --- variables ------------------------------------------------------------------------
         T, fixed_T = duration_variables(V, cfg, j, model)
+        if model == "centroidal" and cfg.steep_single_support is not None:  # ours: the per-step bound
+            C.add(T[1] - par[f"ss_min_{j}"], 0.0, np.inf, f"ssmin_{j}")
         p_land = V.add(f"p_{j}", 3)  # footstep of step j (centre of the foot)
         R_land = rot3(par[f"rot_{j}"])
         land = Foot(p_land, R_land)

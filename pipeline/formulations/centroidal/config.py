@@ -47,6 +47,10 @@ class FormulationConfig:
     com_vel_yz: float = 1.5
     double_support: tuple = (0.05, 0.5)  # phase-duration bounds, s
     single_support: tuple = (0.7, 1.2)
+    steep_single_support: float | None = None  # s, ours (thesis: off): the single support's lower bound
+    #   while its stance patch is steeper than the pyramid's friction angle. There eq. 18 makes the CoM
+    #   speed up downhill by g T tan(theta - atan mu) over the swing (pipeline.terrain.slope), which the
+    #   thesis's 0.7 s cannot give on patches sloping outward past ~19.5 deg; elsewhere the thesis's gait
     goal: tuple = (30.0, 0.0, 0.75)  # x_g position (eq. 13)
     terminal_weights: tuple = (10.0, 10.0, 0.0)  # on (x, y, z) of the terminal CoM
     foot_inside_patch: bool = True  # all 4 contact points on the patch, else only the centre (eq. 14)
@@ -106,6 +110,9 @@ class FormulationConfig:
             v = tuple(getattr(self, key))
             if len(v) != 2 or v[0] > v[1]:
                 raise ConfigError(f"formulation.{key}: must be [lo, hi] with lo <= hi, got {list(v)}")
+        if self.steep_single_support is not None:
+            check_range("formulation.steep_single_support", self.steep_single_support, lo=0.05,
+                        hi=float(self.single_support[1]))
         if self.double_support[0] <= 0:
             raise ConfigError("formulation.double_support: lower bound must be > 0")
         if len(tuple(self.prediction_phase_durations)) != 3 or min(self.prediction_phase_durations) <= 0:
@@ -116,7 +123,22 @@ class FormulationConfig:
             raise ConfigError("formulation.goal / formulation.terminal_weights: three numbers each")
 
     def phase_bounds(self, phase: int) -> tuple[float, float]:
-        return tuple(self.single_support if phase == 1 else self.double_support)
+        """Bounds of a phase duration variable (eq. 11c): the single support's lower bound is the
+        steep one when `steep_single_support` is set (the per-step bound is `single_support_min`)."""
+        if phase != 1:
+            return tuple(self.double_support)
+        lo, hi = self.single_support
+        return (lo if self.steep_single_support is None else min(lo, self.steep_single_support), hi)
+
+    def single_support_min(self, stance_rotation) -> float:
+        """Lower bound of a single support whose stance patch has this rotation (world <- patch,
+        its last column the normal): `steep_single_support` on a patch steeper than atan(pyramid_mu),
+        else the thesis's single_support[0]."""
+        lo = float(self.single_support[0])
+        if self.steep_single_support is None:
+            return lo
+        n_z = min(1.0, float(stance_rotation[2][2]))
+        return min(lo, float(self.steep_single_support)) if math.acos(n_z) > math.atan(self.pyramid_mu) else lo
 
     @property
     def pyramid_mu(self) -> float:

@@ -67,9 +67,11 @@ class LocalObjective:
                               np.cumsum(sol.phase_durations[0]), duration_slack)
 
 
-def parameter_layout(n_steps: int, terminal: str = "goal", n_com: int = 0, n_foot: int = 0):
+def parameter_layout(n_steps: int, terminal: str = "goal", n_com: int = 0, n_foot: int = 0,
+                     steep_single_support: bool = False):
     """name -> (offset, size) of the parameter vector (NLP foot labels; see `BuiltNLP.side_map`).
-    n_com / n_foot: rows of the CoM (eq. 16) and relative-foot (eq. 15) polytope parameters."""
+    n_com / n_foot: rows of the CoM (eq. 16) and relative-foot (eq. 15) polytope parameters;
+    steep_single_support: each step's single-support lower bound (formulation.steep_single_support)."""
     lay, off = {}, 0
     def add(name, size):
         nonlocal off
@@ -88,6 +90,8 @@ def parameter_layout(n_steps: int, terminal: str = "goal", n_com: int = 0, n_foo
         add(f"A_{j}", 12)
         add(f"b_{j}", 4)
         add(f"d_{j}", 1)
+        if steep_single_support:
+            add(f"ss_min_{j}", 1)
     add("goal", 3)
     if terminal == "local_objective":
         add("x_star", 9)
@@ -128,6 +132,11 @@ def pack_parameters(built: "BuiltNLP", prob: CycleProblem, polytopes=None) -> np
         put(f"A_{j}", prob.landing_A[j])
         put(f"b_{j}", prob.landing_b[j])
         put(f"d_{j}", [prob.landing_d[j]])
+        if f"ss_min_{j}" in lay:  # the stance patch of step j's single support: where the foot stands
+            # before step 0 (the NLP swings its label "L" first), else the previous step's landing
+            R = (prob.foot_rot[next(s for s in SIDES if built.side_map[s] == "R")] if j == 0
+                 else prob.landing_rot[j - 1])
+            put(f"ss_min_{j}", [built.cfg.single_support_min(R)])
     put("goal", prob.goal)
     if shape.terminal == "local_objective":
         lo = prob.local_objective

@@ -36,7 +36,7 @@ _GLOBAL = re.compile(r"^(T|p)_(\d+)$")
 # reference constraint blocks: tag prefix -> role
 _KNOT_ROWS = {"dyn": "gap", "acc": "control", "fmax": "control", "fric": "control", "Lrate": "rate",
               "com": "state", "comz": "state"}
-_STEP_ROWS = ("plane", "patch", "relfoot", "stepw", "eq26")
+_STEP_ROWS = ("plane", "patch", "relfoot", "stepw", "eq26", "ssmin")
 
 
 class StagewiseUnsupported(ValueError):
