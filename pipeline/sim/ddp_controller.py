@@ -44,8 +44,8 @@ SIDES = ("L", "R")
 
 @dataclass
 class DDPConfig:
-    knots: int = 16  # look-ahead intervals
-    knot_dt: float = 0.025  # s per interval (16 x 0.025 = 0.4 s look-ahead)
+    knots: int = 20  # look-ahead intervals (16: step 5 of the demo moderate-00003 plan was not reached)
+    knot_dt: float = 0.025  # s per interval (20 x 0.025 = 0.5 s look-ahead)
     resolve_every: float = 0.025  # s of simulation between re-solves (a multiple of the control period)
     max_iter: int = 4  # FDDP iterations per re-solve (warm-started; 2 stalled at the second touchdown)
     init_iter: int = 50  # iterations of the first solve (at rest)
@@ -60,6 +60,7 @@ class DDPConfig:
     velocity_weight: float = 1.0
     control_weight: float = 1e-3
     wrench_weight: float = 1.0  # stronger (1e2-1e4) fell sooner on the demo moderate plan
+    friction_weight: float = 0.0  # the friction pyramid alone (mu), beside the wrench cone's CoP box
     force_weight: float = 1e-2  # N^-2: a stance foot's force towards the plan's
     limit_weight: float = 1e5
     limit_margin: float = 0.03  # rad inside the URDF position limits
@@ -267,6 +268,10 @@ class DDPController:
             act = cr.ActivationModelQuadraticBarrier(cr.ActivationBounds(cone.lb, cone.ub))
             costs.addCost(f"wrench_{side}", cr.CostModelResidual(st, act, cr.ResidualModelContactWrenchCone(
                 st, fid, cone, nu)), cfg.wrench_weight)
+            fc = cr.FrictionCone(np.eye(3), self.g.mu, 4, True, cfg.min_force, 1e4)
+            act = cr.ActivationModelQuadraticBarrier(cr.ActivationBounds(fc.lb, fc.ub))
+            costs.addCost(f"friction_{side}", cr.CostModelResidual(st, act, cr.ResidualModelContactFrictionCone(
+                st, fid, fc, nu)), cfg.friction_weight)
             costs.addCost(f"force_{side}", cr.CostModelResidual(st, cr.ResidualModelContactForce(
                 st, fid, pin.Force.Zero(), 6, nu)), cfg.force_weight)
             costs.addCost(f"swing_{side}", cr.CostModelResidual(st, cr.ResidualModelFramePlacement(
@@ -303,6 +308,7 @@ class DDPController:
             contacts.changeContactStatus(f"contact_{side}", on)
             costs.changeCostStatus(f"wrench_{side}", on)
             costs.changeCostStatus(f"force_{side}", on)
+            costs.changeCostStatus(f"friction_{side}", on)
             costs.changeCostStatus(f"swing_{side}", side in knot.swing)
             costs.changeCostStatus(f"swing_vel_{side}", side in knot.swing)
             if on:
