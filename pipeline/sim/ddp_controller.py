@@ -57,7 +57,7 @@ class DDPConfig:
     state_weight: float = 1e1
     base_orientation_weight: float = 1e3  # relative, inside the state weight
     joint_weight: float = 0.1  # relative posture weight of the legs (the upper body is 10x)
-    velocity_weight: float = 1.0
+    velocity_weight: float = 3.0  # relative; on moderate-00003 0.01-0.1 let the swing leg lag, 10 fell too
     control_weight: float = 1e-3
     wrench_weight: float = 1.0  # stronger (1e2-1e4) fell sooner on the demo moderate plan
     friction_weight: float = 0.0  # the friction pyramid alone (mu), beside the wrench cone's CoP box
