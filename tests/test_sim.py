@@ -560,3 +560,11 @@ def test_realtime_loop_drops_a_previous_episodes_late_plan():
     client.out.append({**client._payload(1), "success": False, "request_id": -7})  # stale, another request
     m, _, _, rec = simulate_realtime(client, terr, SMOKE, label="baseline", n_cycles=2, realtime_factor=50.0)
     assert m["plan_success"] and m["cycles_in_time"] == 2 and m["steps_landed"] == 2, rec
+
+
+def test_sim_config_refuses_an_unknown_controller_before_work():
+    from pipeline.checks import ConfigError
+    from pipeline.sim.episode import SimConfig
+
+    with pytest.raises(ConfigError, match="validate.gains.controller.*allowed"):
+        SimConfig(gains={"controller": "mpc"})

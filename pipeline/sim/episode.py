@@ -69,6 +69,7 @@ class SimConfig:
             self.thresholds = Thresholds(**self.thresholds)
         if isinstance(self.gains, dict):
             self.gains = ControllerGains(**self.gains)
+        check_gains(self.gains)  # an unknown controller fails here, not once the scene is built
         check_rates(self.sim_rate_hz, self.control_rate_hz)
         check_range("settle_time", self.settle_time, lo=0.0)
         check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
