@@ -44,6 +44,22 @@ RTI_STATUS = "RTI_Done"  # every QP of the fixed number of steps solved (not yet
 RTI_QP_FAILED = "RTI_QP_Failed"
 
 
+def qp_step(S, **args):
+    """One QP of an SQP step: (step, lam_a, lam_x, status, ok, error); a solver exception or a
+    non-finite answer is a failed step."""
+    try:
+        out = S(**args)
+        st = S.stats()
+        status, ok = str(st.get("return_status", "unknown")), bool(st.get("success", False))
+    except Exception as e:  # noqa: BLE001 - a QP solver exception is a failed step
+        return None, None, None, "exception", False, repr(e)
+    if not ok:
+        return None, None, None, status, False, ""
+    d, lam_a, lam_x = (np.asarray(out[k]).reshape(-1) for k in ("x", "lam_a", "lam_x"))
+    ok = bool(np.all(np.isfinite(d)) and np.all(np.isfinite(lam_a)) and np.all(np.isfinite(lam_x)))
+    return d, lam_a, lam_x, status, ok, ""
+
+
 @dataclass
 class RTIConfig:
     """Config section `rti:` (ours; off by default: the thesis solves each cycle to convergence)."""
@@ -195,19 +211,12 @@ def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None,
         g = np.asarray(g).reshape(-1)
         t2 = time.perf_counter()
         t_eval += t2 - t1
-        try:
-            out = S(h=H, g=grad_f, a=J, lba=built.lbg - g, uba=built.ubg - g, lbx=built.lbx - x,
-                    ubx=built.ubx - x, x0=np.zeros_like(x), lam_a0=lam_g, lam_x0=lam_x)
-            st = S.stats()
-            status, qp_ok = str(st.get("return_status", "unknown")), bool(st.get("success", False))
-        except Exception as e:  # noqa: BLE001 - a QP solver exception is a failed step
-            out, status, qp_ok, error = None, "exception", False, repr(e)
+        dx, new_g, new_x, status, qp_ok, err = qp_step(S, h=H, g=grad_f, a=J, lba=built.lbg - g, uba=built.ubg - g,
+                                                       lbx=built.lbx - x, ubx=built.ubx - x, x0=np.zeros_like(x),
+                                                       lam_a0=lam_g, lam_x0=lam_x)
+        error = err or error
         t_qp += time.perf_counter() - t2
         statuses.append(status)
-        if qp_ok:
-            dx = np.asarray(out["x"]).reshape(-1)
-            new_g, new_x = np.asarray(out["lam_a"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1)
-            qp_ok = bool(np.all(np.isfinite(dx)) and np.all(np.isfinite(new_g)) and np.all(np.isfinite(new_x)))
         if not qp_ok:
             ok = False
             break
@@ -264,19 +273,12 @@ def solve_rti_stagewise(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, la
             hess_nz = rti_qp.convexify(prob, hess_nz, cfg.hessian_reg)
         t3 = time.perf_counter()
         t_cvx += t3 - t2
-        try:
-            out = S(h=ca.DM(h_sp, hess_nz), g=grad_f, a=ca.DM(a_sp, jac_nz), lba=lbg - g, uba=ubg - g,
-                    lbx=sw.lbz - z, ubx=sw.ubz - z, x0=np.zeros_like(z), lam_a0=lam_g, lam_x0=lam_x)
-            st = S.stats()
-            status, qp_ok = str(st.get("return_status", "unknown")), bool(st.get("success", False))
-        except Exception as e:  # noqa: BLE001 - a QP solver exception is a failed step
-            out, status, qp_ok, error = None, "exception", False, repr(e)
+        dz, new_g, new_x, status, qp_ok, err = qp_step(S, h=ca.DM(h_sp, hess_nz), g=grad_f, a=ca.DM(a_sp, jac_nz),
+                                                       lba=lbg - g, uba=ubg - g, lbx=sw.lbz - z, ubx=sw.ubz - z,
+                                                       x0=np.zeros_like(z), lam_a0=lam_g, lam_x0=lam_x)
+        error = err or error
         t_qp += time.perf_counter() - t3
         statuses.append(status)
-        if qp_ok:
-            dz = np.asarray(out["x"]).reshape(-1)
-            new_g, new_x = np.asarray(out["lam_a"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1)
-            qp_ok = bool(np.all(np.isfinite(dz)) and np.all(np.isfinite(new_g)) and np.all(np.isfinite(new_x)))
         if not qp_ok:
             ok = False
             break
