@@ -126,20 +126,16 @@ def large_slope_table(episodes: pd.DataFrame, slopes: pd.DataFrame) -> pd.DataFr
     ep = ep.merge(slopes, on="terrain_id", how="left").assign(run=lambda d: run_label(d))
     ep["band"] = pd.cut(ep.large_tilt_deg, TILT_BANDS, include_lowest=True).astype(str)
     runs = sorted(ep.run.unique())
-    rows = []
-    for (orient, band), g in ep.groupby(["large_orientation", "band"], sort=True):
-        row = {"orientation": orient, "tilt_deg": band,
-               "dv_min": f"{g.large_dv_min.min():.2f}-{g.large_dv_min.max():.2f}"}
+
+    def row(orient, band, g):
+        out = {"orientation": orient, "tilt_deg": band, "dv_min": f"{g.large_dv_min.min():.2f}-{g.large_dv_min.max():.2f}"}
         for r in runs:
             scored, _ = scored_episodes(g[g.run == r], "large")
-            row[r] = f"{int(scored.success.sum())}/{len(scored)}" if len(scored) else "-"
-        rows.append(row)
-    for orient, g in ep.groupby("large_orientation", sort=True):
-        row = {"orientation": orient, "tilt_deg": "all", "dv_min": f"{g.large_dv_min.min():.2f}-{g.large_dv_min.max():.2f}"}
-        for r in runs:
-            scored, _ = scored_episodes(g[g.run == r], "large")
-            row[r] = f"{int(scored.success.sum())}/{len(scored)}" if len(scored) else "-"
-        rows.append(row)
+            out[r] = f"{int(scored.success.sum())}/{len(scored)}" if len(scored) else "-"
+        return out
+
+    rows = [row(o, b, g) for (o, b), g in ep.groupby(["large_orientation", "band"], sort=True)]
+    rows += [row(o, "all", g) for o, g in ep.groupby("large_orientation", sort=True)]
     return pd.DataFrame(rows)
 
 
