@@ -60,6 +60,23 @@ def qp_step(S, **args):
     return d, lam_a, lam_x, status, ok, ""
 
 
+def tally(tot: dict, done: int, ok: bool, t_eval: float, t_qp: float, t_cvx: float | None = None) -> None:
+    """Add one RTI call to the NLP's running totals (rti_totals)."""
+    tot["calls"] += 1
+    tot["iterations"] += done
+    tot["eval_time"] += t_eval
+    tot["qp_time"] += t_qp
+    if t_cvx is not None:
+        tot["convexify_time"] += t_cvx
+    tot["qp_failed"] += int(not ok)
+
+
+def qp_failed(done, n_it, wall, error, statuses, t_eval, t_qp, t_cvx: float = 0.0) -> "RTIResult":
+    """The result of an RTI call whose QP `done + 1` failed (the cycle falls back to IPOPT)."""
+    return RTIResult(RTI_QP_FAILED, False, done, wall, None, np.nan, None, None, True,
+                     error or f"QP {done + 1}/{n_it}: {statuses[-1]}", t_eval, t_qp, tuple(statuses), t_cvx)
+
+
 @dataclass
 class RTIConfig:
     """Config section `rti:` (ours; off by default: the thesis solves each cycle to convergence)."""
@@ -225,15 +242,10 @@ def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None,
     t1 = time.perf_counter()
     f = float(fn["f"](x, p)) if ok else np.nan
     t_eval += time.perf_counter() - t1
-    tot["calls"] += 1
-    tot["iterations"] += done
-    tot["eval_time"] += t_eval
-    tot["qp_time"] += t_qp
-    tot["qp_failed"] += int(not ok)
+    tally(tot, done, ok, t_eval, t_qp)
     wall = time.perf_counter() - t0
     if not ok:
-        return RTIResult(RTI_QP_FAILED, False, done, wall, None, np.nan, None, None, True,
-                         error or f"QP {done + 1}/{n_it}: {statuses[-1]}", t_eval, t_qp, tuple(statuses))
+        return qp_failed(done, n_it, wall, error, statuses, t_eval, t_qp)
     return RTIResult(RTI_STATUS, True, done, wall, x, f, lam_g, lam_x, True, "", t_eval, t_qp, tuple(statuses))
 
 
@@ -288,17 +300,10 @@ def solve_rti_stagewise(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, la
     x = sw.to_reference(z)
     f = float(prob["f_ref"](x, p)) if ok else np.nan
     t_eval += time.perf_counter() - t1
-    tot["calls"] += 1
-    tot["iterations"] += done
-    tot["eval_time"] += t_eval
-    tot["qp_time"] += t_qp
-    tot["convexify_time"] += t_cvx
-    tot["qp_failed"] += int(not ok)
+    tally(tot, done, ok, t_eval, t_qp, t_cvx)
     wall = time.perf_counter() - t0
     if not ok:
-        return RTIResult(RTI_QP_FAILED, False, done, wall, None, np.nan, None, None, True,
-                         error or f"QP {done + 1}/{n_it}: {statuses[-1]}", t_eval, t_qp, tuple(statuses),
-                         t_cvx)
+        return qp_failed(done, n_it, wall, error, statuses, t_eval, t_qp, t_cvx)
     lam_g_ref = sw.lam_g_to_reference(sign * lam_g, built.n_g)
     return RTIResult(RTI_STATUS, True, done, wall, x, f, lam_g_ref, sw.lam_x_to_reference(lam_x), True, "",
                      t_eval, t_qp, tuple(statuses), t_cvx)
