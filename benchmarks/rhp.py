@@ -231,6 +231,9 @@ def _rti_summary(rti, cycles: list, before: dict, after: dict, lg: dict | None) 
             "sqp_iterations_per_call": d["iterations"] / used if used else None,
             "eval_time_per_call": d["eval_time"] / used if used else None,
             "qp_time_per_call": d["qp_time"] / used if used else None,
+            # com_rows near: rows of the last QP of each SQP step, and re-solves with violated rows added
+            "qp_rows_per_step": d["qp_rows"] / d["iterations"] if d.get("qp_rows") and d["iterations"] else None,
+            "qp_resolves": int(d.get("qp_resolves", 0)),
             "convexify_time_per_call": d.get("convexify_time", 0.0) / used if used else None,
             # the QP's share of the RTI's own time, and of all cycle time (fallback solves included)
             "qp_share_of_rti_time": d["qp_time"] / (d["qp_time"] + d["eval_time"] + d.get("convexify_time", 0.0))
@@ -274,7 +277,8 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
                           "solver": asdict(scfg), "guided_solver_warm": {"warm_mu_init": GUIDED_WARM_MU_INIT,
                                                                          "warm_bound_push": GUIDED_WARM_BOUND_PUSH,
                                                                          "nlp_scaling_method": GUIDED_SCALING},
-                          "polytopes": "default_polytopes(): 3000 samples, kinematics defaults", "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
+                          "polytopes": "default_polytopes(): 3000 samples, kinematics defaults", "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+                          "load_average_at_start": list(os.getloadavg())},
                "cases": {}}
     t_all = time.perf_counter()
     # the guided 1-step NLP starts close to its optimum: a small barrier and bound push (measured
@@ -320,6 +324,7 @@ def run(quick: bool = False, cycles: int | None = None, knots: int = 8, cases=CA
         m = v["solve_time"]["median"]
         v["median_ratio_to_baseline_ps1"] = (m / ref) if (ref and m is not None) else None
     results["total_wall_s"] = time.perf_counter() - t_all
+    results["config"]["load_average_at_end"] = list(os.getloadavg())
     return results
 
 
@@ -435,13 +440,185 @@ def summary_markdown(res: dict) -> str:
     return "\n".join(out)
 
 
+# the QP solvers tried on the captured lg-rti QPs (casadi conic plugin, options, warm inputs given):
+# the active-set ones (qpoases hot-starts from its previous call by itself; daqp and qrqp take the
+# multipliers as the initial working set), the first-order ones warm-started with x0 / lam_a0 / lam_x0
+REPLAY_SOLVERS = {
+    "piqp": ("piqp", {}),
+    "qpoases-dense": ("qpoases", {"printLevel": "none"}),
+    "qpoases-sparse": ("qpoases", {"printLevel": "none", "sparse": True}),
+    "qpoases-schur": ("qpoases", {"printLevel": "none", "schur": True}),
+    "daqp": ("daqp", {}),
+    "qrqp": ("qrqp", {"max_iter": 300}),
+    "osqp-warm": ("osqp", {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000, "polish": True, "verbose": False}}),
+    "proxqp-warm": ("proxqp", {"proxqp": {"eps_abs": 1e-8}}),
+    "highs": ("highs", {}),
+    # the same QPs made strongly convex, H + 200 I (200 > the most negative eigenvalue seen, 161):
+    # whether an active-set solver is fast once convexity is not the obstacle (a modified QP, its
+    # step not compared with the reference)
+    "piqp-shift200": ("piqp", {}, 200.0),
+    "qpoases-sparse-shift200": ("qpoases", {"printLevel": "none", "sparse": True}, 200.0),
+    "daqp-shift200": ("daqp", {}, 200.0),
+    "highs-shift200": ("highs", {}, 200.0),
+}
+REPLAY_REFERENCE = ("piqp", {"piqp": {"eps_abs": 1e-10, "eps_rel": 1e-12}})
+
+
+def _capture_rti_qps(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly) -> tuple:
+    """Every QP the default lg-rti (piqp, reference layout, exact Hessian) solves on the bench
+    terrains, as (built, [dict of the QP's inputs and piqp's step]), in the loop's order."""
+    import casadi as ca
+
+    from pipeline.oracle.network import OracleNetwork
+    from pipeline.solvers import rti as rti_mod
+
+    rec, real = [], rti_mod.qp_step
+
+    def grab(S, **a):
+        out = real(S, **a)
+        rec.append({"h": np.asarray(ca.DM(a["h"]).nonzeros()), "a": np.asarray(ca.DM(a["a"]).nonzeros()),
+                    **{k: np.asarray(a[k], float).reshape(-1) for k in ("g", "lba", "uba", "lbx", "ubx", "lam_a0", "lam_x0")},
+                    "dx": out[0], "ok": out[4]})
+        return out
+
+    rti_mod.qp_step = grab
+    try:
+        for t in terrains:
+            path = oracle_dir / f"oracle_{t.family}.safetensors"
+            if path.is_file():
+                run_episode(t, RHPConfig(method="lg", prediction_steps=0, max_cycles=cycles), fcfg, scfg, robot, poly,
+                            oracle=OracleNetwork.load(path), rti=RTIConfig(enabled=True))
+    finally:
+        rti_mod.qp_step = real
+    return get_nlp(HorizonShape("baseline", 0, fcfg.knots_per_phase, "L", terminal="local_objective"), fcfg, robot,
+                   poly), rec
+
+
+def _replay_child(qpsol, opts, h_sp, a_sp, qps, queue, shift=0.0):
+    import casadi as ca
+
+    from pipeline.solvers.rti import _qp_options
+    n = h_sp.size1()
+    hq_sp = h_sp + ca.Sparsity.diag(n) if shift else h_sp
+    eye = ca.DM(ca.Sparsity.diag(n), shift)
+    try:
+        S = ca.conic("replay", qpsol, {"h": hq_sp, "a": a_sp}, _qp_options(qpsol, opts))
+    except Exception as e:  # noqa: BLE001 - recorded
+        queue.put(("build_error", str(e).strip().splitlines()[-1]))
+        return
+    for i, q in enumerate(qps):
+        t0 = time.perf_counter()
+        try:
+            h = ca.project(ca.DM(h_sp, q["h"]) + eye, hq_sp) if shift else ca.DM(h_sp, q["h"])
+            out = S(h=h, g=q["g"], a=ca.DM(a_sp, q["a"]), lba=q["lba"], uba=q["uba"], lbx=q["lbx"],
+                    ubx=q["ubx"], x0=np.zeros(h_sp.size1()), lam_a0=q["lam_a0"], lam_x0=q["lam_x0"])
+            st = S.stats()
+            ok, status, dx = bool(st.get("success")), str(st.get("return_status")), np.asarray(out["x"]).reshape(-1)
+        except Exception as e:  # noqa: BLE001 - a failed QP
+            ok, status, dx = False, "exception: " + str(e).strip().splitlines()[-1][:100], None
+        queue.put((i, time.perf_counter() - t0, ok and dx is not None and bool(np.all(np.isfinite(dx))), status, dx))
+
+
+def qp_replay(terrains, oracle_dir: Path, cycles: int, fcfg, scfg, robot, poly, solvers=tuple(REPLAY_SOLVERS),
+              cap_s: float = 30.0, log=print) -> dict:
+    """Ours, lg-rti's QP floor: the captured QPs of the default lg-rti run (_capture_rti_qps), each
+    solver of REPLAY_SOLVERS on all of them in the loop's order (a forked process each, stopped
+    after cap_s: the times are over the QPs it reached), against a tight piqp solve of the same QP:
+    the step within 1e-6 (relative, max norm) and the QP's objective within 1e-6 relative (the
+    step is not unique: most force directions have no curvature). Also the Hessian's inertia on a
+    sample and how many CoM-polytope rows (eq. 16) are ever near their bound at piqp's step."""
+    import multiprocessing as mp
+
+    import casadi as ca
+
+    from pipeline.solvers.rti import com_row_mask, rti_functions
+
+    built, qps = _capture_rti_qps(terrains, oracle_dir, cycles, fcfg, scfg, robot, poly)
+    qps = [q for q in qps if q["ok"]]
+    fn = rti_functions(built)
+    h_sp, a_sp = fn["h_sp"], fn["a_sp"]
+    ctx = mp.get_context("fork")
+
+    def run_one(qpsol, opts, shift=0.0):
+        queue = ctx.Queue()
+        proc = ctx.Process(target=_replay_child, args=(qpsol, opts, h_sp, a_sp, qps, queue, shift), daemon=True)
+        proc.start()
+        rows, t_end = [], time.perf_counter() + cap_s
+        while len(rows) < len(qps) and time.perf_counter() < t_end:
+            try:
+                item = queue.get(timeout=max(0.05, t_end - time.perf_counter()))
+            except Exception:  # noqa: BLE001 - queue.Empty: the cap was reached
+                break
+            if item[0] == "build_error":
+                proc.join(5)
+                return None, item[1]
+            rows.append(item)
+        if proc.is_alive():
+            proc.terminate()
+        proc.join(5)
+        return rows, None
+
+    ref_rows, _ = run_one(*REPLAY_REFERENCE)
+    ref = {i: dx for i, _, ok, _, dx in ref_rows if ok}
+    Hs = [np.asarray(ca.DM(h_sp, q["h"])) for q in qps]
+
+    def obj(i, d):
+        return 0.5 * d @ Hs[i] @ d + qps[i]["g"] @ d
+
+    out = {"qps": len(qps), "n_x": built.n_x, "n_g": built.n_g, "h_nnz": h_sp.nnz(), "a_nnz": a_sp.nnz(),
+           "reference": {"qpsol": REPLAY_REFERENCE[0], "options": REPLAY_REFERENCE[1], "solved": len(ref)},
+           "cap_s": cap_s, "solvers": {}}
+    for name in solvers:
+        qpsol, opts, shift = (REPLAY_SOLVERS[name] + (0.0,))[:3]
+        rows, err = run_one(qpsol, opts, shift)
+        if rows is None:
+            out["solvers"][name] = {"qpsol": qpsol, "options": opts, "build_error": err}
+            log(f"qp replay {name:15s} build error: {err}")
+            continue
+        t = [r[1] for r in rows]
+        cmp = [r for r in rows if r[2] and r[0] in ref and not shift]
+        step = [np.max(np.abs(r[4] - ref[r[0]])) / np.max(np.abs(ref[r[0]])) for r in cmp]
+        fval = [abs(obj(r[0], r[4]) - obj(r[0], ref[r[0]])) / max(1e-12, abs(obj(r[0], ref[r[0]]))) for r in cmp]
+        st = {}
+        for r in rows:
+            st[r[3]] = st.get(r[3], 0) + 1
+        out["solvers"][name] = {
+            "qpsol": qpsol, "options": opts, "hessian_shift": shift, "qps_reached": len(rows),
+            "stopped_at_cap": len(rows) < len(qps), "solve_time": stats(t), "solved": int(sum(r[2] for r in rows)),
+            "step_within_1e-6": None if shift else int(sum(e <= 1e-6 for e in step)),
+            "objective_within_1e-6": None if shift else int(sum(e <= 1e-6 for e in fval)),
+            "statuses": dict(sorted(st.items(), key=lambda kv: -kv[1])[:6])}
+        s = out["solvers"][name]
+        log(f"qp replay {name:15s} reached {s['qps_reached']}/{len(qps)}  solved {s['solved']}  median "
+            f"{1e3 * (s['solve_time']['median'] or np.nan):.1f} ms  p90 {1e3 * (s['solve_time']['p90'] or np.nan):.1f} ms  "
+            f"step 1e-6 {s['step_within_1e-6']}  objective 1e-6 {s['objective_within_1e-6']}  {s['statuses']}")
+    sample = range(0, len(qps), max(1, len(qps) // 8))
+    eig = [np.linalg.eigvalsh(Hs[i]) for i in sample]
+    out["hessian_inertia_sample"] = [{"qp": i, "min_eig": float(w.min()), "negative": int((w < -1e-6).sum()),
+                                      "zero": int((np.abs(w) <= 1e-8).sum())} for i, w in zip(sample, eig)]
+    com = com_row_mask(built)
+    near = {tol: np.zeros(built.n_g, bool) for tol in (1e-6, 1e-3, 1e-2, 5e-2)}
+    per_qp = {tol: [] for tol in near}
+    for i, q in enumerate(qps):
+        lin = np.asarray(ca.DM(a_sp, q["a"]) @ q["dx"]).reshape(-1)
+        slack = np.minimum(q["uba"] - lin, lin - q["lba"])
+        for tol in near:
+            near[tol] |= slack < tol
+            per_qp[tol].append(int((slack[com] < tol).sum()))
+    out["com_rows"] = {"rows": int(com.sum()), "of_n_g": built.n_g,
+                       "ever_within": {f"{tol:g}": int(near[tol][com].sum()) for tol in near},
+                       "per_qp_mean_within": {f"{tol:g}": float(np.mean(per_qp[tol])) for tol in near}}
+    log(f"qp replay CoM rows: {out['com_rows']}")
+    return out
+
+
 def _rti_variant(spec: str) -> tuple:
     """'NAME:k=v,k=v' -> (`lg-rti-NAME_trained`, an enabled RTIConfig with those fields)."""
     name, _, body = spec.partition(":")
     kw = {}
     for item in filter(None, body.split(",")):
         k, _, v = item.partition("=")
-        kw[k] = int(v) if k == "iterations" else float(v) if k == "hessian_reg" else v
+        kw[k] = int(v) if k == "iterations" else float(v) if k in ("hessian_reg", "com_row_margin") else v
     return f"lg-rti-{name}_trained", RTIConfig(enabled=True, **kw)
 
 
@@ -469,6 +646,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rti-variants", nargs="*", default=[], metavar="NAME:K=V,...",
                     help="ours, lg-rti: more rows `lg-rti-NAME_trained`, each with RTIConfig fields K=V over the "
                          "default, e.g. sw-proj-hpipm:layout=stagewise,hessian=projected,qpsol=hpipm,iterations=6")
+    ap.add_argument("--rti-qp-replay", nargs="*", default=None, metavar="SOLVER",
+                    help="ours, lg-rti: capture the default lg-rti run's QPs and time each QP solver on them "
+                         f"(default all of {list(REPLAY_SOLVERS)}), in `qp_replay`")
+    ap.add_argument("--rti-qp-cap", type=float, default=30.0, help="seconds per solver in --rti-qp-replay")
     ap.add_argument("--lg-only", action="store_true",
                     help="only the trained-oracle LG rows (lg, lg-fallback, lg-rti): no baseline / mf cases, no probe")
     ap.add_argument("--throughput-overrides", nargs="*", default=[],
@@ -485,6 +666,15 @@ def main(argv=None) -> int:
         rti_runs += [_rti_variant(v) for v in args.rti_variants]
         res["by_knots"][str(nk)] = run(quick=args.quick, cycles=args.cycles, knots=nk, oracle_dir=oracle,
                                        cases=() if args.lg_only else CASES, rti_runs=rti_runs)
+        if args.rti_qp_replay is not None and oracle is not None:
+            cyc = args.cycles or (3 if args.quick else 8)
+            n_mod, n_large = (1, 1) if args.quick else (3, 3)
+            robot, poly = talos_robot_model(), default_polytopes()
+            # the terrains of run(): sized for its largest prediction horizon (3)
+            res["by_knots"][str(nk)]["qp_replay"] = qp_replay(
+                bench_terrains(n_mod, n_large, cyc + 3 + 1, cyc), oracle, cyc, FormulationConfig(knots_per_phase=nk),
+                SolverConfig(max_wall_time=5.0, max_iter=300 if args.quick else 500), robot, poly,
+                solvers=tuple(args.rti_qp_replay) or tuple(REPLAY_SOLVERS), cap_s=args.rti_qp_cap)
     if not args.no_plain and not args.throughput_only:
         # the peer a user would otherwise write, on the same terrains in the same run
         from benchmarks.rhp_plain import run_plain_vs_project

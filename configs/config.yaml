@@ -215,3 +215,5 @@ rti:                         # ours, lg-rti: warm-started real-time iteration fo
   layout: reference          # QP variable order: reference (the NLP's) | stagewise (pipeline.solvers.rti_qp)
   hessian: exact             # exact | projected | cost (per-stage PSD projection; both need layout stagewise)
   hessian_reg: 1.0e-6        # eigenvalue floor of the projected Hessians
+  com_rows: all              # ours: all | near (only the CoM-polytope rows within com_row_margin of their bound; layout reference)
+  com_row_margin: 0.05       # m; a dropped row the QP step violates joins and the QP is re-solved

@@ -48,11 +48,11 @@ def _lg(setting, rti=None, on_cycle=None, **kw):
                        **({"rti": rti} if rti is not None or kw.get("pass_none") else {}))
 
 
-@pytest.mark.parametrize("layout", ["reference", "stagewise"])
-def test_rti_to_convergence_reaches_the_ipopt_optimum_both_verified(setting, layout):
+@pytest.mark.parametrize("layout,com_rows", [("reference", "all"), ("stagewise", "all"), ("reference", "near")])
+def test_rti_to_convergence_reaches_the_ipopt_optimum_both_verified(setting, layout, com_rows):
     _, _, robot, poly = setting
     kept = []
-    cyc, ep, _ = _lg(setting, RTIConfig(enabled=True, iterations=12, layout=layout),
+    cyc, ep, _ = _lg(setting, RTIConfig(enabled=True, iterations=12, layout=layout, com_rows=com_rows),
                      on_cycle=lambda *a: kept.append(a) if isinstance(a[3], RTIResult) else None)
     assert ep["success"]
     assert kept and sum(r["status"] == RTI_STATUS for r in cyc) == len(kept)  # accepted after verification
@@ -119,8 +119,14 @@ def test_bad_rti_settings_fail_before_work_naming_the_field(make_cfg, tmp_path):
         RTIConfig(layout="stagewise", hessian="projected", hessian_reg=-1.0)
     with pytest.raises(ConfigError, match=r"rti\.qpsol_options.*hpipm rejects"):
         RTIConfig(layout="stagewise", qpsol="hpipm", qpsol_options={"hpipm": {"bogus": 1}})
+    with pytest.raises(ConfigError, match=r"rti\.com_rows: got 'few'; allowed: \['all', 'near'\]"):
+        RTIConfig(com_rows="few")
+    with pytest.raises(ConfigError, match=r"rti\.com_row_margin"):
+        RTIConfig(com_rows="near", com_row_margin=-0.1)
+    with pytest.raises(ConfigError, match=r"rti\.layout: got 'stagewise'; rti\.com_rows 'near'.*allowed: \['reference'\]"):
+        RTIConfig(layout="stagewise", com_rows="near")
     for bad, field in (("rti.qpsol=nope", r"rti\.qpsol"), ("rti.hessian=nope", r"rti\.hessian: got 'nope'"),
-                       ("rti.qpsol=hpipm", r"rti\.layout")):
+                       ("rti.qpsol=hpipm", r"rti\.layout"), ("rti.com_rows=nope", r"rti\.com_rows: got 'nope'")):
         cfg = make_cfg(bad, store=tmp_path / "store")
         with pytest.raises(ConfigError, match=field):
             st.run_by_name("terrains", cfg)
@@ -220,3 +226,33 @@ def test_hpipm_step_is_piqps_step_on_the_same_stagewise_qp(warm_cycle):
     assert np.abs(dz).max() > 1.0  # a real step, not a trivial one
     np.testing.assert_allclose(steps["hpipm"][0], dz, atol=1e-6 * np.abs(dz).max())
     np.testing.assert_allclose(steps["hpipm"][1], lam, atol=1e-5 * max(1.0, np.abs(lam).max()))
+
+
+def test_the_near_com_rows_qp_step_solves_the_full_qp(warm_cycle):
+    """com_rows 'near': the QP without the CoM rows far from their bound (eq. 16) returns a step
+    feasible for every row of the full QP, at the full QP's optimal value."""
+    built, p, x0, lam_g0 = warm_cycle
+    fn = rti_mod.rti_functions(built)
+    _, grad_f, g, J, H = fn["eval"](x0, p, lam_g0)
+    g = np.asarray(g).reshape(-1)
+    tight = {"piqp": {"eps_abs": 1e-10, "eps_rel": 1e-12}}
+    full_cfg = RTIConfig(enabled=True, qpsol_options=tight)
+    S = rti_mod.get_qp_solver(built, full_cfg)
+    lam_x = np.zeros(built.n_x)
+    full = rti_mod.qp_step(S, h=H, g=grad_f, a=J, lba=built.lbg - g, uba=built.ubg - g, lbx=built.lbx - x0,
+                           ubx=built.ubx - x0, x0=np.zeros_like(x0), lam_a0=lam_g0, lam_x0=lam_x)
+    assert full[4], full[3]
+    near = rti_mod.reduced_qp_step(built, replace(full_cfg, com_rows="near"), H, grad_f, J, g, x0, lam_g0, lam_x)
+    d, lam, _, status, ok, _, n_rows, _ = near
+    assert ok, status
+    com = rti_mod.com_row_mask(built)
+    assert n_rows < built.n_g - com.sum() // 2  # most CoM rows left the QP ...
+    lin = np.asarray(J @ d).reshape(-1)
+    assert np.all(lin <= built.ubg - g + 1e-7) and np.all(lin >= built.lbg - g - 1e-7)  # ... yet every row holds
+    assert np.all(d <= built.ubx - x0 + 1e-7) and np.all(d >= built.lbx - x0 - 1e-7)
+    Hd = np.asarray(H)
+    obj = lambda s: 0.5 * s @ Hd @ s + float(ca.dot(grad_f, s))  # noqa: E731
+    d_full = full[0]
+    assert np.abs(d_full).max() > 1e-3  # a real step
+    assert abs(obj(d) - obj(d_full)) <= 1e-6 * abs(obj(d_full)), (obj(d), obj(d_full))
+    assert lam.shape == (built.n_g,) and np.all(lam[com & (lam != 0)] != 0)

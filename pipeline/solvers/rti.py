@@ -18,6 +18,13 @@ With `layout: stagewise` the same steps are taken on the stage-wise form of the 
 cost`) and the stage-structured HPIPM solves the QP; the iterate is mapped back to this layout
 before the verifier.
 
+With `com_rows: near` (ours, reference layout) each QP keeps only the CoM-polytope rows (eq. 16)
+within `com_row_margin` of their bound at the current iterate, and every other row. A dropped
+row that the step violates, linearised, joins the QP and the QP is solved again, so a step is
+returned only once it is feasible for every row (a KKT point of the full QP, the dropped rows'
+multipliers zero); the cycle's verifier checks the plan against the full polytopes as for every
+other solve.
+
 The derivative functions (one SX Function for f, grad f, g, its Jacobian and the full Hessian) and
 the QP solver are built once per NLP and cached beside it, in `BuiltNLP.solvers` (shared by both
 swing-side views of one build, like the IPOPT instances).
@@ -42,6 +49,9 @@ STAGEWISE_QPSOLS = ("hpipm",)
 HPIPM_INF = 1e4  # hpipm's stand-in for an infinite bound (see _qp_options)
 RTI_STATUS = "RTI_Done"  # every QP of the fixed number of steps solved (not yet verified)
 RTI_QP_FAILED = "RTI_QP_Failed"
+COM_ROWS = ("all", "near")  # rti.com_rows: every CoM-polytope row in the QP, or those near their bound
+COM_ROW_VIOL = 1e-8  # a dropped CoM row violated by more than this at the QP step joins the QP
+COM_ROW_ROUNDS = 6  # re-solves with the violated rows added before the QP counts as failed
 
 
 def qp_step(S, **args):
@@ -90,6 +100,10 @@ class RTIConfig:
     layout: str = "reference"
     hessian: str = "exact"  # exact | projected | cost (rti_qp's docstring); all but exact need layout stagewise
     hessian_reg: float = 1e-6  # floor of the projected Hessian's eigenvalues (projected, cost)
+    # ours: the QP's CoM-polytope rows (eq. 16): all, or near (those within com_row_margin of
+    # their bound at the iterate; a violated dropped row joins and the QP is re-solved)
+    com_rows: str = "all"
+    com_row_margin: float = 0.05  # m, the CoM rows' units (unit normals in the foot frame)
 
     def __post_init__(self):
         if not isinstance(self.enabled, bool):
@@ -107,6 +121,11 @@ class RTIConfig:
         if self.hessian != "exact" and self.layout != "stagewise":
             raise ConfigError(f"rti.layout: got {self.layout!r}; rti.hessian {self.hessian!r} projects the "
                               "Hessian per stage block: allowed: ['stagewise'] (or rti.hessian 'exact')")
+        check_range("rti.com_rows", self.com_rows, choices=COM_ROWS)
+        check_range("rti.com_row_margin", self.com_row_margin, lo=0.0, hi=10.0)
+        if self.com_rows != "all" and self.layout != "reference":
+            raise ConfigError(f"rti.layout: got {self.layout!r}; rti.com_rows {self.com_rows!r} selects rows of the "
+                              "reference NLP's QP: allowed: ['reference'] (or rti.com_rows 'all')")
         if not isinstance(self.qpsol_options, dict):
             raise ConfigError(f"rti.qpsol_options: got {self.qpsol_options!r}; give a mapping of casadi "
                               f"conic options for {self.qpsol}")
@@ -182,7 +201,8 @@ def rti_functions(built) -> dict:
             "f": ca.Function("rti_f", [x, p], [f], ["x", "p"], ["f"]),
             "h_sp": H.sparsity(), "a_sp": J.sparsity(),
             "build_time": time.perf_counter() - t0,
-            "totals": {"calls": 0, "iterations": 0, "eval_time": 0.0, "qp_time": 0.0, "qp_failed": 0}}
+            "totals": {"calls": 0, "iterations": 0, "eval_time": 0.0, "qp_time": 0.0, "qp_failed": 0,
+                       "qp_rows": 0, "qp_resolves": 0}}
     return built.solvers["rti_functions"]
 
 
@@ -203,6 +223,65 @@ def get_qp_solver(built, cfg: RTIConfig):
     return built.solvers[key]
 
 
+def com_row_mask(built) -> np.ndarray:
+    """The CoM-polytope rows (eq. 16) of `built`'s constraint vector (both swing-side views share
+    the row order), cached on it."""
+    if "rti_com_rows" not in built.solvers:
+        mask = np.concatenate([np.full(n, t.startswith("com_"), bool) for t, n in built.g_tags])
+        if len(mask) != built.n_g:
+            raise ValueError(f"g_tags cover {len(mask)} rows, the NLP has {built.n_g}")
+        built.solvers["rti_com_rows"] = mask
+    return built.solvers["rti_com_rows"]
+
+
+_REDUCED_CACHE = 64  # row-set QP solvers kept per NLP (each a casadi conic, ~1 ms to build)
+
+
+def _reduced_solver(built, cfg: RTIConfig, rows: np.ndarray):
+    """(A's sparsity on `rows`, the nonzero map into the full A's, the conic) for the row set."""
+    fn = rti_functions(built)
+    cache = built.solvers.setdefault(("rti_reduced", cfg.qpsol, repr(_plain(cfg.qpsol_options))), {})
+    key = rows.tobytes()
+    if key not in cache:
+        if len(cache) >= _REDUCED_CACHE:
+            cache.pop(next(iter(cache)))
+        sub, nz = fn["a_sp"].sub(rows.tolist(), list(range(built.n_x)))
+        cache[key] = (sub, np.asarray(nz, int),
+                      ca.conic("rti_qp_rows", cfg.qpsol, {"h": fn["h_sp"], "a": sub}, _qp_options(cfg.qpsol, cfg.qpsol_options)))
+    return cache[key]
+
+
+def reduced_qp_step(built, cfg: RTIConfig, H, grad_f, J, g, x, lam_g, lam_x):
+    """qp_step with cfg.com_rows 'near': the QP on the rows other than the CoM polytopes' and the
+    CoM rows within cfg.com_row_margin of their bound at x; a dropped row the step violates (linearised, g + J dx) joins and the QP is
+    solved again. Returns qp_step's tuple with the multipliers on every row (zero on the dropped
+    ones), the rows of the last QP and the number of re-solves."""
+    com = com_row_mask(built)
+    lo, hi = built.lbg - g, built.ubg - g
+    # by slack alone: an interior point's multipliers of inactive rows are ~mu / slack, not zero
+    # (1e-5 on the smoke cycle), and an active row has slack ~0 at a converged warm start
+    keep = ~com | (np.minimum(hi, -lo) < cfg.com_row_margin)
+    Jd = ca.DM(J)
+    jac_nz = np.asarray(Jd.nonzeros())
+    for rnd in range(COM_ROW_ROUNDS):
+        rows = np.flatnonzero(keep)
+        sub, nz, S = _reduced_solver(built, cfg, rows)
+        d, la, lx, status, ok, err = qp_step(S, h=H, g=grad_f, a=ca.DM(sub, jac_nz[nz]), lba=lo[rows], uba=hi[rows],
+                                             lbx=built.lbx - x, ubx=built.ubx - x, x0=np.zeros_like(x),
+                                             lam_a0=lam_g[rows], lam_x0=lam_x)
+        if not ok:
+            return d, la, lx, status, ok, err, len(rows), rnd
+        lin = np.asarray(Jd @ d).reshape(-1)
+        viol = ~keep & ((lin > hi + COM_ROW_VIOL) | (lin < lo - COM_ROW_VIOL))
+        if not viol.any():
+            full = np.zeros(built.n_g)
+            full[rows] = la
+            return d, full, lx, status, True, "", len(rows), rnd
+        keep |= viol
+    return (None, None, None, "com_rows_not_settled", False,
+            f"dropped CoM rows still violated after {COM_ROW_ROUNDS} QPs", len(rows), COM_ROW_ROUNDS - 1)
+
+
 def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, lam_x0=None,
               iterations: int | None = None) -> RTIResult:
     """`iterations` (default cfg.iterations) full SQP steps from (x0, lam_g0, lam_x0). Never raises
@@ -213,7 +292,9 @@ def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None,
     t0 = time.perf_counter()
     try:
         fn = rti_functions(built)
-        S = get_qp_solver(built, cfg)
+        S = get_qp_solver(built, cfg) if cfg.com_rows == "all" else None
+        if cfg.com_rows != "all":
+            com_row_mask(built)
     except Exception as e:  # noqa: BLE001 - recorded outcome
         return RTIResult("build_error", False, 0, time.perf_counter() - t0, None, np.nan, None, None, True, repr(e))
     tot = fn["totals"]
@@ -228,9 +309,15 @@ def solve_rti(built, cfg: RTIConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None,
         g = np.asarray(g).reshape(-1)
         t2 = time.perf_counter()
         t_eval += t2 - t1
-        dx, new_g, new_x, status, qp_ok, err = qp_step(S, h=H, g=grad_f, a=J, lba=built.lbg - g, uba=built.ubg - g,
-                                                       lbx=built.lbx - x, ubx=built.ubx - x, x0=np.zeros_like(x),
-                                                       lam_a0=lam_g, lam_x0=lam_x)
+        if cfg.com_rows == "near":
+            dx, new_g, new_x, status, qp_ok, err, n_rows, n_re = reduced_qp_step(built, cfg, H, grad_f, J, g, x,
+                                                                                 lam_g, lam_x)
+            tot["qp_rows"] += n_rows
+            tot["qp_resolves"] += n_re
+        else:
+            dx, new_g, new_x, status, qp_ok, err = qp_step(S, h=H, g=grad_f, a=J, lba=built.lbg - g, uba=built.ubg - g,
+                                                           lbx=built.lbx - x, ubx=built.ubx - x, x0=np.zeros_like(x),
+                                                           lam_a0=lam_g, lam_x0=lam_x)
         error = err or error
         t_qp += time.perf_counter() - t2
         statuses.append(status)
