@@ -30,7 +30,7 @@ all: setup ## run every stage in dependency order (default experiment=demo), the
 	$(PY) -m pipeline.results --readme README.md $(ARGS)
 
 test: setup ## run the test suite (small configs, real solvers)
-	$(PY) -m pytest -n $(TEST_JOBS) --dist loadfile $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(TEST_JOBS) --dist loadfile --durations=20 $(PYTEST_ARGS)
 
 lint: setup ## ruff check (rules and line length in pyproject.toml)
 	$(VENV)/bin/ruff check .

@@ -11,3 +11,11 @@ def make_cfg(tmp_path):
         return compose(["experiment=smoke", f"paths.artifacts={root}", "progress=false",
                         "parallel.n_jobs=1", *overrides])
     return _make
+
+
+@pytest.fixture(scope="session")
+def smoke_store(tmp_path_factory):
+    """One smoke artifact store per test worker for the modules that only build and read the smoke
+    chain (augment, publish, rhp-report): a stage another module already ran is a cache hit there.
+    A test that corrupts, forces or counts versions keeps its own store (make_cfg)."""
+    return tmp_path_factory.mktemp("smoke") / "artifacts"

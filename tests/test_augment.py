@@ -1,6 +1,7 @@
 """The oracle's incremental training (thesis ch. 6.2.2): where recoveries start, when they rejoin,
 the smoke chain ground truth -> dataset -> O_1 -> LG rollouts -> recoveries -> O_2, and resume."""
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -56,8 +57,11 @@ def test_rejoin_needs_state_and_footstep_close_to_the_ground_truth():
     assert not rejoined(dict(row, cycle=4), ref) and not rejoined(dict(row, success=False), ref)
 
 
-def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg):
-    cfg = make_cfg()
+UPSTREAM = ("terrains", "kinematics", "ground-truth", "oracle-dataset")  # augment's inputs
+
+
+def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg, smoke_store):
+    cfg = make_cfg(store=smoke_store)
     art = st.run_by_name("augment", cfg)
     it = art.read_table("iterations")
     assert it.iteration.tolist() == [1, 2]
@@ -81,9 +85,9 @@ def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg):
 
     # lg-rollouts takes augment's train-terrain `lg` episodes of the final oracle: the same rows
     # as solving them again (timings apart)
-    reused = st.run_by_name("lg-rollouts", make_cfg("lg_rollouts.split=train", "lg_rollouts.max_terrains_per_family=-1"))
-    fresh = st.run_by_name("lg-rollouts", make_cfg("lg_rollouts.split=train", "lg_rollouts.max_terrains_per_family=-1",
-                                                    "lg_rollouts.reuse_augment=false"))
+    rollouts = ("lg_rollouts.split=train", "lg_rollouts.max_terrains_per_family=-1")
+    reused = st.run_by_name("lg-rollouts", make_cfg(*rollouts, store=smoke_store))
+    fresh = st.run_by_name("lg-rollouts", make_cfg(*rollouts, "lg_rollouts.reuse_augment=false", store=smoke_store))
     n_train = lg[lg.iteration == 1].terrain_id.nunique()
     assert reused.manifest["metrics"]["reused_augment_episodes"] == n_train > 0
     assert fresh.manifest["metrics"]["reused_augment_episodes"] == 0
@@ -114,11 +118,14 @@ def test_deterministic_columns_leave_out_every_clock_decided_column():
     assert {"success", "cycles_succeeded", "x_terminal"} <= kept["episodes"] | kept["cycles"]
 
 
-def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path):
+def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path, smoke_store):
+    fresh = st.run_by_name("augment", make_cfg(store=smoke_store))  # uninterrupted (shared smoke store)
     store = tmp_path / "killed"
+    for stage in UPSTREAM:  # the published inputs, copied (not part of the kill)
+        shutil.copytree(smoke_store / stage, store / stage, ignore=shutil.ignore_patterns(".staging"))
     cfg = make_cfg(store=store)
-    st.run_by_name("oracle-dataset", cfg)  # inputs first (published, not part of the kill)
     version = st.version_of("augment", cfg, st.registry())
+    assert st.store_of(cfg).exists("oracle-dataset", st.version_of("oracle-dataset", cfg, st.registry()))
     shards = st.store_of(cfg).staging("augment", version) / "shards"
     cmd = [sys.executable, "-m", "pipeline", "run", "augment", "experiment=smoke", f"paths.artifacts={store}",
            "progress=false", "parallel.n_jobs=1"]
@@ -136,7 +143,6 @@ def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path):
     stats = resumed.manifest["tasks"]
     assert stats["lg_iter_1"]["ran"] == 0 and stats["lg_iter_1"]["reused"] == stats["lg_iter_1"]["tasks"]
     assert stats["recovery_iter_1"]["reused"] >= n_rec
-    fresh = st.run_by_name("augment", make_cfg(store=tmp_path / "fresh"))
     pd.testing.assert_frame_equal(resumed.read_table("iterations"), fresh.read_table("iterations"))
     np.testing.assert_array_equal(np.stack(resumed.read_table("dataset").outputs),
                                   np.stack(fresh.read_table("dataset").outputs))

@@ -22,11 +22,11 @@ BLOCKED = ("pandas", "pyarrow", "torch", "sklearn", "hydra", "omegaconf", "jobli
 
 
 @pytest.fixture(scope="module")
-def release(tmp_path_factory):
+def release(smoke_store):
     """The smoke release (publish and everything upstream of it), built once for this module."""
     from pipeline.config import compose
 
-    root = tmp_path_factory.mktemp("planner") / "artifacts"
+    root = smoke_store
     cfg = compose(["experiment=smoke", f"paths.artifacts={root}", "progress=false", "parallel.n_jobs=2",
                    "publish.name=test-release"])
     art = st.run_by_name("publish", cfg)

@@ -6,8 +6,8 @@ from pipeline import stage as st
 from pipeline.kinematics.polytopes import POLYTOPE_NAMES, KinematicPolytopes
 
 
-def test_rollouts_and_report(make_cfg):
-    cfg = make_cfg("parallel.n_jobs=2")
+def test_rollouts_and_report(make_cfg, smoke_store):
+    cfg = make_cfg("parallel.n_jobs=2", store=smoke_store)
     report = st.run_by_name("rhp-report", cfg)  # produces kinematics, terrains, rollouts first
     store = st.store_of(cfg)
     ro = store.load("rollouts", report.manifest["inputs"]["rollouts"], verify=True)
@@ -53,10 +53,10 @@ def test_rollouts_and_report(make_cfg):
     assert big.cycles == int(cycles[(cycles.family == "large") & cycles.in_window.fillna(False)].shape[0])
 
 
-def test_trajectories_explain_themselves(make_cfg):
+def test_trajectories_explain_themselves(make_cfg, smoke_store):
     """eq. 17 residuals rebuilt from trajectories.parquet alone (pyarrow + numpy, no project code)."""
     import pyarrow.parquet as pq
-    cfg = make_cfg()
+    cfg = make_cfg(store=smoke_store)
     ro = st.run_by_name("rollouts", cfg)
     t = pq.read_table(ro.file("trajectories.parquet")).to_pylist()
     assert t
