@@ -453,9 +453,9 @@ REPLAY_SOLVERS = {
     "osqp-warm": ("osqp", {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 20000, "polish": True, "verbose": False}}),
     "proxqp-warm": ("proxqp", {"proxqp": {"eps_abs": 1e-8}}),
     "highs": ("highs", {}),
-    # the same QPs made strongly convex, H + 200 I (200 > the most negative eigenvalue seen, 161):
-    # whether an active-set solver is fast once convexity is not the obstacle (a modified QP, its
-    # step not compared with the reference)
+    # the same QPs shifted, H + 200 I (convex on most of them: the sampled QPs' most negative
+    # eigenvalues are -0.4 to -370, see hessian_inertia_sample): whether an active-set solver is
+    # fast once convexity is not the obstacle (a modified QP, its step not compared)
     "piqp-shift200": ("piqp", {}, 200.0),
     "qpoases-sparse-shift200": ("qpoases", {"printLevel": "none", "sparse": True}, 200.0),
     "daqp-shift200": ("daqp", {}, 200.0),
