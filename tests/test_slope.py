@@ -109,6 +109,24 @@ def test_large_slope_table_scores_windows_per_orientation_and_run():
     assert tab.loc[("pitch-up", "all"), "lg PS0 (test)"] == "-"  # its window never reached
     assert tab.loc[("lateral-outward", "(23.0, 26.0]"), "lg PS0 (test)"] == "0/1"
     assert LARGE_SLOPE_HEADING in large_slope_markdown(tab.reset_index(), 0.3, 0.7)
+    sized = ep[ep.family == "large"].assign(variant=["n120", "n30", "n120", "n30", "n30"])
+    assert list(large_slope_table(sized, slopes).columns[3:]) == ["n30 (test)", "n120 (test)"]  # by size, not text
+
+
+def test_large_slope_section_states_the_shortest_single_support_on_the_patch():
+    from pipeline.rhp.report import large_slope_section
+
+    th = np.deg2rad(24.0)
+    patches = pd.DataFrame({"terrain_id": ["a"], "patch_index": [2], "large_slope": [True], "side": ["L"],
+                            "tilt_angle": [th], "normal": [[0.0, np.sin(th), np.cos(th)]]})
+    ep = pd.DataFrame({"terrain_id": ["a"], "family": ["large"], "method": ["lg"], "prediction_steps": [0],
+                       "split": "test", "success": True, "window_reached": True, "window_success": True,
+                       "window_online_success": True})
+    form = {"mu": 0.3, "single_support": [0.7, 1.2], "steep_single_support": None}
+    assert "single support of 0.7 s" in large_slope_section(ep, patches, form)
+    steep = large_slope_section(ep, patches, dict(form, steep_single_support=0.3))
+    assert "single support of 0.3 s" in steep
+    assert f"{downhill_velocity_change(th, 0.3, 0.3):.2f}" in steep
 
 
 def _two_step_plan(cfg, steep_axis, steep_deg):

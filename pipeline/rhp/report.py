@@ -13,6 +13,8 @@ episodes that failed in the approach (before the window) are counted apart.
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 
@@ -115,6 +117,10 @@ def run_label(episodes: pd.DataFrame) -> pd.Series:
     return base + " (" + episodes.split.astype(str) + ")"
 
 
+def _natural(label: str) -> list:
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", label)]
+
+
 def large_slope_table(episodes: pd.DataFrame, slopes: pd.DataFrame) -> pd.DataFrame:
     """Large-slope windows (ch. 7.4 scoring) per run, by the large patch's orientation and tilt band:
     `slopes` from pipeline.terrain.slope.large_slopes. Rows: orientation x band with the friction
@@ -125,7 +131,7 @@ def large_slope_table(episodes: pd.DataFrame, slopes: pd.DataFrame) -> pd.DataFr
         return pd.DataFrame()
     ep = ep.merge(slopes, on="terrain_id", how="left").assign(run=lambda d: run_label(d))
     ep["band"] = pd.cut(ep.large_tilt_deg, TILT_BANDS, include_lowest=True).astype(str)
-    runs = sorted(ep.run.unique())
+    runs = sorted(ep.run.unique(), key=_natural)  # n30 before n120
 
     def row(orient, band, g):
         out = {"orientation": orient, "tilt_deg": band, "dv_min": f"{g.large_dv_min.min():.2f}-{g.large_dv_min.max():.2f}"}
@@ -155,12 +161,15 @@ def large_slope_markdown(tab: pd.DataFrame, mu: float, single_support_s: float) 
 
 def large_slope_section(episodes: pd.DataFrame, patches: pd.DataFrame, formulation: dict) -> str:
     """The 'Large slopes by orientation' section for these episodes ('' without large ones);
-    `formulation`: the rollouts' formulation config (mu, single_support)."""
+    `formulation`: the rollouts' formulation config (mu, single_support, steep_single_support: the
+    shortest single support on a patch steeper than atan(mu) when set, the only ones dv_min > 0)."""
     from pipeline.terrain.slope import large_slopes
 
     if not (episodes.family == "large").any():
         return ""
-    mu, t_ss = float(formulation["mu"]), float(list(formulation["single_support"])[0])
+    steep = formulation.get("steep_single_support")
+    mu = float(formulation["mu"])
+    t_ss = float(steep) if steep is not None else float(list(formulation["single_support"])[0])
     return large_slope_markdown(large_slope_table(episodes, large_slopes(patches, mu, t_ss)), mu, t_ss)
 
 
