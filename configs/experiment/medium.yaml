@@ -12,6 +12,12 @@ terrain:
   large_last_step: 7   # left at cycle 9, the last of rhp.max_cycles 10 (thesis ch. 7.4 window)
 formulation:
   knots_per_phase: 8   # thesis ch. 7
+  # ours: a single support on a patch steeper than atan(mu) may last 0.3 s (thesis: 0.7 s for
+  # every swing): eq. 18 makes the CoM slide downhill for the whole swing, and on lateral-outward
+  # patches past ~19 deg no 0.7 s plan exists. Measured on the 300 large train terrains
+  # (docs/results/medium/ground-truth--steep-single-support): 269/300 windows vs 240/300. It never
+  # applies on moderate patches (all below atan(mu)).
+  steep_single_support: 0.3
 rhp:
   max_cycles: 10
 ground_truth:
