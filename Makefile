@@ -133,7 +133,7 @@ rhp-diagnosis: setup ## stage: failure anatomy (solver vs not found) and the per
 # --- benchmarks (JSON under artifacts/bench/; BENCH_ARGS pass through) ---
 BENCH_ARGS ?=
 BENCHES := bench-rhp bench-plain bench-solvers bench-feasibility bench-oracle bench-planner bench-sim bench-gait \
-	bench-gait-search gait-heldout
+	bench-gait-search gait-heldout bench-release
 .PHONY: bench $(BENCHES)
 bench: $(BENCHES) ## run every benchmark (after make all: bench-sim and bench-planner read the store)
 
@@ -155,6 +155,9 @@ bench-oracle: setup ## benchmark: numpy oracle inference per call (BENCH_ARGS="-
 
 bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets
 	$(PY) -m benchmarks.planner --out artifacts/bench/planner.json $(BENCH_ARGS)
+
+bench-release: setup ## benchmark: releases on fresh terrains through Planner.plan_episode, lg / lg-fallback / baseline (BENCH_ARGS="--release releases/demo --release <store>/publish")
+	$(PY) -m benchmarks.release_fresh --out artifacts/bench/release_fresh.json $(or $(BENCH_ARGS),--release releases/demo --jobs 2)
 
 bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)
 	$(PY) -m benchmarks.sim --out artifacts/bench/sim.json $(BENCH_ARGS)

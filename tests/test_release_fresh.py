@@ -1,0 +1,35 @@
+"""benchmarks.release_fresh: fresh terrains (deterministic, windows inside the episode) and one
+episode through the shipped release, scored from its own cycles."""
+import numpy as np
+import pytest
+
+from benchmarks.release_fresh import episode, fresh_terrains, parse_mode, summarise
+
+
+def _vertices(ts):
+    return np.concatenate([np.concatenate([p.vertices.ravel() for p in t.patches]) for t in ts])
+
+
+def test_fresh_terrains_are_deterministic_and_their_windows_fit():
+    a, b = fresh_terrains(3, 6, seed=5), fresh_terrains(3, 6, seed=5)
+    assert np.array_equal(_vertices(a), _vertices(b))
+    assert not np.array_equal(_vertices(a), _vertices(fresh_terrains(3, 6, seed=6)))
+    large = [t for t in a if t.family == "large"]
+    assert len(large) == 3 and len(a) == 6
+    assert all(2 <= t.large_step and t.large_step + 2 <= 6 - 1 for t in large)  # left inside the episode
+    assert len({t.terrain_id for t in a}) == 6 and all(t.terrain_id.startswith("fresh-") for t in a)
+
+
+@pytest.mark.parametrize("bad", ["lg:2", "baseline:x", "mf2", "lg-wide"])
+def test_bad_mode_is_refused_naming_the_allowed_ones(bad):
+    with pytest.raises(SystemExit, match="allowed: lg, lg-fallback, baseline"):
+        parse_mode(bad)
+
+
+def test_episode_scores_its_own_cycles():
+    t = next(t for t in fresh_terrains(1, 5, seed=5) if t.family == "large")
+    row = episode("releases/demo", t, "baseline", 5)
+    assert row["cycles_planned"] >= row["cycles_ok"] and len(row["cycle_times"]) == row["cycles_planned"]
+    assert row["crossed"] == (row["cycles_ok"] >= t.large_step + 3)
+    s = summarise([row])["releases/demo"]["baseline"]["large"]
+    assert s["terrains"] == 1 and s["crossed"] == int(row["crossed"])
