@@ -146,6 +146,20 @@ def _store(tmp_path: Path) -> Path:
             }
         )
     )
+    fam = lambda large, moderate: {"large": {"crossed": large, "terrains": 12},  # noqa: E731
+                                   "moderate": {"all_cycles": moderate, "terrains": 12}}
+    (bench / "release_fresh.json").write_text(
+        json.dumps(
+            {
+                "benchmark": "release_fresh",
+                "created_at": "2026-12-24T08:00:00+00:00",
+                "git": {"commit": "fedcba9876543210", "dirty": False},
+                "machine": {"cores": 2, "cpu": "AMD EPYC"},
+                "results": {"releases": {"releases/demo": "demo"}, "terrains_per_family": 12,
+                            "summary": {"releases/demo": {"lg": fam(2, 10), "baseline": fam(8, 12)}}},
+            }
+        )
+    )
     return root
 
 
@@ -167,7 +181,10 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     # the bench JSON: its commit, machine and headline times
     assert "| 2026-12-22 | 98765432+dirty | 2 cores, AMD EPYC |" in text
     assert "import 0.560 s; load 0.140 s; later cycle median 0.070 s" in text
+    assert "releases/demo: lg large 2/12, moderate 10/12, baseline large 8/12, moderate 12/12" in text
     rows = {r[0]: r for r in head}
+    fresh = rows["release demo on 12 fresh large terrains: past the large patch, lg, baseline (Planner.plan_episode)"]
+    assert fresh[1] == "2/12, 8/12"
     base = rows["baseline, 1 prediction step, moderate: episodes succeeded %"]
     assert base[1] == "83.3 (6 episodes)" and base[2] == "100.0"
     # the figure link resolves from the rendered file's folder

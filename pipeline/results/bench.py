@@ -67,6 +67,9 @@ def bench_summary(name: str, res: dict) -> str:
             acc = m.get("test_accuracy", m.get("accuracy"))
             parts.append(f"{g}: same gait {fmt(100 * num(acc), 0)} %" if acc is not None else g)
         return "; ".join(parts)
+    if name == "release_fresh" and isinstance(res.get("summary"), dict):
+        return "; ".join(f"{rel}: " + ", ".join(f"{m} {c}" for m, c in release_fresh_counts(modes))
+                         for rel, modes in res["summary"].items())
     if name == "oracle" and isinstance(res.get("oracles"), list):
         return "; ".join(
             f"{o.get('family', '?')}: predict median {1e6 * num(o['predict_single']['median']):.0f} us"
@@ -74,6 +77,16 @@ def bench_summary(name: str, res: dict) -> str:
             if isinstance(o.get("predict_single"), dict)
         )
     return _keys(res)
+
+
+def release_fresh_counts(modes: dict) -> list[tuple[str, str]]:
+    """(mode, "large k/n, moderate k/n") of one release in the bench-release summary."""
+    out = []
+    for mode, d in modes.items():
+        lg, md = d.get("large", {}), d.get("moderate", {})
+        out.append((mode, f"large {lg.get('crossed', '?')}/{lg.get('terrains', '?')}, "
+                          f"moderate {md.get('all_cycles', '?')}/{md.get('terrains', '?')}"))
+    return out
 
 
 def _keys(res) -> str:

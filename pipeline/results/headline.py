@@ -136,6 +136,18 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
                 "validate-gait",
             ]
         )
+    rf = bench.get("release_fresh", {}).get("results", {})
+    for rel, modes in (rf.get("summary") or {}).items():
+        large = {m: d.get("large", {}) for m, d in modes.items()}
+        rows.append(
+            [
+                f"release {rf.get('releases', {}).get(rel, rel)} on {rf.get('terrains_per_family')} fresh large "
+                f"terrains: past the large patch, " + ", ".join(large) + " (Planner.plan_episode)",
+                ", ".join(f"{d.get('crossed')}/{d.get('terrains')}" for d in large.values()),
+                "-",
+                "bench-release",
+            ]
+        )
     pl = bench.get("planner", {}).get("results", {})
     if pl:
         rows.append(
