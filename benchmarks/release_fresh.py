@@ -112,9 +112,13 @@ def main(argv=None) -> int:
         parse_mode(m)
     from pipeline.planner import Planner
 
-    names = {}
+    names, info = {}, {}
     for rel in a.release:  # every hash checked before any work
-        names[rel] = Planner.load(rel).name or Path(rel).name
+        man = Planner.load(rel).manifest
+        names[rel] = man.get("name") or Path(rel).name
+        info[names[rel]] = {k: man.get(k) for k in ("created_at", "git", "lineage")}
+    if len(set(names.values())) != len(names):
+        raise SystemExit(f"--release: two releases share a name ({sorted(names.values())}); publish them under their own")
     terrains = fresh_terrains(a.terrains, a.cycles, a.seed)
     jobs = [(rel, t, m) for rel in a.release for t in terrains for m in a.modes]
     from joblib import Parallel, delayed
@@ -123,8 +127,10 @@ def main(argv=None) -> int:
     rows = list(tqdm(Parallel(n_jobs=a.jobs, return_as="generator")(delayed(episode)(rel, t, m, a.cycles)
                                                                     for rel, t, m in jobs),
                      total=len(jobs), desc="episodes", file=sys.stderr))
+    for r in rows:  # keyed by the release's name: the JSON names no local path
+        r["release"] = names[r["release"]]
     summary = summarise(rows)
-    results = {"releases": names, "seed": a.seed, "terrains_per_family": a.terrains, "cycles": a.cycles,
+    results = {"releases": info, "seed": a.seed, "terrains_per_family": a.terrains, "cycles": a.cycles,
                "modes": a.modes, "summary": summary, "episodes": rows, "table_md": table(summary, a.terrains)}
     out = Path(a.out)
     path = write_bench(out.stem, results, out.parent)

@@ -31,5 +31,5 @@ def test_episode_scores_its_own_cycles():
     row = episode("releases/demo", t, "baseline", 5)
     assert row["cycles_planned"] >= row["cycles_ok"] and len(row["cycle_times"]) == row["cycles_planned"]
     assert row["crossed"] == (row["cycles_ok"] >= t.large_step + 3)
-    s = summarise([row])["releases/demo"]["baseline"]["large"]
+    s = summarise([row])["releases/demo"]["baseline"]["large"]  # keyed by what the rows name
     assert s["terrains"] == 1 and s["crossed"] == int(row["crossed"])

@@ -155,8 +155,8 @@ def _store(tmp_path: Path) -> Path:
                 "created_at": "2026-12-24T08:00:00+00:00",
                 "git": {"commit": "fedcba9876543210", "dirty": False},
                 "machine": {"cores": 2, "cpu": "AMD EPYC"},
-                "results": {"releases": {"releases/demo": "demo"}, "terrains_per_family": 12,
-                            "summary": {"releases/demo": {"lg": fam(2, 10), "baseline": fam(8, 12)}}},
+                "results": {"releases": {"demo": {"created_at": "2026-12-23"}}, "terrains_per_family": 12,
+                            "summary": {"demo": {"lg": fam(2, 10), "baseline": fam(8, 12)}}},
             }
         )
     )
@@ -181,7 +181,7 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     # the bench JSON: its commit, machine and headline times
     assert "| 2026-12-22 | 98765432+dirty | 2 cores, AMD EPYC |" in text
     assert "import 0.560 s; load 0.140 s; later cycle median 0.070 s" in text
-    assert "releases/demo: lg large 2/12, moderate 10/12, baseline large 8/12, moderate 12/12" in text
+    assert "demo: lg large 2/12, moderate 10/12, baseline large 8/12, moderate 12/12" in text
     rows = {r[0]: r for r in head}
     fresh = rows["release demo on 12 fresh large terrains: past the large patch, lg, baseline (Planner.plan_episode)"]
     assert fresh[1] == "2/12, 8/12"

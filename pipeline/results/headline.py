@@ -141,7 +141,7 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
         large = {m: d.get("large", {}) for m, d in modes.items()}
         rows.append(
             [
-                f"release {rf.get('releases', {}).get(rel, rel)} on {rf.get('terrains_per_family')} fresh large "
+                f"release {rel} on {rf.get('terrains_per_family')} fresh large "
                 f"terrains: past the large patch, " + ", ".join(large) + " (Planner.plan_episode)",
                 ", ".join(f"{d.get('crossed')}/{d.get('terrains')}" for d in large.values()),
                 "-",
