@@ -14,8 +14,8 @@ formulation:
   knots_per_phase: 8   # thesis ch. 7
   # ours: a single support on a patch steeper than atan(mu) may last 0.3 s (thesis: 0.7 s for
   # every swing): eq. 18 makes the CoM slide downhill for the whole swing, and on lateral-outward
-  # patches past ~19 deg no 0.7 s plan exists. Measured on the 300 large train terrains
-  # (docs/results/medium/ground-truth--steep-single-support): 269/300 windows vs 240/300. It never
+  # patches past ~19 deg the ground truth finds no 0.7 s plan. Measured on the 300 large train terrains
+  # (docs/results/medium/ground-truth, -thesis-bounds beside it): 269/300 windows vs 240/300. It never
   # applies on moderate patches (all below atan(mu)).
   steep_single_support: 0.3
 rhp:
