@@ -217,6 +217,7 @@ def test_cli_writes_the_file_and_the_readme_block(tmp_path):
         "| baseline, 1 prediction step, moderate: episodes succeeded % | 83.3 (6 episodes) | 100.0 |"
         in r
     )
+    assert "| release demo on 12 fresh large terrains: past the large patch, lg, baseline (Planner.plan_episode) | 2/12, 8/12 | - |" in r
     other = tmp_path / "OTHER.md"
     other.write_text("no markers\n")
     assert update_readme(other, []) is False and other.read_text() == "no markers\n"

@@ -67,7 +67,7 @@ def bench_summary(name: str, res: dict) -> str:
             acc = m.get("test_accuracy", m.get("accuracy"))
             parts.append(f"{g}: same gait {fmt(100 * num(acc), 0)} %" if acc is not None else g)
         return "; ".join(parts)
-    if name == "release_fresh" and isinstance(res.get("summary"), dict):
+    if name.startswith("release_fresh") and isinstance(res.get("summary"), dict):
         return "; ".join(f"{rel}: " + ", ".join(f"{m} {c}" for m, c in release_fresh_counts(modes))
                          for rel, modes in res["summary"].items())
     if name == "oracle" and isinstance(res.get("oracles"), list):

@@ -91,7 +91,8 @@ def update_readme(
     text = readme.read_text()
     if BEGIN not in text or END not in text:
         return False
-    rows = [r[:3] for r in head[:8]]
+    # the first rows, and how the published releases plan terrains nobody trained on (bench-release)
+    rows = [r[:3] for r in head[:8]] + [r[:3] for r in head[8:] if r[3] == "bench-release"]
     block = table(["result", "ours", "thesis"], rows) if rows else ["No results rendered yet."]
     block += [
         "",
