@@ -144,5 +144,8 @@ def test_killed_augment_resumes_at_its_iteration_and_shard(make_cfg, tmp_path, s
     assert stats["lg_iter_1"]["ran"] == 0 and stats["lg_iter_1"]["reused"] == stats["lg_iter_1"]["tasks"]
     assert stats["recovery_iter_1"]["reused"] >= n_rec
     pd.testing.assert_frame_equal(resumed.read_table("iterations"), fresh.read_table("iterations"))
-    np.testing.assert_array_equal(np.stack(resumed.read_table("dataset").outputs),
-                                  np.stack(fresh.read_table("dataset").outputs))
+    # the killed run's recoveries were solved in another process: IPOPT / MUMPS agree with the
+    # uninterrupted run to rounding there (1e-13 seen on a clean clone), not bit for bit
+    fresh_rows, resumed_rows = fresh.read_table("dataset"), resumed.read_table("dataset")
+    assert len(resumed_rows) == len(fresh_rows)
+    np.testing.assert_allclose(np.stack(resumed_rows.outputs), np.stack(fresh_rows.outputs), rtol=1e-9, atol=1e-12)
