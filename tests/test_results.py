@@ -55,6 +55,12 @@ def _csv(rows, cols) -> str:
     return buf.getvalue()
 
 
+def _bench_json(path, created_at: str, git: dict, results: dict) -> None:
+    """A benchmark JSON as benchmarks.common.write_bench lays it out."""
+    path.write_text(json.dumps({"benchmark": path.stem, "created_at": created_at, "git": git,
+                                "machine": {"cores": 2, "cpu": "AMD EPYC"}, "results": results}))
+
+
 def _store(tmp_path: Path) -> Path:
     root = tmp_path / "store"
     success = [
@@ -135,31 +141,13 @@ def _store(tmp_path: Path) -> Path:
     )
     bench = root / "bench"
     bench.mkdir()
-    (bench / "planner.json").write_text(
-        json.dumps(
-            {
-                "benchmark": "planner",
-                "created_at": "2026-12-22T10:00:00+00:00",
-                "git": {"commit": "9876543210fedcba", "dirty": True},
-                "machine": {"cores": 2, "cpu": "AMD EPYC"},
-                "results": {"import_s": 0.56, "load_s": 0.14, "later_plan_cycle_median_s": 0.07},
-            }
-        )
-    )
+    _bench_json(bench / "planner.json", "2026-12-22T10:00:00+00:00", {"commit": "9876543210fedcba", "dirty": True},
+                {"import_s": 0.56, "load_s": 0.14, "later_plan_cycle_median_s": 0.07})
     fam = lambda large, moderate: {"large": {"crossed": large, "terrains": 12},  # noqa: E731
                                    "moderate": {"all_cycles": moderate, "terrains": 12}}
-    (bench / "release_fresh.json").write_text(
-        json.dumps(
-            {
-                "benchmark": "release_fresh",
-                "created_at": "2026-12-24T08:00:00+00:00",
-                "git": {"commit": "fedcba9876543210", "dirty": False},
-                "machine": {"cores": 2, "cpu": "AMD EPYC"},
-                "results": {"releases": {"demo": {"created_at": "2026-12-23"}}, "terrains_per_family": 12,
-                            "summary": {"demo": {"lg": fam(2, 10), "baseline": fam(8, 12)}}},
-            }
-        )
-    )
+    _bench_json(bench / "release_fresh.json", "2026-12-24T08:00:00+00:00", {"commit": "fedcba9876543210", "dirty": False},
+                {"releases": {"demo": {"created_at": "2026-12-23"}}, "terrains_per_family": 12,
+                 "summary": {"demo": {"lg": fam(2, 10), "baseline": fam(8, 12)}}})
     return root
 
 
