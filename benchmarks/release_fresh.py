@@ -52,6 +52,7 @@ _PLANNERS: dict = {}
 def episode(release: str, terrain, mode: str, cycles: int) -> dict:
     """One episode of `mode` on `terrain` through the release's Planner."""
     from pipeline.planner import Planner
+    from pipeline.rhp.records import large_slope_window
 
     if release not in _PLANNERS:
         _PLANNERS[release] = Planner.load(release)
@@ -60,7 +61,8 @@ def episode(release: str, terrain, mode: str, cycles: int) -> dict:
     rows = list(planner.plan_episode(terrain, n_cycles=cycles, mode=name, prediction_steps=ps))
     ok = [bool(r.success and r.verified) for r in rows]
     n_ok = next((i for i, v in enumerate(ok) if not v), len(ok))
-    need = cycles if terrain.large_step is None else terrain.large_step + 3  # cycles 0..large_step+2
+    win = large_slope_window(terrain.large_step, 1, cycles)  # thesis ch. 7.4: ends at the cycle leaving it
+    need = cycles if win is None else win[1] + 1
     return {"release": release, "mode": mode, "terrain_id": terrain.terrain_id, "family": terrain.family,
             "large_step": terrain.large_step, "cycles_planned": len(rows), "cycles_ok": n_ok,
             "crossed": n_ok >= need, "cycle_times": [float(r.solve_time) for r in rows],
@@ -84,8 +86,9 @@ def summarise(rows: list) -> dict:
     return out
 
 
-def table(summary: dict, n: int) -> str:
-    lines = ["| release | mode | large: past the large patch | moderate: every cycle | cycle median / p90 [s], all cycles |",
+def table(summary: dict) -> str:
+    lines = ["| release | mode | large: past the large patch | moderate: every cycle | "
+             "large: cycle median / p90 [s], all cycles |",
              "|---|---|---|---|---|"]
     for rel, modes in summary.items():
         for mode, d in modes.items():
@@ -131,7 +134,7 @@ def main(argv=None) -> int:
         r["release"] = names[r["release"]]
     summary = summarise(rows)
     results = {"releases": info, "seed": a.seed, "terrains_per_family": a.terrains, "cycles": a.cycles,
-               "modes": a.modes, "summary": summary, "episodes": rows, "table_md": table(summary, a.terrains)}
+               "modes": a.modes, "summary": summary, "episodes": rows, "table_md": table(summary)}
     out = Path(a.out)
     path = write_bench(out.stem, results, out.parent)
     print(results["table_md"])
