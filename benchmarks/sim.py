@@ -318,6 +318,9 @@ def main(argv=None) -> int:
     ap.add_argument("--realtime-factor", type=float, default=1.0, help="simulated s per wall-clock s")
     ap.add_argument("--realtime-budget", type=float, default=-1.0,
                     help="s: a plan must also be ready this long after its request (the authors' cap 0.8); -1 off")
+    ap.add_argument("--realtime-feedback", default=None,
+                    help="with --realtime: the measured quantities whose offset at a cycle's start is carried to "
+                         "the next ('none': the prediction; default pipeline.sim.realtime.REALTIME_FEEDBACK)")
     ap.add_argument("--terrain-change", type=int, default=-1,
                     help="with --realtime: each terrain once more with the patch two steps ahead re-tilted at "
                          "the start of this cycle (-1: off)")
@@ -350,6 +353,10 @@ def main(argv=None) -> int:
     from pipeline.sim.online import FEEDBACK, check_feedback
     feedbacks = [check_feedback([] if t == "none" else [x for x in t.split(",") if x]) for t in
                  (args.feedback or [",".join(FEEDBACK)])]  # checked before any work
+    from pipeline.sim.realtime import REALTIME_FEEDBACK
+    rt_feedback = check_feedback(REALTIME_FEEDBACK if args.realtime_feedback is None else
+                                 [] if args.realtime_feedback == "none" else
+                                 [x for x in args.realtime_feedback.split(",") if x])
     online = []
     if args.online:
         online, release = _online_runs(args.plans, sources, plans, fams, args.episodes, args.split,
@@ -361,7 +368,7 @@ def main(argv=None) -> int:
             if fam != "flat" and terr.terrain_id not in seen:
                 seen.add(terr.terrain_id)
                 terrs.append((fam, terr))
-        realtime = _realtime_runs(args.plans, terrs, args.online_methods.split(","), feedbacks[0],
+        realtime = _realtime_runs(args.plans, terrs, args.online_methods.split(","), rt_feedback,
                                   args.online_cycles, args.realtime_factor,
                                   None if args.realtime_budget <= 0 else args.realtime_budget,
                                   None if args.terrain_change < 0 else args.terrain_change)
@@ -378,6 +385,7 @@ def main(argv=None) -> int:
                           "latency": "none (the simulation waits while the planner solves)"} if args.online else None,
                "realtime": {"factor": args.realtime_factor, "budget_s": args.realtime_budget,
                             "terrain_change_cycle": args.terrain_change, "methods": args.online_methods.split(","),
+                            "feedback": list(rt_feedback),
                             "note": "planner in its own process; a plan not ready when its cycle ends is late"}
                if args.realtime else None}
     rows = {}

@@ -136,6 +136,7 @@ validate:                    # Talos whole-body validation in PyBullet (pipeline
   realtime: false
   realtime_factor: 1.0       # simulated seconds per wall-clock second
   realtime_budget_s: -1.0    # > 0: also ready this long after the request (the authors' cap: 0.8); -1: off
+  realtime_feedback: [com, com_vel, feet]  # offsets carried from a cycle's start to the next (not L: its roll flips every step)
   terrain_change: false      # ours (needs realtime): once more with the patch two steps ahead re-tilted mid-episode
   terrain_change_cycle: 2    # at the start of this cycle
   thresholds: {fall_base_height: 0.45, fall_tilt_deg: 45.0, com_rms_max: 0.05, landing_error_max: 0.05, mu: 0.3}

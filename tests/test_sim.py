@@ -461,6 +461,37 @@ def test_realtime_loop_counts_a_withheld_plan_late():
     assert pred["cycles_late"] == 1 and pred["steps_landed"] == 2 and not pred["fell"]
 
 
+def test_realtime_start_walks_the_fitted_footstep_and_carries_no_angular_momentum_offset():
+    """pipeline.sim.realtime.predicted_start: the swing foot is where the simulator sends it (the
+    planned footstep fitted inside its patch by SimConfig's landing margins, as plan_from_rows
+    does), not the planned point on the patch edge; the CoM offset at the cycle's start is carried,
+    the angular momentum's is not (REALTIME_FEEDBACK), and the stance foot is the measured sole."""
+    from pipeline.sim.plan import fit_footstep
+    from pipeline.sim.realtime import REALTIME_FEEDBACK, predicted_start
+
+    assert "L" not in REALTIME_FEEDBACK and "com" in REALTIME_FEEDBACK
+    terr = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=4), "flat", "flat-rt", np.random.default_rng(0))
+    patch = terr.patches[2]
+    loc = (patch.vertices - patch.center) @ patch.rotation
+    edge = patch.center + patch.rotation @ np.array([0.0, loc[:, 1].min() + 0.01, 0.0])  # 1 cm inside a side edge
+    x_plan = np.r_[0.1, 0.0, 0.75, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    nxt = {"x": x_plan + 0.05, "feet": {"L": edge, "R": np.array([0.0, -0.1, 0.0])}, "foot_patch": {"L": 2, "R": 1},
+           "step": 1}
+    meas = {"com": x_plan[:3] + [0.02, -0.01, 0.0], "com_vel": x_plan[3:6], "L": np.array([1.5, 2.0, 0.0]),
+            "soles": {"L": np.array([0.0, 0.1, 0.0]), "R": np.array([0.01, -0.12, 0.0])}}
+    st = predicted_start(meas, x_plan, nxt, terr, landing_margin=(0.01, 0.01))
+    target = fit_footstep(edge, patch, margin=(0.01, 0.01))
+    assert np.linalg.norm(target - edge) > 0.05  # the sole box 1 cm inside: the footstep moved 6.5 cm in
+    np.testing.assert_allclose(st["feet"]["L"], target, atol=2e-3)
+    np.testing.assert_allclose(st["x"][:3], nxt["x"][:3] + [0.02, -0.01, 0.0])
+    np.testing.assert_allclose(st["x"][6:], nxt["x"][6:])  # L: the prediction's
+    np.testing.assert_allclose(st["feet"]["R"][:2], [0.01, -0.12], atol=2e-3)
+    off = predicted_start(meas, x_plan, nxt, terr, landing_margin=-1.0)  # fit off: only onto the patch plane
+    np.testing.assert_allclose(off["feet"]["L"], edge, atol=2e-3)
+    withL = predicted_start(meas, x_plan, nxt, terr, feedback=("com", "L"), landing_margin=-1.0)
+    np.testing.assert_allclose(withL["x"][6:], nxt["x"][6:] + [1.5, 2.0, 0.0])
+
+
 def test_retilted_patch_moves_in_the_scene_and_in_the_planners_terrain_at_the_same_step():
     """pipeline.sim.terrain_change: at the start of cycle 0 the patch two steps ahead (4) is
     re-tilted; the PyBullet box's top face passes through the new vertices, and the planner's
@@ -513,6 +544,8 @@ def test_realtime_config_is_checked_before_work():
         ValidateConfig(realtime=True, online_methods=["baseline"], realtime_budget_s=0.0)
     with pytest.raises(ConfigError, match="validate.realtime_factor"):
         ValidateConfig(realtime=True, online_methods=["baseline"], realtime_factor=0.0)
+    with pytest.raises(ConfigError, match="validate.realtime_feedback: got .*'angular'.*allowed"):
+        ValidateConfig(realtime=True, online_methods=["baseline"], realtime_feedback=["com", "angular"])
     assert ValidateConfig(realtime=True, online_methods=["baseline"], terrain_change=True).realtime
 
 

@@ -8,8 +8,9 @@ the duration of the motion being executed):
 1. cycle 0 is planned before the clock starts (the robot stands still until then);
 2. at the start of cycle i the planner process is sent the state it plans cycle i+1 from: the
    measured state at the start of cycle i plus the plan (`predicted_start`: cycle i's predicted
-   end state shifted by the measured-minus-planned CoM, CoM velocity and L at its start; the
-   stance foot where it stands; the swing foot at its planned footstep);
+   end state shifted by the measured-minus-planned CoM and CoM velocity at its start, not L
+   (REALTIME_FEEDBACK); the stance foot where it stands; the swing foot at the footstep the
+   controller is sent, the planned one fitted inside its patch as the simulator fits it);
 3. cycle i is walked meanwhile, paced to the wall clock (`realtime_factor` simulated seconds per
    wall second; the simulation sleeps when ahead and reports how far it lagged);
 4. when cycle i ends the plan for i+1 is used if it is there and was finished within the budget
@@ -32,11 +33,15 @@ import time
 import numpy as np
 
 from pipeline.sim.episode import Camera, EpisodeSim, SimConfig
-from pipeline.sim.online import FEEDBACK, check_feedback, method_args
+from pipeline.sim.online import check_feedback, method_args
 from pipeline.sim.plan import fit_footstep, plan_from_rows
 from pipeline.terrain.geometry import Terrain
 
 PACE_CHUNK = 0.02  # s simulated between wall-clock checks
+# The measured quantities whose offset at cycle i's start is carried to cycle i+1's start. Not L:
+# the whole-body angular momentum's roll part flips sign with the stance side every step (the swing
+# leg's), so cycle i's offset has the wrong sign one cycle later and carrying it doubles the error.
+REALTIME_FEEDBACK = ("com", "com_vel", "feet")
 
 
 def shifted_solution(sol):
@@ -171,20 +176,26 @@ class ProcessPlanner:
             self.proc.join(timeout=5)
 
 
-def predicted_start(meas: dict, planned_start: np.ndarray, nxt: dict, terrain, feedback=FEEDBACK) -> dict:
+def predicted_start(meas: dict, planned_start: np.ndarray, nxt: dict, terrain, feedback=REALTIME_FEEDBACK,
+                    landing_margin=-1.0) -> dict:
     """The state cycle i+1 is planned from at the start of cycle i: cycle i's predicted end state
     `nxt` plus the measured-minus-planned offset of the `feedback` quantities at cycle i's start;
     the stance foot (still for the whole cycle) where the sole stands, on its patch's plane 1 mm
-    inside its edges; the swing foot at its planned footstep."""
+    inside its edges; the swing foot where the controller is sent: its planned footstep with the
+    simulator's landing fit (plan.fit_footstep, `landing_margin` as SimConfig.landing_margins),
+    so the plan starts from the footstep that is walked, as the waiting loop's measured one does."""
     x = np.asarray(nxt["x"], float).copy()
     x0 = np.asarray(planned_start, float)
     for name, sl in (("com", slice(0, 3)), ("com_vel", slice(3, 6)), ("L", slice(6, 9))):
         if name in feedback:
             x[sl] += np.asarray(meas[name], float) - x0[sl]
     feet = {s: np.asarray(p, float).copy() for s, p in nxt["feet"].items()}
+    swing = "L" if (int(nxt["step"]) - 1) % 2 == 0 else "R"  # the foot that swings in cycle i
+    stance = "R" if swing == "L" else "L"
+    patch = terrain.patches[nxt["foot_patch"][swing]]
+    feet[swing] = fit_footstep(fit_footstep(feet[swing], patch, margin=landing_margin), patch,
+                               half_sole=(0.0, 0.0), margin=1e-3)
     if "feet" in feedback:
-        swing = "L" if (int(nxt["step"]) - 1) % 2 == 0 else "R"  # the foot that swings in cycle i
-        stance = "R" if swing == "L" else "L"
         feet[stance] = fit_footstep(meas["soles"][stance], terrain.patches[nxt["foot_patch"][stance]],
                                     half_sole=(0.0, 0.0), margin=1e-3)
     return {"x": x, "feet": feet, "foot_patch": dict(nxt["foot_patch"]), "step": int(nxt["step"])}
@@ -216,7 +227,7 @@ def paced_run(sim: EpisodeSim, t_end: float, clock: dict) -> bool:
 
 
 def simulate_realtime(client, terrain: Terrain, cfg: SimConfig, label: str, n_cycles: int,
-                      realtime_factor: float = 1.0, budget_s: float | None = None, feedback=FEEDBACK,
+                      realtime_factor: float = 1.0, budget_s: float | None = None, feedback=REALTIME_FEEDBACK,
                       camera: Camera | None = None, terrain_change=None):
     """Walk `terrain` with plans from `client` (ProcessPlanner, or anything with submit / poll /
     wait) in real time. Returns (metrics, log arrays, frames, cycle records). metrics: the
@@ -260,7 +271,8 @@ def simulate_realtime(client, terrain: Terrain, cfg: SimConfig, label: str, n_cy
                 if sim.scene.terrain is not sent_terrain:  # changed: the planner sees it from this request
                     sent_terrain = sim.scene.terrain
                     new_terrain = terrain_rows(sent_terrain)
-                st = predicted_start(meas, current["x_init"], current["next_state"], sim.scene.terrain, feedback)
+                st = predicted_start(meas, current["x_init"], current["next_state"], sim.scene.terrain, feedback,
+                                     cfg.landing_margins)
                 wall = time.time()
                 pending = {"id": client.submit(st, new_terrain), "cycle": i + 1, "k": int(sim.k),
                            "deadline": wall + max(0.0, t_end - sim.t) / realtime_factor

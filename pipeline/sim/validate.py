@@ -22,6 +22,7 @@ from pipeline.sim import cached_planner
 from pipeline.sim.episode import SimConfig, simulate_episode
 from pipeline.sim.metrics import FALL_CAUSES, Thresholds, past_large_slope, steps_past_large_slope
 from pipeline.sim.online import FEEDBACK, check_feedback
+from pipeline.sim.realtime import REALTIME_FEEDBACK
 from pipeline.sim.plan import plan_from_rows
 from pipeline.sim.talos_controller import ControllerGains
 from pipeline.terrain import terrain_from_rows
@@ -97,6 +98,8 @@ class ValidateConfig:
     realtime: bool = False
     realtime_factor: float = 1.0  # simulated seconds per wall-clock second
     realtime_budget_s: float = -1.0  # > 0: a plan must also be ready this long after its request (authors: 0.8); -1: off
+    # measured quantities whose offset at a cycle's start is carried to the next one (realtime.REALTIME_FEEDBACK: not L)
+    realtime_feedback: list = field(default_factory=lambda: list(REALTIME_FEEDBACK))
     # terrain changed on the fly (ours, pipeline.sim.terrain_change; needs realtime): each realtime episode once
     # more with the patch two steps ahead re-tilted at the start of cycle terrain_change_cycle (variant realtime-change)
     terrain_change: bool = False
@@ -134,6 +137,10 @@ class ValidateConfig:
             self.online_feedback = list(check_feedback(self.online_feedback))
         except ConfigError as e:
             raise ConfigError(f"validate.{e}") from None
+        try:
+            self.realtime_feedback = list(check_feedback(self.realtime_feedback))
+        except ConfigError as e:
+            raise ConfigError(f"validate.realtime_feedback: {str(e).split(': ', 1)[1]}") from None
         check_range("validate.realtime_factor", self.realtime_factor, lo=0.05, hi=20.0)
         if not (self.realtime_budget_s == -1.0 or 0.0 < self.realtime_budget_s <= 10.0):
             raise ConfigError(f"validate.realtime_budget_s: got {self.realtime_budget_s}; allowed: -1 (off) or (0, 10] s")
@@ -279,7 +286,8 @@ def realtime_tasks(online: list[dict], vcfg: ValidateConfig, terrain_ranges: dic
               "large_deg": [r.get("large_min_deg", 17.0), r.get("large_max_deg", 26.0)]}
     out = []
     for t in online:
-        base = {**t, "realtime": True, "realtime_factor": vcfg.realtime_factor, "budget_s": vcfg.realtime_budget_s}
+        base = {**t, "realtime": True, "realtime_factor": vcfg.realtime_factor, "budget_s": vcfg.realtime_budget_s,
+                "feedback": list(vcfg.realtime_feedback)}
         out.append(base)
         if vcfg.terrain_change:
             out.append({**base, "terrain_change": change})
