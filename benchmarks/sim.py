@@ -161,6 +161,28 @@ def parse_gains(text: str) -> dict:
     return out
 
 
+SIM_KEYS = ("swing_height", "landing_margin", "landing_margin_lateral", "settle_time")
+
+
+def parse_sim(text: str) -> dict:
+    """'landing_margin_lateral=0.03' -> {'landing_margin_lateral': 0.03}: SimConfig fields
+    (pipeline/sim/episode.py) applied to every simulation of the bench, checked before any work."""
+    import yaml
+
+    from pipeline.checks import ConfigError
+    from pipeline.sim.episode import SimConfig
+
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq or key not in SIM_KEYS:
+            raise ConfigError(f"--sim: {item!r} is not key=value with key a simulation setting; "
+                              f"allowed keys: {', '.join(SIM_KEYS)}")
+        out[key] = float(yaml.safe_load(value))
+    SimConfig(**out)
+    return out
+
+
 def _replanned(root: str, sources: dict, plans: list, overrides: dict, max_cycles: int = -1) -> list:
     """The published baseline and baseline-wb episodes re-solved, each by its own method, with
     formulation `overrides` (same terrains, config, polytopes and robot as the rollouts artifact),
@@ -200,7 +222,7 @@ def _replanned(root: str, sources: dict, plans: list, overrides: dict, max_cycle
 
 
 def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str, methods, feedbacks,
-                 n_cycles: int, rate: float):
+                 n_cycles: int, rate: float, sim: dict | None = None):
     """(label, family, terrain, metrics) for the closed-loop online episodes: the terrains of the
     published plans of each family (the first `n` of `split` by terrain id where none)."""
     import json
@@ -235,7 +257,7 @@ def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str
             for fam in sorted(terrains):
                 for tid, terr in sorted(terrains[fam].items()):
                     t0 = time.perf_counter()
-                    m, _, _, _ = simulate_online(planner, terr, SimConfig(control_rate_hz=rate), **method_args(method),
+                    m, _, _, _ = simulate_online(planner, terr, SimConfig(control_rate_hz=rate, **(sim or {})), **method_args(method),
                                                  n_cycles=n_cycles if n_cycles > 0 else None, feedback=fb)
                     m["wall_total"] = time.perf_counter() - t0
                     out.append((label, fam, terr, m))
@@ -247,7 +269,7 @@ def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str
 
 
 def _realtime_runs(root: str, terrains: list, methods, feedback, n_cycles: int, factor: float, budget_s,
-                   change_cycle: int | None):
+                   change_cycle: int | None, sim: dict | None = None):
     """(label, family, terrain, metrics) of the real-time closed loop (pipeline.sim.realtime): the
     release's planner in its own process, the simulation on the wall clock; with `change_cycle`
     each terrain once more with the patch two steps ahead re-tilted at that cycle."""
@@ -273,7 +295,7 @@ def _realtime_runs(root: str, terrains: list, methods, feedback, n_cycles: int, 
                     n = min(n, n_cycles) if n_cycles > 0 else n
                     load0 = os.getloadavg()[0]
                     t0 = time.perf_counter()
-                    m, _, _, _ = simulate_realtime(client, terr, SimConfig(), label=method, n_cycles=n,
+                    m, _, _, _ = simulate_realtime(client, terr, SimConfig(**(sim or {})), label=method, n_cycles=n,
                                                    realtime_factor=factor, budget_s=budget_s, feedback=feedback,
                                                    terrain_change=tc)
                     m["wall_total"], m["load_average"] = time.perf_counter() - t0, [load0, os.getloadavg()[0]]
@@ -329,6 +351,9 @@ def main(argv=None) -> int:
                     help="controller variant key=value[,...] (ControllerGains fields, e.g. controller=momentum_qp): "
                          "every published / re-solved plan is also simulated with it, as method "
                          "<method>{<overrides>} (repeatable; the default controller always runs too)")
+    ap.add_argument("--sim", default="",
+                    help=f"simulation settings key=value[,...] for every episode ({', '.join(SIM_KEYS)}; "
+                         "SimConfig's defaults otherwise), e.g. landing_margin_lateral=0.03")
     ap.add_argument("--gains-only", action="store_true", help="simulate only with the --gains variants")
     ap.add_argument("--split", default="test", choices=("test", "train", "all"),
                     help="terrain split of the published episodes (test: held out, as rollouts plans them)")
@@ -337,6 +362,7 @@ def main(argv=None) -> int:
     rates = [float(r) for r in args.control_rates.split(",")]
     variants = [o for o in (parse_overrides(text) for text in args.replan) if o]  # all checked before work
     gain_sets = ([] if args.gains_only else [{}]) + [parse_gains(text) for text in args.gains]
+    sim = parse_sim(args.sim)
     if not gain_sets:
         raise SystemExit("--gains-only: give at least one --gains key=value[,...]")
     if args.replan_only and not variants:
@@ -360,7 +386,7 @@ def main(argv=None) -> int:
     online = []
     if args.online:
         online, release = _online_runs(args.plans, sources, plans, fams, args.episodes, args.split,
-                                       args.online_methods.split(","), feedbacks, args.online_cycles, rates[0])
+                                       args.online_methods.split(","), feedbacks, args.online_cycles, rates[0], sim)
     realtime = []
     if args.realtime:
         seen, terrs = set(), []
@@ -371,13 +397,14 @@ def main(argv=None) -> int:
         realtime = _realtime_runs(args.plans, terrs, args.online_methods.split(","), rt_feedback,
                                   args.online_cycles, args.realtime_factor,
                                   None if args.realtime_budget <= 0 else args.realtime_budget,
-                                  None if args.terrain_change < 0 else args.terrain_change)
+                                  None if args.terrain_change < 0 else args.terrain_change, sim)
         online += realtime
     if args.online_only or args.realtime_only:
         plans = []
     if not plans and not online and not realtime:
         raise SystemExit("bench-sim: no plan to simulate")
     results = {"sim_rate_hz": SimConfig().sim_rate_hz, "control_rates_hz": rates, "max_cycles": args.max_cycles,
+               "sim": {**{k: getattr(SimConfig(), k) for k in SIM_KEYS}, **sim},
                "split": args.split, "gains": gain_sets,
                "plans": sources, "replan": variants, "groups": {},
                "online": {"release": release, "feedback": [list(f) for f in feedbacks],
@@ -395,7 +422,7 @@ def main(argv=None) -> int:
         rows.setdefault((label, fam, rates[0]), []).append(m)
     for (method0, fam, terr, trajs), gains, rate in ((p, gs, r) for p in plans for gs in gain_sets for r in rates):
         method = method0 + ("{" + ",".join(f"{k}={v}" for k, v in gains.items()) + "}" if gains else "")
-        cfg = SimConfig(control_rate_hz=rate, gains=dict(gains))
+        cfg = SimConfig(control_rate_hz=rate, gains=dict(gains), **sim)
         plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margins)
         t0 = time.perf_counter()
         m, _, _ = simulate_episode(plan, terr, cfg)

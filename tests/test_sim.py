@@ -222,6 +222,18 @@ def test_torque_is_held_between_solves_at_500hz():
     assert m["steps_landed"] == 2
 
 
+def test_bench_sim_settings_are_checked_before_work():
+    from benchmarks.sim import parse_sim
+
+    assert parse_sim("landing_margin_lateral=0.03,swing_height=0.1") == {"landing_margin_lateral": 0.03,
+                                                                          "swing_height": 0.1}
+    assert parse_sim("") == {}
+    with pytest.raises(ConfigError, match="allowed keys: swing_height"):
+        parse_sim("sim_rate=500")
+    with pytest.raises(ConfigError, match="landing_margin_lateral: got 0.5"):
+        parse_sim("landing_margin_lateral=0.5")
+
+
 def test_bench_replan_overrides_are_checked_before_work():
     from benchmarks.sim import parse_overrides
 
