@@ -118,7 +118,7 @@ validate:                    # Talos whole-body validation in PyBullet (pipeline
   settle_time: 1.0           # s standing after the plan's last knot
   swing_height: 0.08
   landing_margin: 0.01       # m: the 0.21 x 0.13 box sole is sent this far inside the landing patch's front/back edges (plan's foot: 0.22 x 0.12); < 0: off
-  landing_margin_lateral: 0.01   # m: the same for its side edges (0.05 saves LG moderate-00004 but shifts the CoP the plan needs: 1/7 baseline moderate walk)
+  landing_margin_lateral: 0.03   # m: the same for its side edges, where a shin meets the neighbouring patch's raised seam (pipeline/sim/plan.py fit_footstep)
   max_cycles: -1             # cycles of each planned episode simulated; -1 = all
   gui: false
   infeasible_force_scale: 0.5   # one copy per family with the plan's forces x0.5: must be a failure

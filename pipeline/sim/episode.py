@@ -58,7 +58,7 @@ class SimConfig:
     settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
     swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
     landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch's front/back edges (plan.fit_footstep); < 0: off
-    landing_margin_lateral: float = 0.01  # m, the same for its side edges (the seam between left and right patches)
+    landing_margin_lateral: float = 0.03  # m, the same for its side edges (the seam between left and right patches; plan.fit_footstep says why 3 cm)
     log_rate_hz: float = 100.0
     gui: bool = False
     thresholds: Thresholds = field(default_factory=Thresholds)

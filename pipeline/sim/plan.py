@@ -183,10 +183,11 @@ def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin=0.0) -> 
     patch, which is often centimetres higher there, and lands on its edge (measured: the
     moderate falls of the first commit). `margin`: one value, or (along t_x, along t_y). Moving
     the foot moves the CoP the plan's forces need relative to the CoM, so margins are kept small:
-    1 cm (measured, demo plans, first 4 cycles, 1 kHz: a 5 cm lateral margin saved LG
-    moderate-00004, whose swing shin touches the right patch rising 15 cm to the seam, but
-    baseline walked 1/5 moderate, 1/5 large, 0/2 flat episodes with it against 3/5, 3/5, 2/2 with
-    1 cm, the others falling by trunk tilt). A negative margin disables the fit."""
+    1 cm along the patch; 3 cm across it, at the seam between the left and right patches, where a
+    tilt raises the neighbouring patch's edge up to 16 cm above the sole and the stance shin
+    touches it (docs/history.md, 2026-12-24: real-time closed loop, 23 moderate demo terrains,
+    lg-fallback: 22/23 without a fall against 16/23 with 1 cm; the published demo test plans walk
+    the same with either). A negative margin disables the fit."""
     mx, my = (margin, margin) if np.isscalar(margin) else margin
     if min(mx, my) < 0:
         return np.asarray(p, float)

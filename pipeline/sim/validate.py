@@ -76,7 +76,7 @@ class ValidateConfig:
     settle_time: float = 1.0
     swing_height: float = 0.08
     landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch's front/back edges; < 0: off
-    landing_margin_lateral: float = 0.01  # m, the same for the side edges (seam between left and right patches)
+    landing_margin_lateral: float = 0.03  # m, the same for the side edges (seam between left and right patches)
     max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
     # ours: on large terrains max_cycles / online_max_cycles are raised to the end of the large-slope
     # window (large_step + 3 cycles: metrics.steps_past_large_slope), so that a large row tests the slope
