@@ -13,7 +13,7 @@ import pandas as pd
 
 from pipeline.checks import ConfigError
 from pipeline.sim.validate import (SCHEMAS, ValidateConfig, episode_tasks, infeasible_called_failure, online_tasks,
-                                   picture_names,
+                                   picture_names, realtime_gif,
                                    realtime_tasks, summary_table, to_markdown, validate_episode_task,
                                    validate_online_task, validate_realtime_task)
 from pipeline.parallel import Task
@@ -84,9 +84,12 @@ def compute(ctx: StageContext) -> dict:
         tasks += [Task.of(t, task_id=f"online-{t['method']}-{t['terrain_id']}", cost=400.0 * n_cycles) for t in online]
         if vcfg.realtime:
             ranges = ctx.inputs["terrains"].manifest.get("config", {}).get("terrain", {})
+            rts = realtime_tasks(online, vcfg, ranges)
+            if vcfg.gif:
+                pictures += realtime_gif(rts, ctx.out_dir, vcfg.gif_fps)
             tasks += [Task.of(t, task_id=f"realtime{'-change' if 'terrain_change' in t else ''}-{t['method']}-"
                                          f"{t['terrain_id']}", cost=400.0 * n_cycles)
-                      for t in realtime_tasks(online, vcfg, ranges)]
+                      for t in rts]
     tables = ctx.map_tasks(_episode_or_online, tasks, SCHEMAS)
     episodes = tables["episodes"].to_pandas()
     if episodes.empty:

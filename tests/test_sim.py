@@ -473,6 +473,31 @@ def test_realtime_loop_counts_a_withheld_plan_late():
     assert pred["cycles_late"] == 1 and pred["steps_landed"] == 2 and not pred["fell"]
 
 
+def test_realtime_episode_renders_its_gif_under_its_own_name(tmp_path):
+    """A real-time episode with a camera returns labelled frames that write_pictures turns into a
+    GIF; its name carries the variant, so it never overwrites the open-loop plan's GIF."""
+    from pipeline.sim.episode import Camera, frame_labels, write_pictures
+    from pipeline.sim.realtime import simulate_realtime
+    from pipeline.sim.validate import picture_names
+
+    terr, _, trajs = _flat_plan()
+    m, arrays, frames, _ = simulate_realtime(_ReplayClient(trajs), terr, SMOKE, label="baseline", n_cycles=2,
+                                             realtime_factor=50.0, camera=Camera(width=64, height=48, fps=5.0))
+    assert len(frames) >= 5 and frames[0].shape[:2] == (48, 64)
+    labels = frame_labels(arrays, int(m["steps_planned"]))
+    assert len(labels) == len(frames) and labels[-1].endswith("/2")
+    _, gif = picture_names("flat", terr.terrain_id, "realtime-change")
+    assert gif != picture_names("flat", terr.terrain_id)[1] and gif.endswith("_realtime-change.gif")
+    write_pictures(frames, tmp_path, None, gif, 5.0, title="t", frame_labels=labels)
+    assert (tmp_path / gif).stat().st_size > 0
+    from pipeline.sim.validate import realtime_gif
+
+    tasks = [{"family": "moderate", "terrain_id": "m-1"}, {"family": "moderate", "terrain_id": "m-1",
+                                                           "terrain_change": {"cycle": 2}}]
+    assert realtime_gif(tasks, tmp_path, 5.0) == ["episode_moderate_m-1_realtime-change.gif"]
+    assert "pictures" in tasks[1] and "pictures" not in tasks[0] and realtime_gif([], tmp_path, 5.0) == []
+
+
 def test_realtime_start_walks_the_fitted_footstep_and_carries_no_angular_momentum_offset():
     """pipeline.sim.realtime.predicted_start: the swing foot is where the simulator sends it (the
     planned footstep fitted inside its patch by SimConfig's landing margins, as plan_from_rows

@@ -110,17 +110,17 @@ def snapshot_indices(n: int, k: int = 4, period: float | None = None) -> list[in
 
 
 def label(img: np.ndarray, text: str, size: int = 12) -> np.ndarray:
-    """The image with a white strip above it holding `text` (black)."""
+    """The image with a white strip above it holding `text` (black; one line per newline)."""
     from PIL import Image, ImageDraw, ImageFont
 
-    h = size + 6
+    h = (size + 4) * (text.count("\n") + 1) + 2
     im = Image.new("RGB", (img.shape[1], img.shape[0] + h), (255, 255, 255))
     im.paste(Image.fromarray(np.ascontiguousarray(img)), (0, h))
     try:
         font = ImageFont.load_default(size=size)
     except TypeError:  # Pillow < 10.1: a fixed bitmap font
         font = ImageFont.load_default()
-    ImageDraw.Draw(im).text((4, 2), text, fill=(0, 0, 0), font=font)
+    ImageDraw.Draw(im).text((4, 2), text, fill=(0, 0, 0), font=font, spacing=4)
     return np.asarray(im)
 
 
@@ -140,7 +140,7 @@ def write_pictures(frames: list, out_dir, png: str | None, gif: str | None, fps:
         imageio.imwrite(out / png, label(strip, title, size=14) if title else strip)
         names.append(png)
     if gif and frames:
-        imageio.mimsave(out / gif, [label(f, f"{title}  {l}".strip()) for f, l in zip(frames, labels)],
+        imageio.mimsave(out / gif, [label(f, f"{title}\n{l}" if title else l) for f, l in zip(frames, labels)],
                         duration=1000.0 / fps, loop=0)
         names.append(gif)
     return names

@@ -183,9 +183,11 @@ def build_plan(task: dict):
     return plan, terrain
 
 
-def picture_names(family: str, terrain_id: str) -> tuple[str, str]:
-    """(snapshots PNG, episode GIF) file names of a picture episode."""
-    return f"snapshots_{family}.png", f"episode_{family}_{terrain_id}.gif"
+def picture_names(family: str, terrain_id: str, variant: str = "plan") -> tuple[str, str]:
+    """(snapshots PNG, episode GIF) file names of a picture episode (a variant other than the
+    open-loop plan's is named in them)."""
+    tag = "" if variant == "plan" else f"_{variant}"
+    return f"snapshots_{family}{tag}.png", f"episode_{family}_{terrain_id}{tag}.gif"
 
 
 def picture_title(terrain, method: str, prediction_steps: int, variant: str) -> str:
@@ -244,9 +246,12 @@ def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
 
 def validate_realtime_task(task: dict, seed=None) -> dict[str, list[dict]]:
     """One terrain walked in the real-time closed loop (pipeline.sim.realtime), the planner in its
-    own process; with task['terrain_change'] a patch re-tilted mid-episode (pipeline.sim.terrain_change)."""
+    own process; with task['terrain_change'] a patch re-tilted mid-episode (pipeline.sim.terrain_change).
+    With task['pictures'] ({out_dir, gif, fps}) the episode's GIF is rendered as it is walked (each
+    frame costs wall time: the episode's real-time factor and lag are recorded as they come)."""
     import zlib
 
+    from pipeline.sim.episode import Camera, frame_labels, write_pictures
     from pipeline.sim.online import n_cycles_available
     from pipeline.sim.realtime import realtime_client, simulate_realtime
     from pipeline.sim.terrain_change import TerrainChange
@@ -261,21 +266,44 @@ def validate_realtime_task(task: dict, seed=None) -> dict[str, list[dict]]:
             tc = task["terrain_change"]
             change = TerrainChange(at_cycle=int(tc["cycle"]), seed=zlib.crc32(terrain.terrain_id.encode()),
                                    moderate_deg=tuple(tc["moderate_deg"]), large_deg=tuple(tc["large_deg"]))
-        m, _, _, _ = simulate_realtime(client, terrain, sim_config_from_dict(task["sim"]), label=method, n_cycles=n,
-                                       realtime_factor=float(task["realtime_factor"]),
-                                       budget_s=None if task["budget_s"] <= 0 else float(task["budget_s"]),
-                                       feedback=task["feedback"], terrain_change=change)
+        pics = task.get("pictures")
+        m, arrays, frames, _ = simulate_realtime(client, terrain, sim_config_from_dict(task["sim"]), label=method,
+                                                 n_cycles=n, realtime_factor=float(task["realtime_factor"]),
+                                                 budget_s=None if task["budget_s"] <= 0 else float(task["budget_s"]),
+                                                 feedback=task["feedback"], terrain_change=change,
+                                                 camera=Camera(fps=pics["fps"]) if pics else None)
     finally:
         client.close()
+    variant = "realtime-change" if change is not None else "realtime"
+    if pics and pics["gif"] and frames:
+        _, gif = picture_names(task["family"], task["terrain_id"], variant)
+        labels = frame_labels(arrays, int(m["steps_planned"]))
+        if change is not None and change.applied_k >= 0:  # from the frame the scene changed
+            t_change = change.applied_k / sim_config_from_dict(task["sim"]).sim_rate_hz
+            labels = [f"{s}, patch {change.patch_index} re-tilted {change.new['tilt_axis']} {change.new['tilt_deg']:.0f} deg"
+                      if t >= t_change else s
+                      for s, t in zip(labels, arrays.get("frame_t", []))]
+        write_pictures(frames, pics["out_dir"], None, gif, pics["fps"],
+                       title=f"{terrain.terrain_id} ({terrain.family}) - {method}, real time", frame_labels=labels)
     row = {"terrain_id": task["terrain_id"], "family": task["family"], "method": method,
            "prediction_steps": client.prediction_steps if client.mode == "baseline" else 0,
-           "variant": "realtime-change" if change is not None else "realtime",
+           "variant": variant,
            "plan_success": bool(m["plan_success"]), "cycles": int(m["cycles_in_time"] + m["cycles_on_prediction"])}
     row.update({k: m[k] for k in EPISODE_SCHEMA.names if k in m and k not in row})
     row.update(execution="closed-loop real-time", feedback=",".join(task["feedback"]), large_step=terrain.large_step,
                past_large_slope=past_large_slope(m["fell"], m["steps_landed"], terrain.large_step),
                terrain_change=change.summary() if change is not None else "")
     return {"episodes": [row]}
+
+
+def realtime_gif(tasks: list[dict], out_dir, fps: float) -> list[str]:
+    """Marks one real-time task to render its GIF, the first with a terrain change (else the
+    first); returns the GIF's name ([] without a task)."""
+    if not tasks:
+        return []
+    t = next((t for t in tasks if "terrain_change" in t), tasks[0])
+    t["pictures"] = {"out_dir": str(out_dir), "gif": True, "fps": float(fps)}
+    return [picture_names(t["family"], t["terrain_id"], "realtime-change" if "terrain_change" in t else "realtime")[1]]
 
 
 def realtime_tasks(online: list[dict], vcfg: ValidateConfig, terrain_ranges: dict | None = None) -> list[dict]:
