@@ -482,7 +482,7 @@ def test_realtime_episode_renders_its_gif_under_its_own_name(tmp_path):
 
     terr, _, trajs = _flat_plan()
     m, arrays, frames, _ = simulate_realtime(_ReplayClient(trajs), terr, SMOKE, label="baseline", n_cycles=2,
-                                             realtime_factor=50.0, camera=Camera(width=64, height=48, fps=5.0))
+                                             realtime_factor=5.0, camera=Camera(width=64, height=48, fps=5.0))
     assert len(frames) >= 5 and frames[0].shape[:2] == (48, 64)
     labels = frame_labels(arrays, int(m["steps_planned"]))
     assert len(labels) == len(frames) and labels[-1].endswith("/2")
