@@ -139,24 +139,31 @@ def parse_overrides(text: str) -> dict:
     return out
 
 
+def _key_values(text: str, flag: str, what: str, allowed) -> dict:
+    """'a=1,b=x' -> {'a': 1, 'b': 'x'} (values as YAML), every key one of `allowed`, else a
+    ConfigError naming `flag`, the item and the allowed keys."""
+    import yaml
+
+    from pipeline.checks import ConfigError
+
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        key, eq, value = item.partition("=")
+        if not eq or key not in allowed:
+            raise ConfigError(f"{flag}: {item!r} is not key=value with key {what}; "
+                              f"allowed keys: {', '.join(sorted(allowed))}")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 def parse_gains(text: str) -> dict:
     """'controller=momentum_qp,momentum_kp=20' -> {'controller': 'momentum_qp', 'momentum_kp': 20}:
     keys are ControllerGains fields (pipeline/sim/talos_controller.py), checked before any work."""
     import dataclasses
 
-    import yaml
-
-    from pipeline.checks import ConfigError
     from pipeline.sim.talos_controller import ControllerGains, check_gains
 
-    fields = {f.name for f in dataclasses.fields(ControllerGains)}
-    out = {}
-    for item in filter(None, (t.strip() for t in text.split(","))):
-        key, eq, value = item.partition("=")
-        if not eq or key not in fields:
-            raise ConfigError(f"--gains: {item!r} is not key=value with key a controller gain; "
-                              f"allowed keys: {', '.join(sorted(fields))}")
-        out[key] = yaml.safe_load(value)
+    out = _key_values(text, "--gains", "a controller gain", {f.name for f in dataclasses.fields(ControllerGains)})
     check_gains(ControllerGains(**out))
     return out
 
@@ -167,18 +174,9 @@ SIM_KEYS = ("swing_height", "landing_margin", "landing_margin_lateral", "settle_
 def parse_sim(text: str) -> dict:
     """'landing_margin_lateral=0.03' -> {'landing_margin_lateral': 0.03}: SimConfig fields
     (pipeline/sim/episode.py) applied to every simulation of the bench, checked before any work."""
-    import yaml
-
-    from pipeline.checks import ConfigError
     from pipeline.sim.episode import SimConfig
 
-    out = {}
-    for item in filter(None, (t.strip() for t in text.split(","))):
-        key, eq, value = item.partition("=")
-        if not eq or key not in SIM_KEYS:
-            raise ConfigError(f"--sim: {item!r} is not key=value with key a simulation setting; "
-                              f"allowed keys: {', '.join(SIM_KEYS)}")
-        out[key] = float(yaml.safe_load(value))
+    out = {k: float(v) for k, v in _key_values(text, "--sim", "a simulation setting", SIM_KEYS).items()}
     SimConfig(**out)
     return out
 

@@ -228,7 +228,7 @@ def test_bench_sim_settings_are_checked_before_work():
     assert parse_sim("landing_margin_lateral=0.03,swing_height=0.1") == {"landing_margin_lateral": 0.03,
                                                                           "swing_height": 0.1}
     assert parse_sim("") == {}
-    with pytest.raises(ConfigError, match="allowed keys: swing_height"):
+    with pytest.raises(ConfigError, match="allowed keys: landing_margin, landing_margin_lateral, settle_time, swing_height"):
         parse_sim("sim_rate=500")
     with pytest.raises(ConfigError, match="landing_margin_lateral: got 0.5"):
         parse_sim("landing_margin_lateral=0.5")
