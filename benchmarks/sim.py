@@ -375,12 +375,13 @@ def main(argv=None) -> int:
     if "flat" in fams and args.flat > 0:
         plans = _flat_plans(args.flat, args.max_cycles if args.max_cycles > 0 else 4, seed=100) + plans
     from pipeline.sim.online import FEEDBACK, check_feedback
-    feedbacks = [check_feedback([] if t == "none" else [x for x in t.split(",") if x]) for t in
-                 (args.feedback or [",".join(FEEDBACK)])]  # checked before any work
     from pipeline.sim.realtime import REALTIME_FEEDBACK
-    rt_feedback = check_feedback(REALTIME_FEEDBACK if args.realtime_feedback is None else
-                                 [] if args.realtime_feedback == "none" else
-                                 [x for x in args.realtime_feedback.split(",") if x])
+
+    def feedback(text: str) -> tuple:  # 'com,feet' / 'none' (the prediction), checked before any work
+        return check_feedback([] if text == "none" else [x for x in text.split(",") if x])
+
+    feedbacks = [feedback(t) for t in (args.feedback or [",".join(FEEDBACK)])]
+    rt_feedback = feedback(args.realtime_feedback or ",".join(REALTIME_FEEDBACK))
     online = []
     if args.online:
         online, release = _online_runs(args.plans, sources, plans, fams, args.episodes, args.split,
