@@ -346,3 +346,72 @@ def test_ensemble_fit_averages_members_trained_from_their_own_seeds(chain):
     # member 0 is the single network: the first block of the folded first layer is its layer
     np.testing.assert_array_equal(two.net_.weights[0][:16], one.net_.weights[0])
     assert not np.allclose(two.predict(X), one.predict(X))
+
+
+def _members(rng, k, sizes):
+    return [([rng.normal(size=(o, i)) for i, o in zip(sizes[:-1], sizes[1:])],
+             [rng.normal(size=o) for o in sizes[1:]]) for _ in range(k)]
+
+
+def test_ensemble_spread_is_the_members_disagreement_on_standardised_outputs():
+    from pipeline.oracle.training import _fold_ensemble
+    rng = np.random.default_rng(1)
+    sizes = [features.N_INPUTS, 8, 6, features.N_OUTPUTS]
+    mu_x, sd_x = rng.normal(size=features.N_INPUTS), rng.uniform(0.5, 2, features.N_INPUTS)
+    mu_y, sd_y = rng.normal(size=features.N_OUTPUTS), rng.uniform(0.5, 2, features.N_OUTPUTS)
+    X = rng.normal(size=(7, features.N_INPUTS))
+    members = _members(rng, 3, sizes)
+    W, b = _fold_ensemble(members)
+    es = {"members": 3, "member_output_biases": [m[1][-1].tolist() for m in members],
+          "validation_quantiles": {"0.9": 1.0}}
+    net = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es})
+    # each member on its own, in standardised output units
+    outs = np.array([(OracleNetwork(Wm, bm, mu_x, sd_x, mu_y, sd_y).predict(X) - mu_y) / sd_y for Wm, bm in members])
+    y, s = net.predict_with_spread(X)
+    np.testing.assert_allclose(y, net.predict(X), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(s, outs.std(axis=0).mean(axis=1), rtol=1e-10, atol=1e-12)
+    y1, s1 = net.predict_with_spread(X[0])
+    assert y1.shape == (features.N_OUTPUTS,) and s1 == pytest.approx(s[0])
+    # identical members agree everywhere: no spread
+    same = [members[0]] * 3
+    W2, b2 = _fold_ensemble(same)
+    es2 = dict(es, member_output_biases=[members[0][1][-1].tolist()] * 3)
+    assert np.allclose(OracleNetwork(W2, b2, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es2})
+                       .predict_with_spread(X)[1], 0.0, atol=1e-12)
+    # a wrong member bias is a different ensemble: the spread changes
+    es3 = dict(es, member_output_biases=(np.array(es["member_output_biases"]) + 0.5 * np.eye(3, features.N_OUTPUTS)).tolist())
+    assert not np.allclose(OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es3})
+                           .predict_with_spread(X)[1], s)
+
+
+def test_ensemble_spread_errors_name_what_is_missing():
+    from pipeline.oracle.network import EnsembleSpread
+    rng = np.random.default_rng(2)
+    sizes = [features.N_INPUTS, 4, features.N_OUTPUTS]
+    W, b = _members(rng, 1, sizes)[0]
+    ident = (np.zeros(features.N_INPUTS), np.ones(features.N_INPUTS), np.zeros(features.N_OUTPUTS),
+             np.ones(features.N_OUTPUTS))
+    with pytest.raises(OracleFormatError, match="no members to compare"):
+        OracleNetwork(W, b, *ident).predict_with_spread(np.zeros(features.N_INPUTS))
+    with pytest.raises(OracleFormatError, match="ensemble_spread"):  # 4 hidden units do not split into 3 members
+        OracleNetwork(W, b, *ident, meta={"ensemble_spread": {"members": 3, "member_output_biases": np.zeros((3, 14)),
+                                                              "validation_quantiles": {}}})
+    es = EnsembleSpread(2, np.zeros((2, 14)), {"0.9": 0.3})
+    assert es.threshold(0.9) == 0.3
+    with pytest.raises(OracleFormatError, match=r"rhp.gate_quantile.*0.9"):
+        es.threshold(0.95)
+
+
+def test_an_ensemble_fit_stores_its_spread_and_a_saved_oracle_keeps_it(chain, tmp_path):
+    from pipeline.oracle.network import SPREAD_QUANTILES
+    df = chain["df"]
+    g = df[df.family == df.family.iloc[0]]
+    X, Y = design_matrices(g)
+    reg = OracleRegressor(**SMALL, ensemble=2).fit(X, Y, g.terrain_id.to_numpy())
+    es = reg.net_.ensemble_spread
+    q = [es.threshold(a) for a in SPREAD_QUANTILES]
+    assert es.members == 2 and q == sorted(q) and q[0] > 0
+    reg.save(tmp_path, "large")
+    back = OracleNetwork.load(tmp_path / "oracle_large.safetensors")
+    np.testing.assert_array_equal(back.predict_with_spread(X)[1], reg.net_.predict_with_spread(X)[1])
+    assert OracleRegressor(**SMALL).fit(X, Y, g.terrain_id.to_numpy()).net_.ensemble_spread is None

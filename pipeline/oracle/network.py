@@ -9,11 +9,17 @@ An oracle artifact is two files with one stem (written by `pipeline.oracle.train
 `OracleNetwork.load(path)` refuses a layout hash other than `features.layout_hash()` (the planner
 would feed the inputs in another order or frame), weights whose shapes do not chain 85 -> ... -> 14,
 and non-finite numbers.
+
+An averaged ensemble (ours, `oracle.ensemble` K > 1) is stored folded into one MLP; its JSON's
+`ensemble_spread` keeps what the fold averages away (each member's last-layer bias) and the
+spread's quantiles over the held-out validation rows, so `predict_with_spread` can say how much
+the members disagree on an input (`lg-gated` plans such cycles without the oracle).
 """
 from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +87,8 @@ class OracleNetwork:
         self._W = [np.ascontiguousarray(w) for w in Wf]
         self._b = bf
         self._buf = [np.empty(w.shape[1]) for w in self._W]
+        es = self.meta.get("ensemble_spread")
+        self.ensemble_spread = None if es is None else EnsembleSpread.from_meta(es, W[-1].shape[1])
 
     # --- I/O ---------------------------------------------------------------------------------
     @classmethod
@@ -145,6 +153,8 @@ class OracleNetwork:
             "weights_sha256": _sha256(st_path),
             "metrics": metrics or {},
         }
+        if self.ensemble_spread is not None:
+            meta["ensemble_spread"] = self.ensemble_spread.to_meta()
         meta.update(extra or {})
         js_path.write_text(json.dumps(meta, indent=1, sort_keys=True))
         return st_path, js_path
@@ -172,6 +182,79 @@ class OracleNetwork:
             if i < len(self._W) - 1:
                 np.maximum(h, 0.0, out=h)
         return h
+
+    def predict_with_spread(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """(outputs as `predict`, the members' spread (EnsembleSpread's definition)) for (85,) ->
+        ((14,), float) or (n, 85) -> ((n, 14), (n,)); an oracle without members is refused."""
+        es = self.ensemble_spread
+        if es is None:
+            raise OracleFormatError("predict_with_spread: this oracle is one network (oracle.ensemble 1, or "
+                                    "trained before ensemble_spread was stored); it has no members to compare")
+        X = np.asarray(X, dtype=np.float64)
+        single = X.shape == (features.N_INPUTS,)
+        if not single and (X.ndim != 2 or X.shape[1] != features.N_INPUTS):
+            raise ValueError(f"OracleNetwork.predict_with_spread: inputs of shape {X.shape}; expected "
+                             f"({features.N_INPUTS},) or (n, {features.N_INPUTS})")
+        h = X[None] if single else X
+        for W, b in zip(self._W[:-1], self._b[:-1]):
+            h = np.maximum(h @ W + b, 0.0)
+        y = h @ self._W[-1] + self._b[-1]
+        k, n_out = es.members, features.N_OUTPUTS
+        # the fold's last layer is the members' side by side / K (pipeline.oracle.training)
+        hk = h.reshape(len(h), k, -1)
+        wk = self.weights[-1].reshape(n_out, k, -1)
+        members = k * np.einsum("nkh,okh->nko", hk, wk) + es.member_output_biases[None]
+        spread = members.std(axis=1).mean(axis=1)
+        return (y[0], float(spread[0])) if single else (y, spread)
+
+
+@dataclass(frozen=True)
+class EnsembleSpread:
+    """What an averaged ensemble's fold keeps apart (ours): K members, each member's last-layer
+    bias (K, 14) on the standardised targets, and the quantiles of the spread over the validation
+    rows (held-out terrains) as {"0.9": s, ...}."""
+
+    members: int
+    member_output_biases: np.ndarray
+    validation_quantiles: dict
+
+    @classmethod
+    def from_meta(cls, d: dict, hidden_last: int) -> "EnsembleSpread":
+        try:
+            k, bk, q = int(d["members"]), np.asarray(d["member_output_biases"], dtype=np.float64), d["validation_quantiles"]
+        except (KeyError, TypeError, ValueError) as e:
+            raise OracleFormatError(f"oracle ensemble_spread: unusable ({e!r})") from None
+        if k < 2 or bk.shape != (k, features.N_OUTPUTS) or hidden_last % k or not np.all(np.isfinite(bk)):
+            raise OracleFormatError(f"oracle ensemble_spread: {k} members, biases {bk.shape}, last hidden "
+                                    f"{hidden_last}; expected >= 2 members, ({k}, {features.N_OUTPUTS}), a "
+                                    f"multiple of {k}")
+        return cls(k, bk, {str(a): float(v) for a, v in dict(q).items()})
+
+    def to_meta(self) -> dict:
+        return {"members": self.members, "member_output_biases": self.member_output_biases.tolist(),
+                "validation_quantiles": self.validation_quantiles,
+                "meaning": "spread = mean over the 14 outputs of the members' standard deviation, on the "
+                           "standardised targets; member k's output = K * W_last[:, k-th block] h_k + "
+                           "member_output_biases[k]; quantiles over the validation rows"}
+
+    def threshold(self, quantile: float) -> float:
+        key = _quantile_key(quantile)
+        if key not in self.validation_quantiles:
+            raise OracleFormatError(f"rhp.gate_quantile: got {quantile}; this oracle has the spread's "
+                                    f"quantiles {sorted(self.validation_quantiles, key=float)}")
+        return self.validation_quantiles[key]
+
+
+SPREAD_QUANTILES = (0.5, 0.75, 0.8, 0.9, 0.95, 0.98, 0.99)
+
+
+def _quantile_key(q: float) -> str:
+    return f"{float(q):g}"
+
+
+def spread_quantiles(spread: np.ndarray) -> dict:
+    """{"0.9": ...} of a spread sample, at SPREAD_QUANTILES (what EnsembleSpread stores)."""
+    return {_quantile_key(q): float(np.quantile(spread, q)) for q in SPREAD_QUANTILES}
 
 
 def _check_shapes(W, b, mu_x, sd_x, mu_y, sd_y) -> None:

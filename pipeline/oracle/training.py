@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.oracle import features
-from pipeline.oracle.network import OracleNetwork
+from pipeline.oracle.network import OracleNetwork, spread_quantiles
 
 DTYPES = ("float64", "float32")
 
@@ -156,10 +156,17 @@ class OracleRegressor:
             torch.set_num_threads(threads)
             torch.use_deterministic_algorithms(det)
 
-        W, b = _fold_ensemble([_linear_layers(m) for m, _ in members])
+        layers = [_linear_layers(m) for m, _ in members]
+        W, b = _fold_ensemble(layers)
         model, history = members[0]
         self.model_ = model
         self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y)
+        if self.ensemble > 1:  # what the fold averages away, and the spread on held-out terrains
+            bk = np.array([bs[-1] for _, bs in layers])
+            es = {"members": self.ensemble, "member_output_biases": bk.tolist(), "validation_quantiles": {}}
+            net = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es})
+            es["validation_quantiles"] = spread_quantiles(net.predict_with_spread(X[val])[1])
+            self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es})
         self.history_ = {k: v for k, v in history.items() if k != "best_validation_loss"}
         if self.ensemble > 1:  # member 0's curves; every member's stopping epoch
             self.history_["member_best_epochs"] = [h["best_epoch"] for _, h in members]
