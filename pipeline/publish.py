@@ -155,7 +155,8 @@ def build_release(ctx, cfg: PublishConfig) -> dict:
         "solver": dataclasses.asdict(ctx.config["solver"]),
         "rhp": {"method": cfg.method, "prediction_steps": cfg.prediction_steps,
                 **{k: rhp[k] for k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source",
-                                       "verify_steps", "lg_slack", "fallback_chain", "lg_wide_slack")}}})
+                                       "verify_steps", "lg_slack", "fallback_chain", "lg_wide_slack",
+                                       "gate_quantile", "gate_chain")}}})
     groups, gait_metrics = _gait_part(ctx, stage_dir)
     fams, oracle_metrics = _oracle_part(ctx, stage_dir)
     held = {"gait_maps": gait_metrics, "oracle": oracle_metrics or None,

@@ -523,3 +523,14 @@ def test_a_terrain_without_a_known_family_is_refused_for_the_oracle(release):
         p.plan_cycle(p.initial_state(d), d, mode="lg")
     base = p.plan_cycle(p.initial_state(d), d, mode="baseline")  # the baseline needs no family
     assert base.mode == "baseline"
+
+
+def test_lg_gated_is_refused_for_a_release_of_single_networks(release):
+    """lg-gated compares ensemble members; a release whose oracles are one network each has none."""
+    p = Planner.load(release["folder"])
+    assert all(p.oracle.network_for(f).ensemble_spread is None for f in p.oracle.families)
+    d = json.loads(SAMPLE.read_text())
+    with pytest.raises(InputShapeError, match=r"mode 'lg-gated'.*single networks.*oracle.ensemble >= 2"):
+        p.plan_cycle(p.initial_state(d), d, mode="lg-gated")
+    with pytest.raises(InputShapeError, match=r"allowed: \['lg-fallback', 'lg', 'lg-gated', 'baseline'\]"):
+        p.plan_cycle(p.initial_state(d), d, mode="gated")

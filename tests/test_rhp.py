@@ -155,6 +155,54 @@ def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
     assert fb[1]["solve_time"] > 0 and fb[1]["iterations"] > 0
 
 
+class _GatedReplayOracle(_ReplayOracle):
+    """A replayed ground truth whose 'ensemble' disagrees by the given spread per cycle."""
+
+    def __init__(self, cycles, spreads, threshold):
+        from pipeline.oracle.network import EnsembleSpread
+
+        super().__init__(cycles)
+        self.spreads = spreads
+        self.ensemble_spread = EnsembleSpread(2, np.zeros((2, 14)), {"0.9": threshold})
+
+    def predict_with_spread(self, X):
+        y = self.predict(X)
+        return y, self.spreads[self.calls - 1]
+
+
+def test_lg_gated_plans_the_cycles_its_ensemble_disagrees_on_with_the_baseline():
+    """Ours: a cycle whose spread is above the gate is planned by rhp.gate_chain (here baseline-2)
+    without the LG solve; the others are LG cycles as in lg-fallback. A single network is refused."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-lg",
+                          np.random.default_rng(5))
+    gt, _, _ = _run(terr, ps=1, cycles=3)
+    oracle = _GatedReplayOracle(gt, spreads=[0.1, 0.5, 0.2], threshold=0.3)
+    oracle.ensemble_spread.validation_quantiles["0.95"] = 0.3  # the moderate default's quantile
+    cyc, ep, trajs = run_episode(terr, RHPConfig(method="lg-gated", prediction_steps=0, max_cycles=3), FCFG,
+                                 SolverConfig(), talos_robot_model(), default_polytopes(), oracle=oracle)
+    _check_episode(cyc, ep, trajs, 3)
+    assert [r["gated"] for r in cyc] == [False, True, False]
+    assert [r["fallback_link"] for r in cyc] == ["", "baseline-2", ""]
+    assert [r["method"] for r in cyc] == ["lg-gated"] * 3 and oracle.calls == 3
+    # the gated cycle is the baseline's 2-step plan from the same start: its footstep is not the LG one
+    lg, _, _ = run_episode(terr, RHPConfig(method="lg", prediction_steps=0, max_cycles=3), FCFG, SolverConfig(),
+                           talos_robot_model(), default_polytopes(), oracle=_ReplayOracle(gt))
+    np.testing.assert_allclose(cyc[0]["footstep"], lg[0]["footstep"])
+    assert not np.allclose(cyc[1]["footstep"], lg[1]["footstep"], atol=1e-6)
+    with pytest.raises(ValueError, match="no ensemble members"):
+        run_episode(terr, RHPConfig(method="lg-gated", prediction_steps=0, max_cycles=1), FCFG, SolverConfig(),
+                    talos_robot_model(), default_polytopes(), oracle=_ReplayOracle(gt))
+
+
+@pytest.mark.parametrize("field, value, allowed", [("gate_quantile", {"large": 0.42}, "0.9"),
+                                                   ("gate_chain", ["lg-wide"], "baseline-2"),
+                                                   ("gate_chain", [], "baseline-1")])
+def test_bad_gate_settings_name_the_field(field, value, allowed):
+    from pipeline.checks import ConfigError
+    with pytest.raises(ConfigError, match=rf"rhp.{field}.*{allowed}"):
+        RHPConfig(method="lg-gated", prediction_steps=0, **{field: value})
+
+
 def test_tilt_polytopes_plan_inside_the_tilted_polytopes():
     """formulation.tilt_polytopes (ours): cycles whose stance foot stands on a tilted patch are
     planned and verified against that patch's polytopes; the plans differ from the flat-polytope

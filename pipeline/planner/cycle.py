@@ -23,8 +23,8 @@ def switching_times_of(phase_durations) -> np.ndarray:
 class CycleResult:
     """One planned cycle (world frame; SI units). `mode`: the mode it was planned in, "lg"
     (locally guided, oracle), "lg-fallback" (LG, then the fallback chain on a failed LG cycle:
-    `fallback_link` names the link that planned it, "" when the LG cycle itself did) or "baseline"
-    (no oracle asked)."""
+    `fallback_link` names the link that planned it, "" when the LG cycle itself did), "lg-gated"
+    (lg-fallback; a `gated` cycle was planned by rhp.gate_chain first) or "baseline" (no oracle asked)."""
 
     step: int
     swing_side: str
@@ -51,6 +51,8 @@ class CycleResult:
     fallback_used: bool = False
     fallback_link: str = ""  # lg-fallback: the link of the fallback chain that planned the cycle
     oracle_time: float = 0.0  # s: oracle features + forward pass (part of solve_time)
+    gated: bool = False  # lg-gated: the ensemble disagreed, so rhp.gate_chain planned the cycle first
+    oracle_spread: float = float("nan")  # lg-gated: the ensemble's spread (standardised outputs)
     warm_start: bool = False
     retried_cold: bool = False
     next_state: "PlannerState | None" = None  # the state after executing this cycle (None if failed)
@@ -65,7 +67,7 @@ class CycleResult:
                 "success": self.success, "verified": self.verified, "solve_time_s": round(self.solve_time, 4),
                 "iterations": self.iterations, "footstep": np.round(self.footstep, 4).tolist(),
                 "phase_durations": np.round(self.phase_durations, 4).tolist(),
-                "fallback_used": self.fallback_used, "fallback_link": self.fallback_link}
+                "fallback_used": self.fallback_used, "fallback_link": self.fallback_link, "gated": self.gated}
 
 
 @dataclass

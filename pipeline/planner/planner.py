@@ -8,7 +8,8 @@
 Modes of a cycle: "lg-fallback" (default when the release has an oracle): the locally-guided
 1-step NLP (thesis ch. 6.2.3, eq. 25-26) towards the oracle's local objective, and on a failed
 solve or verification the links of the release's fallback chain (pipeline.rhp.guided);
-"lg": the LG cycle alone; "baseline" (default without an oracle): the baseline RHP as the offline
+"lg": the LG cycle alone; "lg-gated" (ours, an ensemble oracle): lg-fallback, with the cycles the
+ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "baseline" (default without an oracle): the baseline RHP as the offline
 rollouts run it (method / prediction steps from planner.json, or the arguments).
 """
 from __future__ import annotations
@@ -32,7 +33,7 @@ from pipeline.planner.release import ReleaseError, load_json, load_npz, resolve_
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig
 
-MODES = ("lg-fallback", "lg", "baseline")
+MODES = ("lg-fallback", "lg", "lg-gated", "baseline")
 SHIPPED_RELEASE = Path(__file__).resolve().parents[2] / "releases" / "demo"  # `make release-demo` refreshes it
 
 
@@ -78,7 +79,7 @@ class Planner:
 
         rc = {k: (tuple(v) if isinstance(v, list) else v) for k, v in rhp.items()
               if k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
-                       "lg_wide_slack")}
+                       "lg_wide_slack", "gate_quantile", "gate_chain")}
         # lg-fallback's links (pipeline.rhp.guided); a release from before the chain named one RHP
         rc["fallback_chain"] = list(rhp.get("fallback_chain") or
                                     [f"{rhp.get('fallback_method', 'baseline')}-{int(rhp.get('fallback_prediction_steps', 1))}"])
@@ -155,6 +156,13 @@ class Planner:
         if mode != "baseline" and self.oracle is None:
             raise InputShapeError(f"mode {mode!r} needs an oracle; release {self.name!r} has none "
                                   f"(mode='baseline' plans without one)")
+        if mode == "lg-gated":
+            single = [f for f in self.oracle.families
+                      if getattr(self.oracle.network_for(f), "ensemble_spread", None) is None]
+            if single:
+                raise InputShapeError(f"mode 'lg-gated': the oracles of {single} in release {self.name!r} are single "
+                                      f"networks without ensemble members to compare (oracle.ensemble >= 2); "
+                                      f"use mode 'lg-fallback'")
         return mode
 
     # --- planning -----------------------------------------------------------------------------
@@ -218,8 +226,8 @@ class Planner:
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
         foot_patch = {s: t.patches[st.foot_patch[s]] for s in ("L", "R")}
         Nk, rc = self.fcfg.knots_per_phase, self.rcfg
-        lo, oracle_time, lg_status, link = None, 0.0, "", ""
-        if mode in ("lg", "lg-fallback"):
+        lo, oracle_time, lg_status, link, gated, spread = None, 0.0, "", "", False, math.nan
+        if mode in ("lg", "lg-fallback", "lg-gated"):
             if 2 + i + N_PREVIEW > len(t.patches):
                 raise InputShapeError(f"state.step: {i}; the oracle needs {N_PREVIEW} patches from the landing "
                                       f"patch on (terrain.patches[{2 + i}..{1 + i + N_PREVIEW}]), the terrain has "
@@ -232,7 +240,7 @@ class Planner:
                                   self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built)
             att, lo, oracle_time, spent, lg_status = g.attempt, g.local_objective, g.oracle_time, g.wall_time, g.lg_status
             att.iterations = g.iterations
-            link = "" if g.link == "lg" else g.link
+            link, gated, spread = ("" if g.link == "lg" else g.link), g.gated, g.oracle_spread
         else:
             t0 = time.perf_counter()
             shape = HorizonShape(method, ps, Nk, swing)
@@ -272,7 +280,8 @@ class Planner:
             solve_time=float(spent), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
             L=L, forces_patch=forces, active=active, footstep=step, phase_durations=T,
             cost=float(res.f) if np.isfinite(res.f) else math.nan, local_objective=lo_d, lg_status=lg_status,
-            fallback_used=bool(link), fallback_link=link, oracle_time=float(oracle_time), warm_start=bool(att.warm),
+            fallback_used=bool(link), fallback_link=link, oracle_time=float(oracle_time), gated=bool(gated),
+            oracle_spread=float(spread), warm_start=bool(att.warm),
             retried_cold=bool(att.retried),
             next_state=nxt, solution=sol if ok else None)
 

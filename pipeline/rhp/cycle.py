@@ -188,9 +188,11 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
                         rti_used=rti_used)
 
 
-def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg) -> tuple:
+def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg,
+                            with_spread: bool = False) -> tuple:
     """The oracle's local objective for cycle i (eq. 22-23, contact-frame features), and the
-    time it took (features + forward pass + back to the world frame)."""
+    time it took (features + forward pass + back to the world frame); with `with_spread`, a third
+    item: the ensemble's spread on these inputs (pipeline.oracle.network.EnsembleSpread)."""
     from pipeline.oracle.features import local_objective_from_outputs, oracle_inputs
 
     t0 = time.perf_counter()
@@ -203,7 +205,12 @@ def predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, 
     preview = np.concatenate([terrain.patches[2 + i + k].vertices.reshape(-1) for k in range(N_PREVIEW)])
     X = oracle_inputs(x, swing, foot_pos[swing], foot_pos[stance], foot_patch[stance].vertices,
                       foot_patch["L"].vertices, foot_patch["R"].vertices, preview)
-    y = np.asarray(oracle.predict(X)).reshape(-1)
+    if with_spread:
+        y, spread = oracle.predict_with_spread(X)
+    else:
+        y = oracle.predict(X)
+    y = np.asarray(y).reshape(-1)
     lo = local_objective_from_outputs(y, foot_pos[stance], foot_patch[stance].vertices,
                                       terrain.step_patch(i).vertices)
-    return LocalObjective(lo["x_terminal"], lo["footstep"], lo["switching_times"], eps), time.perf_counter() - t0
+    out = (LocalObjective(lo["x_terminal"], lo["footstep"], lo["switching_times"], eps), time.perf_counter() - t0)
+    return out + (float(spread),) if with_spread else out

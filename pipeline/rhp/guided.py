@@ -9,6 +9,11 @@ verify, the links of `rhp.fallback_chain` are tried in order, each from the same
                  the family's slack is already as wide)
     baseline-1   the traditional RHP with 1 prediction step, warm-started as the loop does
     baseline-2   the traditional RHP with 2 prediction steps (when the terrain has the patches)
+`lg-gated` (ours): `lg-fallback`, except that a cycle on which the oracle's ensemble disagrees
+more than on most held-out training rows (its spread above the `rhp.gate_quantile[family]` quantile
+of the validation rows' spread, pipeline.oracle.network.EnsembleSpread) is not guided: the links of
+`rhp.gate_chain` plan it first, and only if all of them fail the LG solve and the fallback chain.
+The oracle is trusted where it has seen data like this, and the traditional RHP plans the rest.
 The cycle's time is the wall time of all of it: oracle features and forward pass, NLP builds,
 every solve and every verification.
 """
@@ -21,6 +26,8 @@ from pipeline.formulations.centroidal import HorizonShape
 from pipeline.rhp.cycle import GUIDED_SOLVER, NoLocalObjective, no_target_attempt, plan_cycle, predict_local_objective
 
 FALLBACK_LINKS = ("lg-wide", "baseline-1", "baseline-2")
+GATE_LINKS = ("baseline-1", "baseline-2", "baseline-3")
+GUIDED_METHODS = ("lg", "lg-fallback", "lg-gated")
 
 
 @dataclass
@@ -35,48 +42,87 @@ class GuidedCycle:
     wall_time: float  # s, the whole cycle (see the module docstring)
     rti_used: bool = False  # ours (lg-rti): the LG solve tried the real-time iteration first
     rti_accepted: bool = False  # ... and kept its verified plan (no IPOPT solve of the LG NLP)
+    oracle_spread: float = float("nan")  # lg-gated: the ensemble's spread on this cycle's inputs
+    gated: bool = False  # lg-gated: the spread was above the gate, so rhp.gate_chain planned first
 
     @property
     def fallback_used(self) -> bool:
         return self.link != "lg"
 
 
+def gate_threshold(oracle, rcfg, family: str) -> float:
+    """lg-gated's spread threshold: the oracle's validation quantile `rhp.gate_quantile[family]`
+    (an oracle without ensemble members is refused, naming what it needs)."""
+    es = getattr(oracle, "ensemble_spread", None)
+    if es is None:
+        raise ValueError("lg-gated: the oracle has no ensemble members to compare (train it with "
+                         "oracle.ensemble >= 2; a single network or a perfect oracle cannot be gated)")
+    q = dict(rcfg.gate_quantile)
+    if family not in q:
+        raise ValueError(f"rhp.gate_quantile: no quantile for family {family!r}; it has {sorted(q)}")
+    return es.threshold(q[family])
+
+
 def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
                       polytopes, same_side, previous, prev_built, rti=None) -> GuidedCycle:
-    """Cycle i of `lg` or `lg-fallback` (module docstring). `rti` (ours, pipeline.solvers.rti.RTIConfig;
-    None = the thesis): the LG solve alone tries the warm-started real-time iteration first."""
+    """Cycle i of `lg`, `lg-fallback` or `lg-gated` (module docstring). `rti` (ours,
+    pipeline.solvers.rti.RTIConfig; None = the thesis): the LG solve alone tries the warm-started
+    real-time iteration first."""
     t0 = time.perf_counter()
     Nk = fcfg.knots_per_phase
     lg_scfg = replace(scfg, **GUIDED_SOLVER)
     shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
     common = (terrain, i, x, foot_pos, foot_patch, rcfg, fcfg)
+    gate = method == "lg-gated"
+    threshold = gate_threshold(oracle, rcfg, terrain.family) if gate else None
+    spread, no_target = float("nan"), ""
     try:
-        lo, oracle_time = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg)
+        pred = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, with_spread=gate)
     except NoLocalObjective as e:  # nothing to guide towards: the LG cycle fails unsolved
-        lo, oracle_time, att = None, time.perf_counter() - t0, no_target_attempt(terrain, i, str(e))
+        lo, oracle_time, no_target = None, time.perf_counter() - t0, str(e)
     else:
-        att = plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
-                         local_objective=lo, rti=rti)
-    rti_used, rti_accepted = att.rti_used, att.rti_accepted
-    link, tried, iterations, lg_status = "lg", ["lg"], att.iterations, ""
-    if not att.ok and method == "lg-fallback":
-        lg_status = att.failure()
-        for name in rcfg.fallback_chain:
-            if name == "lg-wide":
-                if lo is None or lo.duration_slack >= rcfg.lg_wide_slack:
-                    continue
-                nxt = plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
-                                 local_objective=replace(lo, duration_slack=float(rcfg.lg_wide_slack)))
-            else:
-                ps = int(name.split("-")[1])
-                if i + 1 + ps > terrain.n_steps:  # no patch for the longer horizon
-                    continue
-                nxt = plan_cycle(HorizonShape("baseline", ps, Nk, swing), *common, scfg, robot, polytopes,
-                                 same_side, previous, prev_built)
+        (lo, oracle_time), spread = pred[:2], (pred[2] if gate else spread)
+    gated = bool(gate and lo is not None and spread > threshold)
+
+    def run(name):
+        if name == "lg":
+            return plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
+                              local_objective=lo, rti=rti)
+        if name == "lg-wide":
+            if lo is None or lo.duration_slack >= rcfg.lg_wide_slack:
+                return None
+            return plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
+                              local_objective=replace(lo, duration_slack=float(rcfg.lg_wide_slack)))
+        ps = int(name.split("-")[1])
+        if i + 1 + ps > terrain.n_steps:  # no patch for the longer horizon
+            return None
+        return plan_cycle(HorizonShape("baseline", ps, Nk, swing), *common, scfg, robot, polytopes,
+                          same_side, previous, prev_built)
+
+    if lo is None:
+        att = no_target_attempt(terrain, i, no_target)
+        order = list(rcfg.fallback_chain) if method != "lg" else []
+    elif gated:
+        att, order = None, list(rcfg.gate_chain) + ["lg"] + [n for n in rcfg.fallback_chain if n not in rcfg.gate_chain]
+    else:
+        att = run("lg")
+        order = list(rcfg.fallback_chain) if method != "lg" else []
+    rti_used, rti_accepted = (att.rti_used, att.rti_accepted) if att is not None else (False, False)
+    link, tried, iterations, lg_status = "lg", ([] if att is None else ["lg"]), (0 if att is None else att.iterations), ""
+    if order and (att is None or not att.ok):
+        lg_status = "" if att is None else att.failure()
+        for name in order:
+            nxt = run(name)
+            if nxt is None:
+                continue
             att, link = nxt, name
             tried.append(name)
             iterations += nxt.iterations
+            if name == "lg":
+                rti_used, rti_accepted = att.rti_used, att.rti_accepted
             if att.ok:
                 break
+            if name == "lg" and not lg_status:
+                lg_status = att.failure()
     return GuidedCycle(att, lo, oracle_time, link, lg_status, tuple(tried), iterations,
-                       time.perf_counter() - t0, rti_used, rti_accepted)
+                       time.perf_counter() - t0, rti_used, rti_accepted, spread, gated)

@@ -22,7 +22,7 @@ from pipeline.checks import ConfigError, check_range
 from pipeline.formulations.centroidal import (METHODS, FormulationConfig, HorizonShape, other)
 from pipeline.kinematics.polytopes import KinematicPolytopes
 from pipeline.rhp.cycle import N_PREVIEW, plan_cycle
-from pipeline.rhp.guided import FALLBACK_LINKS, plan_guided_cycle
+from pipeline.rhp.guided import FALLBACK_LINKS, GATE_LINKS, GUIDED_METHODS, plan_guided_cycle
 from pipeline.rhp.rescue import RESOLVES, CycleStart, rescue
 from pipeline.rhp.records import episode_record, large_slope_window, trajectory_record
 from pipeline.robots.talos import RobotModel
@@ -30,8 +30,8 @@ from pipeline.solvers.nlp import SolverConfig
 from pipeline.terrain.geometry import Terrain
 
 # locally-guided RHP (thesis ch. 6.2.3): the execution horizon alone towards the oracle's local
-# objective; "lg-fallback" (ours) re-plans a failed cycle through rhp.fallback_chain (pipeline.rhp.guided)
-GUIDED_METHODS = ("lg", "lg-fallback")
+# objective; "lg-fallback" (ours) re-plans a failed cycle through rhp.fallback_chain, "lg-gated"
+# (ours) also plans the cycles the oracle's ensemble disagrees on by rhp.gate_chain (pipeline.rhp.guided)
 RHP_METHODS = METHODS + GUIDED_METHODS
 
 
@@ -53,6 +53,11 @@ class RHPConfig:
     # lg-fallback (ours): the links tried in order after a failed LG cycle (pipeline.rhp.guided)
     fallback_chain: list = field(default_factory=lambda: list(FALLBACK_LINKS))
     lg_wide_slack: float = 0.6  # eq. 26 slack of the "lg-wide" link
+    # lg-gated (ours): a cycle whose ensemble spread is above this quantile (per family) of the
+    # spread on the oracle's validation rows is planned by gate_chain's links first (pipeline.rhp.guided);
+    # chosen on fresh terrains of a validation seed (docs/history.md, 2026-12-24 afternoon)
+    gate_quantile: dict = field(default_factory=lambda: {"moderate": 0.95, "large": 0.75, "flat": 0.95})
+    gate_chain: list = field(default_factory=lambda: ["baseline-2", "baseline-1"])
     # ours: re-solves of a failed cycle from its own start state, in order, until one verifies
     # (pipeline.rhp.rescue: cold, perturbed, iterations_x3, more_prediction); [] = the thesis
     rescue: list = field(default_factory=list)
@@ -69,9 +74,18 @@ class RHPConfig:
         for name in self.fallback_chain:
             check_range("rhp.fallback_chain", name, choices=FALLBACK_LINKS)
         check_range("rhp.lg_wide_slack", self.lg_wide_slack, lo=0.0, hi=0.99)
+        from pipeline.oracle.network import SPREAD_QUANTILES
+
+        for fam, q in dict(self.gate_quantile).items():
+            check_range(f"rhp.gate_quantile.{fam}", q, choices=SPREAD_QUANTILES)
+        if not self.gate_chain:
+            raise ConfigError(f"rhp.gate_chain: empty; give some of {list(GATE_LINKS)}")
+        for name in self.gate_chain:
+            check_range("rhp.gate_chain", name, choices=GATE_LINKS)
         for kind in self.rescue:
             check_range("rhp.rescue", kind, choices=RESOLVES)
-        for name, items in (("fallback_chain", self.fallback_chain), ("rescue", self.rescue)):
+        for name, items in (("fallback_chain", self.fallback_chain), ("rescue", self.rescue),
+                            ("gate_chain", self.gate_chain)):
             if len(set(items)) != len(items):
                 raise ConfigError(f"rhp.{name}: duplicates in {list(items)}")
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
@@ -137,13 +151,13 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
     window = large_slope_window(terrain.large_step, n, n_cycles)
     for i in range(start, n_cycles):
         swing = "L" if i % 2 == 0 else "R"
-        oracle_time, fallback_link, lo, rescued_by = 0.0, "", None, ""
+        oracle_time, fallback_link, lo, rescued_by, gated = 0.0, "", None, "", False
         if guided:
             g = plan_guided_cycle(rcfg.method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg,
                                   robot, polytopes, same_side, previous, prev_built, rti=rti)
             att, lo, oracle_time, spent = g.attempt, g.local_objective, g.oracle_time, g.wall_time
             att.iterations = g.iterations
-            fallback_link = "" if g.link == "lg" else g.link
+            fallback_link, gated = ("" if g.link == "lg" else g.link), g.gated
         else:
             t0 = time.perf_counter()
             shape = HorizonShape(rcfg.method, rcfg.prediction_steps, fcfg.knots_per_phase, swing)
@@ -176,6 +190,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
             "in_window": None if window is None else bool(window[0] <= i <= window[1]),
             "iterations": int(att.iterations), "solve_time": float(spent), "oracle_time": float(oracle_time),
             "fallback_used": bool(fallback_link), "fallback_link": fallback_link, "rescued_by": rescued_by,
+            "gated": bool(gated),
             "warm_start": bool(att.warm),
             "retried_cold": att.retried, "time_budget": float(budget),
             "online": None if not np.isfinite(budget) else bool(ok and spent < budget),

@@ -18,8 +18,9 @@ import re
 import numpy as np
 import pandas as pd
 
+from pipeline.rhp.guided import GUIDED_METHODS as GUIDED
+
 KEYS = ["family", "method", "prediction_steps", "evaluated_on"]
-GUIDED = ("lg", "lg-fallback")
 BUDGET_FACTORS = (1.0, 0.25, 0.1)  # online under budget f x the previous execution duration
 
 

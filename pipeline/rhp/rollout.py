@@ -50,6 +50,7 @@ CYCLE_SCHEMA = pa.schema(PROVENANCE + [
     ("oracle_time", F64), ("fallback_used", pa.bool_()),  # lg methods: forward pass [s]; lg-fallback re-planned
     ("fallback_link", pa.string()),  # lg-fallback: the link of rhp.fallback_chain that planned the cycle ("": lg)
     ("rescued_by", pa.string()),  # rhp.rescue: the re-solve that verified a failed cycle ("": none needed)
+    ("gated", pa.bool_()),  # lg-gated: the oracle's ensemble disagreed, so rhp.gate_chain planned first
     ("warm_start", pa.bool_()), ("retried_cold", pa.bool_()), ("time_budget", F64),
     ("online", pa.bool_()), ("cost", F64),
     ("x_init", pa.list_(F64, 9)), ("stance_foot", pa.list_(F64, 3)), ("swing_foot", pa.list_(F64, 3)),
