@@ -156,7 +156,7 @@ bench-oracle: setup ## benchmark: numpy oracle inference per call (BENCH_ARGS="-
 bench-planner: setup ## benchmark: planner import / load / plan_cycle / select_gait times vs the targets
 	$(PY) -m benchmarks.planner --out artifacts/bench/planner.json $(BENCH_ARGS)
 
-bench-release: setup ## benchmark: releases on fresh terrains through Planner.plan_episode, lg / lg-fallback / baseline (BENCH_ARGS="--release releases/demo --release <store>/publish")
+bench-release: setup ## benchmark: releases on fresh terrains through Planner.plan_episode, lg / lg-fallback / lg-gated / baseline (BENCH_ARGS="--release releases/demo --release <store>/publish")
 	$(PY) -m benchmarks.release_fresh --out artifacts/bench/release_fresh.json $(or $(BENCH_ARGS),--release releases/demo --jobs 2)
 
 bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)

@@ -1,14 +1,15 @@
 """Published releases on fresh terrains, planned as a user would -> artifacts/bench/release_fresh.json.
 
     python -m benchmarks.release_fresh --release releases/demo [--release <store>/publish ...]
-        [--terrains 12] [--cycles 10] [--modes lg lg-fallback baseline baseline:2] [--jobs 2]
+        [--terrains 12] [--cycles 10] [--modes lg lg-fallback lg-gated lg-gated:random baseline baseline:2] [--jobs 2]
 
 Terrains: drawn by the project's own sampler (pipeline.terrain.sample_terrain, each family's
 ranges) from seeds no config, test or stage uses (`--seed`, one stream per family and index),
 with the large slope at a step whose window (thesis ch. 7.4: left at cycle large_step + 2) ends
 inside `--cycles`. Every release plans every terrain through `Planner.plan_episode` (its own
 formulation, oracle and eq. 26 slack), one episode per mode:
-  lg, lg-fallback: the release's learned modes; baseline: its traditional RHP (the release's
+  lg, lg-fallback, lg-gated: the release's learned modes (lg-gated needs ensemble oracles);
+  lg-gated:random, the control: cycles gated at random at the rate lg-gated gated them in this run; baseline: its traditional RHP (the release's
   prediction steps), baseline:N the same with N prediction steps.
 Per release and mode: large terrains crossed (every cycle up to the one that leaves the large
 patch succeeded and verified), moderate terrains with every cycle planned, the cycles' wall time
@@ -39,24 +40,59 @@ def fresh_terrains(n: int, cycles: int, seed: int, n_steps: int | None = None) -
             for k, fam in enumerate(FAMILIES) for i in range(n)]
 
 
+RANDOM_GATE = "lg-gated:random"
+
+
 def parse_mode(mode: str) -> tuple[str, int | None]:
+    if mode == RANDOM_GATE:
+        return "lg-gated", None
     name, _, ps = mode.partition(":")
-    if name not in ("lg", "lg-fallback", "baseline") or (ps and (name != "baseline" or not ps.isdigit())):
-        raise SystemExit(f"--modes: got {mode!r}; allowed: lg, lg-fallback, baseline, baseline:N (N prediction steps)")
+    if name not in ("lg", "lg-fallback", "lg-gated", "baseline") or (ps and (name != "baseline" or not ps.isdigit())):
+        raise SystemExit(f"--modes: got {mode!r}; allowed: lg, lg-fallback, lg-gated, {RANDOM_GATE}, baseline, "
+                         f"baseline:N (N prediction steps)")
     return name, int(ps) if ps else None
+
+
+class RandomGate:
+    """The control of lg-gated's spread: the same oracle, but a cycle is gated with probability
+    `rate` whatever the members say (drawn from a hash of the inputs, so a rerun gates the same
+    cycles). At lg-gated's own gated fraction it says what the spread adds over chance."""
+
+    def __init__(self, network, rate: float):
+        self.network, self.rate = network, float(rate)
+        self.ensemble_spread = network.ensemble_spread
+
+    def predict(self, X):
+        return self.network.predict(X)
+
+    def predict_with_spread(self, X):
+        import hashlib
+
+        u = int(hashlib.sha256(np.asarray(X, dtype=np.float64).tobytes()).hexdigest()[:12], 16) / 16 ** 12
+        return self.network.predict(X), (np.inf if u < self.rate else -np.inf)
 
 
 _PLANNERS: dict = {}
 
 
-def episode(release: str, terrain, mode: str, cycles: int) -> dict:
-    """One episode of `mode` on `terrain` through the release's Planner."""
+def _planner(release: str, gate_rates: dict | None):
     from pipeline.planner import Planner
+
+    key = (release, tuple(sorted((gate_rates or {}).items())))
+    if key not in _PLANNERS:
+        p = Planner.load(release)
+        if gate_rates is not None:
+            p.oracle.networks = {f: RandomGate(n, gate_rates.get(f, 0.0)) for f, n in p.oracle.networks.items()}
+        _PLANNERS[key] = p
+    return _PLANNERS[key]
+
+
+def episode(release: str, terrain, mode: str, cycles: int, gate_rates: dict | None = None) -> dict:
+    """One episode of `mode` on `terrain` through the release's Planner (`lg-gated:random`: its
+    oracles wrapped in RandomGate at `gate_rates`, family -> probability)."""
     from pipeline.rhp.records import large_slope_window
 
-    if release not in _PLANNERS:
-        _PLANNERS[release] = Planner.load(release)
-    planner = _PLANNERS[release]
+    planner = _planner(release, gate_rates if mode == RANDOM_GATE else None)
     name, ps = parse_mode(mode)
     rows = list(planner.plan_episode(terrain, n_cycles=cycles, mode=name, prediction_steps=ps))
     ok = [bool(r.success and r.verified) for r in rows]
@@ -67,6 +103,7 @@ def episode(release: str, terrain, mode: str, cycles: int) -> dict:
             "large_step": terrain.large_step, "cycles_planned": len(rows), "cycles_ok": n_ok,
             "crossed": n_ok >= need, "cycle_times": [float(r.solve_time) for r in rows],
             "links": [r.fallback_link for r in rows if r.fallback_link],
+            "gated": [bool(r.gated) for r in rows], "oracle_spread": [float(r.oracle_spread) for r in rows],
             "failed_status": next((r.status for r in rows if not (r.success and r.verified)), "")}
 
 
@@ -81,21 +118,25 @@ def summarise(rows: list) -> dict:
             d[fam] = {key: int(sum(r["crossed"] for r in f)), "terrains": len(f),
                       "cycle_time_s_all_cycles": stats([t for r in f for t in r["cycle_times"]]),
                       "fallback_links": {k: sum(r["links"].count(k) for r in f)
-                                         for k in sorted({x for r in f for x in r["links"]})}}
+                                         for k in sorted({x for r in f for x in r["links"]})},
+                      "cycles": sum(len(r["cycle_times"]) for r in f),
+                      "gated_cycles": sum(sum(r.get("gated", [])) for r in f)}
         out.setdefault(rel, {})[mode] = d
     return out
 
 
 def table(summary: dict) -> str:
     lines = ["| release | mode | large: past the large patch | moderate: every cycle | "
-             "large: cycle median / p90 [s], all cycles |",
-             "|---|---|---|---|---|"]
+             "large: cycle median / p90 [s], all cycles | cycles gated, large / moderate |",
+             "|---|---|---|---|---|---|"]
     for rel, modes in summary.items():
         for mode, d in modes.items():
             ct = d["large"]["cycle_time_s_all_cycles"]
+            gated = " / ".join(f"{d[f].get('gated_cycles', 0)}/{d[f].get('cycles', 0)}" for f in ("large", "moderate"))
             lines.append(f"| {rel} | {mode} | {d['large']['crossed']}/{d['large']['terrains']} | "
                          f"{d['moderate']['all_cycles']}/{d['moderate']['terrains']} | "
-                         f"{ct['median'] or float('nan'):.3f} / {ct['p90'] or float('nan'):.3f} |")
+                         f"{ct['median'] or float('nan'):.3f} / {ct['p90'] or float('nan'):.3f} | "
+                         f"{gated if mode.startswith('lg-gated') else '-'} |")
     return "\n".join(lines)
 
 
@@ -105,7 +146,8 @@ def main(argv=None) -> int:
     ap.add_argument("--terrains", type=int, default=12, help="fresh terrains per family")
     ap.add_argument("--cycles", type=int, default=10)
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED)
-    ap.add_argument("--modes", nargs="+", default=["lg", "lg-fallback", "baseline", "baseline:2"])
+    ap.add_argument("--modes", nargs="+", default=["lg", "lg-fallback", "lg-gated", RANDOM_GATE, "baseline", "baseline:2"],
+                    help="lg-gated modes run only for releases whose oracles are ensembles")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default="artifacts/bench/release_fresh.json")
     a = ap.parse_args(argv)
@@ -115,26 +157,43 @@ def main(argv=None) -> int:
         parse_mode(m)
     from pipeline.planner import Planner
 
-    names, info = {}, {}
+    names, info, gated_ok = {}, {}, {}
     for rel in a.release:  # every hash checked before any work
-        man = Planner.load(rel).manifest
+        p = Planner.load(rel)
+        man = p.manifest
         names[rel] = man.get("name") or Path(rel).name
         info[names[rel]] = {k: man.get(k) for k in ("created_at", "git", "lineage")}
+        gated_ok[rel] = p.oracle is not None and all(
+            getattr(p.oracle.network_for(f), "ensemble_spread", None) is not None for f in p.oracle.families)
+        if not gated_ok[rel] and any(m.startswith("lg-gated") for m in a.modes):
+            print(f"release {names[rel]}: its oracles are single networks; lg-gated modes skipped", file=sys.stderr)
     if len(set(names.values())) != len(names):
         raise SystemExit(f"--release: two releases share a name ({sorted(names.values())}); publish them under their own")
+    if RANDOM_GATE in a.modes and "lg-gated" not in a.modes:
+        raise SystemExit(f"--modes: {RANDOM_GATE} gates at lg-gated's measured rate; give lg-gated too")
     terrains = fresh_terrains(a.terrains, a.cycles, a.seed)
-    jobs = [(rel, t, m) for rel in a.release for t in terrains for m in a.modes]
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
-    rows = list(tqdm(Parallel(n_jobs=a.jobs, return_as="generator")(delayed(episode)(rel, t, m, a.cycles)
-                                                                    for rel, t, m in jobs),
-                     total=len(jobs), desc="episodes", file=sys.stderr))
+    def run(jobs, desc):
+        return list(tqdm(Parallel(n_jobs=a.jobs, return_as="generator")(
+            delayed(episode)(rel, t, m, a.cycles, rates.get(rel)) for rel, t, m in jobs),
+            total=len(jobs), desc=desc, file=sys.stderr))
+
+    rates: dict = {}
+    rows = run([(rel, t, m) for rel in a.release for t in terrains for m in a.modes
+                if m != RANDOM_GATE and (gated_ok[rel] or m != "lg-gated")], "episodes")
+    if RANDOM_GATE in a.modes:  # the control second: at the rate lg-gated gated each family's cycles
+        for rel in (r for r in a.release if gated_ok[r]):
+            g = [r for r in rows if r["release"] == rel and r["mode"] == "lg-gated"]
+            rates[rel] = {f: sum(sum(r["gated"]) for r in g if r["family"] == f) /
+                          max(1, sum(len(r["gated"]) for r in g if r["family"] == f)) for f in FAMILIES}
+        rows += run([(rel, t, RANDOM_GATE) for rel in a.release if gated_ok[rel] for t in terrains], "control episodes")
     for r in rows:  # keyed by the release's name: the JSON names no local path
         r["release"] = names[r["release"]]
     summary = summarise(rows)
     results = {"releases": info, "seed": a.seed, "terrains_per_family": a.terrains, "cycles": a.cycles,
-               "modes": a.modes, "summary": summary, "episodes": rows, "table_md": table(summary)}
+               "modes": a.modes, "random_gate_rates": {names[k]: v for k, v in rates.items()}, "summary": summary, "episodes": rows, "table_md": table(summary)}
     out = Path(a.out)
     path = write_bench(out.stem, results, out.parent)
     print(results["table_md"])

@@ -22,7 +22,7 @@ def test_fresh_terrains_are_deterministic_and_their_windows_fit():
 
 @pytest.mark.parametrize("bad", ["lg:2", "baseline:x", "mf2", "lg-wide"])
 def test_bad_mode_is_refused_naming_the_allowed_ones(bad):
-    with pytest.raises(SystemExit, match="allowed: lg, lg-fallback, baseline"):
+    with pytest.raises(SystemExit, match="allowed: lg, lg-fallback, lg-gated, lg-gated:random, baseline"):
         parse_mode(bad)
 
 
@@ -33,3 +33,22 @@ def test_episode_scores_its_own_cycles():
     assert row["crossed"] == (row["cycles_ok"] >= t.large_step + 3)
     s = summarise([row])["releases/demo"]["baseline"]["large"]  # keyed by what the rows name
     assert s["terrains"] == 1 and s["crossed"] == int(row["crossed"])
+
+
+def test_the_random_gate_control_gates_at_its_rate_and_the_same_cycles_on_a_rerun():
+    from benchmarks.release_fresh import RANDOM_GATE, RandomGate
+
+    class Net:
+        ensemble_spread = object()
+
+        def predict(self, X):
+            return np.asarray(X)[:14] * 2
+
+    X = np.random.default_rng(0).normal(size=(400, 85))
+    gate = RandomGate(Net(), 0.3)
+    s = np.array([gate.predict_with_spread(x)[1] for x in X])
+    assert set(np.unique(s)) <= {np.inf, -np.inf} and 0.2 < np.mean(s > 0) < 0.4
+    np.testing.assert_array_equal(s, [RandomGate(Net(), 0.3).predict_with_spread(x)[1] for x in X])
+    np.testing.assert_array_equal(gate.predict_with_spread(X[0])[0], Net().predict(X[0]))
+    assert not any(RandomGate(Net(), 0.0).predict_with_spread(x)[1] > 0 for x in X[:50])
+    assert parse_mode(RANDOM_GATE) == ("lg-gated", None)
