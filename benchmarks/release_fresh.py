@@ -9,8 +9,9 @@ with the large slope at a step whose window (thesis ch. 7.4: left at cycle large
 inside `--cycles`. Every release plans every terrain through `Planner.plan_episode` (its own
 formulation, oracle and eq. 26 slack), one episode per mode:
   lg, lg-fallback, lg-gated: the release's learned modes (lg-gated needs ensemble oracles);
-  lg-gated:random, the control: cycles gated at random at the rate lg-gated gated them in this run; baseline: its traditional RHP (the release's
-  prediction steps), baseline:N the same with N prediction steps.
+  lg-gated:random, the control: cycles gated at random at the rate lg-gated gated them in this
+  run; baseline: its traditional RHP (the release's prediction steps), baseline:N the same with N
+  prediction steps.
 Per release and mode: large terrains crossed (every cycle up to the one that leaves the large
 patch succeeded and verified), moderate terrains with every cycle planned, the cycles' wall time
 (median / p90 over all cycles, failed ones included), and the fallback links used.
@@ -193,7 +194,8 @@ def main(argv=None) -> int:
         r["release"] = names[r["release"]]
     summary = summarise(rows)
     results = {"releases": info, "seed": a.seed, "terrains_per_family": a.terrains, "cycles": a.cycles,
-               "modes": a.modes, "random_gate_rates": {names[k]: v for k, v in rates.items()}, "summary": summary, "episodes": rows, "table_md": table(summary)}
+               "modes": a.modes, "random_gate_rates": {names[k]: v for k, v in rates.items()}, "summary": summary,
+               "episodes": rows, "table_md": table(summary)}
     out = Path(a.out)
     path = write_bench(out.stem, results, out.parent)
     print(results["table_md"])

@@ -176,11 +176,13 @@ class OracleNetwork:
         if X.ndim != 2 or X.shape[1] != features.N_INPUTS:
             raise ValueError(f"OracleNetwork.predict: inputs of shape {X.shape}; expected "
                              f"({features.N_INPUTS},) or (n, {features.N_INPUTS})")
+        return self._hidden(X) @ self._W[-1] + self._b[-1]
+
+    def _hidden(self, X: np.ndarray) -> np.ndarray:
+        """The last hidden layer's activations for inputs (n, 85)."""
         h = X
-        for i, (W, b) in enumerate(zip(self._W, self._b)):
-            h = h @ W + b
-            if i < len(self._W) - 1:
-                np.maximum(h, 0.0, out=h)
+        for W, b in zip(self._W[:-1], self._b[:-1]):
+            h = np.maximum(h @ W + b, 0.0)
         return h
 
     def predict_with_spread(self, X) -> tuple[np.ndarray, np.ndarray]:
@@ -195,9 +197,7 @@ class OracleNetwork:
         if not single and (X.ndim != 2 or X.shape[1] != features.N_INPUTS):
             raise ValueError(f"OracleNetwork.predict_with_spread: inputs of shape {X.shape}; expected "
                              f"({features.N_INPUTS},) or (n, {features.N_INPUTS})")
-        h = X[None] if single else X
-        for W, b in zip(self._W[:-1], self._b[:-1]):
-            h = np.maximum(h @ W + b, 0.0)
+        h = self._hidden(X[None] if single else X)
         y = h @ self._W[-1] + self._b[-1]
         k, n_out = es.members, features.N_OUTPUTS
         # the fold's last layer is the members' side by side / K (pipeline.oracle.training)

@@ -160,13 +160,14 @@ class OracleRegressor:
         W, b = _fold_ensemble(layers)
         model, history = members[0]
         self.model_ = model
-        self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y)
+        meta = None
         if self.ensemble > 1:  # what the fold averages away, and the spread on held-out terrains
-            bk = np.array([bs[-1] for _, bs in layers])
-            es = {"members": self.ensemble, "member_output_biases": bk.tolist(), "validation_quantiles": {}}
+            es = {"members": self.ensemble, "member_output_biases": [bs[-1].tolist() for _, bs in layers],
+                  "validation_quantiles": {}}
             net = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es})
             es["validation_quantiles"] = spread_quantiles(net.predict_with_spread(X[val])[1])
-            self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es})
+            meta = {"ensemble_spread": es}
+        self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta=meta)
         self.history_ = {k: v for k, v in history.items() if k != "best_validation_loss"}
         if self.ensemble > 1:  # member 0's curves; every member's stopping epoch
             self.history_["member_best_epochs"] = [h["best_epoch"] for _, h in members]

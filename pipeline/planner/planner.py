@@ -9,8 +9,9 @@ Modes of a cycle: "lg-fallback" (default when the release has an oracle): the lo
 1-step NLP (thesis ch. 6.2.3, eq. 25-26) towards the oracle's local objective, and on a failed
 solve or verification the links of the release's fallback chain (pipeline.rhp.guided);
 "lg": the LG cycle alone; "lg-gated" (ours, an ensemble oracle): lg-fallback, with the cycles the
-ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "baseline" (default without an oracle): the baseline RHP as the offline
-rollouts run it (method / prediction steps from planner.json, or the arguments).
+ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "baseline"
+(default without an oracle): the baseline RHP as the offline rollouts run it (method / prediction
+steps from planner.json, or the arguments).
 """
 from __future__ import annotations
 
