@@ -121,6 +121,40 @@ def test_inputs_invariant_to_rigid_yaw_and_translation(chain):
         assert not np.allclose(m["x_init"][:3], r["x_init"][:3])
 
 
+def _reflected(r):
+    """The cycle of the world reflected in y -> -y: the other foot swings."""
+    M = np.array([1.0, -1.0, 1.0])
+    pts = lambda a: (np.asarray(a, float).reshape(-1, 3) * M).reshape(-1)  # noqa: E731
+    patches = lambda a: (np.asarray(a, float).reshape(-1, 4, 3)[:, ::-1] * M).reshape(-1)  # noqa: E731
+    state = lambda x: np.r_[pts(x[:3]), pts(x[3:6]), -pts(x[6:9])]  # noqa: E731 - L is a pseudo-vector
+    out = dict(r)
+    out["x_init"], out["x_terminal"] = state(np.asarray(r["x_init"], float)), state(np.asarray(r["x_terminal"], float))
+    for k in ("stance_foot", "swing_foot", "footstep"):
+        out[k] = pts(r[k])
+    for k in ("stance_patch_vertices", "preview_patch_vertices"):
+        out[k] = patches(r[k])
+    out["left_patch_vertices"], out["right_patch_vertices"] = (patches(r["right_patch_vertices"]),
+                                                               patches(r["left_patch_vertices"]))
+    out["swing_side"] = "L" if r["swing_side"] == "R" else "R"
+    return out
+
+
+def test_mirror_is_the_features_of_the_reflected_scene(chain):
+    rows = _good(chain["cycles"])
+    X = np.array([features.inputs_from_cycle(r) for r in rows])
+    Y = np.array([features.targets_from_cycle(r) for r in rows])
+    Xm = np.array([features.inputs_from_cycle(_reflected(r)) for r in rows])
+    Ym = np.array([features.targets_from_cycle(_reflected(r)) for r in rows])
+    assert np.allclose(features.mirror_inputs(X), Xm, atol=1e-9)
+    assert np.allclose(features.mirror_outputs(Y), Ym, atol=1e-9)
+    assert np.array_equal(features.mirror_inputs(features.mirror_inputs(X)), X)
+    assert np.allclose(features.mirror_outputs(features.mirror_outputs(Y)), Y, atol=1e-15)
+    assert set(features.right_swings(Xm)) | set(features.right_swings(X)) == {True, False}
+    assert np.array_equal(features.right_swings(Xm), ~features.right_swings(X))
+    # not the identity: the lateral entries change
+    assert not np.allclose(features.mirror_inputs(X), X)
+
+
 def test_layout_hash_and_feature_errors():
     h = features.layout_hash()
     assert len(h) == 64 and h == features.layout_hash()
@@ -278,6 +312,7 @@ def test_layout_mismatch_and_bad_files_are_refused(chain, tmp_path):
     ("oracle.hidden=[]", "oracle.hidden"),
     ("oracle.target_std_floor=0", "oracle.target_std_floor"),
     ("oracle.ensemble=0", "oracle.ensemble"),
+    ("oracle.symmetry=flip", "oracle.symmetry"),
     ("oracle_dataset.outlier_limits.vx=-1", "oracle_dataset.outlier_limits.vx"),
 ])
 def test_bad_config_names_the_field(tmp_path, override, field):
@@ -415,3 +450,34 @@ def test_an_ensemble_fit_stores_its_spread_and_a_saved_oracle_keeps_it(chain, tm
     back = OracleNetwork.load(tmp_path / "oracle_large.safetensors")
     np.testing.assert_array_equal(back.predict_with_spread(X)[1], reg.net_.predict_with_spread(X)[1])
     assert OracleRegressor(**SMALL).fit(X, Y, g.terrain_id.to_numpy()).net_.ensemble_spread is None
+
+
+def test_a_mirror_oracle_predicts_the_reflected_scene_reflected(chain, tmp_path):
+    df = chain["df"]
+    g = df[df.family == df.family.iloc[0]]
+    X, Y = design_matrices(g)
+    assert set(features.right_swings(X)) == {True, False}
+    reg = OracleRegressor(**SMALL, ensemble=2, symmetry="mirror").fit(X, Y, g.terrain_id.to_numpy())
+    net = reg.network()
+    # one function for both swing sides: a reflected input gives the reflected output
+    np.testing.assert_allclose(net.predict(features.mirror_inputs(X)), features.mirror_outputs(net.predict(X)),
+                               rtol=0, atol=1e-12)
+    y_one, s_one = net.predict_with_spread(X[0])
+    np.testing.assert_allclose(y_one, net.predict(X[0]), rtol=0, atol=1e-12)
+    _, s_ref = net.predict_with_spread(features.mirror_inputs(X[:1]))
+    assert abs(s_ref[0] - s_one) < 1e-12
+    # the single-row path equals the batch path on both sides
+    i = int(np.flatnonzero(features.right_swings(X))[0])
+    np.testing.assert_allclose(net.predict(X[i]), net.predict(X)[i], rtol=0, atol=1e-12)
+    reg.save(tmp_path, "large")
+    back = OracleNetwork.load(tmp_path / "oracle_large.safetensors")
+    assert back.symmetry == "mirror" and json.loads((tmp_path / "oracle_large.json").read_text())["symmetry"] == "mirror"
+    np.testing.assert_array_equal(back.predict(X), net.predict(X))
+    # without the mirror the same weights are another function of the right swings
+    plain = OracleNetwork(net.weights, net.biases, net.input_mean, net.input_std, net.output_mean, net.output_std)
+    right = features.right_swings(X)
+    np.testing.assert_array_equal(plain.predict(X[~right]), net.predict(X[~right]))
+    assert not np.allclose(plain.predict(X[right]), net.predict(X[right]))
+    with pytest.raises(OracleFormatError, match="symmetry"):
+        OracleNetwork(net.weights, net.biases, net.input_mean, net.input_std, net.output_mean, net.output_std,
+                      meta={"symmetry": "flip"})

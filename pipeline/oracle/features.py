@@ -241,6 +241,59 @@ def local_objective_from_outputs(y, stance_foot, stance_patch_vertices, landing_
             "switching_times": y[OUT_SWITCHING].copy()}
 
 
+# --- left-right mirror (ours, `oracle.symmetry: mirror`) ---------------------------------------
+# Talos, the friction pyramid, the goal (y = 0) and the terrain sampler (left / right columns,
+# tilts about X+- and Y+-) are symmetric under the reflection y -> -y of the world. In W_Sigma
+# the reflected scene is the same cycle with the other foot swinging: the frame of the reflected
+# stance patch is M R M (M = diag(1, -1, 1)), so every point and velocity keeps its x, z and
+# negates y; the angular momentum is a pseudo-vector (L -> -M L: x and z negate); a patch's
+# vertices reflect and re-order to stay CCW from above (v0 v1 v2 v3 -> M v3, M v2, M v1, M v0);
+# the left and right patches trade places; the landing coefficients become (alpha1, 1 - alpha2)
+# (eq. 23 on the reflected parallelogram); switching times do not change. mirror_inputs /
+# mirror_outputs apply it to rows; each is its own inverse.
+_POINT = np.array([1.0, -1.0, 1.0])
+_PSEUDO = np.array([-1.0, 1.0, -1.0])
+
+
+def _mirror_patches(P: np.ndarray) -> np.ndarray:
+    """(n, 12 k) patch blocks (k patches of 4 vertices x 3) reflected and re-ordered."""
+    n, m = P.shape
+    v = P.reshape(n, m // 12, 4, 3) * _POINT
+    return v[:, :, ::-1, :].reshape(n, m)
+
+
+def mirror_inputs(X) -> np.ndarray:
+    """The oracle inputs (n, 85) of the reflected scenes (module section above): the swing flag
+    flips, so the rows of right-foot swings become left-foot swings."""
+    X = np.asarray(X, dtype=float)
+    out = np.empty_like(X)
+    out[:, IN_SWING_FLAG] = 1.0 - X[:, IN_SWING_FLAG]
+    out[:, 1:4] = X[:, 1:4] * _POINT
+    out[:, 4:7] = X[:, 4:7] * _POINT
+    out[:, 7:10] = X[:, 7:10] * _PSEUDO
+    out[:, IN_SWING_FOOT] = X[:, IN_SWING_FOOT] * _POINT
+    out[:, IN_LEFT_PATCH] = _mirror_patches(X[:, IN_RIGHT_PATCH])
+    out[:, IN_RIGHT_PATCH] = _mirror_patches(X[:, IN_LEFT_PATCH])
+    out[:, IN_PREVIEW] = _mirror_patches(X[:, IN_PREVIEW])
+    return out
+
+
+def mirror_outputs(Y) -> np.ndarray:
+    """The oracle outputs (n, 14) of the reflected scenes (module section above)."""
+    Y = np.asarray(Y, dtype=float)
+    out = Y.copy()
+    out[:, 0:3] *= _POINT
+    out[:, 3:6] *= _POINT
+    out[:, 6:9] *= _PSEUDO
+    out[:, OUT_ALPHA.start + 1] = 1.0 - Y[:, OUT_ALPHA.start + 1]
+    return out
+
+
+def right_swings(X) -> np.ndarray:
+    """Boolean mask of the rows (n, 85) whose right foot swings (swing flag 1)."""
+    return np.asarray(X, dtype=float)[:, IN_SWING_FLAG] > 0.5
+
+
 # --- cycles.parquet rows ------------------------------------------------------------------------
 def inputs_from_cycle(row) -> np.ndarray:
     """oracle_inputs from one cycles.parquet row (a dict or pandas row)."""

@@ -14,6 +14,10 @@ An averaged ensemble (ours, `oracle.ensemble` K > 1) is stored folded into one M
 `ensemble_spread` keeps what the fold averages away (each member's last-layer bias) and the
 spread's quantiles over the held-out validation rows, so `predict_with_spread` can say how much
 the members disagree on an input (`lg-gated` plans such cycles without the oracle).
+
+An oracle fitted with `oracle.symmetry: mirror` (ours) says so in its JSON (`symmetry`); its
+`predict` reflects each right-foot swing's inputs into a left-foot swing and the outputs back
+(pipeline.oracle.features, left-right mirror), so one function serves both sides.
 """
 from __future__ import annotations
 
@@ -89,6 +93,9 @@ class OracleNetwork:
         self._buf = [np.empty(w.shape[1]) for w in self._W]
         es = self.meta.get("ensemble_spread")
         self.ensemble_spread = None if es is None else EnsembleSpread.from_meta(es, W[-1].shape[1])
+        self.symmetry = self.meta.get("symmetry", "none")
+        if self.symmetry not in SYMMETRIES:
+            raise OracleFormatError(f"oracle symmetry: got {self.symmetry!r}; allowed: {list(SYMMETRIES)}")
 
     # --- I/O ---------------------------------------------------------------------------------
     @classmethod
@@ -155,6 +162,9 @@ class OracleNetwork:
         }
         if self.ensemble_spread is not None:
             meta["ensemble_spread"] = self.ensemble_spread.to_meta()
+        if self.symmetry != "none":
+            meta["symmetry"] = self.symmetry
+            meta["symmetry_meaning"] = SYMMETRY_MEANING[self.symmetry]
         meta.update(extra or {})
         js_path.write_text(json.dumps(meta, indent=1, sort_keys=True))
         return st_path, js_path
@@ -163,6 +173,34 @@ class OracleNetwork:
     def predict(self, X) -> np.ndarray:
         """Physical-unit outputs (features.OUTPUT_NAMES) for inputs (85,) -> (14,) or (n, 85) -> (n, 14)."""
         X = np.asarray(X, dtype=np.float64)
+        if self.symmetry == "mirror":
+            Xc, right = self._canonical(X)
+            return self._uncanonical(self._predict(Xc), right)
+        return self._predict(X)
+
+    def _canonical(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`symmetry: mirror`: the inputs with every right-foot swing reflected into a left-foot
+        one (features.mirror_inputs), and the mask of the reflected rows."""
+        X2 = X[None] if X.ndim == 1 else X
+        if X2.ndim != 2 or X2.shape[1] != features.N_INPUTS:
+            raise ValueError(f"OracleNetwork.predict: inputs of shape {X.shape}; expected "
+                             f"({features.N_INPUTS},) or (n, {features.N_INPUTS})")
+        right = features.right_swings(X2)
+        if right.any():
+            X2 = X2.copy()
+            X2[right] = features.mirror_inputs(X2[right])
+        return (X2[0] if X.ndim == 1 else X2), right
+
+    @staticmethod
+    def _uncanonical(Y: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """The outputs of the reflected rows reflected back (features.mirror_outputs)."""
+        if not right.any():
+            return Y
+        Y2 = Y[None] if Y.ndim == 1 else Y
+        Y2[right] = features.mirror_outputs(Y2[right])
+        return Y2[0] if Y.ndim == 1 else Y2
+
+    def _predict(self, X: np.ndarray) -> np.ndarray:
         if X.shape == (features.N_INPUTS,):
             h = X
             last = len(self._W) - 1
@@ -197,8 +235,12 @@ class OracleNetwork:
         if not single and (X.ndim != 2 or X.shape[1] != features.N_INPUTS):
             raise ValueError(f"OracleNetwork.predict_with_spread: inputs of shape {X.shape}; expected "
                              f"({features.N_INPUTS},) or (n, {features.N_INPUTS})")
-        h = self._hidden(X[None] if single else X)
-        y = h @ self._W[-1] + self._b[-1]
+        X = X[None] if single else X
+        right = np.zeros(len(X), dtype=bool)
+        if self.symmetry == "mirror":  # the spread is the same on the reflected outputs (entries negate or 1 - a)
+            X, right = self._canonical(X)
+        h = self._hidden(X)
+        y = self._uncanonical(h @ self._W[-1] + self._b[-1], right)
         k, n_out = es.members, features.N_OUTPUTS
         # the fold's last layer is the members' side by side / K (pipeline.oracle.training)
         hk = h.reshape(len(h), k, -1)
@@ -243,6 +285,13 @@ class EnsembleSpread:
             raise OracleFormatError(f"rhp.gate_quantile: got {quantile}; this oracle has the spread's "
                                     f"quantiles {sorted(self.validation_quantiles, key=float)}")
         return self.validation_quantiles[key]
+
+
+SYMMETRIES = ("none", "mirror")
+SYMMETRY_MEANING = {
+    "mirror": "ours: the network was fitted, and is evaluated, on inputs where every right-foot swing "
+              "(swing_flag 1) is reflected y -> -y into a left-foot swing (pipeline.oracle.features."
+              "mirror_inputs); its outputs for those rows are reflected back (mirror_outputs)"}
 
 
 SPREAD_QUANTILES = (0.5, 0.75, 0.8, 0.9, 0.95, 0.98, 0.99)

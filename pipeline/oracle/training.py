@@ -19,7 +19,7 @@ import numpy as np
 
 from pipeline.checks import ConfigError, check_range
 from pipeline.oracle import features
-from pipeline.oracle.network import OracleNetwork, spread_quantiles
+from pipeline.oracle.network import SYMMETRIES, OracleNetwork, spread_quantiles
 
 DTYPES = ("float64", "float32")
 
@@ -48,6 +48,11 @@ class OracleConfig:
     # averaged; folded into one block-diagonal MLP (hidden sizes x K) so the planner runs it as any
     # oracle. 1: the thesis's single network.
     ensemble: int = 1
+    # ours: "mirror" fits (and evaluates) the network on inputs where each right-foot swing is
+    # reflected into a left-foot one (pipeline.oracle.features, left-right mirror), so both swing
+    # sides share every row; Talos's sampled polytopes are mirror images to within the hulls'
+    # reduction. "none": the thesis's inputs as they are.
+    symmetry: str = "none"
 
     def __post_init__(self):
         if not self.hidden:
@@ -65,13 +70,14 @@ class OracleConfig:
         check_range("oracle.min_terrains", self.min_terrains, lo=2)
         check_range("oracle.target_std_floor", self.target_std_floor, lo=1e-6, hi=1.0)
         check_range("oracle.ensemble", self.ensemble, lo=1, hi=16)
+        check_range("oracle.symmetry", self.symmetry, choices=SYMMETRIES)
 
     def regressor_kwargs(self) -> dict:
         return {"hidden": tuple(self.hidden), "lr": self.learning_rate, "epochs": self.epochs,
                 "batch_size": self.batch_size, "patience": self.patience,
                 "validation_fraction": self.validation_fraction, "weight_decay": self.weight_decay,
                 "seed": self.seed, "dtype": self.dtype, "target_std_floor": self.target_std_floor,
-                "ensemble": self.ensemble}
+                "ensemble": self.ensemble, "symmetry": self.symmetry}
 
 
 def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
@@ -105,15 +111,16 @@ class OracleRegressor:
     def __init__(self, hidden=(256, 256, 256, 256), lr: float = 1e-4, epochs: int = 2000,
                  batch_size: int = 64, patience: int = 100, validation_fraction: float = 0.2,
                  weight_decay: float = 0.0, seed: int = 0, dtype: str = "float64",
-                 target_std_floor: float = 0.01, ensemble: int = 1, progress: bool = True,
-                 desc: str = "oracle"):
+                 target_std_floor: float = 0.01, ensemble: int = 1, symmetry: str = "none",
+                 progress: bool = True, desc: str = "oracle"):
         OracleConfig(hidden=list(hidden), learning_rate=lr, epochs=epochs, batch_size=batch_size,
                      patience=patience, validation_fraction=validation_fraction, weight_decay=weight_decay,
-                     seed=seed, dtype=dtype, target_std_floor=target_std_floor, ensemble=ensemble)  # validates
+                     seed=seed, dtype=dtype, target_std_floor=target_std_floor, ensemble=ensemble,
+                     symmetry=symmetry)  # validates
         self.hidden, self.lr, self.epochs, self.batch_size = tuple(int(h) for h in hidden), lr, epochs, batch_size
         self.patience, self.validation_fraction, self.weight_decay = patience, validation_fraction, weight_decay
         self.seed, self.dtype, self.progress, self.desc = seed, dtype, progress, desc
-        self.target_std_floor, self.ensemble = target_std_floor, int(ensemble)
+        self.target_std_floor, self.ensemble, self.symmetry = target_std_floor, int(ensemble), symmetry
         self.net_: OracleNetwork | None = None
         self.history_: dict = {}
         self.metrics_: dict = {}
@@ -140,10 +147,15 @@ class OracleRegressor:
             raise ValueError("fit: non-finite inputs or targets")
         val = split_by_group(groups, self.validation_fraction, self.seed)
         tr = ~val
-        mu_x, sd_x = _standardiser(X[tr], INPUT_STD_FLOOR)
-        mu_y, sd_y = _standardiser(y[tr], self.target_std_floor)
+        Xc, yc = X, y
+        if self.symmetry == "mirror":  # every row as a left-foot swing (OracleNetwork undoes it)
+            right = features.right_swings(X)
+            Xc, yc = X.copy(), y.copy()
+            Xc[right], yc[right] = features.mirror_inputs(X[right]), features.mirror_outputs(y[right])
+        mu_x, sd_x = _standardiser(Xc[tr], INPUT_STD_FLOOR)
+        mu_y, sd_y = _standardiser(yc[tr], self.target_std_floor)
         tdt = torch.float64 if self.dtype == "float64" else torch.float32
-        Xs, ys = (X - mu_x) / sd_x, (y - mu_y) / sd_y
+        Xs, ys = (Xc - mu_x) / sd_x, (yc - mu_y) / sd_y
         Xt, yt = torch.tensor(Xs[tr], dtype=tdt), torch.tensor(ys[tr], dtype=tdt)
         Xv, yv = torch.tensor(Xs[val], dtype=tdt), torch.tensor(ys[val], dtype=tdt)
 
@@ -160,20 +172,21 @@ class OracleRegressor:
         W, b = _fold_ensemble(layers)
         model, history = members[0]
         self.model_ = model
-        meta = None
+        meta = {} if self.symmetry == "none" else {"symmetry": self.symmetry}
         if self.ensemble > 1:  # what the fold averages away, and the spread on held-out terrains
             es = {"members": self.ensemble, "member_output_biases": [bs[-1].tolist() for _, bs in layers],
                   "validation_quantiles": {}}
-            net = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={"ensemble_spread": es})
+            net = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta={**meta, "ensemble_spread": es})
             es["validation_quantiles"] = spread_quantiles(net.predict_with_spread(X[val])[1])
-            meta = {"ensemble_spread": es}
+            meta["ensemble_spread"] = es
         self.net_ = OracleNetwork(W, b, mu_x, sd_x, mu_y, sd_y, meta=meta)
         self.history_ = {k: v for k, v in history.items() if k != "best_validation_loss"}
         if self.ensemble > 1:  # member 0's curves; every member's stopping epoch
             self.history_["member_best_epochs"] = [h["best_epoch"] for _, h in members]
         best_epoch, best = history["best_epoch"], history["best_validation_loss"]
         if self.ensemble > 1:  # the averaged network's loss, on the same standardised targets
-            best = float(np.mean(((self.net_.predict(X[val]) - mu_y) / sd_y - ys[val]) ** 2))
+            # (physical outputs: a reflected row's error has the same entries up to sign)
+            best = float(np.mean(((self.net_.predict(X[val]) - mu_y) / sd_y - (y[val] - mu_y) / sd_y) ** 2))
         train_curve = history["train_loss"]
         self.validation_terrains_ = sorted(set(np.asarray(groups).astype(str)[val].tolist()))
         pred = self.net_.predict(X[val])
@@ -256,6 +269,7 @@ class OracleRegressor:
                              "validation_fraction": self.validation_fraction,
                              "weight_decay": self.weight_decay, "seed": self.seed, "dtype": self.dtype,
                              "target_std_floor": self.target_std_floor, "ensemble": self.ensemble,
+                             "symmetry": self.symmetry,
                              "loss": "MSE on standardised targets", "optimizer": "Adam",
                              "validation_terrains": self.validation_terrains_},
                 "learning_curve": self.history_}
