@@ -2,6 +2,7 @@
 
     python -m benchmarks.release_fresh --release releases/demo [--release <store>/publish ...]
         [--terrains 12] [--cycles 10] [--modes lg lg-fallback lg-gated lg-gated:random baseline baseline:2] [--jobs 2]
+        [--rhp-variant LABEL:key=value[,key=value]]
 
 Terrains: drawn by the project's own sampler (pipeline.terrain.sample_terrain, each family's
 ranges) from seeds no config, test or stage uses (`--seed`, one stream per family and index),
@@ -15,6 +16,9 @@ formulation, oracle and eq. 26 slack), one episode per mode:
 Per release and mode: large terrains crossed (every cycle up to the one that leaves the large
 patch succeeded and verified), moderate terrains with every cycle planned, the cycles' wall time
 (median / p90 over all cycles, failed ones included), and the fallback links used.
+`--rhp-variant` plans every release a second time (a third, ...) with its planner's rhp settings
+overridden (e.g. `oracle-guess:lg_guess=oracle,lg_retry_cold=false`), in the same run and on the
+same terrains; its rows are keyed `<release>+<LABEL>`.
 """
 from __future__ import annotations
 
@@ -76,31 +80,48 @@ class RandomGate:
 _PLANNERS: dict = {}
 
 
-def _planner(release: str, gate_rates: dict | None):
+def parse_variant(text: str) -> tuple[str, dict]:
+    """`LABEL:key=value[,key=value]` -> (label, {key: value}); values read as YAML scalars."""
+    import yaml
+
+    label, _, spec = text.partition(":")
+    pairs = [kv.partition("=") for kv in spec.split(",") if kv]
+    if not label or not label.replace("-", "").replace("_", "").isalnum() or not pairs or any(not k or not e for k, e, _ in pairs):
+        raise SystemExit(f"--rhp-variant: got {text!r}; give LABEL:key=value[,key=value] (LABEL letters, digits, - or _)")
+    return label, {k.strip(): yaml.safe_load(v) for k, _, v in pairs}
+
+
+def _planner(release: str, gate_rates: dict | None, variant: tuple | None = None):
+    from dataclasses import replace
+
     from pipeline.planner import Planner
 
-    key = (release, tuple(sorted((gate_rates or {}).items())))
+    key = (release, tuple(sorted((gate_rates or {}).items())), variant and variant[0])
     if key not in _PLANNERS:
         p = Planner.load(release)
+        if variant is not None:
+            p.rcfg = replace(p.rcfg, **variant[1])
         if gate_rates is not None:
             p.oracle.networks = {f: RandomGate(n, gate_rates.get(f, 0.0)) for f, n in p.oracle.networks.items()}
         _PLANNERS[key] = p
     return _PLANNERS[key]
 
 
-def episode(release: str, terrain, mode: str, cycles: int, gate_rates: dict | None = None) -> dict:
+def episode(release: str, terrain, mode: str, cycles: int, gate_rates: dict | None = None,
+            variant: tuple | None = None) -> dict:
     """One episode of `mode` on `terrain` through the release's Planner (`lg-gated:random`: its
-    oracles wrapped in RandomGate at `gate_rates`, family -> probability)."""
+    oracles wrapped in RandomGate at `gate_rates`, family -> probability; `variant`: (label, rhp
+    overrides) applied to the planner's rhp settings)."""
     from pipeline.rhp.records import large_slope_window
 
-    planner = _planner(release, gate_rates if mode == RANDOM_GATE else None)
+    planner = _planner(release, gate_rates if mode == RANDOM_GATE else None, variant)
     name, ps = parse_mode(mode)
     rows = list(planner.plan_episode(terrain, n_cycles=cycles, mode=name, prediction_steps=ps))
     ok = [bool(r.success and r.verified) for r in rows]
     n_ok = next((i for i, v in enumerate(ok) if not v), len(ok))
     win = large_slope_window(terrain.large_step, 1, cycles)  # thesis ch. 7.4: ends at the cycle leaving it
     need = cycles if win is None else win[1] + 1
-    return {"release": release, "mode": mode, "terrain_id": terrain.terrain_id, "family": terrain.family,
+    return {"release": release, "variant": variant[0] if variant else "", "mode": mode, "terrain_id": terrain.terrain_id, "family": terrain.family,
             "large_step": terrain.large_step, "cycles_planned": len(rows), "cycles_ok": n_ok,
             "crossed": n_ok >= need, "cycle_times": [float(r.solve_time) for r in rows],
             "links": [r.fallback_link for r in rows if r.fallback_link],
@@ -150,12 +171,20 @@ def main(argv=None) -> int:
     ap.add_argument("--modes", nargs="+", default=["lg", "lg-fallback", "lg-gated", RANDOM_GATE, "baseline", "baseline:2"],
                     help="lg-gated modes run only for releases whose oracles are ensembles")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--rhp-variant", action="append", default=[], metavar="LABEL:key=value[,key=value]",
+                    help="also plan every release with these rhp settings (repeatable; rows keyed <release>+LABEL)")
     ap.add_argument("--out", default="artifacts/bench/release_fresh.json")
     a = ap.parse_args(argv)
     if a.terrains < 1 or a.cycles < 5:
         raise SystemExit(f"--terrains >= 1 and --cycles >= 5 (the large window needs 5); got {a.terrains}, {a.cycles}")
     for m in a.modes:
         parse_mode(m)
+    variants = [None] + [parse_variant(v) for v in a.rhp_variant]
+    if len({v[0] for v in variants[1:]}) != len(variants) - 1:
+        raise SystemExit(f"--rhp-variant: two variants share a label ({[v[0] for v in variants[1:]]})")
+    from dataclasses import replace
+
+    from pipeline.checks import ConfigError
     from pipeline.planner import Planner
 
     names, info, gated_ok = {}, {}, {}
@@ -168,6 +197,17 @@ def main(argv=None) -> int:
             getattr(p.oracle.network_for(f), "ensemble_spread", None) is not None for f in p.oracle.families)
         if not gated_ok[rel] and any(m.startswith("lg-gated") for m in a.modes):
             print(f"release {names[rel]}: its oracles are single networks; lg-gated modes skipped", file=sys.stderr)
+        for v in variants[1:]:  # a bad key or value fails here, naming it, before any work
+            from pipeline.rhp.loop import RELEASED_KEYS
+
+            unknown = sorted(set(v[1]) - set(RELEASED_KEYS))
+            if unknown:
+                raise SystemExit(f"--rhp-variant {v[0]}: rhp.{unknown[0]}: not a planner setting; "
+                                 f"allowed: {list(RELEASED_KEYS)}")
+            try:
+                replace(p.rcfg, **v[1])
+            except (ConfigError, TypeError) as e:
+                raise SystemExit(f"--rhp-variant {v[0]}: {e}") from None
     if len(set(names.values())) != len(names):
         raise SystemExit(f"--release: two releases share a name ({sorted(names.values())}); publish them under their own")
     if RANDOM_GATE in a.modes and "lg-gated" not in a.modes:
@@ -178,23 +218,28 @@ def main(argv=None) -> int:
 
     def run(jobs, desc):
         return list(tqdm(Parallel(n_jobs=a.jobs, return_as="generator")(
-            delayed(episode)(rel, t, m, a.cycles, rates.get(rel)) for rel, t, m in jobs),
+            delayed(episode)(rel, t, m, a.cycles, rates.get((rel, v and v[0])), v) for rel, v, t, m in jobs),
             total=len(jobs), desc=desc, file=sys.stderr))
 
+    def key(rel, label):  # the release's name (the JSON names no local path), + the variant's label
+        return names[rel] + (f"+{label}" if label else "")
+
     rates: dict = {}
-    rows = run([(rel, t, m) for rel in a.release for t in terrains for m in a.modes
+    rows = run([(rel, v, t, m) for rel in a.release for v in variants for t in terrains for m in a.modes
                 if m != RANDOM_GATE and (gated_ok[rel] or m != "lg-gated")], "episodes")
     if RANDOM_GATE in a.modes:  # the control second: at the rate lg-gated gated each family's cycles
-        for rel in (r for r in a.release if gated_ok[r]):
-            g = [r for r in rows if r["release"] == rel and r["mode"] == "lg-gated"]
-            rates[rel] = {f: sum(sum(r["gated"]) for r in g if r["family"] == f) /
-                          max(1, sum(len(r["gated"]) for r in g if r["family"] == f)) for f in FAMILIES}
-        rows += run([(rel, t, RANDOM_GATE) for rel in a.release if gated_ok[rel] for t in terrains], "control episodes")
-    for r in rows:  # keyed by the release's name: the JSON names no local path
-        r["release"] = names[r["release"]]
+        for rel, v in ((r, v) for r in a.release if gated_ok[r] for v in variants):
+            g = [r for r in rows if r["release"] == rel and r["variant"] == (v[0] if v else "") and r["mode"] == "lg-gated"]
+            rates[rel, v and v[0]] = {f: sum(sum(r["gated"]) for r in g if r["family"] == f) /
+                                      max(1, sum(len(r["gated"]) for r in g if r["family"] == f)) for f in FAMILIES}
+        rows += run([(rel, v, t, RANDOM_GATE) for rel in a.release if gated_ok[rel] for v in variants
+                     for t in terrains], "control episodes")
+    for r in rows:
+        r["release"] = key(r["release"], r["variant"])
     summary = summarise(rows)
     results = {"releases": info, "seed": a.seed, "terrains_per_family": a.terrains, "cycles": a.cycles,
-               "modes": a.modes, "random_gate_rates": {names[k]: v for k, v in rates.items()}, "summary": summary,
+               "modes": a.modes, "rhp_variants": {lab: ov for lab, ov in variants[1:]},
+               "random_gate_rates": {key(*k): v for k, v in rates.items()}, "summary": summary,
                "episodes": rows, "table_md": table(summary)}
     out = Path(a.out)
     path = write_bench(out.stem, results, out.parent)

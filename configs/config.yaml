@@ -42,6 +42,8 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   gate_quantile: {moderate: 0.95, large: 0.75, flat: 0.95}   # ours, lg-gated: cycles whose ensemble spread is above this validation quantile ...
   gate_chain: [baseline-2, baseline-1]   # ... are planned by these links first (then LG and the fallback chain)
   rescue: []                 # ours: re-solves of a failed cycle (cold, perturbed, iterations_x3, more_prediction); [] = thesis
+  lg_guess: shifted          # the LG NLP's guess: shifted (the RHP's warm start) | oracle (ours: moved to the oracle's p*, t~, x*)
+  lg_retry_cold: true        # a failed warm LG solve retried cold (retry_cold for the guided NLP)
 rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
   split: test                # the held-out terrains (the learned methods run in lg-rollouts)
   max_terrains_per_family: -1

@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.checks import ConfigError, check_range
 from pipeline.formulations.centroidal import METHODS
 from pipeline.planner.release import SCHEMA_VERSION, write_release
+from pipeline.rhp.loop import RELEASED_KEYS
 
 RELEASE_DIR = "release"
 
@@ -154,9 +155,7 @@ def build_release(ctx, cfg: PublishConfig) -> dict:
         "formulation": dataclasses.asdict(ctx.config["formulation"]),
         "solver": dataclasses.asdict(ctx.config["solver"]),
         "rhp": {"method": cfg.method, "prediction_steps": cfg.prediction_steps,
-                **{k: rhp[k] for k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source",
-                                       "verify_steps", "lg_slack", "fallback_chain", "lg_wide_slack",
-                                       "gate_quantile", "gate_chain")}}})
+                **{k: rhp[k] for k in RELEASED_KEYS}}})
     groups, gait_metrics = _gait_part(ctx, stage_dir)
     fams, oracle_metrics = _oracle_part(ctx, stage_dir)
     held = {"gait_maps": gait_metrics, "oracle": oracle_metrics or None,

@@ -163,6 +163,38 @@ def test_locally_guided_one_step_nlp_tracks_its_local_objective(flat):
     assert not bad.passed
 
 
+def test_guide_towards_moves_the_guess_to_the_local_objective(flat):
+    """Ours (rhp.lg_guess "oracle"): the guess lands at p* (inside its patch), takes t~'s phase
+    durations and ends the execution horizon at x*; the shifted guess is left as it was, and the
+    guided NLP solves and verifies from it. A problem without a local objective is refused."""
+    from pipeline.formulations.centroidal import LocalObjective, guide_towards
+    robot, poly = talos_robot_model(), default_polytopes()
+    cfg = FormulationConfig(knots_per_phase=NK)
+    b = build_nlp(HorizonShape("baseline", 1, NK, "L"), cfg, robot, poly)
+    feet, fp, landing, x0 = _problem(flat, 2)
+    prob = CycleProblem.from_patches(x0, feet, fp, landing, cfg.goal)
+    r = solve(b, SolverConfig(), pack_parameters(b, prob), initial_guess(b, prob))
+    lo = LocalObjective.from_solution(unpack(b, r.x, x0, r.f), duration_slack=0.15)
+    g = build_nlp(HorizonShape("baseline", 0, NK, "L", terminal="local_objective"), cfg, robot, poly)
+    gp = CycleProblem.from_patches(x0, feet, fp, landing[:1], cfg.goal, local_objective=lo)
+    shifted = initial_guess(g, gp)
+    kept = shifted.copy()
+    guess = guide_towards(g, gp, shifted)
+    np.testing.assert_array_equal(shifted, kept)
+    p = g.get(guess, "p_0")
+    A, bb = gp.landing_A[0], gp.landing_b[0]
+    assert np.all(A @ p <= bb + 1e-9)  # on the landing patch ...
+    assert np.linalg.norm(p - lo.footstep) < np.linalg.norm(g.get(shifted, "p_0") - lo.footstep)  # ... nearer p*
+    np.testing.assert_allclose(g.get(guess, "T_0"), np.diff(np.r_[0.0, lo.switching_times]), atol=1e-12)
+    np.testing.assert_allclose(g.get(guess, f"x_0_2_{NK - 1}"), lo.x_terminal, atol=1e-9)
+    rg = solve(g, SolverConfig(), pack_parameters(g, gp), guess)
+    assert rg.success, rg.status
+    sol = unpack(g, rg.x, x0, rg.f)
+    assert verify_solution(sol, landing[:1], feet, fp, robot, poly, cfg, x_init=x0, local_objective=lo).passed
+    with pytest.raises(ValueError, match="local objective"):
+        guide_towards(b, prob, initial_guess(b, prob))
+
+
 def test_local_objective_terminal_needs_the_execution_horizon_only():
     with pytest.raises(ConfigError, match="prediction_steps"):
         HorizonShape("baseline", 1, NK, "L", terminal="local_objective")

@@ -57,6 +57,11 @@ def test_release_round_trip(release):
     for k, v in p.polytopes.to_arrays().items():
         np.testing.assert_array_equal(v, ref[k])
     assert p.fcfg.knots_per_phase == cfg.formulation.knots_per_phase
+    from pipeline.rhp.loop import RELEASED_KEYS  # every released rhp setting reaches the planner's loop
+
+    rhp = json.loads((folder / "planner.json").read_text())["rhp"]
+    assert set(RELEASED_KEYS) <= set(rhp)
+    assert p.rcfg.lg_guess == rhp["lg_guess"] == cfg.rhp.lg_guess and p.rcfg.lg_retry_cold == rhp["lg_retry_cold"]
     assert p.robot.mass == pytest.approx(kin.read_json("robot.json")["mass"])
     assert (p.oracle is None) == (not man["oracle_families"])
     if man["oracle_families"]:  # the published oracle(s) and their held-out metrics

@@ -3,7 +3,7 @@ episode through the shipped release, scored from its own cycles."""
 import numpy as np
 import pytest
 
-from benchmarks.release_fresh import episode, fresh_terrains, parse_mode, summarise
+from benchmarks.release_fresh import episode, fresh_terrains, parse_mode, parse_variant, summarise
 
 
 def _vertices(ts):
@@ -52,3 +52,18 @@ def test_the_random_gate_control_gates_at_its_rate_and_the_same_cycles_on_a_reru
     np.testing.assert_array_equal(gate.predict_with_spread(X[0])[0], Net().predict(X[0]))
     assert not any(RandomGate(Net(), 0.0).predict_with_spread(x)[1] > 0 for x in X[:50])
     assert parse_mode(RANDOM_GATE) == ("lg-gated", None)
+
+
+def test_an_rhp_variant_overrides_the_planners_settings_and_keys_its_rows():
+    from benchmarks.release_fresh import _planner
+
+    label, ov = parse_variant("oracle-guess:lg_guess=oracle,lg_retry_cold=false")
+    assert (label, ov) == ("oracle-guess", {"lg_guess": "oracle", "lg_retry_cold": False})
+    for bad in ("nolabel", ":lg_guess=oracle", "x:lg_guess", "a b:lg_guess=oracle"):
+        with pytest.raises(SystemExit, match="LABEL:key=value"):
+            parse_variant(bad)
+    assert _planner("releases/demo", None, (label, ov)).rcfg.lg_guess == "oracle"
+    assert _planner("releases/demo", None).rcfg.lg_guess == "shifted"  # the release's own settings
+    t = next(t for t in fresh_terrains(1, 5, seed=5) if t.family == "moderate")
+    row = episode("releases/demo", t, "baseline", 5, variant=(label, ov))
+    assert row["variant"] == "oracle-guess"

@@ -194,9 +194,30 @@ def test_lg_gated_plans_the_cycles_its_ensemble_disagrees_on_with_the_baseline()
                     talos_robot_model(), default_polytopes(), oracle=_ReplayOracle(gt))
 
 
+def test_lg_with_the_oracle_guess_follows_a_perfect_oracle():
+    """Ours (rhp.lg_guess "oracle", no cold retry of the LG solve): the same perfect oracle is
+    followed as from the shifted guess (every cycle verified, the same footsteps to 5 cm), from
+    other starting points (the iterations differ)."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-lg",
+                          np.random.default_rng(5))
+    gt, _, _ = _run(terr, ps=1, cycles=4)
+    runs = {}
+    for guess in ("shifted", "oracle"):
+        rc = RHPConfig(method="lg", prediction_steps=0, max_cycles=4, lg_guess=guess, lg_retry_cold=False)
+        runs[guess] = run_episode(terr, rc, FCFG, SolverConfig(), talos_robot_model(), default_polytopes(),
+                                  oracle=_ReplayOracle(gt))
+    cyc, ep, trajs = runs["oracle"]
+    _check_episode(cyc, ep, trajs, 4)
+    for a, b in zip(cyc, gt):
+        assert np.linalg.norm(np.subtract(a["footstep"], b["footstep"])) < 0.05
+    assert [r["iterations"] for r in cyc] != [r["iterations"] for r in runs["shifted"][0]]
+
+
 @pytest.mark.parametrize("field, value, allowed", [("gate_quantile", {"large": 0.42}, "0.9"),
                                                    ("gate_chain", ["lg-wide"], "baseline-2"),
-                                                   ("gate_chain", [], "baseline-1")])
+                                                   ("gate_chain", [], "baseline-1"),
+                                                   ("lg_guess", "warm", "shifted"),
+                                                   ("lg_retry_cold", "no", "True")])
 def test_bad_gate_settings_name_the_field(field, value, allowed):
     from pipeline.checks import ConfigError
     with pytest.raises(ConfigError, match=rf"rhp.{field}.*{allowed}"):

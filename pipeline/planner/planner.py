@@ -76,11 +76,10 @@ class Planner:
         self.oracle = c.oracle  # ReleaseOracle: the family's network (pipeline.planner.oracle)
         rhp = c.rhp
         self.reach = Reach.from_polytopes(c.polytopes, (c.robot.foot_length, c.robot.foot_width))
-        from pipeline.rhp.loop import RHPConfig  # numpy + casadi (the loop the rollouts run)
+        from pipeline.rhp.loop import RELEASED_KEYS, RHPConfig  # numpy + casadi (the loop the rollouts run)
 
         rc = {k: (tuple(v) if isinstance(v, list) else v) for k, v in rhp.items()
-              if k in ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
-                       "lg_wide_slack", "gate_quantile", "gate_chain")}
+              if k in RELEASED_KEYS and k != "fallback_chain"}
         # lg-fallback's links (pipeline.rhp.guided); a release from before the chain named one RHP
         rc["fallback_chain"] = list(rhp.get("fallback_chain") or
                                     [f"{rhp.get('fallback_method', 'baseline')}-{int(rhp.get('fallback_prediction_steps', 1))}"])

@@ -10,7 +10,8 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, HorizonShape, LocalObjective,
-                                              build_nlp, initial_guess, other, pack_parameters, unpack)
+                                              build_nlp, guide_towards, initial_guess, other, pack_parameters,
+                                              unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers import rti as rti_solver
@@ -147,7 +148,8 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`. `rti` (ours,
     an enabled pipeline.solvers.rti.RTIConfig; None = the thesis): on a warm-started cycle, its SQP
     steps run first and their plan is kept if it verifies; else the full solve below runs from the
-    same warm start, and the attempt's time and iterations count both."""
+    same warm start, and the attempt's time and iterations count both. A locally-guided cycle
+    (`local_objective`) starts from `rhp.lg_guess`'s guess and retries cold per `rhp.lg_retry_cold`."""
     pc = prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes, local_objective)
     built, prob, P = pc.built, pc.prob, pc.P
     swing = shape.first_swing
@@ -166,6 +168,9 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
         warm = warm and same_shape
         if warm and scfg.warm_start_duals:
             duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
+    guided = local_objective is not None
+    if guided and rcfg.lg_guess == "oracle":
+        x0 = guide_towards(built, prob, x0)
     rti_time, rti_iter, rti_used = 0.0, 0, bool(rti is not None and rti.enabled and warm)
     if rti_used:
         r = rti_solver.solve_rti(built, rti, P, x0, *(duals or (None, None)))
@@ -177,8 +182,10 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
                                     rti_used=True, rti_accepted=True)
     res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
     total_time, total_iter, retried = rti_time + res.wall_time, rti_iter + res.iterations, False
-    if not res.success and warm and rcfg.retry_cold:
-        res2 = solve(built, scfg, P, initial_guess(built, prob, None), warm=False)
+    if not res.success and warm and (rcfg.lg_retry_cold if guided else rcfg.retry_cold):
+        x_cold = initial_guess(built, prob, None)
+        res2 = solve(built, scfg, P, guide_towards(built, prob, x_cold) if guided and rcfg.lg_guess == "oracle"
+                     else x_cold, warm=False)
         total_time += res2.wall_time
         total_iter += res2.iterations
         retried = True

@@ -33,6 +33,10 @@ from pipeline.terrain.geometry import Terrain
 # objective; "lg-fallback" (ours) re-plans a failed cycle through rhp.fallback_chain, "lg-gated"
 # (ours) also plans the cycles the oracle's ensemble disagrees on by rhp.gate_chain (pipeline.rhp.guided)
 RHP_METHODS = METHODS + GUIDED_METHODS
+LG_GUESSES = ("shifted", "oracle")
+# the rhp settings a release carries into the planner (publish writes them, Planner reads them)
+RELEASED_KEYS = ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
+                 "fallback_chain", "lg_wide_slack", "gate_quantile", "gate_chain", "lg_guess", "lg_retry_cold")
 
 
 @dataclass
@@ -61,6 +65,11 @@ class RHPConfig:
     # ours: re-solves of a failed cycle from its own start state, in order, until one verifies
     # (pipeline.rhp.rescue: cold, perturbed, iterations_x3, more_prediction); [] = the thesis
     rescue: list = field(default_factory=list)
+    # ours: the locally-guided NLP's initial guess. "shifted": the RHP's own warm start (as the
+    # thesis's loop); "oracle": that guess moved to the oracle's footstep p*, phase durations (from
+    # t~) and terminal state x* (pipeline.formulations.centroidal.warm_start.guide_towards)
+    lg_guess: str = "shifted"
+    lg_retry_cold: bool = True  # the guided NLP's own retry_cold (a failed warm LG solve re-solved cold)
 
     def __post_init__(self):
         check_range("rhp.method", self.method, choices=RHP_METHODS)
@@ -90,6 +99,9 @@ class RHPConfig:
                 raise ConfigError(f"rhp.{name}: duplicates in {list(items)}")
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
         check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
+        check_range("rhp.lg_guess", self.lg_guess, choices=LG_GUESSES)
+        for key in ("retry_cold", "lg_retry_cold"):
+            check_range(f"rhp.{key}", getattr(self, key), choices=(True, False))
         if len(self.initial_com) != 3:
             raise ConfigError(f"rhp.initial_com: got {list(self.initial_com)}; give [x, y, z] (3 numbers, m)")
         for j, c in enumerate(self.initial_com):

@@ -44,9 +44,9 @@ from pipeline.formulations.centroidal.config import (METHODS, N_PHASES, NX_FULL,
 from pipeline.formulations.centroidal.contacts import friction_generators, generator_weights
 from pipeline.formulations.centroidal.problem import CycleProblem, LocalObjective, pack_parameters
 from pipeline.formulations.centroidal.solution import CONTACT_SLOTS, CentroidalSolution, unpack
-from pipeline.formulations.centroidal.warm_start import initial_guess
+from pipeline.formulations.centroidal.warm_start import guide_towards, initial_guess
 
 __all__ = ["BuiltNLP", "build_nlp", "contacts_of_phase", "METHODS", "N_PHASES", "NX_FULL", "NX_LIN", "SIDES",
            "STEP_MODELS", "TERMINALS", "FormulationConfig", "HorizonShape", "other", "friction_generators",
            "generator_weights", "CycleProblem", "LocalObjective", "pack_parameters", "CONTACT_SLOTS",
-           "CentroidalSolution", "unpack", "initial_guess"]
+           "CentroidalSolution", "unpack", "initial_guess", "guide_towards"]

@@ -235,3 +235,27 @@ def initial_guess(built: BuiltNLP, prob: CycleProblem, previous: CentroidalSolut
         feet[swing] = p
         rots[swing] = R
     return np.clip(x0, built.lbx, built.ubx)
+
+
+def guide_towards(built: BuiltNLP, prob: CycleProblem, x0: np.ndarray) -> np.ndarray:
+    """Ours (rhp.lg_guess "oracle"): a locally-guided guess moved to the oracle's local objective
+    (eq. 22): the footstep at p* projected on its patch, the phase durations from t~ (within their
+    bounds, eq. 11c), and every knot's state shifted by its share of the gap to x* so the execution
+    horizon ends at x* (eq. 25); forces as in `x0`. The thesis names warm-starting the execution
+    horizon as the next lever for LG-RHP's speed (ch. 10.2). A copy; `x0` is not changed."""
+    lo = prob.local_objective
+    if lo is None or built.shape.n_steps != 1:
+        raise ValueError("guide_towards: needs a locally-guided problem (a local objective, 1 step)")
+    cfg, robot, Nk = built.cfg, built.robot, built.cfg.knots_per_phase
+    x = np.array(x0, float)
+    margin = 0.5 * np.hypot(robot.foot_length, robot.foot_width) + 0.02  # as initial_guess's footsteps
+    built.put(x, "p_0", _project_on_patch(lo.footstep, prob.landing_A[0], prob.landing_b[0], prob.landing_rot[0],
+                                          prob.landing_d[0], margin))
+    T = np.diff(np.r_[0.0, np.asarray(lo.switching_times, float)])  # t~ are cumulative (eq. 26)
+    built.put(x, "T_0", [np.clip(T[q], *cfg.phase_bounds(q)) for q in range(3)])
+    gap = np.asarray(lo.x_terminal, float) - built.get(x, f"x_0_2_{Nk - 1}")
+    K = 3 * Nk
+    for i in range(K):
+        tag = f"x_0_{i // Nk}_{i % Nk}"
+        built.put(x, tag, built.get(x, tag) + (i + 1) / K * gap)
+    return np.clip(x, built.lbx, built.ubx)
