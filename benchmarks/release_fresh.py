@@ -9,7 +9,7 @@ ranges) from seeds no config, test or stage uses (`--seed`, one stream per famil
 with the large slope at a step whose window (thesis ch. 7.4: left at cycle large_step + 2) ends
 inside `--cycles`. Every release plans every terrain through `Planner.plan_episode` (its own
 formulation, oracle and eq. 26 slack), one episode per mode:
-  lg, lg-fallback, lg-gated: the release's learned modes (lg-gated needs ensemble oracles);
+  lg, lg-fallback, lg-gated, lg-lookahead: the release's learned modes (lg-gated needs ensemble oracles);
   lg-gated:random, the control: cycles gated at random at the rate lg-gated gated them in this
   run; baseline: its traditional RHP (the release's prediction steps), baseline:N the same with N
   prediction steps.
@@ -52,8 +52,8 @@ def parse_mode(mode: str) -> tuple[str, int | None]:
     if mode == RANDOM_GATE:
         return "lg-gated", None
     name, _, ps = mode.partition(":")
-    if name not in ("lg", "lg-fallback", "lg-gated", "baseline") or (ps and (name != "baseline" or not ps.isdigit())):
-        raise SystemExit(f"--modes: got {mode!r}; allowed: lg, lg-fallback, lg-gated, {RANDOM_GATE}, baseline, "
+    if name not in ("lg", "lg-fallback", "lg-gated", "lg-lookahead", "baseline") or (ps and (name != "baseline" or not ps.isdigit())):
+        raise SystemExit(f"--modes: got {mode!r}; allowed: lg, lg-fallback, lg-gated, {RANDOM_GATE}, lg-lookahead, baseline, "
                          f"baseline:N (N prediction steps)")
     return name, int(ps) if ps else None
 

@@ -22,7 +22,7 @@ def test_fresh_terrains_are_deterministic_and_their_windows_fit():
 
 @pytest.mark.parametrize("bad", ["lg:2", "baseline:x", "mf2", "lg-wide"])
 def test_bad_mode_is_refused_naming_the_allowed_ones(bad):
-    with pytest.raises(SystemExit, match="allowed: lg, lg-fallback, lg-gated, lg-gated:random, baseline"):
+    with pytest.raises(SystemExit, match="allowed: lg, lg-fallback, lg-gated, lg-gated:random, lg-lookahead, baseline"):
         parse_mode(bad)
 
 

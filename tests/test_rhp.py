@@ -155,6 +155,47 @@ def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
     assert fb[1]["solve_time"] > 0 and fb[1]["iterations"] > 0
 
 
+class _NearestOracle:
+    """A perfect oracle asked in any order: the ground-truth row whose oracle inputs are nearest."""
+
+    def __init__(self, cycles):
+        from pipeline.oracle.features import inputs_from_cycle, targets_from_cycle
+        self.X = np.array([inputs_from_cycle(r) for r in cycles])
+        self.y = [targets_from_cycle(r) for r in cycles]
+
+    def predict(self, X):
+        return self.y[int(np.argmin(np.linalg.norm(self.X - np.asarray(X), axis=1)))]
+
+
+def test_lg_lookahead_replans_a_cycle_whose_next_lg_cycle_fails():
+    """Ours: with a target for cycle 1 that no LG solve can meet, lg-lookahead sees the failure one
+    cycle early and re-plans cycle 0 with rhp.gate_chain's first link; lg-fallback meets it at cycle
+    1. With the true targets the look-ahead changes nothing: the same plans as lg."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-lg",
+                          np.random.default_rng(5))
+    gt, _, _ = _run(terr, ps=1, cycles=4)
+    args = (FCFG, SolverConfig(), talos_robot_model(), default_polytopes())
+    good = _NearestOracle(gt)
+    la, la_ep, _ = run_episode(terr, RHPConfig(method="lg-lookahead", prediction_steps=0, max_cycles=3), *args,
+                               oracle=good)
+    lg, _, _ = run_episode(terr, RHPConfig(method="lg", prediction_steps=0, max_cycles=3), *args, oracle=good)
+    assert la_ep["success"] and [r["fallback_link"] for r in la] == ["", "", ""]
+    for a, b in zip(la, lg):
+        np.testing.assert_allclose(a["footstep"], b["footstep"])
+    assert la[0]["iterations"] > lg[0]["iterations"]  # the look-ahead's solve is counted in the cycle
+    bad = _NearestOracle(gt)
+    bad.y[1] = bad.y[1].copy()
+    bad.y[1][11:14] = [0.05, 0.1, 0.15]  # switching times far below the 0.7 s single-support minimum
+    la, la_ep, _ = run_episode(terr, RHPConfig(method="lg-lookahead", prediction_steps=0, max_cycles=3), *args,
+                               oracle=bad)
+    fb, fb_ep, _ = run_episode(terr, RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=3), *args,
+                               oracle=bad)
+    assert la_ep["success"] and fb_ep["success"]
+    assert la[0]["fallback_link"] == "lookahead:baseline-2" and fb[0]["fallback_link"] == ""
+    assert la[1]["fallback_link"] not in ("", "lookahead:baseline-2")  # cycle 1's LG still fails: the chain plans it
+    assert not np.allclose(la[0]["footstep"], fb[0]["footstep"], atol=1e-6)
+
+
 class _GatedReplayOracle(_ReplayOracle):
     """A replayed ground truth whose 'ensemble' disagrees by the given spread per cycle."""
 

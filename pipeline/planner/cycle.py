@@ -24,7 +24,9 @@ class CycleResult:
     """One planned cycle (world frame; SI units). `mode`: the mode it was planned in, "lg"
     (locally guided, oracle), "lg-fallback" (LG, then the fallback chain on a failed LG cycle:
     `fallback_link` names the link that planned it, "" when the LG cycle itself did), "lg-gated"
-    (lg-fallback; a `gated` cycle was planned by rhp.gate_chain first) or "baseline" (no oracle asked)."""
+    (lg-fallback; a `gated` cycle was planned by rhp.gate_chain first), "lg-lookahead" (lg-fallback;
+    `fallback_link` "lookahead:<link>": the next cycle's LG solve failed from the LG plan, so that
+    link of rhp.gate_chain planned it) or "baseline" (no oracle asked)."""
 
     step: int
     swing_side: str

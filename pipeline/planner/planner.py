@@ -9,7 +9,9 @@ Modes of a cycle: "lg-fallback" (default when the release has an oracle): the lo
 1-step NLP (thesis ch. 6.2.3, eq. 25-26) towards the oracle's local objective, and on a failed
 solve or verification the links of the release's fallback chain (pipeline.rhp.guided);
 "lg": the LG cycle alone; "lg-gated" (ours, an ensemble oracle): lg-fallback, with the cycles the
-ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "baseline"
+ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "lg-lookahead"
+(ours): lg-fallback, with an LG plan kept only if the next cycle's LG solve from its end verifies
+(pipeline.rhp.guided); "baseline"
 (default without an oracle): the baseline RHP as the offline rollouts run it (method / prediction
 steps from planner.json, or the arguments).
 """
@@ -34,7 +36,7 @@ from pipeline.planner.release import ReleaseError, load_json, load_npz, resolve_
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig
 
-MODES = ("lg-fallback", "lg", "lg-gated", "baseline")
+MODES = ("lg-fallback", "lg", "lg-gated", "lg-lookahead", "baseline")
 SHIPPED_RELEASE = Path(__file__).resolve().parents[2] / "releases" / "demo"  # `make release-demo` refreshes it
 
 
@@ -220,14 +222,14 @@ class Planner:
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
         """run_episode's loop body for one cycle (same calls, same order)."""
         from pipeline.rhp.cycle import N_PREVIEW, plan_cycle
-        from pipeline.rhp.guided import plan_guided_cycle
+        from pipeline.rhp.guided import GUIDED_METHODS, plan_guided_cycle
 
         i, swing = st.step, st.swing
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
         foot_patch = {s: t.patches[st.foot_patch[s]] for s in ("L", "R")}
         Nk, rc = self.fcfg.knots_per_phase, self.rcfg
         lo, oracle_time, lg_status, link, gated, spread = None, 0.0, "", "", False, math.nan
-        if mode in ("lg", "lg-fallback", "lg-gated"):
+        if mode in GUIDED_METHODS:
             if 2 + i + N_PREVIEW > len(t.patches):
                 raise InputShapeError(f"state.step: {i}; the oracle needs {N_PREVIEW} patches from the landing "
                                       f"patch on (terrain.patches[{2 + i}..{1 + i + N_PREVIEW}]), the terrain has "

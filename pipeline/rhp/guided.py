@@ -14,6 +14,11 @@ more than on most held-out training rows (its spread above the `rhp.gate_quantil
 of the validation rows' spread, pipeline.oracle.network.EnsembleSpread) is not guided: the links of
 `rhp.gate_chain` plan it first, and only if all of them fail the LG solve and the fallback chain.
 The oracle is trusted where it has seen data like this, and the traditional RHP plans the rest.
+`lg-lookahead` (ours): `lg-fallback`, except that a cycle the LG NLP planned is kept only if the
+next cycle's LG solve, from the state the plan ends in and towards the oracle's target there,
+converges and verifies; else the links of `rhp.gate_chain` re-plan this cycle (recorded as
+`lookahead:<link>`). LG-RHP's failures on large slopes start from states that earlier, verified LG
+cycles reached; one LG solve ahead sees such a state before the robot is in it.
 The cycle's time is the wall time of all of it: oracle features and forward pass, NLP builds,
 every solve and every verification.
 """
@@ -22,12 +27,14 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 
-from pipeline.formulations.centroidal import HorizonShape
-from pipeline.rhp.cycle import GUIDED_SOLVER, NoLocalObjective, no_target_attempt, plan_cycle, predict_local_objective
+from pipeline.formulations.centroidal import HorizonShape, other
+from pipeline.rhp.cycle import (GUIDED_SOLVER, N_PREVIEW, NoLocalObjective, no_target_attempt, plan_cycle,
+                                predict_local_objective)
 
 FALLBACK_LINKS = ("lg-wide", "baseline-1", "baseline-2")
 GATE_LINKS = ("baseline-1", "baseline-2", "baseline-3")
-GUIDED_METHODS = ("lg", "lg-fallback", "lg-gated")
+GUIDED_METHODS = ("lg", "lg-fallback", "lg-gated", "lg-lookahead")
+LOOKAHEAD = "lookahead:"  # prefix of the link that re-planned a cycle whose next LG cycle failed
 
 
 @dataclass
@@ -63,9 +70,29 @@ def gate_threshold(oracle, rcfg, family: str) -> float:
     return es.threshold(q[family])
 
 
+def look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot, polytopes,
+               same_side):
+    """lg-lookahead: cycle i+1's LG attempt from the end of `att`'s plan of cycle i (the swing foot
+    landed, the state advanced, as the loop executes it), warm-started as the loop would; None when
+    the terrain has no cycle i+1 for the oracle or the oracle has no target there."""
+    if 2 + (i + 1) + N_PREVIEW > len(terrain.patches) or i + 2 > terrain.n_steps:
+        return None
+    sol = att.sol
+    feet, patches = dict(foot_pos), dict(foot_patch)
+    feet[swing], patches[swing] = sol.footsteps[0].copy(), att.landing[0]
+    x, nxt_swing = sol.execution_terminal_state, other(swing)
+    try:
+        lo, _ = predict_local_objective(oracle, terrain, i + 1, x, nxt_swing, feet, patches, rcfg)
+    except NoLocalObjective:
+        return None
+    shape = HorizonShape("baseline", 0, fcfg.knots_per_phase, nxt_swing, terminal="local_objective")
+    return plan_cycle(shape, terrain, i + 1, x, feet, patches, rcfg, fcfg, lg_scfg, robot, polytopes, same_side,
+                      sol, att.built, local_objective=lo)
+
+
 def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
                       polytopes, same_side, previous, prev_built, rti=None) -> GuidedCycle:
-    """Cycle i of `lg`, `lg-fallback` or `lg-gated` (module docstring). `rti` (ours,
+    """Cycle i of `lg`, `lg-fallback`, `lg-gated` or `lg-lookahead` (module docstring). `rti` (ours,
     pipeline.solvers.rti.RTIConfig; None = the thesis): the LG solve alone tries the warm-started
     real-time iteration first."""
     t0 = time.perf_counter()
@@ -124,5 +151,22 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
                 break
             if name == "lg" and not lg_status:
                 lg_status = att.failure()
+    if method == "lg-lookahead" and att is not None and att.ok and link in ("lg", "lg-wide"):
+        ahead = look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot,
+                           polytopes, same_side)
+        if ahead is not None:
+            iterations += ahead.iterations
+            tried.append("lookahead")
+            if not ahead.ok:  # the plan leads where the next LG cycle fails: re-plan this one
+                lg_status = lg_status or f"lookahead: {ahead.failure()}"
+                for name in rcfg.gate_chain:
+                    nxt = run(name)
+                    if nxt is None:
+                        continue
+                    tried.append(LOOKAHEAD + name)
+                    iterations += nxt.iterations
+                    if nxt.ok:
+                        att, link = nxt, LOOKAHEAD + name
+                        break
     return GuidedCycle(att, lo, oracle_time, link, lg_status, tuple(tried), iterations,
                        time.perf_counter() - t0, rti_used, rti_accepted, spread, gated)
