@@ -183,6 +183,7 @@ def test_lg_lookahead_replans_a_cycle_whose_next_lg_cycle_fails():
     for a, b in zip(la, lg):
         np.testing.assert_allclose(a["footstep"], b["footstep"])
     assert la[0]["iterations"] > lg[0]["iterations"]  # the look-ahead's solve is counted in the cycle
+    assert la[0]["oracle_time"] > 0 and la[1]["oracle_time"] == 0.0  # ... and reused by the next one
     bad = _NearestOracle(gt)
     bad.y[1] = bad.y[1].copy()
     bad.y[1][11:14] = [0.05, 0.1, 0.15]  # switching times far below the 0.7 s single-support minimum

@@ -81,3 +81,4 @@ class Memory:
     previous: object = None
     prev_built: object = None
     same_side: dict = field(default_factory=dict)  # (swing, method, prediction steps, terminal) -> (sol, feet)
+    ahead: dict = field(default_factory=dict)  # lg-lookahead: the next cycle's LG solve (pipeline.rhp.guided)

@@ -239,7 +239,8 @@ class Planner:
             except ValueError as e:  # UnknownFamilyError: another family's oracle and eq. 26 slack
                 raise InputShapeError(str(e)) from None
             g = plan_guided_cycle(mode, net, t, i, st.x, swing, feet, foot_patch, rc, self.fcfg, self.scfg,
-                                  self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built)
+                                  self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built,
+                                  ahead=memory.ahead)
             att, lo, oracle_time, spent, lg_status = g.attempt, g.local_objective, g.oracle_time, g.wall_time, g.lg_status
             att.iterations = g.iterations
             link, gated, spread = ("" if g.link == "lg" else g.link), g.gated, g.oracle_spread

@@ -27,6 +27,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from pipeline.formulations.centroidal import HorizonShape, other
 from pipeline.rhp.cycle import (GUIDED_SOLVER, N_PREVIEW, NoLocalObjective, no_target_attempt, plan_cycle,
                                 predict_local_objective)
@@ -70,11 +72,17 @@ def gate_threshold(oracle, rcfg, family: str) -> float:
     return es.threshold(q[family])
 
 
+def _start_key(i, x, foot_pos, foot_patch) -> tuple:
+    return (i, np.asarray(x, float).tobytes(), tuple(np.asarray(foot_pos[s], float).tobytes() for s in ("L", "R")),
+            tuple(foot_patch[s].index for s in ("L", "R")))
+
+
 def look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot, polytopes,
                same_side):
-    """lg-lookahead: cycle i+1's LG attempt from the end of `att`'s plan of cycle i (the swing foot
-    landed, the state advanced, as the loop executes it), warm-started as the loop would; None when
-    the terrain has no cycle i+1 for the oracle or the oracle has no target there."""
+    """lg-lookahead: (cycle i+1's LG attempt, its local objective, its start's key) from the end of
+    `att`'s plan of cycle i (the swing foot landed, the state advanced, as the loop executes it),
+    warm-started as the loop would; None when the terrain has no cycle i+1 for the oracle or the
+    oracle has no target there."""
     if 2 + (i + 1) + N_PREVIEW > len(terrain.patches) or i + 2 > terrain.n_steps:
         return None
     sol = att.sol
@@ -86,15 +94,18 @@ def look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg,
     except NoLocalObjective:
         return None
     shape = HorizonShape("baseline", 0, fcfg.knots_per_phase, nxt_swing, terminal="local_objective")
-    return plan_cycle(shape, terrain, i + 1, x, feet, patches, rcfg, fcfg, lg_scfg, robot, polytopes, same_side,
-                      sol, att.built, local_objective=lo)
+    nxt = plan_cycle(shape, terrain, i + 1, x, feet, patches, rcfg, fcfg, lg_scfg, robot, polytopes, same_side,
+                     sol, att.built, local_objective=lo)
+    return nxt, lo, _start_key(i + 1, x, feet, patches)
 
 
 def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
-                      polytopes, same_side, previous, prev_built, rti=None) -> GuidedCycle:
+                      polytopes, same_side, previous, prev_built, rti=None, ahead: dict | None = None) -> GuidedCycle:
     """Cycle i of `lg`, `lg-fallback`, `lg-gated` or `lg-lookahead` (module docstring). `rti` (ours,
     pipeline.solvers.rti.RTIConfig; None = the thesis): the LG solve alone tries the warm-started
-    real-time iteration first."""
+    real-time iteration first. `ahead` (lg-lookahead): the episode's dict in which the solve ahead
+    is kept; the next cycle reuses it when it starts where that solve started, from the same warm
+    start (the same inputs give the same plan: its solve and iterations were counted in this cycle)."""
     t0 = time.perf_counter()
     Nk = fcfg.knots_per_phase
     lg_scfg = replace(scfg, **GUIDED_SOLVER)
@@ -103,12 +114,17 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
     gate = method == "lg-gated"
     threshold = gate_threshold(oracle, rcfg, terrain.family) if gate else None
     spread, no_target = float("nan"), ""
-    try:
-        pred = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, with_spread=gate)
-    except NoLocalObjective as e:  # nothing to guide towards: the LG cycle fails unsolved
-        lo, oracle_time, no_target = None, time.perf_counter() - t0, str(e)
+    kept = (ahead or {}).pop("next", None) if method == "lg-lookahead" else None
+    reuse = kept is not None and kept[0] == _start_key(i, x, foot_pos, foot_patch) and kept[1].sol is previous
+    if reuse:
+        lo, oracle_time = kept[2], 0.0
     else:
-        (lo, oracle_time), spread = pred[:2], (pred[2] if gate else spread)
+        try:
+            pred = predict_local_objective(oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, with_spread=gate)
+        except NoLocalObjective as e:  # nothing to guide towards: the LG cycle fails unsolved
+            lo, oracle_time, no_target = None, time.perf_counter() - t0, str(e)
+        else:
+            (lo, oracle_time), spread = pred[:2], (pred[2] if gate else spread)
     gated = bool(gate and lo is not None and spread > threshold)
 
     def run(name):
@@ -132,10 +148,12 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
     elif gated:
         att, order = None, list(rcfg.gate_chain) + ["lg"] + [n for n in rcfg.fallback_chain if n not in rcfg.gate_chain]
     else:
-        att = run("lg")
+        att = kept[3] if reuse else run("lg")
         order = list(rcfg.fallback_chain) if method != "lg" else []
     rti_used, rti_accepted = (att.rti_used, att.rti_accepted) if att is not None else (False, False)
     link, tried, iterations, lg_status = "lg", ([] if att is None else ["lg"]), (0 if att is None else att.iterations), ""
+    if reuse:
+        iterations = 0
     if order and (att is None or not att.ok):
         lg_status = "" if att is None else att.failure()
         for name in order:
@@ -152,13 +170,16 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
             if name == "lg" and not lg_status:
                 lg_status = att.failure()
     if method == "lg-lookahead" and att is not None and att.ok and link in ("lg", "lg-wide"):
-        ahead = look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot,
-                           polytopes, same_side)
-        if ahead is not None:
-            iterations += ahead.iterations
+        got = look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot,
+                         polytopes, same_side)
+        if got is not None:
+            nxt_att, nxt_lo, key = got
+            iterations += nxt_att.iterations
             tried.append("lookahead")
-            if not ahead.ok:  # the plan leads where the next LG cycle fails: re-plan this one
-                lg_status = lg_status or f"lookahead: {ahead.failure()}"
+            if nxt_att.ok and ahead is not None:  # the next cycle starts there if this plan is executed
+                ahead["next"] = (key, att, nxt_lo, nxt_att)
+            if not nxt_att.ok:  # the plan leads where the next LG cycle fails: re-plan this one
+                lg_status = lg_status or f"lookahead: {nxt_att.failure()}"
                 for name in rcfg.gate_chain:
                     nxt = run(name)
                     if nxt is None:

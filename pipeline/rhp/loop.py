@@ -158,6 +158,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
     cycles, trajs = [], []
     previous, prev_built = None, None
     same_side = {}  # (swing side, shape) -> (solution, feet before its execution step)
+    ahead: dict = {}  # lg-lookahead: the next cycle's LG solve, done in this one (pipeline.rhp.guided)
     budget = np.nan
     failure = ""
     window = large_slope_window(terrain.large_step, n, n_cycles)
@@ -166,7 +167,7 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         oracle_time, fallback_link, lo, rescued_by, gated = 0.0, "", None, "", False
         if guided:
             g = plan_guided_cycle(rcfg.method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg,
-                                  robot, polytopes, same_side, previous, prev_built, rti=rti)
+                                  robot, polytopes, same_side, previous, prev_built, rti=rti, ahead=ahead)
             att, lo, oracle_time, spent = g.attempt, g.local_objective, g.oracle_time, g.wall_time
             att.iterations = g.iterations
             fallback_link, gated = ("" if g.link == "lg" else g.link), g.gated
