@@ -1,7 +1,8 @@
 """Published releases on fresh terrains, planned as a user would -> artifacts/bench/release_fresh.json.
 
     python -m benchmarks.release_fresh --release releases/demo [--release <store>/publish ...]
-        [--terrains 12] [--cycles 10] [--modes lg lg-fallback lg-gated lg-gated:random baseline baseline:2] [--jobs 2]
+        [--terrains 12] [--cycles 10] [--modes lg lg-fallback lg-gated lg-gated:random lg-lookahead baseline
+        baseline:2] [--jobs 2]
         [--rhp-variant LABEL:key=value[,key=value]]
 
 Terrains: drawn by the project's own sampler (pipeline.terrain.sample_terrain, each family's
@@ -168,7 +169,8 @@ def main(argv=None) -> int:
     ap.add_argument("--terrains", type=int, default=12, help="fresh terrains per family")
     ap.add_argument("--cycles", type=int, default=10)
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED)
-    ap.add_argument("--modes", nargs="+", default=["lg", "lg-fallback", "lg-gated", RANDOM_GATE, "baseline", "baseline:2"],
+    ap.add_argument("--modes", nargs="+", default=["lg", "lg-fallback", "lg-gated", RANDOM_GATE, "lg-lookahead",
+                                                   "baseline", "baseline:2"],
                     help="lg-gated modes run only for releases whose oracles are ensembles")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--rhp-variant", action="append", default=[], metavar="LABEL:key=value[,key=value]",

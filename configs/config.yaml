@@ -109,7 +109,7 @@ augment:                     # the oracle's incremental training (thesis ch. 6.2
   max_terrains_per_family: -1
   seed: 0
 lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch. 7.3.3 / 7.4.3)
-  methods: [lg, lg-fallback] # lg: the thesis's; lg-fallback (ours): baseline re-plan of a failed cycle
+  methods: [lg, lg-fallback, lg-lookahead]   # lg: the thesis's; ours: lg-fallback re-plans a failed cycle, lg-lookahead also one whose next LG cycle fails
   families: [moderate, large]
   split: all                 # train (as the thesis reports) and test (held out) rows apart
   max_terrains_per_family: -1

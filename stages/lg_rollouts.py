@@ -25,7 +25,7 @@ from pipeline.terrain import FAMILIES
 class LGRolloutsConfig:
     """Config section `lg_rollouts`."""
 
-    methods: list[str] = field(default_factory=lambda: ["lg", "lg-fallback"])
+    methods: list[str] = field(default_factory=lambda: ["lg", "lg-fallback", "lg-lookahead"])
     families: list[str] = field(default_factory=lambda: ["moderate", "large"])
     split: str = "all"  # train, test or all
     max_terrains_per_family: int = -1  # per split

@@ -92,6 +92,8 @@ def test_config_errors_name_the_key():
         FormulationConfig(knots_per_phase=0)
     with pytest.raises(ConfigError, match="formulation.single_support"):
         FormulationConfig(single_support=(1.0, 0.5))
+    with pytest.raises(ConfigError, match="formulation.com_vel_yz"):  # a negative bound empties the NLP's box
+        FormulationConfig(com_vel_yz=-1.0)
     with pytest.raises(ConfigError, match="rhp.method"):
         HorizonShape("nope", 1, 4, "L")
     with pytest.raises(ConfigError, match="solver.name"):

@@ -123,7 +123,7 @@ cycles = list(p.plan_episode({str(SAMPLE)!r}, n_cycles=2, mode="baseline"))
 assert len(cycles) == 2 and all(c.success and c.verified for c in cycles), [c.summary() for c in cycles]
 if p.oracle is not None:  # the published oracle runs too (its quality is the smoke model's)
     lg = p.plan_cycle(p.initial_state({str(SAMPLE)!r}), {str(SAMPLE)!r})
-    assert lg.mode == "lg-fallback" and lg.local_objective is not None
+    assert lg.mode == "lg-lookahead" and lg.local_objective is not None
 g = p.select_gait("half_cheetah", "J1", 0.0, 1.2, 1.0)
 assert g.success, g.summary()
 bad = [m for m in sys.modules if m.split(".")[0] in BLOCKED]
@@ -537,5 +537,5 @@ def test_lg_gated_is_refused_for_a_release_of_single_networks(release):
     d = json.loads(SAMPLE.read_text())
     with pytest.raises(InputShapeError, match=r"mode 'lg-gated'.*single networks.*oracle.ensemble >= 2"):
         p.plan_cycle(p.initial_state(d), d, mode="lg-gated")
-    with pytest.raises(InputShapeError, match=r"allowed: \['lg-fallback', 'lg', 'lg-gated', 'baseline'\]"):
+    with pytest.raises(InputShapeError, match=r"allowed: \['lg-lookahead', 'lg-fallback', 'lg', 'lg-gated', 'baseline'\]"):
         p.plan_cycle(p.initial_state(d), d, mode="gated")

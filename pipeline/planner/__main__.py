@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     pp.add_argument("--release", required=True, help="release folder, publish artifact or folder with LATEST")
     pp.add_argument("--terrain", default=str(SAMPLE), help="terrain.json (default: the shipped sample)")
     pp.add_argument("--cycles", type=int, default=None, help="number of cycles (default: all the terrain allows)")
-    pp.add_argument("--mode", default=None, help="lg-fallback | lg | lg-gated | lg-lookahead | baseline (default: lg-fallback with an oracle)")
+    pp.add_argument("--mode", default=None, help="lg-lookahead | lg-fallback | lg | lg-gated | baseline (default: lg-lookahead with an oracle)")
     pp.add_argument("--plot", default="plan.png", help="plot file ('' for none)")
     pp.add_argument("--json", default="", help="also write the cycle summaries to this JSON file")
     gp = sub.add_parser("gait", help="select a gait and solve its periodic TO")

@@ -5,13 +5,13 @@
     for cycle in planner.plan_episode("pipeline/planner/sample_terrain.json", n_cycles=4):
         print(cycle.summary())
 
-Modes of a cycle: "lg-fallback" (default when the release has an oracle): the locally-guided
+Modes of a cycle: "lg-lookahead" (ours, default when the release has an oracle): lg-fallback,
+with an LG plan kept only if the next cycle's LG solve from its end verifies (else the traditional
+RHP re-plans the cycle; pipeline.rhp.guided); "lg-fallback" (ours): the locally-guided
 1-step NLP (thesis ch. 6.2.3, eq. 25-26) towards the oracle's local objective, and on a failed
 solve or verification the links of the release's fallback chain (pipeline.rhp.guided);
 "lg": the LG cycle alone; "lg-gated" (ours, an ensemble oracle): lg-fallback, with the cycles the
-ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "lg-lookahead"
-(ours): lg-fallback, with an LG plan kept only if the next cycle's LG solve from its end verifies
-(pipeline.rhp.guided); "baseline"
+ensemble disagrees on planned by the traditional RHP first (pipeline.rhp.guided); "baseline"
 (default without an oracle): the baseline RHP as the offline rollouts run it (method / prediction
 steps from planner.json, or the arguments).
 """
@@ -36,7 +36,7 @@ from pipeline.planner.release import ReleaseError, load_json, load_npz, resolve_
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers.nlp import SolverConfig
 
-MODES = ("lg-fallback", "lg", "lg-gated", "lg-lookahead", "baseline")
+MODES = ("lg-lookahead", "lg-fallback", "lg", "lg-gated", "baseline")
 SHIPPED_RELEASE = Path(__file__).resolve().parents[2] / "releases" / "demo"  # `make release-demo` refreshes it
 
 
@@ -152,7 +152,7 @@ class Planner:
         return (self._mode(mode),) + self._baseline_shape(method, prediction_steps)
 
     def _mode(self, mode):
-        mode = mode or ("lg-fallback" if self.oracle is not None else "baseline")
+        mode = mode or ("lg-lookahead" if self.oracle is not None else "baseline")
         if mode not in MODES:
             raise InputShapeError(f"mode: got {mode!r}; allowed: {list(MODES)}")
         if mode != "baseline" and self.oracle is None:

@@ -64,6 +64,7 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
             0,
             "test",
         ),
+        ("ours LG-lookahead, large-slope windows, test terrains: episodes %", "large", "lg-lookahead", 0, "test"),
     ):
         ours, th, n = ep(fam, method, ps, ev)
         if ours is not None:
@@ -136,18 +137,20 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
                 "validate-gait",
             ]
         )
-    rf = bench.get("release_fresh", {}).get("results", {})
-    for rel, modes in (rf.get("summary") or {}).items():
-        large = {m: d.get("large", {}) for m, d in modes.items()}
-        rows.append(
-            [
-                f"release {rel} on {rf.get('terrains_per_family')} fresh large "
-                f"terrains: past the large patch, " + ", ".join(large) + " (Planner.plan_episode)",
-                ", ".join(f"{d.get('crossed')}/{d.get('terrains')}" for d in large.values()),
-                "-",
-                "bench-release",
-            ]
-        )
+    for name in ("release_fresh", "release_fresh_lookahead"):  # the test seed's runs (bench-release)
+        rf = bench.get(name, {}).get("results", {})
+        for rel, modes in (rf.get("summary") or {}).items():
+            large = {m: d.get("large", {}) for m, d in modes.items()}
+            rows.append(
+                [
+                    f"release {rel} on {rf.get('terrains_per_family')} fresh large terrains"
+                    + (f" (seed {rf['seed']})" if rf.get("seed") is not None else "")
+                    + ": past the large patch, " + ", ".join(large) + " (Planner.plan_episode)",
+                    ", ".join(f"{d.get('crossed')}/{d.get('terrains')}" for d in large.values()),
+                    "-",
+                    "bench-release",
+                ]
+            )
     pl = bench.get("planner", {}).get("results", {})
     if pl:
         rows.append(

@@ -91,8 +91,10 @@ def update_readme(
     text = readme.read_text()
     if BEGIN not in text or END not in text:
         return False
-    # the first rows, and how the published releases plan terrains nobody trained on (bench-release)
-    rows = [r[:3] for r in head[:8]] + [r[:3] for r in head[8:] if r[3] == "bench-release"]
+    # the first rows, our strongest learned planner, and how the published releases plan terrains
+    # nobody trained on (bench-release)
+    rows = [r[:3] for r in head[:8]] + [r[:3] for r in head[8:] if r[0].startswith("ours LG-lookahead")
+                                        or r[3] == "bench-release"]
     block = table(["result", "ours", "thesis"], rows) if rows else ["No results rendered yet."]
     block += [
         "",

@@ -62,10 +62,14 @@ def measured_state(meas: dict, predicted, terrain, feedback=FEEDBACK):
     return PlannerState(x=x, feet=feet, foot_patch=dict(predicted.foot_patch), step=predicted.step)
 
 
+ONLINE_GUIDED = ("lg", "lg-fallback", "lg-lookahead")  # the guided modes the closed loop runs
+
+
 def method_args(method: str) -> dict:
-    """simulate_online's (mode, method, prediction_steps) for a method name: `lg` / `lg-fallback`
-    plan with the release's oracle, every other method as the baseline RHP with 1 prediction step."""
-    if method in ("lg", "lg-fallback"):
+    """simulate_online's (mode, method, prediction_steps) for a method name: `lg` / `lg-fallback` /
+    `lg-lookahead` plan with the release's oracle, every other method as the baseline RHP with 1
+    prediction step."""
+    if method in ONLINE_GUIDED:
         return {"mode": method, "method": None, "prediction_steps": None}
     return {"mode": "baseline", "method": method, "prediction_steps": 1}
 

@@ -128,7 +128,9 @@ class ValidateConfig:
         if self.online_max_cycles == 0 or self.online_max_cycles < -1:
             raise ConfigError(f"validate.online_max_cycles: got {self.online_max_cycles}; allowed: a positive count or -1")
         from pipeline.formulations.centroidal import METHODS
-        allowed = list(METHODS) + ["lg", "lg-fallback"]
+        from pipeline.sim.online import ONLINE_GUIDED
+
+        allowed = list(METHODS) + list(ONLINE_GUIDED)
         self.online_methods = [str(m) for m in self.online_methods]
         bad = [m for m in self.online_methods if m not in allowed]
         if bad or len(set(self.online_methods)) != len(self.online_methods):

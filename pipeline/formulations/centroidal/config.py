@@ -96,6 +96,7 @@ class FormulationConfig:
         check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.max_step_width", self.max_step_width, lo=0.0, hi=2.0)
         check_range("formulation.wb_mu_scale", self.wb_mu_scale, lo=0.1, hi=1.0)
+        check_range("formulation.com_vel_yz", self.com_vel_yz, lo=0.0, hi=10.0)  # |c_dot_y|, |c_dot_z| bound, m/s
         check_range("formulation.L_max", self.L_max, lo=0.0, hi=1e3)
         check_range("formulation.psi_max", self.psi_max, lo=0.0, hi=10.0)
         # cost weights far beyond these make IPOPT's problem badly scaled (no solve converges)
