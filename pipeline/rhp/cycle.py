@@ -169,8 +169,11 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
         if warm and scfg.warm_start_duals:
             duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
     guided = local_objective is not None
-    if guided and rcfg.lg_guess == "oracle":
-        x0 = guide_towards(built, prob, x0)
+
+    def start(guess):  # rhp.lg_guess (ours): a guided cycle's guess moved to the oracle's targets
+        return guide_towards(built, prob, guess) if guided and rcfg.lg_guess == "oracle" else guess
+
+    x0 = start(x0)
     rti_time, rti_iter, rti_used = 0.0, 0, bool(rti is not None and rti.enabled and warm)
     if rti_used:
         r = rti_solver.solve_rti(built, rti, P, x0, *(duals or (None, None)))
@@ -183,9 +186,7 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
     total_time, total_iter, retried = rti_time + res.wall_time, rti_iter + res.iterations, False
     if not res.success and warm and (rcfg.lg_retry_cold if guided else rcfg.retry_cold):
-        x_cold = initial_guess(built, prob, None)
-        res2 = solve(built, scfg, P, guide_towards(built, prob, x_cold) if guided and rcfg.lg_guess == "oracle"
-                     else x_cold, warm=False)
+        res2 = solve(built, scfg, P, start(initial_guess(built, prob, None)), warm=False)
         total_time += res2.wall_time
         total_iter += res2.iterations
         retried = True
