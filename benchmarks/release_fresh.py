@@ -188,6 +188,7 @@ def main(argv=None) -> int:
 
     from pipeline.checks import ConfigError
     from pipeline.planner import Planner
+    from pipeline.rhp.loop import RELEASED_KEYS
 
     names, info, gated_ok = {}, {}, {}
     for rel in a.release:  # every hash checked before any work
@@ -200,8 +201,6 @@ def main(argv=None) -> int:
         if not gated_ok[rel] and any(m.startswith("lg-gated") for m in a.modes):
             print(f"release {names[rel]}: its oracles are single networks; lg-gated modes skipped", file=sys.stderr)
         for v in variants[1:]:  # a bad key or value fails here, naming it, before any work
-            from pipeline.rhp.loop import RELEASED_KEYS
-
             unknown = sorted(set(v[1]) - set(RELEASED_KEYS))
             if unknown:
                 raise SystemExit(f"--rhp-variant {v[0]}: rhp.{unknown[0]}: not a planner setting; "

@@ -83,7 +83,7 @@ def look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg,
     `att`'s plan of cycle i (the swing foot landed, the state advanced, as the loop executes it),
     warm-started as the loop would; None when the terrain has no cycle i+1 for the oracle or the
     oracle has no target there."""
-    if 2 + (i + 1) + N_PREVIEW > len(terrain.patches) or i + 2 > terrain.n_steps:
+    if 2 + (i + 1) + N_PREVIEW > len(terrain.patches):  # cycle i+1's landing patch and preview
         return None
     sol = att.sol
     feet, patches = dict(foot_pos), dict(foot_patch)
