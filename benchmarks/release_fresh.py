@@ -82,11 +82,21 @@ _PLANNERS: dict = {}
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
-    """`LABEL:key=value[,key=value]` -> (label, {key: value}); values read as YAML scalars."""
+    """`LABEL:key=value[,key=value]` -> (label, {key: value}); values read as YAML (a list as
+    `key=[a, b]`)."""
     import yaml
 
     label, _, spec = text.partition(":")
-    pairs = [kv.partition("=") for kv in spec.split(",") if kv]
+    items, depth, cur = [], 0, ""
+    for ch in spec:  # commas inside [...] or {...} belong to a value (a list such as gate_chain)
+        depth += (ch in "[{") - (ch in "]}")
+        if ch == "," and depth == 0:
+            items.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    items.append(cur)
+    pairs = [kv.partition("=") for kv in items if kv]
     if not label or not label.replace("-", "").replace("_", "").isalnum() or not pairs or any(not k or not e for k, e, _ in pairs):
         raise SystemExit(f"--rhp-variant: got {text!r}; give LABEL:key=value[,key=value] (LABEL letters, digits, - or _)")
     return label, {k.strip(): yaml.safe_load(v) for k, _, v in pairs}

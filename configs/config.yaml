@@ -44,6 +44,7 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   rescue: []                 # ours: re-solves of a failed cycle (cold, perturbed, iterations_x3, more_prediction); [] = thesis
   lg_guess: shifted          # the LG NLP's guess: shifted (the RHP's warm start) | oracle (ours: moved to the oracle's p*, t~, x*)
   lg_retry_cold: true        # a failed warm LG solve retried cold (retry_cold for the guided NLP)
+  lg_max_iter: null          # ours: iteration cap of the online LG solves (null: solver.max_iter)
 rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
   split: test                # the held-out terrains (the learned methods run in lg-rollouts)
   max_terrains_per_family: -1

@@ -174,7 +174,8 @@ def store_of(cfg: DictConfig) -> ArtifactStore:
 # behaviour before they existed), so adding one leaves every version id, and every store, as it was.
 VERSION_NEUTRAL = {("formulation", "steep_single_support"): None, ("rhp", "gate_quantile"): {"moderate": 0.95, "large": 0.75, "flat": 0.95},
                    ("rhp", "gate_chain"): ["baseline-2", "baseline-1"], ("oracle", "symmetry"): "none",
-                   ("rhp", "lg_guess"): "shifted", ("rhp", "lg_retry_cold"): True}
+                   ("rhp", "lg_guess"): "shifted", ("rhp", "lg_retry_cold"): True,
+                   ("rhp", "lg_max_iter"): None}
 
 
 def hashed_section(name: str, section) -> Any:

@@ -59,6 +59,8 @@ def test_an_rhp_variant_overrides_the_planners_settings_and_keys_its_rows():
 
     label, ov = parse_variant("oracle-guess:lg_guess=oracle,lg_retry_cold=false")
     assert (label, ov) == ("oracle-guess", {"lg_guess": "oracle", "lg_retry_cold": False})
+    assert parse_variant("chain:gate_chain=[baseline-1, baseline-2],lg_max_iter=100") == \
+        ("chain", {"gate_chain": ["baseline-1", "baseline-2"], "lg_max_iter": 100})
     for bad in ("nolabel", ":lg_guess=oracle", "x:lg_guess", "a b:lg_guess=oracle"):
         with pytest.raises(SystemExit, match="LABEL:key=value"):
             parse_variant(bad)

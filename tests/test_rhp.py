@@ -255,6 +255,26 @@ def test_lg_with_the_oracle_guess_follows_a_perfect_oracle():
     assert [r["iterations"] for r in cyc] != [r["iterations"] for r in runs["shifted"][0]]
 
 
+def test_an_lg_iteration_cap_hands_the_cycle_to_the_fallback():
+    """Ours (rhp.lg_max_iter): an LG solve stopped at its cap fails, and lg-fallback plans the
+    cycle with its chain; without the cap the same LG cycles converge."""
+    terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-cap",
+                          np.random.default_rng(5))
+    gt, _, _ = _run(terr, ps=1, cycles=2)
+    rows = {}
+    for cap in (None, 2):
+        rc = RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=2, lg_max_iter=cap,
+                       fallback_chain=["baseline-1"])
+        rows[cap] = run_episode(terr, rc, FCFG, SolverConfig(), talos_robot_model(), default_polytopes(),
+                                oracle=_ReplayOracle(gt))
+    assert [r["fallback_link"] for r in rows[None][0]] == ["", ""]
+    cyc, ep, trajs = rows[2]
+    _check_episode(cyc, ep, trajs, 2)
+    assert [r["fallback_link"] for r in cyc] == ["baseline-1", "baseline-1"]
+    with pytest.raises(Exception, match=r"rhp.lg_max_iter.*whole number"):
+        RHPConfig(method="lg", prediction_steps=0, lg_max_iter=2.5)
+
+
 @pytest.mark.parametrize("field, value, allowed", [("gate_quantile", {"large": 0.42}, "0.9"),
                                                    ("gate_chain", ["lg-wide"], "baseline-2"),
                                                    ("gate_chain", [], "baseline-1"),

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -314,7 +314,7 @@ class Planner:
         """Build the default cycle NLP and its IPOPT instances now (the first plan_cycle otherwise
         pays it) and, with `gaits`, every gait map region's fixed-gait NLP for `warm_start` (the
         first select_gait of a gait otherwise pays ~1 s for ANYmal); returns seconds."""
-        from pipeline.rhp.cycle import GUIDED_SOLVER, get_nlp
+        from pipeline.rhp.cycle import get_nlp, guided_solver
         from pipeline.solvers.nlp import get_solver
 
         if not isinstance(warm_start, str) or warm_start not in WARM_STARTS:  # before any build
@@ -323,7 +323,7 @@ class Planner:
         Nk = self.fcfg.knots_per_phase
         if self.oracle is not None:
             shape, scfg = HorizonShape("baseline", 0, Nk, "L", terminal="local_objective"), \
-                replace(self.scfg, **GUIDED_SOLVER)
+                guided_solver(self.scfg, self.rcfg)
         else:
             m, ps = self._baseline_shape(None, None)
             shape, scfg = HorizonShape(m, ps, Nk, "L"), self.scfg

@@ -55,6 +55,14 @@ def clear_nlp_cache() -> None:
 GUIDED_SOLVER = {"warm_mu_init": 1e-5, "warm_bound_push": 1e-6, "nlp_scaling_method": "gradient-based"}
 
 
+def guided_solver(scfg, rcfg):
+    """The solver settings of an online LG solve: GUIDED_SOLVER, and `rhp.lg_max_iter` (ours) as
+    its iteration cap when set (a converging LG solve takes tens of iterations; a failing one runs
+    to the cap before the fallback can start)."""
+    cap = getattr(rcfg, "lg_max_iter", None)
+    return replace(scfg, **GUIDED_SOLVER, **({} if cap is None else {"max_iter": int(cap)}))
+
+
 @dataclass
 class CycleAttempt:
     """One planned cycle: the solve (with its cold retry), the plan and its verification."""

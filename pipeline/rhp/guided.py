@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pipeline.formulations.centroidal import HorizonShape, other
-from pipeline.rhp.cycle import (GUIDED_SOLVER, N_PREVIEW, NoLocalObjective, no_target_attempt, plan_cycle,
+from pipeline.rhp.cycle import (N_PREVIEW, NoLocalObjective, no_target_attempt, guided_solver, plan_cycle,
                                 predict_local_objective)
 
 FALLBACK_LINKS = ("lg-wide", "baseline-1", "baseline-2")
@@ -108,7 +108,7 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
     start (the same inputs give the same plan: its solve and iterations were counted in this cycle)."""
     t0 = time.perf_counter()
     Nk = fcfg.knots_per_phase
-    lg_scfg = replace(scfg, **GUIDED_SOLVER)
+    lg_scfg = guided_solver(scfg, rcfg)
     shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
     common = (terrain, i, x, foot_pos, foot_patch, rcfg, fcfg)
     gate = method == "lg-gated"

@@ -36,7 +36,8 @@ RHP_METHODS = METHODS + GUIDED_METHODS
 LG_GUESSES = ("shifted", "oracle")
 # the rhp settings a release carries into the planner (publish writes them, Planner reads them)
 RELEASED_KEYS = ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
-                 "fallback_chain", "lg_wide_slack", "gate_quantile", "gate_chain", "lg_guess", "lg_retry_cold")
+                 "fallback_chain", "lg_wide_slack", "gate_quantile", "gate_chain", "lg_guess", "lg_retry_cold",
+                 "lg_max_iter")
 
 
 @dataclass
@@ -70,6 +71,9 @@ class RHPConfig:
     # t~) and terminal state x* (pipeline.formulations.centroidal.warm_start.guide_towards)
     lg_guess: str = "shifted"
     lg_retry_cold: bool = True  # the guided NLP's own retry_cold (a failed warm LG solve re-solved cold)
+    # ours: the iteration cap of the online LG solves (None: solver.max_iter, as the thesis's loop);
+    # a failing LG solve otherwise runs to the cap before its fallback or re-plan starts
+    lg_max_iter: int | None = None
 
     def __post_init__(self):
         check_range("rhp.method", self.method, choices=RHP_METHODS)
@@ -100,6 +104,10 @@ class RHPConfig:
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
         check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
         check_range("rhp.lg_guess", self.lg_guess, choices=LG_GUESSES)
+        if self.lg_max_iter is not None:
+            check_range("rhp.lg_max_iter", self.lg_max_iter, lo=1, hi=100000)
+            if int(self.lg_max_iter) != self.lg_max_iter:
+                raise ConfigError(f"rhp.lg_max_iter: got {self.lg_max_iter!r}; give a whole number of iterations or null")
         for key in ("retry_cold", "lg_retry_cold"):
             check_range(f"rhp.{key}", getattr(self, key), choices=(True, False))
         if len(self.initial_com) != 3:
