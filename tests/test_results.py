@@ -147,7 +147,14 @@ def _store(tmp_path: Path) -> Path:
                                    "moderate": {"all_cycles": moderate, "terrains": 12}}
     _bench_json(bench / "release_fresh.json", "2026-12-24T08:00:00+00:00", {"commit": "fedcba9876543210", "dirty": False},
                 {"releases": {"demo": {"created_at": "2026-12-23"}}, "terrains_per_family": 12,
-                 "summary": {"demo": {"lg": fam(2, 10), "baseline": fam(8, 12)}}})
+                 "summary": {"demo": {"lg": fam(2, 10), "baseline": fam(8, 12)},
+                             "demo+capped": {"lg": fam(3, 10), "baseline": fam(8, 12)}},
+                 "rhp_variants": {"capped": {"lg_max_iter": 50}}})
+    ep = lambda fell, past: {"fell": fell, "large_step": 4, "past_large_slope": past}  # noqa: E731
+    _bench_json(bench / "sim_realtime.json", "2026-12-24T09:00:00+00:00", {"commit": "fedcba9876543210", "dirty": False},
+                {"groups": {"realtime[x1]/lg-fallback/large/1000Hz": {
+                    "episodes_detail": [ep(True, False), ep(False, True), ep(False, False)],
+                    "cycles": 20, "cycles_in_time": 17}}})
     return root
 
 
@@ -170,9 +177,14 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     assert "| 2026-12-22 | 98765432+dirty | 2 cores, AMD EPYC |" in text
     assert "import 0.560 s; load 0.140 s; later cycle median 0.070 s" in text
     assert "demo: lg large 2/12, moderate 10/12, baseline large 8/12, moderate 12/12" in text
+    assert ("realtime[x1]/lg-fallback/large/1000Hz: no fall 2/3, past the large slope 1/3, "
+            "cycles in time 17/20") in text
+    # a store outside the repository is named, not its machine's path
+    assert f"Store `{root.name}` (a store outside the repository)" in text and str(root) not in text
     rows = {r[0]: r for r in head}
     fresh = rows["release demo on 12 fresh large terrains: past the large patch, lg, baseline (Planner.plan_episode)"]
     assert fresh[1] == "2/12, 8/12"
+    assert not any("demo+capped" in r for r in rows)  # a variant's row stays in its bench file
     base = rows["baseline, 1 prediction step, moderate: episodes succeeded %"]
     assert base[1] == "83.3 (6 episodes)" and base[2] == "100.0"
     # the figure link resolves from the rendered file's folder

@@ -70,6 +70,8 @@ def bench_summary(name: str, res: dict) -> str:
     if name.startswith("release_fresh") and isinstance(res.get("summary"), dict):
         return "; ".join(f"{rel}: " + ", ".join(f"{m} {c}" for m, c in release_fresh_counts(modes))
                          for rel, modes in res["summary"].items())
+    if name.startswith("sim_") and isinstance(res.get("groups"), dict):
+        return "; ".join(sim_group_summary(g, d) for g, d in sorted(res["groups"].items())) or _keys(res)
     if name == "oracle" and isinstance(res.get("oracles"), list):
         return "; ".join(
             f"{o.get('family', '?')}: predict median {1e6 * num(o['predict_single']['median']):.0f} us"
@@ -87,6 +89,19 @@ def release_fresh_counts(modes: dict) -> list[tuple[str, str]]:
         out.append((mode, f"large {lg.get('crossed', '?')}/{lg.get('terrains', '?')}, "
                           f"moderate {md.get('all_cycles', '?')}/{md.get('terrains', '?')}"))
     return out
+
+
+def sim_group_summary(group: str, d: dict) -> str:
+    """"GROUP: no fall k/n[, past the large slope k/n][, cycles in time k/n]" of one bench-sim group."""
+    eps = [e for e in d.get("episodes_detail") or [] if isinstance(e, dict)]
+    if not eps:
+        return group
+    parts = [f"no fall {sum(not e.get('fell') for e in eps)}/{len(eps)}"]
+    if any(e.get("large_step") is not None for e in eps):
+        parts.append(f"past the large slope {sum(bool(e.get('past_large_slope')) for e in eps)}/{len(eps)}")
+    if d.get("cycles_in_time") is not None and d.get("cycles"):
+        parts.append(f"cycles in time {d['cycles_in_time']}/{d['cycles']}")
+    return f"{group}: " + ", ".join(parts)
 
 
 def _keys(res) -> str:
@@ -111,6 +126,17 @@ def figures_section(store: Store, out_dir: Path) -> list[str]:
     return out + (found or ["None: the store has no figures yet."]) + [""]
 
 
+def _store_name(store: Store) -> str:
+    """The store as a reader can find it: its path inside the repository, else only its name (a
+    store elsewhere is one machine's folder; the stages' commits below say what built it)."""
+    from pipeline.stage_config import REPO_ROOT
+
+    root = Path(store.root).resolve()
+    if root.is_relative_to(REPO_ROOT.resolve()):
+        return f"`{root.relative_to(REPO_ROOT.resolve())}`"
+    return f"`{root.name}` (a store outside the repository)"
+
+
 def provenance_section(store: Store, bench: dict, stages: list[str]) -> list[str]:
     rows, total = [], 0.0
     for s in stages:
@@ -123,7 +149,7 @@ def provenance_section(store: Store, bench: dict, stages: list[str]) -> list[str
     out = [
         "## Where these numbers come from",
         "",
-        f"Store `{store.root}` (each stage's LATEST version). Stage manifests record the commit and "
+        f"Store {_store_name(store)} (each stage's LATEST version). Stage manifests record the commit and "
         "date; the machine and its load are not recorded per stage, so the render's own machine is given "
         "below, and every benchmark names its machine.",
         "",

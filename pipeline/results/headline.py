@@ -139,7 +139,10 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
         )
     for name in ("release_fresh", "release_fresh_lookahead"):  # the test seed's runs (bench-release)
         rf = bench.get(name, {}).get("results", {})
+        variants = tuple(f"+{label}" for label in rf.get("rhp_variants") or {})
         for rel, modes in (rf.get("summary") or {}).items():
+            if variants and rel.endswith(variants):  # the release's own settings only (variants: its file)
+                continue
             large = {m: d.get("large", {}) for m, d in modes.items()}
             rows.append(
                 [
