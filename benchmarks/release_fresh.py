@@ -103,15 +103,12 @@ def parse_variant(text: str) -> tuple[str, dict]:
 
 
 def _planner(release: str, gate_rates: dict | None, variant: tuple | None = None):
-    from dataclasses import replace
 
     from pipeline.planner import Planner
 
     key = (release, tuple(sorted((gate_rates or {}).items())), variant and variant[0])
     if key not in _PLANNERS:
-        p = Planner.load(release)
-        if variant is not None:
-            p.rcfg = replace(p.rcfg, **variant[1])
+        p = Planner.load(release, rhp=variant[1] if variant is not None else None)
         if gate_rates is not None:
             p.oracle.networks = {f: RandomGate(n, gate_rates.get(f, 0.0)) for f, n in p.oracle.networks.items()}
         _PLANNERS[key] = p

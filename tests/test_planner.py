@@ -539,3 +539,22 @@ def test_lg_gated_is_refused_for_a_release_of_single_networks(release):
         p.plan_cycle(p.initial_state(d), d, mode="lg-gated")
     with pytest.raises(InputShapeError, match=r"allowed: \['lg-lookahead', 'lg-fallback', 'lg', 'lg-gated', 'baseline'\]"):
         p.plan_cycle(p.initial_state(d), d, mode="gated")
+
+
+def test_released_rhp_settings_can_be_overridden_at_load_and_are_checked(release):
+    """Planner.load(..., rhp=...) / with_rhp: a released RHP setting replaced (an LG iteration cap
+    reaches the LG solves' settings); an unknown key or a bad value fails naming it."""
+    from pipeline.checks import ConfigError
+    from pipeline.planner import PlannerInputError
+    from pipeline.rhp.cycle import guided_solver
+
+    base = Planner.load(release["folder"])
+    p = Planner.load(release["folder"], rhp={"lg_max_iter": 60})
+    assert base.rcfg.lg_max_iter is None and p.rcfg.lg_max_iter == 60
+    assert guided_solver(p.scfg, p.rcfg).max_iter == 60 and guided_solver(base.scfg, base.rcfg).max_iter == base.scfg.max_iter
+    assert p.rcfg.lg_slack == base.rcfg.lg_slack  # the other released settings stay the release's
+    with pytest.raises(PlannerInputError, match=r"\['max_cycles'\]: allowed \[.*'lg_max_iter'"):
+        base.with_rhp(max_cycles=3)
+    with pytest.raises(ConfigError, match=r"rhp.lg_max_iter"):
+        base.with_rhp(lg_max_iter=0)
+    assert base.rcfg.lg_max_iter is None  # a refused override leaves the planner as it was

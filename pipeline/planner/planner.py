@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -90,10 +90,11 @@ class Planner:
 
     # --- loading ------------------------------------------------------------------------------
     @classmethod
-    def load(cls, path=None) -> "Planner":
+    def load(cls, path=None, rhp: dict | None = None) -> "Planner":
         """Load a release (a release folder, a publish artifact, or a folder with LATEST; default:
         the demo release shipped in the repository, releases/demo): every file's sha256 and the
-        schema version are checked first (ReleaseError names the file)."""
+        schema version are checked first (ReleaseError names the file). `rhp`: released RHP
+        settings to plan with instead of the release's (see `with_rhp`)."""
         if path is None:
             path = SHIPPED_RELEASE
             if not path.is_dir():
@@ -107,7 +108,7 @@ class Planner:
         try:
             fcfg = FormulationConfig(**_tuples(pj["formulation"]))
             scfg = SolverConfig(**pj["solver"])
-            rhp = dict(pj["rhp"])
+            released = dict(pj["rhp"])
         except (KeyError, TypeError, ValueError) as e:
             raise ReleaseError(f"{folder / 'planner.json'}: unusable settings ({e})") from None
         groups, models = [], {}
@@ -125,7 +126,21 @@ class Planner:
         fams = man.get("oracle_families") or []
         if fams:
             oracle = ReleaseOracle.load(folder / "oracle", list(fams))
-        return cls(ReleaseContents(folder, man, robot, polytopes, fcfg, scfg, rhp, groups, models, oracle))
+        planner = cls(ReleaseContents(folder, man, robot, polytopes, fcfg, scfg, released, groups, models, oracle))
+        return planner.with_rhp(**rhp) if rhp else planner
+
+    def with_rhp(self, **settings) -> "Planner":
+        """Plan with some released RHP settings replaced, e.g. `with_rhp(lg_max_iter=60)` (the keys
+        of planner.json's `rhp`: pipeline.rhp.loop.RELEASED_KEYS); an unknown key or a bad value
+        fails naming it. The plans kept for reuse are dropped. Returns the planner."""
+        from pipeline.rhp.loop import RELEASED_KEYS
+
+        unknown = sorted(k for k in settings if k not in RELEASED_KEYS)
+        if unknown:
+            raise PlannerInputError(f"rhp settings {unknown}: allowed {list(RELEASED_KEYS)}")
+        self.rcfg = replace(self.rcfg, **settings)  # RHPConfig checks each value (ConfigError names it)
+        self._memory = cyc.Memory()
+        return self
 
     @property
     def name(self) -> str:
