@@ -49,3 +49,5 @@ validate:
   online_max_cycles: 4   # the same 4 cycles
 validate_gait:
   slope_fallback: flat_map   # the demo's ANYmal map is flat only: the 20 deg point selects on it (ours)
+publish:
+  name: demo             # the release's human tag (manifest name)

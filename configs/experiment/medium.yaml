@@ -45,3 +45,5 @@ oracle:
   # RMSE) and LG success stays at 40-45 %; lr 1e-3 with 5 averaged members rises 52 -> 69 %
   learning_rate: 1.0e-3
   ensemble: 5
+publish:
+  name: medium             # the release's human tag (manifest name)

@@ -17,3 +17,5 @@ augment:
 oracle:
   batch_size: 256   # ~83k (moderate) / ~135k (large) rows per family; 64-row float64 steps (~3 ms on the dev VM) would be ~4-7 s per epoch
   patience: 50
+publish:
+  name: paper             # the release's human tag (manifest name)
