@@ -180,7 +180,7 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     assert ("realtime[x1]/lg-fallback/large/1000Hz: no fall 2/3, past the large slope 1/3, "
             "cycles in time 17/20") in text
     # a store outside the repository is named, not its machine's path
-    assert f"Store `{root.name}` (a store outside the repository)" in text and str(root) not in text
+    assert "A store outside the repository (each stage's LATEST version)" in text and str(root) not in text
     rows = {r[0]: r for r in head}
     fresh = rows["release demo on 12 fresh large terrains: past the large patch, lg, baseline (Planner.plan_episode)"]
     assert fresh[1] == "2/12, 8/12"

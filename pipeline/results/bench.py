@@ -70,6 +70,11 @@ def bench_summary(name: str, res: dict) -> str:
     if name.startswith("release_fresh") and isinstance(res.get("summary"), dict):
         return "; ".join(f"{rel}: " + ", ".join(f"{m} {c}" for m, c in release_fresh_counts(modes))
                          for rel, modes in res["summary"].items())
+    if name == "solvers" and isinstance(res.get("cases"), dict):
+        return "; ".join(f"{case}: " + ", ".join(
+            f"{solver} {d[f'{solver}_rhp'].get('cycles_succeeded')}/{d[f'{solver}_rhp'].get('cycles_planned')} cycles"
+            for solver in ("ipopt", "fatrop") if isinstance(d.get(f"{solver}_rhp"), dict))
+            for case, d in sorted(res["cases"].items())) or _keys(res)
     if name.startswith("sim_") and isinstance(res.get("groups"), dict):
         return "; ".join(sim_group_summary(g, d) for g, d in sorted(res["groups"].items())) or _keys(res)
     if name == "oracle" and isinstance(res.get("oracles"), list):
@@ -133,8 +138,8 @@ def _store_name(store: Store) -> str:
 
     root = Path(store.root).resolve()
     if root.is_relative_to(REPO_ROOT.resolve()):
-        return f"`{root.relative_to(REPO_ROOT.resolve())}`"
-    return f"`{root.name}` (a store outside the repository)"
+        return f"Store `{root.relative_to(REPO_ROOT.resolve())}` in the repository"
+    return "A store outside the repository"
 
 
 def provenance_section(store: Store, bench: dict, stages: list[str]) -> list[str]:
@@ -149,7 +154,7 @@ def provenance_section(store: Store, bench: dict, stages: list[str]) -> list[str
     out = [
         "## Where these numbers come from",
         "",
-        f"Store {_store_name(store)} (each stage's LATEST version). Stage manifests record the commit and "
+        f"{_store_name(store)} (each stage's LATEST version). Stage manifests record the commit and "
         "date; the machine and its load are not recorded per stage, so the render's own machine is given "
         "below, and every benchmark names its machine.",
         "",
