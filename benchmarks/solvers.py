@@ -121,7 +121,10 @@ def run(quick=False, cycles=None, knots=8, cases=(1, 3), fatrop_max_iter=200, rh
     fcfg = FormulationConfig(knots_per_phase=knots)
     robot, poly = talos_robot_model(), default_polytopes()
     ip = SolverConfig(max_wall_time=max_wall_time)
-    fa = SolverConfig(name="fatrop", max_iter=fatrop_max_iter, warm_start_duals=False)
+    from pipeline.config import compose, to_container
+
+    # the solver=fatrop group's settings (its tolerance), with this bench's cap
+    fa = replace(SolverConfig(**to_container(compose(["solver=fatrop"]).solver)), max_iter=fatrop_max_iter)
     ip_guided = replace(ip, **GUIDED_SOLVER)  # the loop's IPOPT settings for the guided NLP
     res = {"config": {"quick": quick, "cycles": cycles, "knots_per_phase": knots,
                       "terrains": [t.terrain_id for t in terrains], "ipopt": asdict(ip), "fatrop": asdict(fa),

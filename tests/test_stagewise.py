@@ -68,14 +68,17 @@ def test_stagewise_same_optimum_and_verified(cycle):
     assert abs(float(out["f"]) - ref.f) <= 1e-6 * abs(ref.f)
     rep = _verify(cycle, x, f_ref)
     assert rep.passed, rep.summary()
-    # fatrop on the same stage-wise NLP, through solve(): when it reports success it must be the
-    # same optimum and a verified plan
-    r = solve(b, SolverConfig(name="fatrop", max_iter=300), P, initial_guess(b, cycle["prob"]))
+    # fatrop on the same stage-wise NLP, through solve(), at the solver=fatrop group's tolerance
+    # (its KKT error is unscaled): it converges to a verified plan within 1e-5 of the optimum
+    from pipeline.config import compose, to_container
+
+    fa = SolverConfig(**to_container(compose(["solver=fatrop"]).solver))
+    r = solve(b, fa, P, initial_guess(b, cycle["prob"]))
     assert r.status != "build_error", r.error
     assert r.x is not None and r.x.shape == ref.x.shape
-    if r.success:
-        assert abs(r.f - ref.f) <= 1e-6 * abs(ref.f)
-        assert _verify(cycle, r.x, r.f).passed
+    assert r.success, r.status
+    assert abs(r.f - ref.f) <= 1e-5 * abs(ref.f)
+    assert _verify(cycle, r.x, r.f).passed
 
 
 def test_perturbed_solution_is_caught(cycle):

@@ -4,8 +4,10 @@
 # extra: fatrop's own options (checked against fatrop's registry before work), e.g. {mu_init: 0.1}
 name: fatrop
 max_iter: 500
-tol: 1.0e-6
-constr_viol_tol: 1.0e-6
+tol: 1.0e-4               # fatrop's KKT error is not scaled by the multipliers' size as IPOPT's is (IPOPT's 1e-6 is
+                          # on the dual infeasibility over s_d >= 1); at 1e-6 fatrop reaches primal 1e-10 and stalls at
+                          # dual 1.8e-5 until its cap; at 1e-4 it converges on the bench cycles (docs/history.md)
+constr_viol_tol: 1.0e-6   # the primal side as IPOPT's
 acceptable: false
 warm_start: true          # the shifted previous solution as the primal guess (fatrop takes no duals)
 warm_start_duals: false
