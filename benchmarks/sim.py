@@ -266,8 +266,20 @@ def _online_runs(root: str, sources: dict, plans: list, fams, n: int, split: str
     return out, planner.name
 
 
+def planner_settings(text: str) -> tuple:
+    """`key=value[,key=value]` (bench-release's --rhp-variant syntax, lists as [a, b]) -> sorted
+    (key, value) pairs, lists as tuples (the planner cache's key); the planner checks the values
+    when it loads."""
+    if not text:
+        return ()
+    from benchmarks.release_fresh import parse_variant
+
+    _, settings = parse_variant(f"planner-rhp:{text}")
+    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in settings.items()))
+
+
 def _realtime_runs(root: str, terrains: list, methods, feedback, n_cycles: int, factor: float, budget_s,
-                   change_cycle: int | None, sim: dict | None = None):
+                   change_cycle: int | None, sim: dict | None = None, rhp: tuple = ()):
     """(label, family, terrain, metrics) of the real-time closed loop (pipeline.sim.realtime): the
     release's planner in its own process, the simulation on the wall clock; with `change_cycle`
     each terrain once more with the patch two steps ahead re-tilted at that cycle."""
@@ -282,7 +294,7 @@ def _realtime_runs(root: str, terrains: list, methods, feedback, n_cycles: int, 
     release = str(Path(root) / "publish")
     out = []
     for method in methods:
-        client = realtime_client(release, method)
+        client = realtime_client(release, method, rhp)
         try:
             for fam, terr in terrains:
                 for change in ([None] if change_cycle is None else [None, change_cycle]):
@@ -345,6 +357,8 @@ def main(argv=None) -> int:
                     help="with --realtime: each terrain once more with the patch two steps ahead re-tilted at "
                          "the start of this cycle (-1: off)")
     ap.add_argument("--realtime-only", action="store_true", help="simulate only the real-time episodes")
+    ap.add_argument("--planner-rhp", default="", metavar="key=value[,key=value]",
+                    help="released RHP settings the real-time planner plans with instead (e.g. lg_max_iter=60)")
     ap.add_argument("--gains", action="append", default=[],
                     help="controller variant key=value[,...] (ControllerGains fields, e.g. controller=momentum_qp): "
                          "every published / re-solved plan is also simulated with it, as method "
@@ -382,6 +396,7 @@ def main(argv=None) -> int:
 
     feedbacks = [feedback(t) for t in (args.feedback or [",".join(FEEDBACK)])]
     rt_feedback = feedback(args.realtime_feedback or ",".join(REALTIME_FEEDBACK))
+    planner_rhp = planner_settings(args.planner_rhp)
     online = []
     if args.online:
         online, release = _online_runs(args.plans, sources, plans, fams, args.episodes, args.split,
@@ -396,7 +411,7 @@ def main(argv=None) -> int:
         realtime = _realtime_runs(args.plans, terrs, args.online_methods.split(","), rt_feedback,
                                   args.online_cycles, args.realtime_factor,
                                   None if args.realtime_budget <= 0 else args.realtime_budget,
-                                  None if args.terrain_change < 0 else args.terrain_change, sim)
+                                  None if args.terrain_change < 0 else args.terrain_change, sim, planner_rhp)
         online += realtime
     if args.online_only or args.realtime_only:
         plans = []
@@ -411,7 +426,7 @@ def main(argv=None) -> int:
                           "latency": "none (the simulation waits while the planner solves)"} if args.online else None,
                "realtime": {"factor": args.realtime_factor, "budget_s": args.realtime_budget,
                             "terrain_change_cycle": args.terrain_change, "methods": args.online_methods.split(","),
-                            "feedback": list(rt_feedback),
+                            "feedback": list(rt_feedback), "planner_rhp": dict(planner_rhp),
                             "note": "planner in its own process; a plan not ready when its cycle ends is late"}
                if args.realtime else None}
     rows = {}

@@ -558,3 +558,12 @@ def test_released_rhp_settings_can_be_overridden_at_load_and_are_checked(release
     with pytest.raises(ConfigError, match=r"rhp.lg_max_iter"):
         base.with_rhp(lg_max_iter=0)
     assert base.rcfg.lg_max_iter is None  # a refused override leaves the planner as it was
+    # the same settings reach the simulation's planner process (bench-sim --planner-rhp)
+    from benchmarks.sim import planner_settings
+    from pipeline.sim import cached_planner
+
+    rhp = planner_settings("lg_max_iter=60,gate_chain=[baseline-1, baseline-2]")
+    assert rhp == (("gate_chain", ("baseline-1", "baseline-2")), ("lg_max_iter", 60))
+    sp = cached_planner(str(release["folder"]), rhp)
+    assert sp.rcfg.lg_max_iter == 60 and list(sp.rcfg.gate_chain) == ["baseline-1", "baseline-2"]
+    assert cached_planner(str(release["folder"])).rcfg.lg_max_iter is None

@@ -5,8 +5,9 @@ import functools
 
 
 @functools.lru_cache(maxsize=4)
-def cached_planner(release: str):
-    """The release's Planner, loaded (hashes verified) once per worker process."""
+def cached_planner(release: str, rhp: tuple = ()):
+    """The release's Planner, loaded (hashes verified) once per worker process; `rhp`: (key, value)
+    pairs of released RHP settings to plan with instead (Planner.with_rhp)."""
     from pipeline.planner import Planner
 
-    return Planner.load(release)
+    return Planner.load(release, rhp=dict(rhp) or None)

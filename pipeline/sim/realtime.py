@@ -107,13 +107,13 @@ def plan_payload(planner, pt, st, args: dict, label: str) -> dict:
     return out
 
 
-def _worker(release: str, conn, mode_args: dict, label: str) -> None:
+def _worker(release: str, conn, mode_args: dict, label: str, rhp: tuple = ()) -> None:
     """The planner process: loads the release, answers each request {state, terrain rows or None}
     with plan_payload plus its finishing time (wall clock)."""
     from pipeline.sim import cached_planner
     from pipeline.terrain import terrain_from_rows
 
-    planner = cached_planner(release)
+    planner = cached_planner(release, rhp)
     pt = None
     conn.send({"ready": True})
     while True:
@@ -138,10 +138,10 @@ class ProcessPlanner:
     finished payload or None. Forked (Linux), before the episode's PyBullet client exists: a spawned
     child of a joblib (loky) worker cannot start (it inherits the start method 'loky')."""
 
-    def __init__(self, release: str, mode_args: dict, label: str):
+    def __init__(self, release: str, mode_args: dict, label: str, rhp: tuple = ()):
         ctx = mp.get_context("fork")
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_worker, args=(str(release), child, mode_args, label), daemon=True)
+        self.proc = ctx.Process(target=_worker, args=(str(release), child, mode_args, label, tuple(rhp)), daemon=True)
         self.proc.start()
         while not self.conn.poll(1.0):  # the release loaded (seconds): before the clock starts
             if not self.proc.is_alive():
@@ -343,16 +343,16 @@ def _initial_state(terrain, client) -> dict:
     return {"x": x, "feet": feet, "foot_patch": {"L": 0, "R": 1}, "step": 0}
 
 
-def realtime_client(release: str, method: str):
+def realtime_client(release: str, method: str, rhp: tuple = ()):
     """A ProcessPlanner for validate's method name (online.method_args), with the release's
-    initial state settings."""
+    initial state settings; `rhp`: released RHP settings replaced (cached_planner)."""
     from pipeline.sim import cached_planner
 
     args = method_args(method)
-    p = cached_planner(release)
+    p = cached_planner(release, tuple(rhp))
     mode, m, ps = p.resolve_method(args["mode"], args["method"], args["prediction_steps"])
     c = ProcessPlanner(release, {"mode": mode, "method": m, "prediction_steps": ps},
-                       method if mode == "baseline" else mode)
+                       method if mode == "baseline" else mode, tuple(rhp))
     c.initial_foot_y, c.initial_com = p.rhp_cfg["initial_foot_y"], p.rhp_cfg["initial_com"]
     c.mode, c.prediction_steps = mode, ps
     return c
