@@ -59,7 +59,7 @@ def guided_solver(scfg, rcfg):
     """The solver settings of an online LG solve: GUIDED_SOLVER, and `rhp.lg_max_iter` (ours) as
     its iteration cap when set (a converging LG solve takes tens of iterations; a failing one runs
     to the cap before the fallback can start)."""
-    cap = getattr(rcfg, "lg_max_iter", None)
+    cap = rcfg.lg_max_iter
     return replace(scfg, **GUIDED_SOLVER, **({} if cap is None else {"max_iter": int(cap)}))
 
 

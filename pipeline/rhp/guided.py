@@ -151,9 +151,9 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
         att = kept[3] if reuse else run("lg")
         order = list(rcfg.fallback_chain) if method != "lg" else []
     rti_used, rti_accepted = (att.rti_used, att.rti_accepted) if att is not None else (False, False)
-    link, tried, iterations, lg_status = "lg", ([] if att is None else ["lg"]), (0 if att is None else att.iterations), ""
-    if reuse:
-        iterations = 0
+    # a reused solve ahead was counted in the cycle that ran it
+    link, tried, lg_status = "lg", ([] if att is None else ["lg"]), ""
+    iterations = 0 if att is None or reuse else att.iterations
     if order and (att is None or not att.ok):
         lg_status = "" if att is None else att.failure()
         for name in order:
