@@ -274,8 +274,10 @@ def planner_settings(text: str) -> tuple:
         return ()
     from benchmarks.release_fresh import parse_variant
 
+    from pipeline.sim import rhp_pairs
+
     _, settings = parse_variant(f"planner-rhp:{text}")
-    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in settings.items()))
+    return rhp_pairs(settings)
 
 
 def _realtime_runs(root: str, terrains: list, methods, feedback, n_cycles: int, factor: float, budget_s,

@@ -137,6 +137,7 @@ validate:                    # Talos whole-body validation in PyBullet (pipeline
   online_feedback: [com, com_vel, L, feet]     # measured quantities the next cycle starts from ([] = the prediction)
   online_n_episodes: 2
   online_max_cycles: -1      # -1: the rollouts' rhp.max_cycles
+  planner_rhp: {}            # ours: released RHP settings the online / real-time planner uses instead (Planner.with_rhp), e.g. {lg_max_iter: 60}
   # real-time closed loop (ours, pipeline/sim/realtime.py): the online methods / terrains again with the sim on
   # its own clock and the planner in its own process; a plan not ready when its cycle ends is late
   realtime: false

@@ -586,6 +586,31 @@ def test_realtime_config_is_checked_before_work():
     assert ValidateConfig(realtime=True, online_methods=["baseline"], terrain_change=True).realtime
 
 
+def test_validate_planner_rhp_is_checked_before_work_and_reaches_the_online_planner():
+    """validate.planner_rhp (ours): unknown keys and bad values fail naming them; the online and
+    real-time tasks carry the settings, and the planner they load plans with them."""
+    import pandas as pd
+
+    from pipeline.sim import cached_planner, rhp_pairs
+    from pipeline.sim.validate import online_tasks, realtime_tasks
+
+    with pytest.raises(ConfigError, match=r"validate.planner_rhp: unknown keys \['lg_cap'\]; allowed: .*lg_max_iter"):
+        ValidateConfig(planner_rhp={"lg_cap": 60})
+    with pytest.raises(ConfigError, match="validate.planner_rhp: rhp.lg_max_iter"):
+        ValidateConfig(planner_rhp={"lg_max_iter": 0})
+    vcfg = ValidateConfig(online_methods=["lg-fallback"], realtime=True, online_n_episodes=1,
+                          planner_rhp={"lg_max_iter": 60})
+    episodes = pd.DataFrame({"terrain_id": ["moderate-0"], "family": ["moderate"], "split": ["test"]})
+    patches = pd.DataFrame({"terrain_id": ["moderate-0"], "patch_index": [0]})
+    online = online_tasks(episodes, patches, vcfg, "releases/demo", 4)
+    tasks = online + realtime_tasks(online, vcfg)
+    assert [t["planner_rhp"] for t in tasks] == [{"lg_max_iter": 60}] * 2
+    planner = cached_planner(tasks[-1]["release"], rhp_pairs(tasks[-1]["planner_rhp"]))
+    assert planner.rcfg.lg_max_iter == 60
+    assert cached_planner("releases/demo").rcfg.lg_max_iter is None
+    assert ValidateConfig().planner_rhp == {}
+
+
 def test_large_terrains_are_simulated_to_the_end_of_their_window():
     """validate.large_to_window: a large terrain's cycle limit is raised to large_step + 3 (the
     steps past the large slope), a moderate one keeps max_cycles."""

@@ -11,3 +11,10 @@ def cached_planner(release: str, rhp: tuple = ()):
     from pipeline.planner import Planner
 
     return Planner.load(release, rhp=dict(rhp) or None)
+
+
+def rhp_pairs(settings: dict | None) -> tuple:
+    """Released RHP settings to plan with instead ({key: value}) as cached_planner's key: sorted
+    (key, value) pairs, lists as tuples."""
+    return tuple(sorted((str(k), tuple(v) if isinstance(v, (list, tuple)) else v)
+                        for k, v in (settings or {}).items()))

@@ -18,7 +18,7 @@ import pandas as pd
 import pyarrow as pa
 
 from pipeline.checks import ConfigError, check_range
-from pipeline.sim import cached_planner
+from pipeline.sim import cached_planner, rhp_pairs
 from pipeline.sim.episode import SimConfig, simulate_episode
 from pipeline.sim.metrics import FALL_CAUSES, Thresholds, past_large_slope, steps_past_large_slope
 from pipeline.sim.online import FEEDBACK, check_feedback
@@ -93,6 +93,9 @@ class ValidateConfig:
     online_feedback: list = field(default_factory=lambda: list(FEEDBACK))
     online_n_episodes: int = 2
     online_max_cycles: int = -1  # -1: the rollouts' rhp.max_cycles
+    # ours: released RHP settings (pipeline.rhp.loop.RELEASED_KEYS) the online and real-time planner
+    # plans with instead of the release's (Planner.with_rhp); {} = the release's own
+    planner_rhp: dict = field(default_factory=dict)
     # real-time closed loop (ours, pipeline.sim.realtime): the online methods / terrains once more with the
     # simulation on its own clock and the planner in its own process (variant realtime); off by default
     realtime: bool = False
@@ -152,6 +155,7 @@ class ValidateConfig:
                               "simulator's clock)")
         if self.realtime and not self.online_methods:
             raise ConfigError("validate.realtime: needs validate.online_methods (the methods it plans with); got []")
+        self.planner_rhp = check_planner_rhp(self.planner_rhp)
         check_range("validate.infeasible_force_scale", self.infeasible_force_scale, lo=0.0, hi=1.0)
         check_range("validate.gif_fps", self.gif_fps, lo=1.0, hi=60.0)
         try:
@@ -235,7 +239,8 @@ def validate_online_task(task: dict, seed=None) -> dict[str, list[dict]]:
     terrain = terrain_from_rows(task["patches"])
     method = task["method"]
     args = method_args(method)
-    m, _, _, _ = simulate_online(cached_planner(task["release"]), terrain, sim_config_from_dict(task["sim"]), **args,
+    planner = cached_planner(task["release"], rhp_pairs(task.get("planner_rhp")))
+    m, _, _, _ = simulate_online(planner, terrain, sim_config_from_dict(task["sim"]), **args,
                                  n_cycles=task["n_cycles"], feedback=task["feedback"])
     row = {"terrain_id": task["terrain_id"], "family": task["family"], "method": method,
            "prediction_steps": args["prediction_steps"] or 0, "variant": "online",
@@ -260,7 +265,7 @@ def validate_realtime_task(task: dict, seed=None) -> dict[str, list[dict]]:
 
     terrain = terrain_from_rows(task["patches"])
     method = task["method"]
-    client = realtime_client(task["release"], method)
+    client = realtime_client(task["release"], method, rhp_pairs(task.get("planner_rhp")))
     change = None
     try:
         n = min(int(task["n_cycles"]), n_cycles_available(None, terrain, client.mode, client.prediction_steps))
@@ -308,6 +313,27 @@ def realtime_gif(tasks: list[dict], out_dir, fps: float) -> list[str]:
     return [picture_names(t["family"], t["terrain_id"], "realtime-change" if "terrain_change" in t else "realtime")[1]]
 
 
+def check_planner_rhp(settings) -> dict:
+    """validate.planner_rhp checked before work: keys of the release's RHP settings, values as
+    RHPConfig accepts them (ConfigError naming the key and the allowed keys / values)."""
+    from dataclasses import replace
+
+    from pipeline.rhp.loop import RELEASED_KEYS, RHPConfig
+
+    if not isinstance(settings, dict):
+        raise ConfigError(f"validate.planner_rhp: got {settings!r}; allowed: a mapping of released RHP settings "
+                          f"{list(RELEASED_KEYS)} to values")
+    settings = {str(k): (list(v) if isinstance(v, (list, tuple)) else v) for k, v in settings.items()}
+    unknown = sorted(k for k in settings if k not in RELEASED_KEYS)
+    if unknown:
+        raise ConfigError(f"validate.planner_rhp: unknown keys {unknown}; allowed: {list(RELEASED_KEYS)}")
+    try:
+        replace(RHPConfig(), **settings)
+    except ConfigError as e:
+        raise ConfigError(f"validate.planner_rhp: {e}") from None
+    return settings
+
+
 def realtime_tasks(online: list[dict], vcfg: ValidateConfig, terrain_ranges: dict | None = None) -> list[dict]:
     """The online tasks once more in real time (and, with terrain_change, once more with a change)."""
     r = terrain_ranges or {}
@@ -339,6 +365,7 @@ def online_tasks(episodes: pd.DataFrame, patches: pd.DataFrame, vcfg: ValidateCo
             for tid in ids:
                 pt = patches[patches.terrain_id == tid]
                 tasks.append({"terrain_id": tid, "family": fam, "method": method, "release": release,
+                              "planner_rhp": dict(vcfg.planner_rhp),
                               "patches": pt.to_dict("records"), "feedback": list(vcfg.online_feedback),
                               "n_cycles": cycles_limit(n_cycles, pt, vcfg.large_to_window), "sim": sim})
     return tasks
