@@ -126,6 +126,16 @@ def test_leg_terrain_contact_is_recorded_apart_from_a_fall_and_fails_success():
     assert touched["body_contact_time"] == 0.4 and "leg_left_4_link" in touched["body_contact_detail"]
 
 
+def test_a_body_contact_says_whether_the_touching_leg_is_in_stance_or_swing():
+    from pipeline.sim.metrics import body_contact_detail
+
+    assert body_contact_detail("leg_right_4_link", 6, [1.7981, -0.0031, 0.084], (True, False)) == \
+        "leg_right_4_link on patch 6 at [1.798, -0.003, 0.084], swing leg"
+    assert body_contact_detail("leg_left_4_link", 5, [0, 0, 0], (True, False)).endswith(", stance leg")
+    assert body_contact_detail("leg_left_4_link", 5, [0, 0, 0], (False, True)).endswith(", swing leg")
+    assert body_contact_detail("arm_left_7_link", 5, [0, 0, 0], (False, True)) == "arm_left_7_link on patch 5 at [0.0, 0.0, 0.0]"
+
+
 def test_fall_cause_names_a_leg_joint_at_its_limit_before_the_fall():
     """metrics.fall_cause: a contact in the last second before the fall wins; else a leg joint at its limit for >= half
     of the last second; else other. The share counts only that last second."""

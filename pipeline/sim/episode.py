@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.checks import ConfigError, check_range
-from pipeline.sim.metrics import Thresholds, episode_metrics, fall_reason, friction_ratio
+from pipeline.sim.metrics import Thresholds, body_contact_detail, episode_metrics, fall_reason, friction_ratio
 from pipeline.sim.plan import Plan
 from pipeline.sim.scene import build_scene, load_robot, talos_urdf
 from pipeline.sim.state import build_joint_map, read_state, write_state
@@ -296,16 +296,16 @@ class EpisodeSim:
         log["at_limit"].append(int(self._leg_bits[(ql < self._leg_lo) | (ql > self._leg_hi)].sum()))
         body = False
         per_foot = {"L": [], "R": []}
+        contact = plan.in_contact(t)
         for c in pb.getContactPoints(bodyA=rid, physicsClientId=cid):
             if c[2] not in self.patch_set:
                 continue
             side = self.foot_links.get(c[3])
             if side is None:
-                body = (f"{self.link_names.get(c[3], str(c[3]))} on patch {self.scene.patch_ids.index(c[2])} "
-                        f"at {np.round(c[5], 3).tolist()}")
+                body = body_contact_detail(self.link_names.get(c[3], str(c[3])), self.scene.patch_ids.index(c[2]),
+                                           c[5], contact)
             else:
                 per_foot[side].append(c)
-        contact = plan.in_contact(t)
         for j, side in enumerate(("L", "R")):
             if per_foot[side]:
                 fn, ratio = friction_ratio(per_foot[side])

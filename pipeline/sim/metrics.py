@@ -5,7 +5,8 @@ Definitions (all from the simulator's state, world frame):
   origin) is less than `fall_base_height` above the lower sole, or (b) the trunk (`torso_2_link`)
   z axis tilts more than `fall_tilt_deg` from vertical. The episode stops there.
 - body contact (recorded apart, the episode goes on): a link other than the two feet touches the
-  terrain; the first such contact's time, link, patch and point. A plan whose execution makes the
+  terrain; the first such contact's time, link, patch and point, and for a leg link whether that
+  leg's foot was planned in stance or in swing then ("..., swing leg"). A plan whose execution makes the
   shin graze a neighbouring patch is not executable as planned even when the robot keeps walking.
 - CoM tracking: |c_sim(t) - c_plan(t)| over the simulated time (the plan's reference, eq. 7-9
   between knots): RMS and max, m.
@@ -68,6 +69,14 @@ def limit_summary(log: dict) -> tuple[float, str]:
     per_joint = np.array([((bits >> j) & 1).sum() for j in range(len(names))])
     frac = float(np.mean(bits != 0))
     return frac, (names[int(per_joint.argmax())] if per_joint.max() > 0 else "")
+
+
+def body_contact_detail(link: str, patch_index: int, point, in_contact: tuple[bool, bool]) -> str:
+    """The module doc's body-contact record: 'leg_right_4_link on patch 6 at [x, y, z], swing leg'
+    (a leg link's foot planned in stance or in swing, from the plan's (left, right) in_contact)."""
+    out = f"{link} on patch {patch_index} at {np.round(np.asarray(point, float), 3).tolist()}"
+    leg = 0 if link.startswith("leg_left") else 1 if link.startswith("leg_right") else None
+    return out if leg is None else out + f", {'stance' if in_contact[leg] else 'swing'} leg"
 
 
 def fall_cause(fell: bool, last_body_contact_time: float, fall_time: float, joint_limit_fraction: float) -> str:
