@@ -150,6 +150,10 @@ def _store(tmp_path: Path) -> Path:
                  "summary": {"demo": {"lg": fam(2, 10), "baseline": fam(8, 12)},
                              "demo+capped": {"lg": fam(3, 10), "baseline": fam(8, 12)}},
                  "rhp_variants": {"capped": {"lg_max_iter": 50}}})
+    _bench_json(bench / "release_fresh_100.json", "2026-12-24T21:00:00+00:00", {"commit": "fedcba9876543210", "dirty": False},
+                {"terrains_per_family": 100, "seed": 20261224,
+                 "summary": {"demo": {"lg-lookahead": {"large": {"crossed": 75, "terrains": 100},
+                                                       "moderate": {"all_cycles": 97, "terrains": 100}}}}})
     ep = lambda fell, past: {"fell": fell, "large_step": 4, "past_large_slope": past}  # noqa: E731
     _bench_json(bench / "sim_realtime.json", "2026-12-24T09:00:00+00:00", {"commit": "fedcba9876543210", "dirty": False},
                 {"groups": {"realtime[x1]/lg-fallback/large/1000Hz": {
@@ -185,6 +189,9 @@ def test_render_reads_the_latest_artifacts_and_names_their_source(tmp_path):
     fresh = rows["release demo on 12 fresh large terrains: past the large patch, lg, baseline (Planner.plan_episode)"]
     assert fresh[1] == "2/12, 8/12"
     assert not any("demo+capped" in r for r in rows)  # a variant's row stays in its bench file
+    hundred = "release demo on 100 fresh {} terrains (seed 20261224): {}, lg-lookahead (Planner.plan_episode)"
+    assert rows[hundred.format("large", "past the large patch")][1] == "75/100"
+    assert rows[hundred.format("moderate", "every cycle planned")][1] == "97/100"
     base = rows["baseline, 1 prediction step, moderate: episodes succeeded %"]
     assert base[1] == "83.3 (6 episodes)" and base[2] == "100.0"
     # the figure link resolves from the rendered file's folder

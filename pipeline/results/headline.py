@@ -137,23 +137,26 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
                 "validate-gait",
             ]
         )
-    for name in ("release_fresh", "release_fresh_lookahead"):  # the test seed's runs (bench-release)
+    # the test seed's runs (bench-release): 25 terrains per family with both releases, and 100 with the demo's
+    for name, families in (("release_fresh", ("large",)), ("release_fresh_100", ("large", "moderate"))):
         rf = bench.get(name, {}).get("results", {})
         variants = tuple(f"+{label}" for label in rf.get("rhp_variants") or {})
         for rel, modes in (rf.get("summary") or {}).items():
             if variants and rel.endswith(variants):  # the release's own settings only (variants: its file)
                 continue
-            large = {m: d.get("large", {}) for m, d in modes.items()}
-            rows.append(
-                [
-                    f"release {rel} on {rf.get('terrains_per_family')} fresh large terrains"
-                    + (f" (seed {rf['seed']})" if rf.get("seed") is not None else "")
-                    + ": past the large patch, " + ", ".join(large) + " (Planner.plan_episode)",
-                    ", ".join(f"{d.get('crossed')}/{d.get('terrains')}" for d in large.values()),
-                    "-",
-                    "bench-release",
-                ]
-            )
+            for fam in families:
+                fd = {m: d.get(fam, {}) for m, d in modes.items()}
+                what = "past the large patch" if fam == "large" else "every cycle planned"
+                rows.append(
+                    [
+                        f"release {rel} on {rf.get('terrains_per_family')} fresh {fam} terrains"
+                        + (f" (seed {rf['seed']})" if rf.get("seed") is not None else "")
+                        + f": {what}, " + ", ".join(fd) + " (Planner.plan_episode)",
+                        ", ".join(f"{d.get('crossed', d.get('all_cycles'))}/{d.get('terrains')}" for d in fd.values()),
+                        "-",
+                        "bench-release",
+                    ]
+                )
     pl = bench.get("planner", {}).get("results", {})
     if pl:
         rows.append(
