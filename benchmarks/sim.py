@@ -168,7 +168,7 @@ def parse_gains(text: str) -> dict:
     return out
 
 
-SIM_KEYS = ("swing_height", "landing_margin", "landing_margin_lateral", "settle_time")
+SIM_KEYS = ("swing_height", "swing_outward", "landing_margin", "landing_margin_lateral", "settle_time")
 
 
 def parse_sim(text: str) -> dict:
@@ -439,7 +439,8 @@ def main(argv=None) -> int:
     for (method0, fam, terr, trajs), gains, rate in ((p, gs, r) for p in plans for gs in gain_sets for r in rates):
         method = method0 + ("{" + ",".join(f"{k}={v}" for k, v in gains.items()) + "}" if gains else "")
         cfg = SimConfig(control_rate_hz=rate, gains=dict(gains), **sim)
-        plan = plan_from_rows(trajs, terr, landing_margin=cfg.landing_margins)
+        plan = plan_from_rows(trajs, terr, swing_height=cfg.swing_height, landing_margin=cfg.landing_margins,
+                              swing_outward=cfg.swing_outward)
         t0 = time.perf_counter()
         m, _, _ = simulate_episode(plan, terr, cfg)
         m["wall_total"] = time.perf_counter() - t0

@@ -123,6 +123,7 @@ validate:                    # Talos whole-body validation in PyBullet (pipeline
   control_rate_hz: 1000.0    # placo DynamicsSolver QP rate (torques held between solves)
   settle_time: 1.0           # s standing after the plan's last knot
   swing_height: 0.08
+  swing_outward: 0.0         # m, ours: the swing sole bows this far away from the other foot's column at mid-swing (the shin clears the seam); 0: off
   landing_margin: 0.01       # m: the 0.21 x 0.13 box sole is sent this far inside the landing patch's front/back edges (plan's foot: 0.22 x 0.12); < 0: off
   landing_margin_lateral: 0.03   # m: the same for its side edges, where a shin meets the neighbouring patch's raised seam (pipeline/sim/plan.py fit_footstep)
   max_cycles: -1             # cycles of each planned episode simulated; -1 = all

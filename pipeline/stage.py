@@ -175,7 +175,8 @@ def store_of(cfg: DictConfig) -> ArtifactStore:
 VERSION_NEUTRAL = {("formulation", "steep_single_support"): None, ("rhp", "gate_quantile"): {"moderate": 0.95, "large": 0.75, "flat": 0.95},
                    ("rhp", "gate_chain"): ["baseline-2", "baseline-1"], ("oracle", "symmetry"): "none",
                    ("rhp", "lg_guess"): "shifted", ("rhp", "lg_retry_cold"): True,
-                   ("rhp", "lg_max_iter"): None, ("validate", "planner_rhp"): {}}
+                   ("rhp", "lg_max_iter"): None, ("validate", "planner_rhp"): {},
+                   ("validate", "swing_outward"): 0.0}
 
 
 def hashed_section(name: str, section) -> Any:

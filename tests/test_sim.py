@@ -285,6 +285,27 @@ def test_swing_motion_is_the_time_derivative_of_its_pose():
         assert np.allclose(p_end, w.p1_target) and np.allclose(R_end, R1, atol=1e-12)
 
 
+def test_an_outward_swing_bows_away_from_the_other_column_and_keeps_its_ends():
+    """SimConfig.swing_outward (ours): mid-swing, the sole is that far further from the other
+    foot's column (+y for the left foot, -y for the right) than the plain spline; lift-off and
+    touchdown are unchanged, and the velocity stays the exact derivative."""
+    from pipeline.sim.plan import Swing
+
+    for side, sign in (("L", 1.0), ("R", -1.0)):
+        kw = dict(side=side, t0=0.0, t1=0.8, p0=np.array([0.0, 0.1 * sign, 0.0]), p1=np.array([0.5, 0.1 * sign, 0.02]),
+                  R0=np.eye(3), R1=np.eye(3), landing_patch=2, height=0.08)
+        plain, bowed = Swing(**kw), Swing(**kw, outward=0.04)
+        assert np.isclose(bowed.pose(0.4)[0][1] - plain.pose(0.4)[0][1], 0.04 * sign)
+        for t in (0.0, 0.8):
+            assert np.allclose(bowed.pose(t)[0], plain.pose(t)[0])
+        h = 1e-6
+        for t in np.linspace(0.01, 0.79, 40):
+            assert np.allclose(bowed.motion(t)[1], (bowed.pose(t + h)[0] - bowed.pose(t - h)[0]) / (2 * h), atol=1e-5)
+            assert sign * (bowed.pose(t)[0][1] - plain.pose(t)[0][1]) >= 0.0
+    with pytest.raises(ConfigError, match="swing_outward"):
+        ValidateConfig(swing_outward=0.5)
+
+
 def test_read_state_inverts_write_state_with_the_base_inertial_offset():
     """PyBullet's base pose is its inertial frame's; read_state gives pinocchio's link-origin pose
     and local-frame free-flyer velocity back exactly (a wrong offset or frame fails this)."""

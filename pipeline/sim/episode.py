@@ -57,6 +57,7 @@ class SimConfig:
     control_rate_hz: float = 1000.0  # placo QP; torques held between solves
     settle_time: float = 1.0  # s simulated after the plan's last knot (standing still)
     swing_height: float = 0.08  # m, swing-foot bump (thesis: swing generated after planning)
+    swing_outward: float = 0.0  # m, ours: the swing sole's bow away from the other foot's column at mid-swing (plan.Swing); 0: off
     landing_margin: float = 0.01  # m, the sole box fitted this far inside the landing patch's front/back edges (plan.fit_footstep); < 0: off
     landing_margin_lateral: float = 0.03  # m, the same for its side edges (the seam between left and right patches; plan.fit_footstep says why 3 cm)
     log_rate_hz: float = 100.0
@@ -74,6 +75,7 @@ class SimConfig:
         check_range("settle_time", self.settle_time, lo=0.0)
         check_range("landing_margin", self.landing_margin, lo=-1.0, hi=0.1)
         check_range("landing_margin_lateral", self.landing_margin_lateral, lo=-1.0, hi=0.2)
+        check_range("swing_outward", self.swing_outward, lo=0.0, hi=0.1)
         check_range("log_rate_hz", self.log_rate_hz, lo=1.0, hi=self.sim_rate_hz)  # was unreachable code
 
     @property

@@ -14,6 +14,9 @@ acceleration of interval k is the planner's (sum_i f_i)/m - g from the world-fra
 Swing feet (thesis assumption: the swing trajectory is generated after planning) follow quintic
 splines from the lift-off position to the planned footstep over an apex `swing_height` above the
 higher end (`Swing.pose`), orientation blended from the lift-off patch frame to the landing one.
+With `swing_outward` (ours, m; 0 = off) the sole also bows away from the other foot's column,
+that far at mid-swing: the swinging shin then passes further from the seam between the left and
+right patches, where a tilted neighbour's edge can stand above the swing foot.
 """
 from __future__ import annotations
 
@@ -43,6 +46,7 @@ class Swing:
     landing_patch: int
     height: float
     p1_target: np.ndarray | None = None  # where the sole is sent (p1 fitted into the patch); None: p1
+    outward: float = 0.0  # m, ours: lateral bow away from the other foot's column at mid-swing (+y for L)
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Sole position and orientation at t. Vertical: quintic up from the lift-off height to an
@@ -70,8 +74,13 @@ class Swing:
             z, vz = z0 + (apex - z0) * _blend(2 * s), (apex - z0) * _dblend(2 * s) * 2 * ds
         else:
             z, vz = apex + (z1 - apex) * _blend(2 * s - 1), (z1 - apex) * _dblend(2 * s - 1) * 2 * ds
-        p = np.array([x0 + dx * b, y0 + dy * b, z])
-        v = np.array([dx * db, dy * db, vz])
+        y, vy = y0 + dy * b, dy * db
+        if self.outward:  # 16 s^2 (1 - s)^2: 0 with zero velocity at lift-off and touchdown, 1 at mid-swing
+            w = self.outward * (1.0 if self.side == "L" else -1.0)
+            y += w * 16.0 * s * s * (1 - s) * (1 - s)
+            vy += w * 32.0 * s * (1 - s) * (1 - 2 * s) * ds
+        p = np.array([x0 + dx * b, y, z])
+        v = np.array([dx * db, vy, vz])
         if c["angle"] == 0.0:
             return p, v, self.R0.copy(), np.zeros(3)
         prog = 1.5 * b  # slerp fraction R0 -> R1: reached at 2/3 of the horizontal travel, before touchdown
@@ -203,7 +212,7 @@ def fit_footstep(p: np.ndarray, patch, half_sole=(0.105, 0.065), margin=0.0) -> 
 
 
 def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.08, force_scale: float = 1.0,
-                   com_offset=(0.0, 0.0, 0.0), landing_margin=-1.0) -> Plan:
+                   com_offset=(0.0, 0.0, 0.0), landing_margin=-1.0, swing_outward: float = 0.0) -> Plan:
     """Concatenate an episode's executed cycles (`trajectories.parquet` rows) into one Plan.
 
     Uses the self-describing columns: `mass`, `gravity`, `forces_world` (K, 8, 3) for the
@@ -258,7 +267,7 @@ def plan_from_rows(trajs: list[dict], terrain: Terrain, swing_height: float = 0.
                                 p0=p0, p1=np.asarray(tr["footstep"], float),
                                 R0=terrain.patches[patch_of(0, side)].rotation,
                                 R1=terrain.patches[landing].rotation, landing_patch=landing, height=swing_height,
-                                p1_target=target))
+                                p1_target=target, outward=swing_outward))
         steps.append((side, np.asarray(tr["footstep"], float), landing))
         t_off += t[-1]
     com = np.vstack(C) + np.asarray(com_offset, float)

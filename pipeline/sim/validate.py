@@ -75,6 +75,7 @@ class ValidateConfig:
     control_rate_hz: float = 1000.0
     settle_time: float = 1.0
     swing_height: float = 0.08
+    swing_outward: float = 0.0  # m, ours: the swing sole bows this far away from the other foot's column at mid-swing; 0: off
     landing_margin: float = 0.01  # m, sole fitted this far inside the landing patch's front/back edges; < 0: off
     landing_margin_lateral: float = 0.03  # m, the same for the side edges (seam between left and right patches)
     max_cycles: int = -1  # cycles of each planned episode simulated; -1: all executed cycles
@@ -165,7 +166,7 @@ class ValidateConfig:
 
     def sim_config(self) -> SimConfig:
         return SimConfig(sim_rate_hz=self.sim_rate_hz, control_rate_hz=self.control_rate_hz,
-                         settle_time=self.settle_time, swing_height=self.swing_height,
+                         settle_time=self.settle_time, swing_height=self.swing_height, swing_outward=self.swing_outward,
                          landing_margin=self.landing_margin, landing_margin_lateral=self.landing_margin_lateral,
                          gui=self.gui,
                          thresholds=self.thresholds, gains=self.gains)
@@ -182,6 +183,7 @@ def build_plan(task: dict):
     terrain = terrain_from_rows(task["patches"])
     plan = plan_from_rows(task["trajectories"], terrain,
                           swing_height=float(task["sim"].get("swing_height", 0.08)),
+                          swing_outward=float(task["sim"].get("swing_outward", 0.0)),
                           force_scale=float(task.get("force_scale", 1.0)),
                           com_offset=task.get("com_offset", (0.0, 0.0, 0.0)),
                           landing_margin=(float(task["sim"].get("landing_margin", -1.0)),
