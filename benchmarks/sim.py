@@ -273,7 +273,6 @@ def planner_settings(text: str) -> tuple:
     if not text:
         return ()
     from benchmarks.release_fresh import parse_variant
-
     from pipeline.sim import rhp_pairs
 
     _, settings = parse_variant(f"planner-rhp:{text}")
@@ -439,8 +438,7 @@ def main(argv=None) -> int:
     for (method0, fam, terr, trajs), gains, rate in ((p, gs, r) for p in plans for gs in gain_sets for r in rates):
         method = method0 + ("{" + ",".join(f"{k}={v}" for k, v in gains.items()) + "}" if gains else "")
         cfg = SimConfig(control_rate_hz=rate, gains=dict(gains), **sim)
-        plan = plan_from_rows(trajs, terr, swing_height=cfg.swing_height, landing_margin=cfg.landing_margins,
-                              swing_outward=cfg.swing_outward)
+        plan = plan_from_rows(trajs, terr, **cfg.plan_settings)
         t0 = time.perf_counter()
         m, _, _ = simulate_episode(plan, terr, cfg)
         m["wall_total"] = time.perf_counter() - t0

@@ -82,6 +82,12 @@ class SimConfig:
     def landing_margins(self) -> tuple[float, float]:
         return (self.landing_margin, self.landing_margin_lateral)
 
+    @property
+    def plan_settings(self) -> dict:
+        """The swing and landing settings plan.plan_from_rows takes from this config."""
+        return {"swing_height": self.swing_height, "landing_margin": self.landing_margins,
+                "swing_outward": self.swing_outward}
+
 
 @dataclass
 class Camera:

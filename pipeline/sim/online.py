@@ -120,8 +120,7 @@ def simulate_online(planner, terrain: Terrain, cfg: SimConfig, mode: str = "base
                 break
             rows.append(trajectory_record(r.solution, pt, i, st.feet, {s: pt.patches[st.foot_patch[s]] for s in st.feet},
                                           pt.patches[2 + i], planner.robot, label, r.prediction_steps))
-            plan = plan_from_rows(rows, terrain, swing_height=cfg.swing_height, landing_margin=cfg.landing_margins,
-                                  swing_outward=cfg.swing_outward)
+            plan = plan_from_rows(rows, terrain, **cfg.plan_settings)
             if sim is None:
                 sim = EpisodeSim(plan, terrain, cfg, camera)
             else:

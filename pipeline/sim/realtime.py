@@ -254,8 +254,7 @@ def simulate_realtime(client, terrain: Terrain, cfg: SimConfig, label: str, n_cy
                  "realtime_lag_max": 0.0, "real_time_factor": float("nan"), "realtime_factor_target": float(realtime_factor),
                  "solve_time_median": float(first["solve_time"]), "first_plan_wall": time.time() - t0}, {}, [], records)
     rows.append(first["row"])
-    plan = plan_from_rows(rows, terrain, swing_height=cfg.swing_height, landing_margin=cfg.landing_margins,
-                          swing_outward=cfg.swing_outward)
+    plan = plan_from_rows(rows, terrain, **cfg.plan_settings)
     sim = EpisodeSim(plan, terrain, cfg, camera)
     current = {"next_state": first["next_state"], "pred_row": first["pred_row"], "pred_state": first["pred_state"],
                "x_init": first["x_init"]}
@@ -303,8 +302,7 @@ def simulate_realtime(client, terrain: Terrain, cfg: SimConfig, label: str, n_cy
                                            pending["deadline"] - got["t_done"] if got else float("nan"), pending["k"]))
                 plan_ok = False
                 break
-            plan = plan_from_rows(rows, sim.scene.terrain, swing_height=cfg.swing_height,
-                                  landing_margin=cfg.landing_margins, swing_outward=cfg.swing_outward)
+            plan = plan_from_rows(rows, sim.scene.terrain, **cfg.plan_settings)
             sim.set_plan(plan)
         if alive:
             paced_run(sim, plan.duration + cfg.settle_time, clock)
