@@ -176,7 +176,8 @@ VERSION_NEUTRAL = {("formulation", "steep_single_support"): None, ("rhp", "gate_
                    ("rhp", "gate_chain"): ["baseline-2", "baseline-1"], ("oracle", "symmetry"): "none",
                    ("rhp", "lg_guess"): "shifted", ("rhp", "lg_retry_cold"): True,
                    ("rhp", "lg_max_iter"): None, ("validate", "planner_rhp"): {},
-                   ("validate", "swing_outward"): 0.0}
+                   ("validate", "swing_outward"): 0.0, ("formulation", "seam_clearance"): 0.0,
+                   ("formulation", "seam_rise"): 0.05}
 
 
 def hashed_section(name: str, section) -> Any:

@@ -267,6 +267,47 @@ def test_lateral_patch_margin_keeps_the_landing_feet_off_the_side_edges():
         FormulationConfig(lateral_patch_margin=-0.1)
 
 
+def test_seam_clearance_keeps_the_landing_feet_off_a_higher_neighbour_only():
+    """formulation.seam_clearance (ours): Terrain.seam_rise measures the other column's wall at the
+    seam; through the RHP loop a landing foot beside a wall higher than seam_rise keeps its contact
+    points the clearance off the seam edge, one beside a lower neighbour may stand closer, and the
+    plans verify."""
+    from pipeline.rhp.loop import RHPConfig, run_episode
+    from pipeline.terrain.geometry import Terrain, make_patch
+
+    pat = [make_patch((-0.2, 0.2), (0.0, 1.0), "flat", 0.0, "L", 0), make_patch((-0.2, 0.2), (-1.0, 0.0), "flat", 0.0, "R", 1)]
+    x = 0.2
+    for k, (side, rise) in enumerate([("L", 0.0), ("R", 0.0), ("L", 0.0), ("R", 0.0)]):
+        y = (0.0, 1.0) if side == "L" else (-1.0, 0.0)
+        pat.append(make_patch((x, x + 0.3), y, "flat", 0.0, side, 2 + k))
+        x += 0.3 * (k % 2)
+    # step 0 (left, x 0.2-0.5) stands beside right patch 3 raised 10 cm; step 2's neighbour is level
+    pat[3] = make_patch((0.2, 0.5), (-1.0, 0.0), "flat", 0.0, "R", 3, center_z=0.10)
+    terr = Terrain("seam", "moderate", tuple(pat))
+    assert terr.seam_rise(terr.step_patch(0)) == pytest.approx(0.10)
+    assert terr.seam_rise(terr.step_patch(1)) == pytest.approx(-0.10)
+    assert terr.seam_rise(terr.step_patch(2)) == pytest.approx(0.0)
+    robot, poly = talos_robot_model(), default_polytopes()
+    clearance = 0.2
+    cfg = FormulationConfig(knots_per_phase=NK, seam_clearance=clearance)
+    assert cfg.seam_margins(terr, [terr.step_patch(j) for j in range(3)]) == [clearance, 0.0, 0.0]
+    assert FormulationConfig(knots_per_phase=NK).seam_margins(terr, [terr.step_patch(0)]) is None
+
+    def inner_edge(c, patch):  # the least distance of the landing foot's contact points from y = 0
+        pts = np.array([np.asarray(c["footstep"]) + patch.rotation @ o for o in robot.contact_offsets])
+        return float(np.abs(pts[:, 1]).min())
+
+    rcfg = RHPConfig(max_cycles=3)
+    plain, _, _ = run_episode(terr, rcfg, FormulationConfig(knots_per_phase=NK), SolverConfig(), robot, poly)
+    cleared, _, _ = run_episode(terr, rcfg, cfg, SolverConfig(), robot, poly)
+    assert all(c["success"] for c in plain + cleared), [c["verification"] for c in plain + cleared]
+    assert inner_edge(cleared[0], terr.step_patch(0)) >= clearance - 1e-6
+    assert inner_edge(plain[0], terr.step_patch(0)) < clearance - 0.01  # so the margin changed the plan
+    assert inner_edge(cleared[2], terr.step_patch(2)) < clearance - 0.01  # a level neighbour: no margin
+    with pytest.raises(ConfigError, match="formulation.seam_clearance"):
+        FormulationConfig(seam_clearance=-0.01)
+
+
 def test_for_method_is_idempotent():
     """Applied twice, for_method gives what applying it once gives (mu scaled once), for every
     method; the marker that makes it so is no config field (asdict unchanged)."""

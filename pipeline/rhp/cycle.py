@@ -129,7 +129,8 @@ def prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polyt
     fcfg = fcfg.for_method(shape.method)  # baseline-wb's own margin, band and mu (ours)
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
     prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
-                                    lateral_patch_margin=fcfg.lateral_patch_margin)
+                                    lateral_patch_margin=fcfg.lateral_patch_margin,
+                                    seam_margins=fcfg.seam_margins(terrain, landing))
     if fcfg.tilt_polytopes:  # ours: each foot's polytopes for the patch it stands on (eq. 15-16)
         polytopes = tilted_polytopes(polytopes, {s: foot_patch[s].rotation for s in ("L", "R")},
                                      fcfg.tilt_polytope_samples)

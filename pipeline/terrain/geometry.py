@@ -114,6 +114,23 @@ class Terrain:
         """Patch on which step `step` (0-based) lands; step 0 swings the left foot."""
         return self.patches[2 + step]
 
+    def seam_rise(self, patch: Patch) -> float:
+        """How far the other column's patches rise above `patch` at the seam (y = 0, where the
+        two columns meet) over its x-range (m; <= 0 when none stands higher). A tilt raises a
+        patch's seam edge up to ~16 cm above its neighbour's: a wall beside the foot that the
+        whole-body shin meets, which the centroidal model does not see."""
+        x0, x1 = patch.vertices[:, 0].min(), patch.vertices[:, 0].max()
+        rise = -np.inf
+        for q in self.patches:
+            if q.side == patch.side:
+                continue
+            lo, hi = max(x0, q.vertices[:, 0].min()), min(x1, q.vertices[:, 0].max())
+            if hi - lo <= 1e-9:  # touching at a corner only
+                continue
+            for x in (lo, hi):  # both heights are linear in x along the seam
+                rise = max(rise, q.height_at(x, 0.0) - patch.height_at(x, 0.0))
+        return float(rise)
+
 
 def make_patch(x_range, y_range, tilt_axis: str, tilt_angle: float, side: str, index: int,
                center_z: float = 0.0, large_slope: bool = False) -> Patch:

@@ -57,6 +57,11 @@ class FormulationConfig:
     lateral_patch_margin: float = 0.0  # m, landing contact points this far inside the patch's side
     #   edges (ours; thesis 0: on the patch). The whole-body swing foot and shin need clearance from
     #   the seam to the neighbouring, often higher, patch (pipeline/sim, README)
+    seam_clearance: float = 0.0  # m, ours (thesis: 0 = off): where the other column's patch rises more than
+    #   `seam_rise` above the landing patch at the seam, the landing contact points keep at least this
+    #   far from the seam edge (Terrain.seam_rise). Talos's shin (leg_*_4_link) reaches 7.4 cm inward of
+    #   the leg and 7.5 cm above the sole, and meets such a wall beside the foot in PyBullet
+    seam_rise: float = 0.05  # m: the wall height from which seam_clearance applies
     max_step_width: float = 0.0  # m, ours (thesis: none; 0 = off): the footstep's lateral offset from the
     #   stance foot in its frame, |y| <= this. Eq. 15's polytope is the convex hull of flat-sole samples and
     #   lets feet land 0.5-0.64 m apart; in single support the swing hip then sits at its roll limit
@@ -92,6 +97,8 @@ class FormulationConfig:
         check_range("formulation.mu", self.mu, lo=0.01, hi=2.0)
         check_range("formulation.force_max", self.force_max, lo=1.0, hi=1e5)
         check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
+        check_range("formulation.seam_clearance", self.seam_clearance, lo=0.0, hi=0.3)
+        check_range("formulation.seam_rise", self.seam_rise, lo=0.0, hi=1.0)
         check_range("formulation.tilt_polytope_samples", self.tilt_polytope_samples, lo=100, hi=100000)
         check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.max_step_width", self.max_step_width, lo=0.0, hi=2.0)
@@ -145,6 +152,12 @@ class FormulationConfig:
     def pyramid_mu(self) -> float:
         """Per-axis coefficient of the linearised pyramid (eq. 18): mu, or mu / sqrt(2) (inner)."""
         return self.mu if self.friction_pyramid == "outer" else self.mu / math.sqrt(2.0)
+
+    def seam_margins(self, terrain, landing) -> list[float] | None:
+        """Per landing patch, the seam edge's margin (ours, `seam_clearance`), or None when off."""
+        if self.seam_clearance <= 0:
+            return None
+        return [self.seam_clearance if terrain.seam_rise(p) > self.seam_rise else 0.0 for p in landing]
 
     def for_method(self, method: str) -> "FormulationConfig":
         """The settings `method` plans with: baseline-wb (ours) replaces the side margin, turns
