@@ -226,6 +226,50 @@ def test_lg_cycles_and_fallback(release):
     assert len(only) == 1 and not only[0].success and only[0].mode == "lg"
 
 
+def test_start_projection_moves_a_measured_com_just_outside_eq16_inside_and_plans(release):
+    """rhp.start_projection (ours): a start CoM raised 4 mm past a CoM polytope (eq. 16) of the
+    stance feet makes the cycle NLP infeasible; with the projection on, the planner moves it the
+    least distance that puts it start_projection_margin inside and the cycle verifies. A start
+    inside the polytopes is left as it is (the same plan as without the option), and a start
+    farther out than the option allows is not moved."""
+    from pipeline.kinematics import project_com
+
+    p = Planner.load(release["folder"])
+    t = p.check_terrain(SAMPLE)
+    st0 = p.initial_state(t)
+    feet = {s: (st0.feet[s], t.patches[st0.foot_patch[s]].rotation) for s in ("L", "R")}
+
+    def violation(c):
+        return max(float((p.polytopes.com(s).A @ R.T @ (c - f) - p.polytopes.com(s).b).max()) for s, (f, R) in feet.items())
+
+    lo, hi = 0.0, 0.5  # how far up the CoM leaves the polytopes: bisection on the height
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if violation(st0.x[:3] + [0, 0, mid]) < 0 else (lo, mid)
+    out = st0.x.copy()
+    out[2] += hi + 0.004
+    assert violation(out[:3]) > 0.002
+    c, d = project_com(out[:3], feet, p.polytopes, margin=0.003)
+    assert violation(c) <= -0.003 + 1e-7 and 0.004 < d < 0.02
+    assert project_com(st0.x[:3], feet, p.polytopes, margin=0.0) == (pytest.approx(st0.x[:3]), 0.0)
+
+    state = {"x": out.tolist(), "feet": {s: v.tolist() for s, v in st0.feet.items()}, "foot_patch": dict(st0.foot_patch),
+             "step": st0.step}
+    plain = p.plan_cycle(state, t, mode="baseline")
+    assert not plain.success and plain.start_shift == 0.0
+    proj = p.with_rhp(start_projection=0.02).plan_cycle(state, t, mode="baseline")
+    assert proj.success and proj.verified, proj.summary()
+    assert proj.start_shift == pytest.approx(d, abs=1e-6) and np.allclose(proj.com[0], c, atol=1e-6)
+    assert not p.with_rhp(start_projection=0.004).plan_cycle(state, t, mode="baseline").success  # too far
+    inside = p.with_rhp(start_projection=0.02).plan_cycle(st0, t, mode="baseline")
+    again = p.with_rhp(start_projection=0.0).plan_cycle(st0, t, mode="baseline")  # with_rhp: fresh memory
+    assert inside.success and inside.start_shift == 0.0 and np.array_equal(inside.com, again.com)
+    from pipeline.checks import ConfigError
+
+    with pytest.raises(ConfigError, match="rhp.start_projection"):
+        p.with_rhp(start_projection=-1.0)
+
+
 def test_input_errors_name_what_and_where(release):
     p = Planner.load(release["folder"])
     d = json.loads(SAMPLE.read_text())

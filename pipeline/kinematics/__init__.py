@@ -1,9 +1,9 @@
 """Kinematic reachability polytopes K (c - p) <= k (thesis Fig. 13, eq. 15-16)."""
-from pipeline.kinematics.polytopes import (KinematicPolytopes, KinematicsConfig, Polytope,
+from pipeline.kinematics.polytopes import (KinematicPolytopes, project_com, KinematicsConfig, Polytope,
                                            compute_polytopes, default_polytopes, hull_polytope,
                                            plot_polytopes, sample_standing_configurations)
 
-__all__ = ["POLYTOPE_SCHEMA", "KinematicPolytopes", "KinematicsConfig", "Polytope", "compute_polytopes",
+__all__ = ["POLYTOPE_SCHEMA", "KinematicPolytopes", "project_com", "KinematicsConfig", "Polytope", "compute_polytopes",
            "default_polytopes", "hull_polytope", "plot_polytopes", "sample_standing_configurations"]
 
 

@@ -98,6 +98,28 @@ class Polytope:
         return res.x[:3]
 
 
+def project_com(c, feet: dict, polytopes: "KinematicPolytopes", margin: float = 0.0):
+    """The CoM nearest to `c` (world, m) that the CoM polytope of every foot in `feet` (side ->
+    (position, patch rotation); eq. 16, K R^T (c - p) <= k) holds at least `margin` inside, and the
+    distance moved. A measured CoM a few mm outside a polytope makes every cycle NLP infeasible
+    from its first knot on; `c` itself (distance 0) when it is inside already."""
+    from scipy.optimize import minimize
+
+    c = np.asarray(c, float)
+    G = np.vstack([polytopes.com(s).A @ np.asarray(R).T for s, (p, R) in feet.items()])
+    h = np.concatenate([polytopes.com(s).b - margin + polytopes.com(s).A @ np.asarray(R).T @ np.asarray(p, float)
+                        for s, (p, R) in feet.items()])
+    if (G @ c - h).max() <= 0:
+        return c.copy(), 0.0
+    res = minimize(lambda z: float((z - c) @ (z - c)), c, jac=lambda z: 2 * (z - c), method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda z: h - G @ z, "jac": lambda z: -G}],
+                   options={"ftol": 1e-12, "maxiter": 100})
+    z = np.asarray(res.x, float)
+    if not res.success or (G @ z - h).max() > 1e-7:
+        return c.copy(), float("inf")  # no point holds the margin in every polytope
+    return z, float(np.linalg.norm(z - c))
+
+
 @dataclass(frozen=True)
 class KinematicPolytopes:
     """The four polytopes of thesis Fig. 13: CoM in the left / right sole frame (eq. 16), the right

@@ -57,6 +57,7 @@ class CycleResult:
     oracle_spread: float = float("nan")  # lg-gated: the ensemble's spread (standardised outputs)
     warm_start: bool = False
     retried_cold: bool = False
+    start_shift: float = 0.0  # m: how far rhp.start_projection (ours) moved the start CoM into eq. 16's polytopes
     next_state: "PlannerState | None" = None  # the state after executing this cycle (None if failed)
     solution: "CentroidalSolution | None" = field(default=None, repr=False)  # the whole horizon's plan
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.formulations.centroidal import FormulationConfig, HorizonShape, METHODS
-from pipeline.kinematics.polytopes import KinematicPolytopes
+from pipeline.kinematics.polytopes import KinematicPolytopes, project_com
 from pipeline.planner import cycle as cyc
 from pipeline.planner.gait import (GaitGroup, WARM_STARTS, build_region_nlps, check_task, find_group, model_from_json,
                                    select)
@@ -243,6 +243,13 @@ class Planner:
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
         foot_patch = {s: t.patches[st.foot_patch[s]] for s in ("L", "R")}
         Nk, rc = self.fcfg.knots_per_phase, self.rcfg
+        t_start, x, start_shift = time.perf_counter(), st.x, 0.0
+        if rc.start_projection > 0:  # ours: a measured CoM just outside eq. 16 moved inside first
+            c, d = project_com(st.x[:3], {s: (feet[s], foot_patch[s].rotation) for s in feet}, self.polytopes,
+                               rc.start_projection_margin)
+            if 0 < d <= rc.start_projection:
+                x, start_shift = np.r_[c, st.x[3:]], d
+        projection_time = time.perf_counter() - t_start
         lo, oracle_time, lg_status, link, gated, spread = None, 0.0, "", "", False, math.nan
         if mode in GUIDED_METHODS:
             if 2 + i + N_PREVIEW > len(t.patches):
@@ -253,7 +260,7 @@ class Planner:
                 net = self.oracle.network_for(t.family) if hasattr(self.oracle, "network_for") else self.oracle
             except ValueError as e:  # UnknownFamilyError: another family's oracle and eq. 26 slack
                 raise InputShapeError(str(e)) from None
-            g = plan_guided_cycle(mode, net, t, i, st.x, swing, feet, foot_patch, rc, self.fcfg, self.scfg,
+            g = plan_guided_cycle(mode, net, t, i, x, swing, feet, foot_patch, rc, self.fcfg, self.scfg,
                                   self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built,
                                   ahead=memory.ahead)
             att, lo, oracle_time, spent, lg_status = g.attempt, g.local_objective, g.oracle_time, g.wall_time, g.lg_status
@@ -262,7 +269,7 @@ class Planner:
         else:
             t0 = time.perf_counter()
             shape = HorizonShape(method, ps, Nk, swing)
-            att = plan_cycle(shape, t, i, st.x, feet, foot_patch, rc, self.fcfg, self.scfg, self.robot, self.polytopes,
+            att = plan_cycle(shape, t, i, x, feet, foot_patch, rc, self.fcfg, self.scfg, self.robot, self.polytopes,
                              memory.same_side, memory.previous, memory.prev_built)
             spent = time.perf_counter() - t0
         res, sol, rep, ok = att.res, att.sol, att.rep, att.ok
@@ -295,12 +302,12 @@ class Planner:
             step=i, swing_side=swing, mode=mode, method=att.built.shape.method,
             prediction_steps=att.built.shape.prediction_steps, status=res.status, success=ok,
             verified=bool(rep is not None and rep.passed), verification="no solution" if rep is None else rep.summary(),
-            solve_time=float(spent), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
+            solve_time=float(spent + projection_time), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
             L=L, forces_patch=forces, active=active, footstep=step, phase_durations=T,
             cost=float(res.f) if np.isfinite(res.f) else math.nan, local_objective=lo_d, lg_status=lg_status,
             fallback_used=bool(link), fallback_link=link, oracle_time=float(oracle_time), gated=bool(gated),
             oracle_spread=float(spread), warm_start=bool(att.warm),
-            retried_cold=bool(att.retried),
+            retried_cold=bool(att.retried), start_shift=float(start_shift),
             next_state=nxt, solution=sol if ok else None)
 
     # --- gait selection -----------------------------------------------------------------------

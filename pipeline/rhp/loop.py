@@ -37,7 +37,7 @@ LG_GUESSES = ("shifted", "oracle")
 # the rhp settings a release carries into the planner (publish writes them, Planner reads them)
 RELEASED_KEYS = ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
                  "fallback_chain", "lg_wide_slack", "gate_quantile", "gate_chain", "lg_guess", "lg_retry_cold",
-                 "lg_max_iter")
+                 "lg_max_iter", "start_projection", "start_projection_margin")
 
 
 @dataclass
@@ -74,6 +74,12 @@ class RHPConfig:
     # ours: the iteration cap of the online LG solves (None: solver.max_iter, as the thesis's loop);
     # a failing LG solve otherwise runs to the cap before its fallback or re-plan starts
     lg_max_iter: int | None = None
+    # ours, the planner's measured start states only (0 = off, the thesis): a start CoM outside the
+    # stance feet's CoM polytopes (eq. 16) by up to this much (m) is moved to the nearest point
+    # start_projection_margin inside them before the cycle is planned (pipeline.kinematics.project_com);
+    # from a CoM a few mm outside, every NLP is infeasible from its first knot on
+    start_projection: float = 0.0
+    start_projection_margin: float = 0.003  # m
 
     def __post_init__(self):
         check_range("rhp.method", self.method, choices=RHP_METHODS)
@@ -104,6 +110,8 @@ class RHPConfig:
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
         check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
         check_range("rhp.lg_guess", self.lg_guess, choices=LG_GUESSES)
+        check_range("rhp.start_projection", self.start_projection, lo=0.0, hi=0.1)
+        check_range("rhp.start_projection_margin", self.start_projection_margin, lo=0.0, hi=0.05)
         if self.lg_max_iter is not None:
             check_range("rhp.lg_max_iter", self.lg_max_iter, lo=1, hi=100000)
             if int(self.lg_max_iter) != self.lg_max_iter:

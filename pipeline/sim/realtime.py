@@ -89,6 +89,7 @@ def plan_payload(planner, pt, st, args: dict, label: str) -> dict:
            "pred_state": None}
     if not r.success:
         return out
+    out["x_init"] = np.r_[r.com[0], r.com_vel[0], r.L[0]].tolist()  # the plan's own start (rhp.start_projection)
     i = st.step
     patch = {s: pt.patches[st.foot_patch[s]] for s in st.feet}
     out["row"] = trajectory_record(r.solution, pt, i, st.feet, patch, pt.patches[2 + i], planner.robot, label,
