@@ -45,7 +45,7 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   lg_guess: shifted          # the LG NLP's guess: shifted (the RHP's warm start) | oracle (ours: moved to the oracle's p*, t~, x*)
   lg_retry_cold: true        # a failed warm LG solve retried cold (retry_cold for the guided NLP)
   lg_max_iter: null          # ours: iteration cap of the online LG solves (null: solver.max_iter)
-  start_projection: 0.0      # ours, planner only (0 = off): a measured start CoM up to this far (m) outside the feet's CoM polytopes is moved inside first
+  start_projection: 0.0      # ours, planner only (0 = off): a start CoM not start_projection_margin inside the feet's CoM polytopes is moved there first, if that is at most this far (m)
   start_projection_margin: 0.003   # m inside the polytopes
 rollouts:                    # which RHP variants run on which terrains (thesis Tables 2 and 5)
   split: test                # the held-out terrains (the learned methods run in lg-rollouts)

@@ -102,7 +102,8 @@ def project_com(c, feet: dict, polytopes: "KinematicPolytopes", margin: float = 
     """The CoM nearest to `c` (world, m) that the CoM polytope of every foot in `feet` (side ->
     (position, patch rotation); eq. 16, K R^T (c - p) <= k) holds at least `margin` inside, and the
     distance moved. A measured CoM a few mm outside a polytope makes every cycle NLP infeasible
-    from its first knot on; `c` itself (distance 0) when it is inside already."""
+    from its first knot on; `c` itself (distance 0) when it holds the margin already (a CoM inside
+    but nearer a facet than `margin` is moved too)."""
     from scipy.optimize import minimize
 
     c = np.asarray(c, float)

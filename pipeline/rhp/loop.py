@@ -74,10 +74,11 @@ class RHPConfig:
     # ours: the iteration cap of the online LG solves (None: solver.max_iter, as the thesis's loop);
     # a failing LG solve otherwise runs to the cap before its fallback or re-plan starts
     lg_max_iter: int | None = None
-    # ours, the planner's measured start states only (0 = off, the thesis): a start CoM outside the
-    # stance feet's CoM polytopes (eq. 16) by up to this much (m) is moved to the nearest point
-    # start_projection_margin inside them before the cycle is planned (pipeline.kinematics.project_com);
-    # from a CoM a few mm outside, every NLP is infeasible from its first knot on
+    # ours, the planner's start states only (0 = off, the thesis): a start CoM that is not
+    # start_projection_margin inside the stance feet's CoM polytopes (eq. 16) is moved to the nearest
+    # point that is, if that is at most this far (m), before the cycle is planned
+    # (pipeline.kinematics.project_com); from a CoM a few mm outside, every NLP is infeasible from
+    # its first knot on
     start_projection: float = 0.0
     start_projection_margin: float = 0.003  # m
 
