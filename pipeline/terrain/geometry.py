@@ -116,7 +116,7 @@ class Terrain:
 
     def seam_rise(self, patch: Patch) -> float:
         """How far the other column's patches rise above `patch` at the seam (y = 0, where the
-        two columns meet) over its x-range (m; <= 0 when none stands higher). A tilt raises a
+        two columns meet) over its x-range (m; <= 0 when none stands higher, -inf when none lies beside it). A tilt raises a
         patch's seam edge up to ~16 cm above its neighbour's: a wall beside the foot that the
         whole-body shin meets, which the centroidal model does not see."""
         x0, x1 = patch.vertices[:, 0].min(), patch.vertices[:, 0].max()
