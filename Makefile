@@ -162,6 +162,10 @@ bench-release: setup ## benchmark: releases on fresh terrains through Planner.pl
 bench-sim: setup ## benchmark: PyBullet + placo real-time factor at 1 kHz on 1 core, falls, CoM RMS (artifacts/bench/sim.json)
 	$(PY) -m benchmarks.sim --out artifacts/bench/sim.json $(BENCH_ARGS)
 
+.PHONY: bench-sim-falls
+bench-sim-falls: setup ## per fall of a bench-sim JSON, each controller's cause beside the plan's own margins (BENCH_ARGS="--sim artifacts/bench/sim.json --plans <store>")
+	$(PY) -m benchmarks.sim_falls --out artifacts/bench/sim_falls.json $(BENCH_ARGS)
+
 bench-gait: setup ## benchmark: thesis Tables 7/8 (MINLP vs fixed-gait TO, random vs warm start)
 	$(PY) -m benchmarks.gait artifacts/bench/gait.json $(BENCH_ARGS)
 

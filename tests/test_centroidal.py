@@ -267,12 +267,27 @@ def test_lateral_patch_margin_keeps_the_landing_feet_off_the_side_edges():
         FormulationConfig(lateral_patch_margin=-0.1)
 
 
+def _walk_with_and_without(terr, cfg, cycles: int):
+    """(plain plans, plans with cfg) of `cycles` baseline cycles on terr, every cycle verified;
+    the contact points of a cycle's landing foot as a helper."""
+    from pipeline.rhp.loop import RHPConfig, run_episode
+
+    robot, poly = talos_robot_model(), default_polytopes()
+    rcfg = RHPConfig(max_cycles=cycles)
+    plain, _, _ = run_episode(terr, rcfg, FormulationConfig(knots_per_phase=NK), SolverConfig(), robot, poly)
+    cleared, _, _ = run_episode(terr, rcfg, cfg, SolverConfig(), robot, poly)
+    assert all(c["success"] for c in plain + cleared), [c["verification"] for c in plain + cleared]
+
+    def points(c, patch):
+        return np.array([np.asarray(c["footstep"]) + patch.rotation @ o for o in robot.contact_offsets])
+    return plain, cleared, points
+
+
 def test_seam_clearance_keeps_the_landing_feet_off_a_higher_neighbour_only():
     """formulation.seam_clearance (ours): Terrain.seam_rise measures the other column's wall at the
     seam; through the RHP loop a landing foot beside a wall higher than seam_rise keeps its contact
     points the clearance off the seam edge, one beside a lower neighbour may stand closer, and the
     plans verify."""
-    from pipeline.rhp.loop import RHPConfig, run_episode
     from pipeline.terrain.geometry import Terrain, make_patch
 
     pat = [make_patch((-0.2, 0.2), (0.0, 1.0), "flat", 0.0, "L", 0), make_patch((-0.2, 0.2), (-1.0, 0.0), "flat", 0.0, "R", 1)]
@@ -287,25 +302,61 @@ def test_seam_clearance_keeps_the_landing_feet_off_a_higher_neighbour_only():
     assert terr.seam_rise(terr.step_patch(0)) == pytest.approx(0.10)
     assert terr.seam_rise(terr.step_patch(1)) == pytest.approx(-0.10)
     assert terr.seam_rise(terr.step_patch(2)) == pytest.approx(0.0)
-    robot, poly = talos_robot_model(), default_polytopes()
     clearance = 0.2
     cfg = FormulationConfig(knots_per_phase=NK, seam_clearance=clearance)
-    assert cfg.seam_margins(terr, [terr.step_patch(j) for j in range(3)]) == [clearance, 0.0, 0.0]
-    assert FormulationConfig(knots_per_phase=NK).seam_margins(terr, [terr.step_patch(0)]) is None
+    margins = cfg.edge_margins(terr, [terr.step_patch(j) for j in range(3)])
+    A0 = terr.step_patch(0).halfspaces()[0]
+    assert margins[0].tolist() == [clearance if a[1] < -0.9 else 0.0 for a in A0]  # the seam edge (y = 0) alone
+    assert not margins[1].any() and not margins[2].any()
+    assert FormulationConfig(knots_per_phase=NK).edge_margins(terr, [terr.step_patch(0)]) is None
+
+    plain, cleared, points = _walk_with_and_without(terr, cfg, 3)
 
     def inner_edge(c, patch):  # the least distance of the landing foot's contact points from y = 0
-        pts = np.array([np.asarray(c["footstep"]) + patch.rotation @ o for o in robot.contact_offsets])
-        return float(np.abs(pts[:, 1]).min())
+        return float(np.abs(points(c, patch)[:, 1]).min())
 
-    rcfg = RHPConfig(max_cycles=3)
-    plain, _, _ = run_episode(terr, rcfg, FormulationConfig(knots_per_phase=NK), SolverConfig(), robot, poly)
-    cleared, _, _ = run_episode(terr, rcfg, cfg, SolverConfig(), robot, poly)
-    assert all(c["success"] for c in plain + cleared), [c["verification"] for c in plain + cleared]
     assert inner_edge(cleared[0], terr.step_patch(0)) >= clearance - 1e-6
     assert inner_edge(plain[0], terr.step_patch(0)) < clearance - 0.01  # so the margin changed the plan
     assert inner_edge(cleared[2], terr.step_patch(2)) < clearance - 0.01  # a level neighbour: no margin
     with pytest.raises(ConfigError, match="formulation.seam_clearance"):
         FormulationConfig(seam_clearance=-0.01)
+
+
+def test_front_clearance_keeps_the_landing_feet_back_from_a_higher_patch_ahead_only():
+    """formulation.front_clearance (ours): Terrain.front_rise measures the wall the next patch of
+    the column makes at a patch's front edge; through the RHP loop a landing foot before a wall
+    higher than front_rise keeps its contact points the clearance behind that edge, one before a
+    lower patch may stand closer, and the plans verify."""
+    from pipeline.terrain.geometry import Terrain, make_patch
+
+    L, R = (0.0, 1.0), (-1.0, 0.0)
+    pat = [make_patch((-0.2, 0.2), L, "flat", 0.0, "L", 0), make_patch((-0.2, 0.2), R, "flat", 0.0, "R", 1)]
+    for k in range(6):  # three rows of 0.45 m patches per column
+        x0 = 0.2 + 0.45 * (k // 2)
+        pat.append(make_patch((x0, x0 + 0.45), L if k % 2 == 0 else R, "flat", 0.0, "LR"[k % 2], 2 + k,
+                              center_z=0.10 if k == 3 else 0.0))  # the right column's second patch 10 cm up
+    terr = Terrain("front", "moderate", tuple(pat))
+    assert terr.front_rise(terr.step_patch(1)) == pytest.approx(0.10)
+    assert terr.front_rise(terr.step_patch(3)) == pytest.approx(-0.10)
+    assert terr.front_rise(terr.step_patch(0)) == pytest.approx(0.0)
+    assert terr.front_rise(terr.step_patch(4)) == -np.inf  # nothing follows
+    clearance = 0.10
+    cfg = FormulationConfig(knots_per_phase=NK, front_clearance=clearance)
+    margins = cfg.edge_margins(terr, [terr.step_patch(j) for j in range(4)])
+    A1 = terr.step_patch(1).halfspaces()[0]
+    assert margins[1].tolist() == [clearance if a[0] > 0.9 else 0.0 for a in A1]  # the front edge alone
+    assert not (margins[0].any() or margins[2].any() or margins[3].any())
+
+    plain, cleared, points = _walk_with_and_without(terr, cfg, 4)
+
+    def front_gap(c, patch):  # how far the landing foot's contact points stay behind the front edge
+        return float(patch.vertices[:, 0].max() - points(c, patch)[:, 0].max())
+
+    assert front_gap(cleared[1], terr.step_patch(1)) >= clearance - 1e-6
+    assert front_gap(plain[1], terr.step_patch(1)) < clearance - 0.01  # so the margin changed the plan
+    assert front_gap(cleared[3], terr.step_patch(3)) < clearance - 0.01  # a lower patch ahead: no margin
+    with pytest.raises(ConfigError, match="formulation.front_clearance"):
+        FormulationConfig(front_clearance=-0.01)
 
 
 def test_for_method_is_idempotent():

@@ -694,3 +694,44 @@ def test_sim_config_refuses_an_unknown_controller_before_work():
 
     with pytest.raises(ConfigError, match="validate.gains.controller.*allowed"):
         SimConfig(gains={"controller": "mpc"})
+
+
+def test_plan_margins_read_a_verified_plan_as_inside_and_a_moved_com_as_outside():
+    """pipeline.sim.plan_margins (what bench-sim-falls sets beside each fall): a verified plan's CoM
+    is inside every stance polytope (eq. 16) and its forces inside the pyramid (eq. 18); the same
+    rows with one knot's CoM moved 10 cm past its polytope, or one force pushed onto the pyramid's
+    face, read as exactly that."""
+    from pipeline.sim.plan_margins import plan_margins, window_summary
+
+    terr, _, trajs = _flat_plan()
+    poly, mu = default_polytopes(), FormulationConfig().pyramid_mu
+    m = plan_margins(trajs, terr, poly, mu)
+    K = len(trajs[0]["time"]) - 1
+    assert len(m["t"]) == 2 * K and np.all(np.diff(m["t"]) > 0)
+    assert m["com_slack"].min() >= -1e-5 and m["friction_use"].max() <= 1 + 1e-3
+    assert m["patch_slack"].min() >= -1e-5 and m["single_support"].any() and not m["on_large_patch"].any()
+    rows = [dict(r) for r in trajs]
+    com = np.array(rows[0]["com"], float).reshape(K + 1, 3)
+    com[3, 2] += 1.0  # far above any leg's reach
+    rows[0]["com"] = com.ravel()
+    moved = plan_margins(rows, terr, poly, mu)
+    assert moved["com_slack"][2] < -0.5 and np.delete(moved["com_slack"], 2).min() >= -1e-5
+    f = np.array(rows[1]["forces_patch"], float).reshape(K, -1, 3)
+    q = int(np.flatnonzero(f[0, :, 2] > 1.0)[0])
+    f[0, q, 0] = mu * f[0, q, 2]  # on the pyramid's face
+    rows[1]["forces_patch"] = f.ravel()
+    assert plan_margins(rows, terr, poly, mu)["friction_use"][K] == pytest.approx(1.0)
+    w = window_summary(moved, 0.0, moved["t"][2])
+    assert w["intervals"] == 3 and w["com_slack_min"] == moved["com_slack"][2]
+    assert np.isnan(window_summary(m, -2.0, -1.0)["com_slack_min"])
+
+
+def test_bench_sim_falls_checks_its_window_and_sources_before_work(tmp_path):
+    from benchmarks.sim_falls import main
+
+    with pytest.raises(SystemExit, match="--window"):
+        main(["--window", "0"])
+    src = tmp_path / "sim.json"
+    src.write_text('{"results": {"plans": {"rollouts": "/nonexistent/rollouts/v"}, "groups": {}}}')
+    with pytest.raises(SystemExit, match="--plans"):
+        main(["--sim", str(src)])

@@ -20,6 +20,8 @@ local_objective_weight: 1.0e4 # eq. 25 of the locally-guided 1-step NLP (termina
 foot_inside_patch: true
 seam_clearance: 0.0    # m, ours (off): landing contact points this far from the seam where the other column's patch rises > seam_rise beside it (shin clearance)
 seam_rise: 0.05        # m
+front_clearance: 0.0   # m, ours (off): landing contact points this far from the front edge where the next patch of the column rises > front_rise (stance shin clearance)
+front_rise: 0.05       # m
 lateral_patch_margin: 0.0       # m, landing contact points kept off the side edges (ours; thesis 0; baseline-wb: wb_lateral_patch_margin)
 prediction_phase_durations: [0.2, 0.5, 0.2]   # mf1-3: fixed in the prediction horizon
 mf_com_height: [0.65, 0.75]   # mf1-3 prediction steps: CoM above the stance foot (authors' code, ch. 5)

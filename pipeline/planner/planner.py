@@ -236,7 +236,7 @@ class Planner:
 
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
         """run_episode's loop body for one cycle (same calls, same order)."""
-        from pipeline.rhp.cycle import N_PREVIEW, plan_cycle
+        from pipeline.rhp.cycle import N_PREVIEW, plan_cycle, stance_polytopes
         from pipeline.rhp.guided import GUIDED_METHODS, plan_guided_cycle
 
         i, swing = st.step, st.swing
@@ -245,8 +245,8 @@ class Planner:
         Nk, rc = self.fcfg.knots_per_phase, self.rcfg
         t_start, x, start_shift = time.perf_counter(), st.x, 0.0
         if rc.start_projection > 0:  # ours: a measured CoM just outside eq. 16 moved inside first
-            c, d = project_com(st.x[:3], {s: (feet[s], foot_patch[s].rotation) for s in feet}, self.polytopes,
-                               rc.start_projection_margin)
+            c, d = project_com(st.x[:3], {s: (feet[s], foot_patch[s].rotation) for s in feet},
+                               stance_polytopes(self.fcfg, self.polytopes, foot_patch), rc.start_projection_margin)
             if 0 < d <= rc.start_projection:
                 x, start_shift = np.r_[c, st.x[3:]], d
         projection_time = time.perf_counter() - t_start

@@ -122,6 +122,14 @@ class PreparedCycle:
     polytopes: KinematicPolytopes  # as the NLP sees them (tilted per stance patch if configured)
 
 
+def stance_polytopes(fcfg, polytopes, foot_patch) -> KinematicPolytopes:
+    """The polytopes (eq. 15-16) a cycle from these stance patches is planned with: each foot's
+    tilted for the patch it stands on when formulation.tilt_polytopes is on (ours), else as given."""
+    if not fcfg.tilt_polytopes:
+        return polytopes
+    return tilted_polytopes(polytopes, {s: foot_patch[s].rotation for s in ("L", "R")}, fcfg.tilt_polytope_samples)
+
+
 def prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes,
                   local_objective=None) -> PreparedCycle:
     """Build (cached) the NLP of `shape` and pack cycle i's parameters."""
@@ -130,10 +138,8 @@ def prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polyt
     landing = [terrain.step_patch(i + j) for j in range(shape.n_steps)]
     prob = CycleProblem.from_patches(x, foot_pos, foot_patch, landing, fcfg.goal, local_objective=local_objective,
                                     lateral_patch_margin=fcfg.lateral_patch_margin,
-                                    seam_margins=fcfg.seam_margins(terrain, landing))
-    if fcfg.tilt_polytopes:  # ours: each foot's polytopes for the patch it stands on (eq. 15-16)
-        polytopes = tilted_polytopes(polytopes, {s: foot_patch[s].rotation for s in ("L", "R")},
-                                     fcfg.tilt_polytope_samples)
+                                    edge_margins=fcfg.edge_margins(terrain, landing))
+    polytopes = stance_polytopes(fcfg, polytopes, foot_patch)
     P = pack_parameters(built, prob, polytopes)
     return PreparedCycle(shape, built, prob, P, landing, fcfg, polytopes)
 

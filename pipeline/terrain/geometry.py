@@ -131,6 +131,25 @@ class Terrain:
                 rise = max(rise, q.height_at(x, 0.0) - patch.height_at(x, 0.0))
         return float(rise)
 
+    def front_rise(self, patch: Patch) -> float:
+        """How far the next patch of `patch`'s column (the one whose back edge meets its front edge)
+        stands above it at that edge, over the y-range they share (m; <= 0 when it is lower, -inf
+        when none follows). Large terrains put the back edge of a steep lateral tilt up to ~30 cm
+        above the patch before it: a wall in front of the stance foot that the whole-body shin
+        meets as the knee moves forward over the toes, which the centroidal model does not see."""
+        x1 = patch.vertices[:, 0].max()
+        y0, y1 = patch.vertices[:, 1].min(), patch.vertices[:, 1].max()
+        rise = -np.inf
+        for q in self.patches:
+            if q.side != patch.side or abs(q.vertices[:, 0].min() - x1) > 1e-6:
+                continue
+            lo, hi = max(y0, q.vertices[:, 1].min()), min(y1, q.vertices[:, 1].max())
+            if hi - lo <= 1e-9:
+                continue
+            for y in (lo, hi):  # both heights are linear in y along the edge
+                rise = max(rise, q.height_at(x1, y) - patch.height_at(x1, y))
+        return float(rise)
+
 
 def make_patch(x_range, y_range, tilt_axis: str, tilt_angle: float, side: str, index: int,
                center_z: float = 0.0, large_slope: bool = False) -> Patch:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from pipeline.checks import ConfigError, check_range
 
 # The thesis's methods (ch. 4.4 baseline, ch. 5.2 candidates mf1-3) and ours, named apart:
@@ -62,6 +64,11 @@ class FormulationConfig:
     #   far from the seam edge (Terrain.seam_rise). Talos's shin (leg_*_4_link) reaches 7.4 cm inward of
     #   the leg and 7.5 cm above the sole, and meets such a wall beside the foot in PyBullet
     seam_rise: float = 0.05  # m: the wall height from which seam_clearance applies
+    front_clearance: float = 0.0  # m, ours (thesis: 0 = off): where the next patch of the landing patch's
+    #   column stands more than `front_rise` above it at its front edge, the landing contact points keep at
+    #   least this far from that edge (Terrain.front_rise). On large terrains that wall is up to ~30 cm
+    #   high, and the stance shin meets it as the knee moves forward over the toes
+    front_rise: float = 0.05  # m: the wall height from which front_clearance applies
     max_step_width: float = 0.0  # m, ours (thesis: none; 0 = off): the footstep's lateral offset from the
     #   stance foot in its frame, |y| <= this. Eq. 15's polytope is the convex hull of flat-sole samples and
     #   lets feet land 0.5-0.64 m apart; in single support the swing hip then sits at its roll limit
@@ -99,6 +106,8 @@ class FormulationConfig:
         check_range("formulation.lateral_patch_margin", self.lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.seam_clearance", self.seam_clearance, lo=0.0, hi=0.3)
         check_range("formulation.seam_rise", self.seam_rise, lo=0.0, hi=1.0)
+        check_range("formulation.front_clearance", self.front_clearance, lo=0.0, hi=0.3)
+        check_range("formulation.front_rise", self.front_rise, lo=0.0, hi=1.0)
         check_range("formulation.tilt_polytope_samples", self.tilt_polytope_samples, lo=100, hi=100000)
         check_range("formulation.wb_lateral_patch_margin", self.wb_lateral_patch_margin, lo=0.0, hi=0.2)
         check_range("formulation.max_step_width", self.max_step_width, lo=0.0, hi=2.0)
@@ -153,11 +162,25 @@ class FormulationConfig:
         """Per-axis coefficient of the linearised pyramid (eq. 18): mu, or mu / sqrt(2) (inner)."""
         return self.mu if self.friction_pyramid == "outer" else self.mu / math.sqrt(2.0)
 
-    def seam_margins(self, terrain, landing) -> list[float] | None:
-        """Per landing patch, the seam edge's margin (ours, `seam_clearance`), or None when off."""
-        if self.seam_clearance <= 0:
+    def edge_margins(self, terrain, landing) -> list[np.ndarray] | None:
+        """Per landing patch, a margin (m) per edge of Patch.halfspaces: the seam edge's
+        (`seam_clearance`) and the front edge's (`front_clearance`) where the wall beside or ahead
+        rises high enough (ours); None when both are off."""
+        if self.seam_clearance <= 0 and self.front_clearance <= 0:
             return None
-        return [self.seam_clearance if terrain.seam_rise(p) > self.seam_rise else 0.0 for p in landing]
+        out = []
+        for p in landing:
+            A = p.halfspaces()[0]
+            side_edge = np.abs(A[:, 1]) > np.abs(A[:, 0])  # unit outward normals
+            seam = side_edge & (np.sign(A[:, 1]) == (-1.0 if p.side == "L" else 1.0))  # faces y = 0
+            front = ~side_edge & (A[:, 0] > 0)
+            m = np.zeros(len(A))
+            if self.seam_clearance > 0 and terrain.seam_rise(p) > self.seam_rise:
+                m[seam] = self.seam_clearance
+            if self.front_clearance > 0 and terrain.front_rise(p) > self.front_rise:
+                m[front] = self.front_clearance
+            out.append(m)
+        return out
 
     def for_method(self, method: str) -> "FormulationConfig":
         """The settings `method` plans with: baseline-wb (ours) replaces the side margin, turns

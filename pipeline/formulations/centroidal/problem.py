@@ -32,20 +32,19 @@ class CycleProblem:
     @staticmethod
     def from_patches(x_init, foot_pos, foot_patch, landing_patches, goal,
                      local_objective: "LocalObjective | None" = None, lateral_patch_margin: float = 0.0,
-                     seam_margins=None) -> "CycleProblem":
+                     edge_margins=None) -> "CycleProblem":
         """foot_patch: side -> Patch under that foot; landing_patches: list of Patch per step.
         lateral_patch_margin (m): the landing foot's contact points kept this far inside the patch's
         side edges (the edges along the walking direction x, one of them the seam between the
-        left and right rows). seam_margins (m, one per landing patch, ours): on the seam edge
-        alone, at least this far (the larger of the two margins applies there)."""
+        left and right rows). edge_margins (ours; FormulationConfig.edge_margins): per landing
+        patch, a margin per edge of Patch.halfspaces; the larger of the two applies."""
         A, b, d, R = [], [], [], []
         for j, p in enumerate(landing_patches):
             Ai, bi = p.halfspaces()
             side_edge = np.abs(Ai[:, 1]) > np.abs(Ai[:, 0])  # unit normals
             margin = lateral_patch_margin * side_edge
-            if seam_margins is not None and seam_margins[j] > 0:
-                seam = side_edge & (np.sign(Ai[:, 1]) == (-1.0 if p.side == "L" else 1.0))  # faces y = 0
-                margin = np.where(seam, np.maximum(margin, seam_margins[j]), margin)
+            if edge_margins is not None:
+                margin = np.maximum(margin, edge_margins[j])
             bi = bi - margin
             n, di = p.plane()
             A.append(Ai), b.append(bi), d.append(di), R.append(p.rotation)
