@@ -23,6 +23,7 @@ def plan_margins(rows, terrain, polytopes, mu: float) -> dict:
     """Arrays (one entry per executed interval of every cycle, in order) of the module docstring's
     margins; rows: one episode's trajectory rows, any order (sorted by `cycle` here)."""
     out = {k: [] for k in ("t",) + MARGIN_KEYS + ("single_support", "on_large_patch")}
+    edges = {p.index: p.halfspaces() for p in terrain.patches}  # once per patch, not per point
     t0 = 0.0
     for r in sorted(rows, key=lambda r: int(r["cycle"])):
         time = np.asarray(r["time"], float)
@@ -43,8 +44,7 @@ def plan_margins(rows, terrain, polytopes, mu: float) -> dict:
                 R, p = patch.rotation, pts[k, sl][active[k, sl]].mean(axis=0)  # the foot centre (symmetric corners)
                 com_slack = min(com_slack, -float(polytopes.com(side).violation(R.T @ (com[k + 1] - p))[0]))
             for q in np.flatnonzero(active[k]):
-                patch = terrain.patches[int(patch_ix[k, q])]
-                A, b = patch.halfspaces()
+                A, b = edges[int(patch_ix[k, q])]
                 ps = min(ps, float((b - A @ pts[k, q]).min()))
                 fn = f[k, q, 2]
                 if fn > 1e-6:
