@@ -21,7 +21,6 @@ from benchmarks.common import write_bench
 def _store_plans(rollouts_dir: Path, terrains_root: Path):
     import pandas as pd
 
-    from pipeline.formulations.centroidal import FormulationConfig
     from pipeline.kinematics import KinematicPolytopes
     from pipeline.terrain import terrains_from_table
 
@@ -35,7 +34,7 @@ def _store_plans(rollouts_dir: Path, terrains_root: Path):
     poly = KinematicPolytopes.from_rows(pd.read_parquet(kdir / "polytopes.parquet").to_dict("records"))
     fcfg = man["config"]["formulation"]
     trs = pd.read_parquet(rollouts_dir / "trajectories.parquet")
-    return terrains, poly, fcfg, trs, FormulationConfig
+    return terrains, poly, fcfg, trs
 
 
 def _no_nan(x):
@@ -54,6 +53,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.window <= 0:
         raise SystemExit(f"--window: got {a.window}; give a positive number of seconds")
+    from pipeline.formulations.centroidal import FormulationConfig
     from pipeline.sim.plan_margins import plan_margins, window_summary
 
     sim = json.loads(Path(a.sim).read_text())
@@ -63,7 +63,7 @@ def main(argv=None) -> int:
         ro = Path(a.plans) / "rollouts" / ro.name
     if not ro.exists():
         raise SystemExit(f"--plans: {ro} is not there (the JSON's plans were {res['plans']['rollouts']})")
-    terrains, poly, fcfg, trs, FormulationConfig = _store_plans(ro, ro.parent.parent)
+    terrains, poly, fcfg, trs = _store_plans(ro, ro.parent.parent)
     rows, cache = [], {}
     for group, g in sorted(res["groups"].items()):
         method, family = group.split("/")[0].split("{")[0], group.split("/")[1]
