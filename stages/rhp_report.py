@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from pipeline.rhp.report import (fallback_table, large_slope_section, lg_timing_table, plot_episode, plot_solve_time_vs_budget,
-                                 success_table, timing_table, to_markdown)
+from pipeline.rhp.report import (fallback_table, iterations_table, large_slope_section, lg_timing_table, plot_episode,
+                                 plot_solve_time_vs_budget, success_table, timing_table, to_markdown)
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import terrain_from_rows
 
@@ -12,9 +12,10 @@ STAGE = Stage(
     name="rhp-report",
     inputs=("rollouts", "terrains", "lg-rollouts", "augment"),
     config={},
-    outputs=("report.md", "success.csv", "timing.csv", "lg_timing.csv", "fallback.csv", "episode.png", "solve_time_vs_budget.png",
-             "augment_success_per_iteration.png"),
-    description="Tables 2/5 (success offline/online), 3, 4 (solve time vs budget), 6 (augmentation) + figures",
+    outputs=("report.md", "success.csv", "timing.csv", "lg_timing.csv", "fallback.csv", "iterations.csv", "episode.png",
+             "solve_time_vs_budget.png", "augment_success_per_iteration.png"),
+    description="Tables 2/5 (success offline/online), 3, 4 (solve time vs budget), 6 (augmentation), "
+                "iterations by cycle start + figures",
 )
 
 
@@ -29,11 +30,13 @@ def compute(ctx: StageContext) -> dict:
     lg_timing.to_csv(ctx.out_dir / "lg_timing.csv", index=False)
     fallback = fallback_table(cycles)
     fallback.to_csv(ctx.out_dir / "fallback.csv", index=False)
+    iterations = iterations_table(cycles)
+    iterations.to_csv(ctx.out_dir / "iterations.csv", index=False)
     patches = ctx.inputs["terrains"].read_table("patches")
     # the formulation the rollouts were planned with (mu, single-support bounds): from their manifest
     slopes = large_slope_section(episodes, patches, ro.manifest["config"]["formulation"])
     (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, aug.file("table6.md").read_text(),
-                                                       fallback) + ("\n" + slopes if slopes else ""))
+                                                       fallback, iterations) + ("\n" + slopes if slopes else ""))
     import shutil
     shutil.copy2(aug.file("success_per_iteration.png"), ctx.out_dir / "augment_success_per_iteration.png")
     # the figure shows the longest successful baseline episode (else the longest episode)

@@ -51,6 +51,23 @@ def test_rollouts_and_report(make_cfg, smoke_store):
     assert "| baseline | 1 |" in md and "Table 3" in md and "[100.00%]" in md
     big = succ[succ.family == "large"].iloc[0]  # scored over the window's cycles only
     assert big.cycles == int(cycles[(cycles.family == "large") & cycles.in_window.fillna(False)].shape[0])
+    # iterations by start: every rollout cycle in exactly one row, every episode's first cycle cold
+    its = pd.read_csv(report.file("iterations.csv"))
+    assert set(episodes.method) <= set(its.method)
+    for (method, ps), g in its[its.method.isin(set(episodes.method))].groupby(["method", "prediction_steps"]):
+        mine = cycles[(cycles.method == method) & (cycles.prediction_steps == ps)]
+        assert g.cycles.sum() == len(mine)
+        assert g[g.start == "cold, cycle 0"].cycles.sum() == (mine.cycle == 0).sum()
+    assert "Where the iterations go" in md
+    timing = pd.read_csv(report.file("timing.csv"))  # all budgeted cycles beside the converged ones
+    assert (timing.all_cycles >= timing.cycles).all() and "median / p90, all cycles" in md
+
+
+def test_start_kind_names_each_cycles_start():
+    from pipeline.rhp.report import START_KINDS, start_kind
+    cy = pd.DataFrame({"cycle": [0, 1, 2, 3, 4], "warm_start": [False, True, True, True, False],
+                       "retried_cold": [False, False, False, True, False]})
+    assert list(start_kind(cy)) == [START_KINDS[0], START_KINDS[1], START_KINDS[2], START_KINDS[3], START_KINDS[4]]
 
 
 def test_trajectories_explain_themselves(make_cfg, smoke_store):

@@ -56,7 +56,8 @@ def rhp_section(store: Store) -> list[str]:
     timing = store.csv("rhp-report", "timing.csv") or []
     if timing:
         out += [
-            "Solve time of the converged, budgeted cycles (thesis Table 3), mean +/- std and median [s]:",
+            "Solve time of the converged, budgeted cycles (thesis Table 3), mean +/- std and median [s]; "
+            "'all cycles' counts every budgeted cycle, failed ones included:",
             "",
         ]
         out += table(
@@ -68,6 +69,7 @@ def rhp_section(store: Store) -> list[str]:
                 "cycles",
                 "solve time",
                 "median",
+                "median / p90, all cycles",
                 "time budget",
             ],
             [
@@ -79,6 +81,8 @@ def rhp_section(store: Store) -> list[str]:
                     t["cycles"],
                     f"{fmt(t['solve_time_mean'], 3)} +/- {fmt(t['solve_time_std'], 3)}",
                     fmt(t["solve_time_median"], 3),
+                    f"{fmt(t.get('all_solve_time_median', float('nan')), 3)} / "
+                    f"{fmt(t.get('all_solve_time_p90', float('nan')), 3)} ({t.get('all_cycles', '-')})",
                     f"{fmt(t['time_budget_mean'], 2)} +/- {fmt(t['time_budget_std'], 2)}",
                 ]
                 for t in timing

@@ -175,14 +175,52 @@ def large_slope_section(episodes: pd.DataFrame, patches: pd.DataFrame, formulati
 
 
 def timing_table(cycles: pd.DataFrame) -> pd.DataFrame:
-    """Thesis Table 3: mean +- std solve time and time budget of the converged, budgeted cycles."""
+    """Thesis Table 3: mean +- std solve time and time budget of the converged, budgeted cycles;
+    `all_*`: the median and p90 over every budgeted cycle, failed ones included."""
     rows = []
     for key, cy in with_evaluated_on(cycles).groupby(KEYS, sort=True):
-        ok = cy[cy.success & cy.time_budget.notna()]
+        budgeted = cy[cy.time_budget.notna()]
+        ok = budgeted[budgeted.success]
         rows.append({**dict(zip(KEYS, key)), "cycles": len(ok),
                      "solve_time_mean": ok.solve_time.mean(), "solve_time_std": ok.solve_time.std(ddof=0),
                      "solve_time_median": ok.solve_time.median(),
+                     "all_cycles": len(budgeted), "all_solve_time_median": budgeted.solve_time.median(),
+                     "all_solve_time_p90": budgeted.solve_time.quantile(0.9),
                      "time_budget_mean": ok.time_budget.mean(), "time_budget_std": ok.time_budget.std(ddof=0)})
+    return pd.DataFrame(rows)
+
+
+# how a cycle's solve started (rollout cycles: `cycle`, `warm_start`, `retried_cold`)
+START_KINDS = ("cold, cycle 0", "warm, cycle 1", "warm, cycle >= 2", "warm, retried cold", "cold, later cycle")
+
+
+def start_kind(cycles: pd.DataFrame) -> pd.Series:
+    """Each cycle's start (START_KINDS). With rhp.warm_start_source "same_side" (the default),
+    cycle 1 starts from cycle 0's solve shifted by one step (no solve with its swing foot exists
+    yet) and later cycles from the solve two cycles back; a failed warm solve re-solved cold counts
+    both solves' iterations."""
+    warm = cycles.warm_start.fillna(False).astype(bool)
+    retried = cycles.retried_cold.fillna(False).astype(bool)
+    kind = np.where(retried, START_KINDS[3],
+                    np.where(~warm, np.where(cycles.cycle == 0, START_KINDS[0], START_KINDS[4]),
+                             np.where(cycles.cycle == 1, START_KINDS[1], START_KINDS[2])))
+    return pd.Series(kind, index=cycles.index)
+
+
+def iterations_table(cycles: pd.DataFrame) -> pd.DataFrame:
+    """Where the solver's iterations go: per family, method and prediction steps, every cycle
+    (failed ones and large-slope cycles outside the window included) by how its solve started:
+    cycles, success, IPOPT iterations median / p90 and the cycle's solve time median."""
+    cy = cycles.assign(start=start_kind(cycles))
+    rows = []
+    for (fam, method, ps), g in cy.groupby(["family", "method", "prediction_steps"], sort=True):
+        for kind in START_KINDS:
+            k = g[g.start == kind]
+            if not len(k):
+                continue
+            rows.append({"family": fam, "method": method, "prediction_steps": ps, "start": kind, "cycles": len(k),
+                         "success": _pct(k.success), "iterations_median": k.iterations.median(),
+                         "iterations_p90": k.iterations.quantile(0.9), "solve_time_median": k.solve_time.median()})
     return pd.DataFrame(rows)
 
 
@@ -231,7 +269,8 @@ THESIS_TABLE4 = {"moderate": (0.37, 0.19, 1.97, 0.23), "large": (0.36, 0.23, 2.0
 
 
 def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataFrame | None = None,
-                table6: str = "", fallback: pd.DataFrame | None = None) -> str:
+                table6: str = "", fallback: pd.DataFrame | None = None,
+                iterations: pd.DataFrame | None = None) -> str:
     def f(x):
         return "-" if pd.isna(x) else f"{x:.2f}%"
 
@@ -264,11 +303,15 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataF
             "execution duration (replanning 4 or 10 times per step); at f = 1 this is the thesis's online "
             "rate.", ""]
     out += ["## Computation time vs time budget (thesis Table 3)", "",
-            "| terrain | method | PH steps | terrains | cycles | solve time [s] | median [s] | time budget [s] |",
-            "|---|---|---|---|---|---|---|---|"]
+            "The thesis's columns are over the converged cycles that have a budget (every cycle but the first); "
+            "'all cycles' is over every cycle with a budget, failed ones included.", "",
+            "| terrain | method | PH steps | terrains | converged cycles | solve time, converged [s] | "
+            "median, converged [s] | all cycles | median / p90, all cycles [s] | time budget [s] |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in timing.itertuples():
         out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.evaluated_on} | {r.cycles} | "
                    f"{r.solve_time_mean:.3f} +/- {r.solve_time_std:.3f} | {r.solve_time_median:.3f} | "
+                   f"{r.all_cycles} | {r.all_solve_time_median:.3f} / {r.all_solve_time_p90:.3f} | "
                    f"{r.time_budget_mean:.2f} +/- {r.time_budget_std:.2f} |")
     if lg_timing is not None and len(lg_timing):
         out += ["", "## LG-RHP computation time vs time budget (thesis Table 4)", "",
@@ -296,6 +339,18 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataF
         for r in fallback.itertuples():
             out.append(f"| {r.family} | {r.split} | {r.cycles} | {r.lg} | {getattr(r, '_5')} | {getattr(r, '_6')} | "
                        f"{getattr(r, '_7')} | {r.failed} | {r.online_f100:.1f}% | {r.online_f025:.1f}% |")
+    if iterations is not None and len(iterations):
+        out += ["", "## Where the iterations go: IPOPT iterations per cycle by its start", "",
+                "Every cycle of the rollouts (failed ones, and large-slope cycles outside the window, included). "
+                "Cycle 0 starts cold. With rhp.warm_start_source same_side (the default) cycle 1 starts from "
+                "cycle 0's solve shifted by one step, later cycles from the solve two cycles back (same swing "
+                "foot); a warm solve that failed and was re-solved cold counts both solves.", "",
+                "| terrain | method | PH steps | start | cycles | success | iterations median / p90 | "
+                "solve time median [s] |", "|---|---|---|---|---|---|---|---|"]
+        for r in iterations.itertuples():
+            out.append(f"| {r.family} | {r.method} | {r.prediction_steps} | {r.start} | {r.cycles} | "
+                       f"{r.success:.1f}% | {r.iterations_median:.0f} / {r.iterations_p90:.0f} | "
+                       f"{r.solve_time_median:.3f} |")
     if table6:
         out += ["", table6.replace("# Incremental", "## Incremental")]
     return "\n".join(out) + "\n"
