@@ -81,9 +81,9 @@ class RandomGate:
 _PLANNERS: dict = {}
 
 
-def parse_variant(text: str) -> tuple[str, dict]:
+def parse_variant(text: str, flag: str = "--rhp-variant") -> tuple[str, dict]:
     """`LABEL:key=value[,key=value]` -> (label, {key: value}); values read as YAML (a list as
-    `key=[a, b]`)."""
+    `key=[a, b]`); a malformed one exits naming `flag`."""
     import yaml
 
     label, _, spec = text.partition(":")
@@ -98,7 +98,7 @@ def parse_variant(text: str) -> tuple[str, dict]:
     items.append(cur)
     pairs = [kv.partition("=") for kv in items if kv]
     if not label or not label.replace("-", "").replace("_", "").isalnum() or not pairs or any(not k or not e for k, e, _ in pairs):
-        raise SystemExit(f"--rhp-variant: got {text!r}; give LABEL:key=value[,key=value] (LABEL letters, digits, - or _)")
+        raise SystemExit(f"{flag}: got {text!r}; give LABEL:key=value[,key=value] (LABEL letters, digits, - or _)")
     return label, {k.strip(): yaml.safe_load(v) for k, _, v in pairs}
 
 

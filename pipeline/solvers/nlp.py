@@ -91,7 +91,7 @@ def _ipopt_rejects(opts_repr: str, ipopt: dict) -> str | None:
             status = str(S.stats().get("return_status", ""))
         verdict = None if status != "Invalid_Option" else (
             "a solve with these options returns Invalid_Option (e.g. a linear_solver not built into "
-            "this IPOPT; built here: mumps)")
+            "this IPOPT; built here: mumps, spral)")
     except RuntimeError as e:
         verdict = str(e)
     finally:
