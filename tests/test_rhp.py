@@ -44,6 +44,22 @@ def test_flat_ground_five_cycles():
     assert cyc[-1]["x_terminal"][0] > 1.0
 
 
+def test_same_side_or_cold_starts_the_first_warm_cycle_cold():
+    terr = sample_terrain(TerrainConfig(counts={"flat": 1}, n_steps=6), "flat", "flat-c", np.random.default_rng(0))
+    rows = {}
+    for source in ("same_side", "same_side_or_cold"):
+        rc = RHPConfig(method="baseline", prediction_steps=1, max_cycles=4, warm_start_source=source)
+        rows[source], ep, trajs = run_episode(terr, rc, FCFG, SolverConfig(), talos_robot_model(), default_polytopes())
+        _check_episode(rows[source], ep, trajs, 4)
+    # cycle 1 has no solve with its swing foot yet: shifted (same_side) or cold (same_side_or_cold)
+    assert [r["warm_start"] for r in rows["same_side"]] == [False, True, True, True]
+    assert [r["warm_start"] for r in rows["same_side_or_cold"]] == [False, False, True, True]
+    # both starts reach the same optimum of cycle 1
+    assert rows["same_side_or_cold"][1]["cost"] == pytest.approx(rows["same_side"][1]["cost"], rel=1e-3)
+    with pytest.raises(Exception, match="warm_start_source"):
+        RHPConfig(warm_start_source="previous")
+
+
 def test_moderate_slope_terrain():
     terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=5), "moderate", "mod-r",
                           np.random.default_rng(7))

@@ -171,7 +171,7 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     key = (swing, shape.method, shape.prediction_steps, shape.terminal)
     warm = scfg.warm_start and previous is not None
     duals = None
-    if warm and rcfg.warm_start_source == "same_side" and key in same_side:
+    if warm and rcfg.warm_start_source in ("same_side", "same_side_or_cold") and key in same_side:
         old, old_feet = same_side[key]
         delta = foot_pos[other(swing)] - old_feet[other(swing)]
         x0 = initial_guess(built, prob, old, translate=delta)
@@ -179,8 +179,9 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
             duals = (old.lam_g, old.lam_x)
     else:
         same_shape = prev_built is not None and prev_built.shape.n_steps == shape.n_steps
-        x0 = initial_guess(built, prob, previous if (warm and same_shape) else None)
-        warm = warm and same_shape
+        # same_side_or_cold: no solve with this swing foot yet, so the cold guess instead of the shift
+        warm = warm and same_shape and rcfg.warm_start_source != "same_side_or_cold"
+        x0 = initial_guess(built, prob, previous if warm else None)
         if warm and scfg.warm_start_duals:
             duals = built.shift_duals(prev_built, previous.lam_g, previous.lam_x)
     guided = local_objective is not None

@@ -51,7 +51,10 @@ class RHPConfig:
     initial_foot_y: float = 0.1  # feet at (0, +-y) on the initial patches
     retry_cold: bool = True  # a failed warm-started solve is retried from the cold guess once
     warm_start_source: str = "same_side"  # "shift": previous cycle shifted by one step; "same_side":
-    #   the solve two cycles back (same swing foot, same NLP) translated by the stance displacement
+    #   the solve two cycles back (same swing foot, same NLP) translated by the stance displacement,
+    #   the shifted previous cycle while none exists (cycle 1); "same_side_or_cold" (ours): cold there
+    #   instead (a shifted guess started the first warm cycle from a worse point than cold, rhp-report's
+    #   iterations by start)
     verify_steps: str = "all"  # "all" or "execution"
     lg_slack: dict = field(default_factory=lambda: {"moderate": 0.6, "large": 0.15, "flat": 0.6})
     #   eq. 26 slack epsilon per terrain family (thesis ch. 7.3: 0.6 moderate, ch. 7.4: 0.15 large)
@@ -109,7 +112,7 @@ class RHPConfig:
             if len(set(items)) != len(items):
                 raise ConfigError(f"rhp.{name}: duplicates in {list(items)}")
         check_range("rhp.verify_steps", self.verify_steps, choices=("all", "execution"))
-        check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side"))
+        check_range("rhp.warm_start_source", self.warm_start_source, choices=("shift", "same_side", "same_side_or_cold"))
         check_range("rhp.lg_guess", self.lg_guess, choices=LG_GUESSES)
         check_range("rhp.start_projection", self.start_projection, lo=0.0, hi=0.1)
         check_range("rhp.start_projection_margin", self.start_projection_margin, lo=0.0, hi=0.05)
