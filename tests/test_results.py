@@ -273,3 +273,14 @@ def test_snapshot_copies_the_reports_of_the_versions_the_config_resolves_to(tmp_
     with pytest.raises(ConfigError, match=r"exceed 0\.0 MB; largest: ground-truth/"):
         snapshot(cfg, out, over, max_bytes=10)
     assert (out / "README.md").read_text() == text  # a refused snapshot leaves the last one
+
+
+def test_solver_bench_headlines_name_every_loop_with_its_counts_and_median():
+    from pipeline.results.bench import bench_summary
+
+    loop = {"cycles_succeeded": 46, "cycles_planned": 48, "solve_time": {"median": 0.282}}
+    res = {"cases": {"baseline_ps1": {"ipopt_rhp": loop,
+                                      "ipopt_rhp_variants": {"tol1e-4": dict(loop, solve_time={"median": 0.247})}}}}
+    line = bench_summary("solvers_ipopt_variants", res)
+    assert line == "baseline_ps1: ipopt 46/48 cycles, median 0.282 s, tol1e-4 46/48 cycles, median 0.247 s"
+    assert bench_summary("solvers", {"cases": {}}).startswith("keys: ")  # nothing known: its keys, no numbers

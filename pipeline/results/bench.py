@@ -70,11 +70,9 @@ def bench_summary(name: str, res: dict) -> str:
     if name.startswith("release_fresh") and isinstance(res.get("summary"), dict):
         return "; ".join(f"{rel}: " + ", ".join(f"{m} {c}" for m, c in release_fresh_counts(modes))
                          for rel, modes in res["summary"].items())
-    if name == "solvers" and isinstance(res.get("cases"), dict):
-        return "; ".join(f"{case}: " + ", ".join(
-            f"{solver} {d[f'{solver}_rhp'].get('cycles_succeeded')}/{d[f'{solver}_rhp'].get('cycles_planned')} cycles"
-            for solver in ("ipopt", "fatrop") if isinstance(d.get(f"{solver}_rhp"), dict))
-            for case, d in sorted(res["cases"].items())) or _keys(res)
+    if name.startswith("solvers") and isinstance(res.get("cases"), dict):
+        return "; ".join(f"{case}: " + ", ".join(f"{solver} {solver_loop(loop)}" for solver, loop in solver_loops(d))
+                         for case, d in sorted(res["cases"].items())) or _keys(res)
     if name.startswith("sim_") and isinstance(res.get("groups"), dict):
         return "; ".join(sim_group_summary(g, d) for g, d in sorted(res["groups"].items())) or _keys(res)
     if name == "oracle" and isinstance(res.get("oracles"), list):
@@ -84,6 +82,19 @@ def bench_summary(name: str, res: dict) -> str:
             if isinstance(o.get("predict_single"), dict)
         )
     return _keys(res)
+
+
+def solver_loops(case: dict) -> list[tuple[str, dict]]:
+    """(solver, its RHP-loop summary) of one bench-solvers case: ipopt, fatrop, then each IPOPT variant."""
+    loops = [(s, case[f"{s}_rhp"]) for s in ("ipopt", "fatrop") if isinstance(case.get(f"{s}_rhp"), dict)]
+    return loops + [(k, v) for k, v in (case.get("ipopt_rhp_variants") or {}).items() if isinstance(v, dict)]
+
+
+def solver_loop(loop: dict) -> str:
+    """"k/n cycles, median T s" of one RHP loop of bench-solvers."""
+    median = (loop.get("solve_time") or {}).get("median")
+    return (f"{loop.get('cycles_succeeded')}/{loop.get('cycles_planned')} cycles"
+            + (f", median {fmt(num(median), 3)} s" if median is not None else ""))
 
 
 def release_fresh_counts(modes: dict) -> list[tuple[str, str]]:
