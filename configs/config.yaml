@@ -78,6 +78,7 @@ ground_truth:                # oracle expert data D_0 (thesis ch. 6.2.2): tradit
   families: [moderate, large]
   split: train
   max_terrains_per_family: -1
+  solver: {}                 # ours: solver settings replaced for the ground truth and augment's recoveries, e.g. {tol: 1.0e-4}
 oracle_dataset:              # the authors' outlier limits, contact frame, on x_0 and x*
   drop_outliers: true
   outlier_limits: {vx: 0.5, vy: 0.5, vz: 0.225, Lx: 0.75, Ly: 0.75, Lz: 0.35}

@@ -16,7 +16,7 @@ from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
-from pipeline.solvers.nlp import SolverConfig
+from pipeline.solvers.nlp import SolverConfig, with_settings
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import FAMILIES
 
@@ -33,6 +33,9 @@ class GroundTruthConfig:
     # ours: re-solves of a failed cycle from its own start state until one verifies (offline time
     # is unlimited; pipeline.rhp.rescue); [] = the thesis's rollouts
     rescue: list[str] = field(default_factory=list)
+    # ours: SolverConfig fields replaced for the ground truth's solves and augment's recoveries (its
+    # expert), e.g. {tol: 1.0e-4}; {} = the `solver` section as it is
+    solver: dict = field(default_factory=dict)
 
     def __post_init__(self):
         check_range("ground_truth.method", self.method, choices=METHODS)
@@ -45,6 +48,7 @@ class GroundTruthConfig:
         for kind in self.rescue:
             check_range("ground_truth.rescue", kind, choices=RESOLVES)
         check_unique("ground_truth.rescue", self.rescue)
+        with_settings({}, self.solver, "ground_truth.solver")  # the names; the values with the solver section
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"ground_truth.max_terrains_per_family: got {self.max_terrains_per_family}; "
                               "allowed: a positive count or -1 (all)")
@@ -67,7 +71,8 @@ def compute(ctx: StageContext) -> dict:
         patches = patches[patches.split == gcfg.split]
     shared = shared_task_params(ctx)
     shared = dict(shared, rhp=dict(shared["rhp"], rescue=list(gcfg.rescue)), method=gcfg.method,
-                  prediction_steps=gcfg.prediction_steps)
+                  prediction_steps=gcfg.prediction_steps,
+                  solver=with_settings(shared["solver"], dict(gcfg.solver), "ground_truth.solver"))
     by_terrain = {tid: g.to_dict("records") for tid, g in patches.groupby("terrain_id", sort=True)}
     variant = f"{gcfg.method}-ps{gcfg.prediction_steps}"
     tasks, per_family = [], {}

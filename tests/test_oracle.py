@@ -308,6 +308,7 @@ def test_layout_mismatch_and_bad_files_are_refused(chain, tmp_path):
     ("ground_truth.prediction_steps=9", "ground_truth.prediction_steps"),
     ("ground_truth.families=[hilly]", "ground_truth.families"),
     ("ground_truth.split=dev", "ground_truth.split"),
+    ("ground_truth.solver={tolerance:1e-4}", "ground_truth.solver"),
     ("oracle.dtype=float16", "oracle.dtype"),
     ("oracle.hidden=[]", "oracle.hidden"),
     ("oracle.target_std_floor=0", "oracle.target_std_floor"),
@@ -331,6 +332,28 @@ def test_ground_truth_rolls_out_only_its_split(chain):
     patches = st.store_of(cfg).load("terrains", chain["ground_truth"].manifest["inputs"]["terrains"]).read_table("patches")
     train = set(patches[patches.split == "train"].terrain_id)
     assert set(chain["cycles"].terrain_id) <= train
+
+
+def test_ground_truth_solver_settings_reach_its_solves_and_augments_expert(chain):
+    from pipeline.oracle.dagger import AugmentConfig, recovery_tasks
+
+    base = ["experiment=smoke", f"paths.artifacts={chain['cfg'].paths.artifacts}", "progress=false", "parallel.n_jobs=1"]
+    # a value the solver refuses fails before any episode runs, naming the field
+    with pytest.raises(ConfigError, match=r"ground_truth\.solver: solver\.tol"):
+        st.run_by_name("ground-truth", compose(base + ["ground_truth.solver={tol:-1.0}"]))
+    # 3 IPOPT iterations converge no cycle: the setting reached every solve of the stage
+    with pytest.raises(RuntimeError, match="none of the .* cycles converged"):
+        st.run_by_name("ground-truth", compose(base + ["ground_truth.solver={max_iter:3}", "ground_truth.rescue=[]"]))
+    # augment's recoveries solve with the ground truth's own settings, as its manifest records them
+    shared = {"solver": {"name": "ipopt", "tol": 1e-6, "max_iter": 500}, "rhp": {}}
+    start = {"terrain_id": "t0", "cycle": 2, "x": [0.0] * 9, "foot_pos": {}, "foot_patch_index": {}}
+    gt_cfg = {"method": "baseline", "prediction_steps": 3, "solver": {"tol": 1e-4}}
+    ref = {"cycles": {}}
+    task, = recovery_tasks([start], {"t0": []}, shared, gt_cfg, ref, AugmentConfig())
+    assert task.params["solver"]["tol"] == 1e-4 and task.params["solver"]["max_iter"] == 500
+    old, = recovery_tasks([start], {"t0": []}, shared, {"method": "baseline", "prediction_steps": 3}, ref,
+                          AugmentConfig())
+    assert old.params["solver"] == shared["solver"]  # a manifest from before the setting: unchanged
 
 
 def test_oracle_weights_file_is_the_same_bytes_for_the_same_weights():

@@ -37,6 +37,7 @@ from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
 from pipeline.rhp.report import scored_episodes
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
+from pipeline.solvers.nlp import with_settings
 
 STRATEGIES = ("targeted", "dagger", "noise")
 
@@ -217,7 +218,8 @@ def recovery_tasks(starts: list, by_terrain: dict, shared: dict, gt_cfg: dict, r
     """One task per recovery start: the ground truth's own solve (its re-solves included: its
     labels) from the LG state, until it rejoins (or `max_recovery_cycles`, or with
     recover_through_window not before the large slope's window ends)."""
-    tasks = []
+    # the ground truth's own solver settings (`ground_truth.solver`; a manifest without them: none)
+    tasks, solver = [], with_settings(shared["solver"], gt_cfg.get("solver") or {}, "ground_truth.solver")
     for s in starts:
         p = by_terrain[s["terrain_id"]]
         not_before = window_end(p) if cfg.recover_through_window else -1
@@ -226,6 +228,7 @@ def recovery_tasks(starts: list, by_terrain: dict, shared: dict, gt_cfg: dict, r
             f"rec-{s['terrain_id']}-c{s['cycle']}",
             dict(shared, patches=p, method=gt_cfg["method"], prediction_steps=gt_cfg["prediction_steps"],
                  rhp=dict(shared["rhp"], max_cycles=s["cycle"] + n_rec, rescue=list(gt_cfg.get("rescue", []))),
+                 solver=solver,
                  initial_state={k: s[k] for k in ("cycle", "x", "foot_pos", "foot_patch_index")},
                  rejoin={**ref, "cycles": ref["cycles"].get(s["terrain_id"], {}), "not_before": not_before}),
             affinity="recovery"))

@@ -12,7 +12,7 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import casadi as ca
 import numpy as np
@@ -230,3 +230,22 @@ def solve(built, cfg: SolverConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, 
         ok = False
     return SolveResult(status, ok, int(st.get("iter_count", -1)), wall, x, float(out["f"]),
                        np.asarray(out["lam_g"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1), warm)
+
+
+
+def with_settings(base: dict, over: dict, where: str) -> dict:
+    """`base` (a solver section as a dict) with `over`'s SolverConfig fields replaced. A name that
+    is no SolverConfig field, or (with a `base`) a value SolverConfig refuses, fails naming `where`."""
+    over = dict(over or {})
+    names = [f.name for f in fields(SolverConfig)]
+    for k in over:
+        if k not in names:
+            raise ConfigError(f"{where}: {k!r} is not a solver setting; allowed: {names}")
+    if not base:
+        return over
+    merged = dict(base, **over)
+    try:
+        SolverConfig(**merged)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    return merged
