@@ -99,7 +99,18 @@ def parse_variant(text: str, flag: str = "--rhp-variant") -> tuple[str, dict]:
     pairs = [kv.partition("=") for kv in items if kv]
     if not label or not label.replace("-", "").replace("_", "").isalnum() or not pairs or any(not k or not e for k, e, _ in pairs):
         raise SystemExit(f"{flag}: got {text!r}; give LABEL:key=value[,key=value] (LABEL letters, digits, - or _)")
-    return label, {k.strip(): yaml.safe_load(v) for k, _, v in pairs}
+    return label, {k.strip(): _number(yaml.safe_load(v)) for k, _, v in pairs}
+
+
+def _number(v):
+    """YAML reads `1e-4` (no dot) as a string: a numeric string becomes the int or float it spells."""
+    for kind in (int, float):
+        if isinstance(v, str):
+            try:
+                return kind(v)
+            except ValueError:
+                pass
+    return v
 
 
 def _planner(release: str, gate_rates: dict | None, variant: tuple | None = None):

@@ -69,17 +69,6 @@ def _verified(built, r, prob, landing, foot_patch, robot, poly, fcfg, lo=None) -
                                 local_objective=lo).passed)
 
 
-def _number(v):
-    """YAML reads `1e-4` (no dot) as a string: a numeric string becomes the int or float it spells."""
-    for kind in (int, float):
-        if isinstance(v, str):
-            try:
-                return kind(v)
-            except ValueError:
-                pass
-    return v
-
-
 def ipopt_variant(text: str, base: SolverConfig) -> tuple[str, SolverConfig]:
     """`LABEL:key=value,...` -> (LABEL, `base` with those settings): SolverConfig fields are set,
     any other key goes to `extra` as an IPOPT option; a bad name or value fails here, before work
@@ -87,7 +76,6 @@ def ipopt_variant(text: str, base: SolverConfig) -> tuple[str, SolverConfig]:
     from benchmarks.release_fresh import parse_variant
 
     label, kv = parse_variant(text, flag="--ipopt-variants")
-    kv = {k: _number(v) for k, v in kv.items()}
     if label in ("ipopt", "fatrop"):
         raise SystemExit(f"--ipopt-variants: label {label!r} is taken; name the variant otherwise")
     fields = {f for f in asdict(base) if f not in ("name", "extra")}

@@ -16,7 +16,7 @@ from pipeline.parallel import Task
 from pipeline.rhp.loop import RHPConfig
 from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
-from pipeline.solvers.nlp import SolverConfig, with_settings
+from pipeline.solvers.nlp import SolverConfig, check_setting_names, with_settings
 from pipeline.stage import Stage, StageContext, execute
 from pipeline.terrain import FAMILIES
 
@@ -48,7 +48,7 @@ class GroundTruthConfig:
         for kind in self.rescue:
             check_range("ground_truth.rescue", kind, choices=RESOLVES)
         check_unique("ground_truth.rescue", self.rescue)
-        with_settings({}, self.solver, "ground_truth.solver")  # the names; the values with the solver section
+        check_setting_names(self.solver, "ground_truth.solver")  # the values: with the solver section, in compute
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"ground_truth.max_terrains_per_family: got {self.max_terrains_per_family}; "
                               "allowed: a positive count or -1 (all)")

@@ -171,7 +171,7 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     key = (swing, shape.method, shape.prediction_steps, shape.terminal)
     warm = scfg.warm_start and previous is not None
     duals = None
-    if warm and rcfg.warm_start_source in ("same_side", "same_side_or_cold") and key in same_side:
+    if warm and rcfg.warm_start_source != "shift" and key in same_side:
         old, old_feet = same_side[key]
         delta = foot_pos[other(swing)] - old_feet[other(swing)]
         x0 = initial_guess(built, prob, old, translate=delta)

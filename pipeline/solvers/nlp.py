@@ -232,18 +232,19 @@ def solve(built, cfg: SolverConfig, p: np.ndarray, x0: np.ndarray, lam_g0=None, 
                        np.asarray(out["lam_g"]).reshape(-1), np.asarray(out["lam_x"]).reshape(-1), warm)
 
 
-
-def with_settings(base: dict, over: dict, where: str) -> dict:
-    """`base` (a solver section as a dict) with `over`'s SolverConfig fields replaced. A name that
-    is no SolverConfig field, or (with a `base`) a value SolverConfig refuses, fails naming `where`."""
-    over = dict(over or {})
+def check_setting_names(over: dict, where: str) -> None:
+    """Every key of `over` is a SolverConfig field; else fails naming `where` and the fields."""
     names = [f.name for f in fields(SolverConfig)]
-    for k in over:
+    for k in over or {}:
         if k not in names:
             raise ConfigError(f"{where}: {k!r} is not a solver setting; allowed: {names}")
-    if not base:
-        return over
-    merged = dict(base, **over)
+
+
+def with_settings(base: dict, over: dict, where: str) -> dict:
+    """`base` (a solver section as a dict) with `over`'s SolverConfig fields replaced; a name that is
+    no field, or a value SolverConfig refuses, fails naming `where`."""
+    check_setting_names(over, where)
+    merged = dict(base, **(over or {}))
     try:
         SolverConfig(**merged)
     except ConfigError as e:
