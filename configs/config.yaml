@@ -118,6 +118,7 @@ lg_rollouts:                 # LG-RHP with the final augmented oracle (thesis ch
   split: all                 # train (as the thesis reports) and test (held out) rows apart
   max_terrains_per_family: -1
   reuse_augment: true        # lg on augment's train terrains with the final oracle: taken from augment (same rollout)
+  every_iteration: false     # ours: lg with every augmentation iteration's oracle on the test terrains too (Table 6 held out)
 validate:                    # Talos whole-body validation in PyBullet (pipeline/sim)
   n_episodes: 2              # per method / prediction steps / family; -1 = all
   sources: [rollouts, lg-rollouts]   # planned episodes from these stages (same trajectories.parquet schema)

@@ -24,6 +24,7 @@ import pandas as pd
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.oracle.dagger import AugmentConfig, run_augmentation, window_end  # noqa: F401 (window_end re-exported)
 from pipeline.oracle.dataset import OracleDatasetConfig
+from pipeline.oracle.table6 import plot_success_per_iteration, table6_markdown
 from pipeline.oracle.training import OracleConfig
 from pipeline.rhp.loop import RHPConfig
 from pipeline.solvers.nlp import SolverConfig
@@ -64,54 +65,9 @@ def compute(ctx: StageContext) -> dict:
         "iteration", "task_id", "terrain_id", "family", "start_cycle", "cycles", "succeeded", "rejoined"]))
     ctx.write_table("dataset", run.dataset)
     (ctx.out_dir / "table6.md").write_text(table6_markdown(table, run.families, run.best))
-    ctx.savefig(_plot(table, run.families), "success_per_iteration.png")
+    ctx.savefig(plot_success_per_iteration(table, run.families), "success_per_iteration.png")
     return {"iterations": run.rows, "final_oracle_iteration": {f: it for f, (_, it) in run.best.items()},
             "dataset_rows": int(len(run.dataset))}
-
-
-THESIS_TABLE6 = {"moderate": [67.2, 76.2, 80.3, 81.8, 82.1], "large": [71.5, 75.3, 79.5, 80.4, 81.0]}
-
-
-def table6_markdown(table: pd.DataFrame, families, best) -> str:
-    out = ["# Incremental training of the oracle (thesis Table 6)", "",
-           "LG-RHP episodic success on the training terrains with the oracle of each iteration "
-           f"(strategy {table.strategy.iloc[0]}); thesis numbers in brackets (3852 moderate / 6245 large "
-           "training terrains; ours: the counts in the columns). Large slopes are scored over their "
-           "window (ch. 7.4: the episodes that reached it; whole-episode success in parentheses), "
-           "and each family's published oracle is its best iteration on this score.", "",
-           "| iteration | " + " | ".join(f"{f} success [thesis] | {f} episodes" for f in families)
-           + " | dataset rows | points added | recoveries (rejoined) | recovery cycles (median) |",
-           "|---|" + "---|---|" * len(families) + "---|---|---|---|"]
-    for r in table.to_dict("records"):
-        cells = []
-        for f in families:
-            th = THESIS_TABLE6.get(f, [])
-            t = f" [{th[r['iteration'] - 1]:.1f}%]" if r["iteration"] <= len(th) else ""
-            whole = r.get(f"whole_episode_success_{f}")
-            extra = f" ({100 * whole:.1f}% whole)" if f == "large" and whole is not None else ""
-            cells.append(f"{100 * r[f'success_{f}']:.1f}%{t}{extra} | {r[f'episodes_{f}']}")
-        out.append(f"| {r['iteration']} | " + " | ".join(cells)
-                   + f" | {r['dataset_rows']} | {r['points_added']} | {r['recoveries']} ({r['recoveries_rejoined']}) | "
-                   f"{r['recovery_cycles_median']:.1f} |")
-    out += ["", "Published oracle (final/): " + ", ".join(f"{f}: iteration {it}" for f, (_, it) in sorted(best.items()))]
-    return "\n".join(out) + "\n"
-
-
-def _plot(table: pd.DataFrame, families):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
-    for f in families:
-        ax.plot(table.iteration, 100 * table[f"success_{f}"], "o-", label=f"{f} (ours)")
-        th = THESIS_TABLE6.get(f)
-        if th:
-            ax.plot(range(1, len(th) + 1), th, "x--", alpha=0.6, label=f"{f} (thesis)")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("LG-RHP episodic success [%]")
-    ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
-    return fig
 
 
 def run(cfg):

@@ -3,16 +3,21 @@
 verify is re-planned with the baseline 1-step-prediction RHP). The oracle is the `augment`
 stage's final one per family. Same tables as `rollouts` (pipeline.rhp.rollout), on the train
 terrains (as the thesis reports) and the held-out test terrains (the `split` column). `lg` on the
-train terrains is augment's evaluation of that oracle, reused (`lg_rollouts.reuse_augment`)."""
+train terrains is augment's evaluation of that oracle, reused (`lg_rollouts.reuse_augment`).
+With `lg_rollouts.every_iteration` (ours) also `lg` with every augmentation iteration's oracle on
+the test terrains: by_iteration.parquet (those episodes, an `iteration` column) and by_iteration.md,
+thesis Table 6 on held-out terrains beside augment's train one (rhp-report shows both)."""
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
 
+import pandas as pd
 import pyarrow as pa
 
 from pipeline.config import ConfigError, check_range, to_container
 from pipeline.formulations.centroidal import FormulationConfig
+from pipeline.oracle.table6 import heldout_by_iteration, heldout_markdown
 from pipeline.parallel import Task
 from pipeline.rhp.loop import GUIDED_METHODS, RHPConfig
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
@@ -33,6 +38,10 @@ class LGRolloutsConfig:
     # taken from augment, not re-solved (the same rollout; their timings are augment's); false:
     # every episode solved here
     reuse_augment: bool = True
+    # ours (evaluation only): `lg` also with each augmentation iteration's oracle on the test
+    # terrains, Table 6 held out (by_iteration.parquet / by_iteration.md); augment still trains and
+    # chooses its oracle on the train terrains alone
+    every_iteration: bool = False
 
     def __post_init__(self):
         if not self.methods:
@@ -44,6 +53,10 @@ class LGRolloutsConfig:
         for f in self.families:
             check_range("lg_rollouts.families", f, choices=FAMILIES)
         check_range("lg_rollouts.split", self.split, choices=("train", "test", "all"))
+        check_range("lg_rollouts.every_iteration", self.every_iteration, choices=(True, False))
+        if self.every_iteration and self.split == "train":
+            raise ConfigError("lg_rollouts.every_iteration: scores each iteration's oracle on the test terrains; "
+                              "give lg_rollouts.split test or all (got train)")
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"lg_rollouts.max_terrains_per_family: got {self.max_terrains_per_family}; "
                               "allowed: a positive count or -1 (all)")
@@ -92,6 +105,13 @@ def compute(ctx: StageContext) -> dict:
             tables[name] = pa.concat_tables([tables[name], extra])
             ctx.write_table(name, tables[name])
     ep, cy = tables["episodes"].to_pandas(), tables["cycles"].to_pandas()
+    if cfg.every_iteration:
+        by_it = _every_iteration(ctx, cfg, patches, shared, ep)
+        ctx.write_table("by_iteration", by_it)
+        heldout = heldout_by_iteration(by_it)
+        final = ctx.inputs["augment"].manifest["metrics"].get("final_oracle_iteration", {})
+        (ctx.out_dir / "by_iteration.md").write_text(
+            heldout_markdown(heldout, ctx.inputs["augment"].read_table("iterations"), final))
     summary = {}
     for (m, fam, split), g in ep.groupby(["method", "family", "split"]):
         c = cy[(cy.method == m) & (cy.family == fam) & (cy.split == split)]
@@ -100,6 +120,43 @@ def compute(ctx: StageContext) -> dict:
                                          "fallback_cycles": int(c.fallback_used.sum())}
     return {"runs": summary, "oracle_version": ctx.inputs["augment"].version,
             "reused_augment_episodes": int(len(reused["episodes"])) if reused else 0}
+
+
+def _every_iteration(ctx: StageContext, cfg: LGRolloutsConfig, patches, shared: dict, ep):
+    """`lg` episodes on the test terrains with each augmentation iteration's oracle (iter_<i>/),
+    with an `iteration` column. The published iteration's are this stage's own `lg` test episodes
+    when it ran them (the same oracle and terrain), else solved here with the others."""
+    aug = ctx.inputs["augment"]
+    its = sorted(int(r["iteration"]) for r in aug.manifest["metrics"].get("iterations", []))
+    final = aug.manifest["metrics"].get("final_oracle_iteration", {})
+    test = patches[patches.split == "test"]
+    have = ep[(ep.method == "lg") & (ep.split == "test")]
+    tasks, kept = [], []
+    for fam in cfg.families:
+        g = test[test.family == fam]
+        ids = sorted(g.terrain_id.unique())
+        if cfg.max_terrains_per_family > 0:
+            ids = ids[:cfg.max_terrains_per_family]
+        for it in its:
+            if it == final.get(fam) and "lg" in cfg.methods:
+                kept.append(have[have.family == fam].assign(iteration=it))
+                continue
+            oracle = aug.path / f"iter_{it}" / f"oracle_{fam}.safetensors"
+            if not oracle.is_file():
+                raise ConfigError(f"lg_rollouts.every_iteration: augment {aug.version} has no oracle {oracle.name} "
+                                  f"for iteration {it}")
+            for tid in ids:
+                tasks.append(Task(f"lg-iter{it}-{tid}", dict(shared, patches=g[g.terrain_id == tid].to_dict("records"),
+                                                             method="lg", prediction_steps=0, oracle=str(oracle),
+                                                             iteration=it), affinity="lg"))
+    if not tasks and not kept:
+        raise ConfigError("lg_rollouts.every_iteration: no test terrain of lg_rollouts.families")
+    out = kept
+    if tasks:
+        t = ctx.map_tasks(rollout_episode_task, tasks, SCHEMAS, name="by_iteration", write=False)["episodes"].to_pandas()
+        it_of = {task.task_id: task.params["iteration"] for task in tasks}
+        out.append(t.assign(iteration=t.task_id.map(it_of)))
+    return pd.concat(out, ignore_index=True).sort_values(["family", "iteration", "terrain_id"], ignore_index=True)
 
 
 def _reuse_augment_episodes(ctx: StageContext, tasks: list) -> tuple[list, dict]:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from pipeline.oracle.table6 import heldout_by_iteration, plot_success_per_iteration
 from pipeline.rhp.report import (fallback_table, iterations_table, large_slope_section, lg_timing_table, plot_episode,
                                  plot_solve_time_vs_budget, success_table, timing_table, to_markdown)
 from pipeline.stage import Stage, StageContext, execute
@@ -35,10 +36,16 @@ def compute(ctx: StageContext) -> dict:
     patches = ctx.inputs["terrains"].read_table("patches")
     # the formulation the rollouts were planned with (mu, single-support bounds): from their manifest
     slopes = large_slope_section(episodes, patches, ro.manifest["config"]["formulation"])
-    (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, aug.file("table6.md").read_text(),
-                                                       fallback, iterations) + ("\n" + slopes if slopes else ""))
-    import shutil
-    shutil.copy2(aug.file("success_per_iteration.png"), ctx.out_dir / "augment_success_per_iteration.png")
+    # Table 6 on the train terrains (augment) and, when lg-rollouts measured it, on the test terrains
+    table6, by_it = aug.file("table6.md").read_text(), None
+    if "by_iteration.parquet" in lg.manifest["files"]:
+        table6 += "\n" + lg.file("by_iteration.md").read_text()
+        by_it = heldout_by_iteration(lg.read_table("by_iteration"))
+    (ctx.out_dir / "report.md").write_text(to_markdown(success, timing, lg_timing, table6, fallback, iterations)
+                                           + ("\n" + slopes if slopes else ""))
+    train = aug.read_table("iterations")
+    families = sorted(c[len("success_"):] for c in train.columns if c.startswith("success_"))
+    ctx.savefig(plot_success_per_iteration(train, families, by_it), "augment_success_per_iteration.png")
     # the figure shows the longest successful baseline episode (else the longest episode)
     ranked = episodes.assign(base=episodes.method == "baseline").sort_values(
         ["success", "base", "cycles_run"], ascending=False)

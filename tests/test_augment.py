@@ -102,6 +102,56 @@ def test_augment_smoke_chain_adds_recoveries_of_failed_episodes_only(make_cfg, s
             assert a[c].astype(str).tolist() == b[c].astype(str).tolist(), (name, c)
 
 
+def test_lg_rollouts_every_iteration_scores_each_oracle_on_the_test_terrains(make_cfg, smoke_store):
+    """Table 6 held out: every augmentation iteration's oracle on the same test terrains; the
+    published iteration's rows are the stage's own lg test episodes, another iteration's are what
+    an episode with that iteration's oracle gives."""
+    from types import SimpleNamespace
+
+    from pipeline.rhp.rollout import rollout_episode_task, shared_task_params
+
+    # the smoke terrains plus one fixed large test terrain, the large family alone
+    cfg = make_cfg("terrain.test_fraction=0", "+terrain.test_counts={large: 1}", "ground_truth.families=[large]",
+                   "lg_rollouts.split=test", "lg_rollouts.methods=[lg]", "lg_rollouts.every_iteration=true",
+                   "lg_rollouts.families=[large]", store=smoke_store)
+    art = st.run_by_name("lg-rollouts", cfg)
+    store = st.store_of(cfg)
+    aug = store.load("augment", art.manifest["inputs"]["augment"])
+    final = aug.manifest["metrics"]["final_oracle_iteration"]
+    by, ep = art.read_table("by_iteration"), art.read_table("episodes")
+    assert set(by.family) == set(ep.family) == {"large"} and set(ep.split) == {"test"}
+    for fam, g in by.groupby("family"):
+        assert sorted(g.iteration.unique()) == [1, 2]
+        ids = [sorted(h.terrain_id) for _, h in g.groupby("iteration")]
+        assert ids[0] == ids[1] == sorted(ep[ep.family == fam].terrain_id)
+        pub = g[g.iteration == final[fam]].sort_values("terrain_id")
+        mine = ep[ep.family == fam].sort_values("terrain_id")
+        for c in ("terrain_id", "success", "cycles_succeeded"):
+            assert pub[c].tolist() == mine[c].tolist(), (fam, c)
+    # a non-published iteration re-solved by hand with its own oracle
+    fam = "large"
+    other = 3 - final[fam]
+    row = by[(by.family == fam) & (by.iteration == other)].iloc[0]
+    terrains = store.load("terrains", art.manifest["inputs"]["terrains"])
+    patches = terrains.read_table("patches")
+    ctx = SimpleNamespace(inputs={"kinematics": store.load("kinematics", art.manifest["inputs"]["kinematics"]),
+                                  "terrains": terrains},
+                          config={k: cfg[k] for k in ("rhp", "formulation", "solver")}, root_seed=int(cfg.seed))
+    task = dict(shared_task_params(ctx), patches=patches[patches.terrain_id == row.terrain_id].to_dict("records"),
+                method="lg", prediction_steps=0, oracle=str(aug.path / f"iter_{other}" / f"oracle_{fam}.safetensors"))
+    got = rollout_episode_task(task)["episodes"][0]
+    for c in deterministic_columns(by.columns):
+        if c in got:
+            assert str(got[c]) == str(getattr(row, c)), c
+    md = art.file("by_iteration.md").read_text()
+    assert "held-out" in md and md.count("(published)") == 1
+    report = st.run_by_name("rhp-report", cfg).file("report.md").read_text()  # beside the train Table 6
+    assert "## Incremental training of the oracle" in report and "## Incremental training on held-out" in report
+    with pytest.raises(ConfigError, match="lg_rollouts.every_iteration"):
+        st.run_by_name("lg-rollouts", make_cfg("lg_rollouts.split=train", "lg_rollouts.every_iteration=true",
+                                               store=smoke_store))
+
+
 def deterministic_columns(columns):
     """The columns no wall clock decides: timings, and the online flags (solve time < budget,
     ch. 7.1), which differ with machine load between two runs of the same cycles, are left out."""

@@ -40,6 +40,8 @@ gait_search:
              local_polish_top: 0, local_retry_random: false}
 augment:
   iterations: 3
+lg_rollouts:
+  every_iteration: true    # Table 6 on the held-out test terrains too
 validate:
   methods: [baseline, baseline-wb, lg]   # the issue's table: baseline (thesis, ours) vs LG-RHP; lg-fallback walks online
   n_episodes: 1      # per method / family: 6 episodes + 2 infeasible copies + 2 picture runs

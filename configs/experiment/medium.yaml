@@ -32,6 +32,7 @@ rollouts:
     - {method: baseline, prediction_steps: 2, families: [large]}
 lg_rollouts:
   split: all
+  every_iteration: true    # Table 6 on the 100 + 100 held-out terrains beside the train one
 diagnosis:
   ceiling_families: [large, moderate]
   max_terrains_per_family: 100

@@ -139,6 +139,8 @@ def augment_section(store: Store) -> list[str]:
     ]
     f = store.file("augment", "table6.md")
     out += (demote(f.read_text(), 2) + [""]) if f else []
+    h = store.file("lg-rollouts", "by_iteration.md")  # the same table on the test terrains (ours)
+    out += (demote(h.read_text(), 2) + [""]) if h else []
     t = store.manifest("train-oracle")
     fams = (t or {}).get("metrics", {}).get("families", {})
     if fams:
