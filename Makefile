@@ -120,8 +120,8 @@ gait-map-3d-paper: setup ## stage gait-map at thesis scale: ANYmal J3 Fig. 46 ma
 
 .PHONY: medium rhp-diagnosis learning-curve
 medium: setup ## the learned planner at medium scale (experiment=medium: 300 + 300 train, 100 + 100 fixed test terrains, N_k 8, 5 DAgger iterations); resumes
-	$(RUN) learning-curve experiment=medium $(ARGS)
 	$(RUN) rhp-report experiment=medium $(ARGS)
+	$(RUN) learning-curve experiment=medium $(ARGS)
 	$(RUN) rhp-diagnosis experiment=medium $(ARGS)
 
 learning-curve: setup ## stage: LG-RHP success on the test terrains vs the oracle's train terrains, perfect-oracle line
