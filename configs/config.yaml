@@ -109,6 +109,7 @@ augment:                     # the oracle's incremental training (thesis ch. 6.2
   noise_momentum: 0.1
   patience: 0                # stop after this many iterations without a better LG success (0: off)
   recover_through_window: false   # ours: large-slope recoveries run at least to the cycle leaving the slope
+  recovery_rescue: null       # ours: re-solves of a recovery's failed cycle (rhp.rescue's values); null = the ground truth's
   split: train
   max_terrains_per_family: -1
   seed: 0

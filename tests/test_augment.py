@@ -57,6 +57,25 @@ def test_rejoin_needs_state_and_footstep_close_to_the_ground_truth():
     assert not rejoined(dict(row, cycle=4), ref) and not rejoined(dict(row, success=False), ref)
 
 
+def test_recovery_rescue_replaces_the_ground_truths_resolves_in_recoveries_only():
+    from pipeline.oracle.dagger import recovery_tasks
+
+    start = {"terrain_id": "t", "cycle": 2, "x": [0.0] * 9, "foot_pos": {"L": [0, 0.1, 0], "R": [0, -0.1, 0]},
+             "foot_patch_index": {"L": 2, "R": 3}}
+    args = ([start], {"t": [{"terrain_id": "t"}]}, {"rhp": {"max_cycles": 10}, "solver": {"max_iter": 100}},
+            {"method": "baseline", "prediction_steps": 3, "rescue": ["cold", "iterations_x3"]}, {"cycles": {}})
+    gt_own = recovery_tasks(*args, AugmentConfig())[0].params
+    none = recovery_tasks(*args, AugmentConfig(recovery_rescue=[]))[0].params
+    cold = recovery_tasks(*args, AugmentConfig(recovery_rescue=["cold"]))[0].params
+    assert gt_own["rhp"]["rescue"] == ["cold", "iterations_x3"]
+    assert none["rhp"]["rescue"] == [] and cold["rhp"]["rescue"] == ["cold"]
+    assert none["solver"] == gt_own["solver"] and none["rhp"]["max_cycles"] == gt_own["rhp"]["max_cycles"]
+    with pytest.raises(ConfigError, match="augment.recovery_rescue"):
+        AugmentConfig(recovery_rescue=["restart"])
+    with pytest.raises(ConfigError, match="augment.recovery_rescue: duplicates"):
+        AugmentConfig(recovery_rescue=["cold", "cold"])
+
+
 UPSTREAM = ("terrains", "kinematics", "ground-truth", "oracle-dataset")  # augment's inputs
 
 

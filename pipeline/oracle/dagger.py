@@ -36,6 +36,7 @@ from pipeline.oracle.rejoin import rejoined
 from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
 from pipeline.rhp.report import scored_episodes
+from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import with_settings
 
@@ -61,6 +62,10 @@ class AugmentConfig:
     # cycle that leaves the large slope (its labels then cover the whole window); false: the
     # first rejoin stops it (the thesis's targeted augmentation)
     recover_through_window: bool = False
+    # ours: the re-solves (rhp.rescue's values) a recovery's failed cycle gets; None: the ground
+    # truth's own (`ground_truth.rescue`, as its labels were made). A recovery from an LG state the
+    # expert cannot leave runs every re-solve before it stops, most of a medium iteration's time
+    recovery_rescue: list | None = None
     split: str = "train"  # terrains rolled out each iteration (thesis: the training terrains)
     max_terrains_per_family: int = -1
     seed: int = 0
@@ -79,6 +84,11 @@ class AugmentConfig:
             check_range(f"augment.{k}", getattr(self, k), lo=0.0)
         check_range("augment.patience", self.patience, lo=0)
         check_range("augment.split", self.split, choices=("train", "test", "all"))
+        if self.recovery_rescue is not None:
+            for kind in self.recovery_rescue:
+                check_range("augment.recovery_rescue", kind, choices=RESOLVES)
+            if len(set(self.recovery_rescue)) != len(self.recovery_rescue):
+                raise ConfigError(f"augment.recovery_rescue: duplicates in {list(self.recovery_rescue)}")
         if self.max_terrains_per_family == 0 or self.max_terrains_per_family < -1:
             raise ConfigError(f"augment.max_terrains_per_family: got {self.max_terrains_per_family}; "
                               "allowed: a positive count or -1 (all)")
@@ -216,10 +226,11 @@ def score_iteration(ep: pd.DataFrame, families: list, it: int, cfg: AugmentConfi
 def recovery_tasks(starts: list, by_terrain: dict, shared: dict, gt_cfg: dict, ref: dict,
                    cfg: AugmentConfig) -> list:
     """One task per recovery start: the ground truth's own solve (its re-solves included: its
-    labels) from the LG state, until it rejoins (or `max_recovery_cycles`, or with
-    recover_through_window not before the large slope's window ends)."""
+    labels; `recovery_rescue` replaces them) from the LG state, until it rejoins (or
+    `max_recovery_cycles`, or with recover_through_window not before the large slope's window ends)."""
     # the ground truth's own solver settings (`ground_truth.solver`; a manifest without them: none)
     tasks, solver = [], with_settings(shared["solver"], gt_cfg.get("solver") or {}, "ground_truth.solver")
+    rescue = list(gt_cfg.get("rescue", []) if cfg.recovery_rescue is None else cfg.recovery_rescue)
     for s in starts:
         p = by_terrain[s["terrain_id"]]
         not_before = window_end(p) if cfg.recover_through_window else -1
@@ -227,7 +238,7 @@ def recovery_tasks(starts: list, by_terrain: dict, shared: dict, gt_cfg: dict, r
         tasks.append(Task(
             f"rec-{s['terrain_id']}-c{s['cycle']}",
             dict(shared, patches=p, method=gt_cfg["method"], prediction_steps=gt_cfg["prediction_steps"],
-                 rhp=dict(shared["rhp"], max_cycles=s["cycle"] + n_rec, rescue=list(gt_cfg.get("rescue", []))),
+                 rhp=dict(shared["rhp"], max_cycles=s["cycle"] + n_rec, rescue=rescue),
                  solver=solver,
                  initial_state={k: s[k] for k in ("cycle", "x", "foot_pos", "foot_patch_index")},
                  rejoin={**ref, "cycles": ref["cycles"].get(s["terrain_id"], {}), "not_before": not_before}),
