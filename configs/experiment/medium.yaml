@@ -26,8 +26,8 @@ augment:
   iterations: 5
   recover_through_window: true   # ours: recoveries label the whole large-slope window
   # ours: a recovery's failed cycle gets no re-solves (the ground truth's own keep theirs). Measured
-  # on the first 30 recoveries of iteration 1 (2026-12-25): the 8 that failed took 10.4 of 12.8
-  # worker-min (median 79 s each, every re-solve run) and no re-solve planned a cycle; in the
+  # on the first 30 recoveries of iteration 1 (2026-12-25): with them 12.8 worker-min (the 8 that
+  # failed 10.4, median 79 s each), without 3.2, the same 104 labelled cycles, identical; in the
   # ground truth itself they planned 2 of 5811 cycles
   recovery_rescue: []
 rollouts:
