@@ -55,7 +55,7 @@ def heldout_by_iteration(episodes: pd.DataFrame) -> pd.DataFrame:
                                        "whole_episode_success"])
 
 
-def heldout_markdown(heldout: pd.DataFrame, train: pd.DataFrame | None, final: dict) -> str:
+def heldout_markdown(heldout: pd.DataFrame, train: pd.DataFrame, final: dict) -> str:
     """Table 6 on the held-out test terrains (ours) with augment's train column beside it;
     `final`: family -> the iteration augment published."""
     fams = sorted(heldout.family.unique())
@@ -72,8 +72,8 @@ def heldout_markdown(heldout: pd.DataFrame, train: pd.DataFrame | None, final: d
             test = "-" if h.empty else f"{100 * h.success.iloc[0]:.1f}% ({h.succeeded.iloc[0]}/{h.episodes.iloc[0]})"
             if final.get(f) == it:
                 test += " (published)"
-            tr = None if train is None else train[train.iteration == it]
-            trs = "-" if tr is None or tr.empty else f"{100 * tr[f'success_{f}'].iloc[0]:.1f}%"
+            tr = train[train.iteration == it]
+            trs = "-" if tr.empty else f"{100 * tr[f'success_{f}'].iloc[0]:.1f}%"
             cells.append(f"{test} | {trs}")
         out.append(f"| {it} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
