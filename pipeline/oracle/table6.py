@@ -87,18 +87,18 @@ def plot_success_per_iteration(table: pd.DataFrame, families, heldout: pd.DataFr
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 3.5), layout="constrained")
     for k, f in enumerate(families):
-        color = f"C{k}"
-        ax.plot(table.iteration, 100 * table[f"success_{f}"], "o-", color=color, label=f"{f}, train (ours)")
+        color, name = f"C{k}", "large windows" if f == "large" else f"{f} episodes"  # large: over its window (ch. 7.4)
+        ax.plot(table.iteration, 100 * table[f"success_{f}"], "o-", color=color, label=f"{name}, train (ours)")
         if heldout is not None and (heldout.family == f).any():
             h = heldout[heldout.family == f].sort_values("iteration")
-            ax.plot(h.iteration, 100 * h.success, "s:", color=color, label=f"{f}, test (ours)")
+            ax.plot(h.iteration, 100 * h.success, "s:", color=color, label=f"{name}, test (ours)")
         th = THESIS_TABLE6.get(f)
         if th:
-            ax.plot(np.arange(1, len(th) + 1), th, "x--", color=color, alpha=0.5, label=f"{f}, train (thesis)")
+            ax.plot(np.arange(1, len(th) + 1), th, "x--", color=color, alpha=0.5, label=f"{name}, train (thesis)")
     from matplotlib.ticker import MaxNLocator
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("augmentation iteration")
-    ax.set_ylabel("LG-RHP episodic success [%]")
+    ax.set_ylabel("LG-RHP success [%]")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=7)
     return fig
