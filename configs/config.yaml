@@ -96,6 +96,7 @@ oracle:                      # the oracle MLP (ch. 6.2.2: 4 x 256 ReLU; MSE, Ada
   target_std_floor: 0.01     # floor on each target's std in its unit (m, m/s, kg m^2/s, 1, s)
   ensemble: 1                # ours: K > 1 averages K MLPs (seeds seed..seed+K-1), folded into one
   symmetry: none             # ours: mirror fits both swing sides as one (right swings reflected y -> -y)
+  early_stopping: mean       # held-out rows' squared error early stopping minimises: mean (MSE) | median (ours)
 augment:                     # the oracle's incremental training (thesis ch. 6.2.2, Table 6)
   iterations: 5              # thesis: 5 (the last one is only evaluated)
   strategy: targeted         # targeted (thesis Fig. 21-d) | dagger (Fig. 21-c) | noise (Fig. 21-b)

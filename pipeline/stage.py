@@ -174,6 +174,7 @@ def store_of(cfg: DictConfig) -> ArtifactStore:
 # behaviour before they existed), so adding one leaves every version id, and every store, as it was.
 VERSION_NEUTRAL = {("formulation", "steep_single_support"): None, ("rhp", "gate_quantile"): {"moderate": 0.95, "large": 0.75, "flat": 0.95},
                    ("rhp", "gate_chain"): ["baseline-2", "baseline-1"], ("oracle", "symmetry"): "none",
+                   ("oracle", "early_stopping"): "mean",
                    ("rhp", "lg_guess"): "shifted", ("rhp", "lg_retry_cold"): True,
                    ("rhp", "lg_max_iter"): None, ("validate", "planner_rhp"): {},
                    ("validate", "swing_outward"): 0.0, ("formulation", "seam_clearance"): 0.0,

@@ -314,6 +314,7 @@ def test_layout_mismatch_and_bad_files_are_refused(chain, tmp_path):
     ("oracle.target_std_floor=0", "oracle.target_std_floor"),
     ("oracle.ensemble=0", "oracle.ensemble"),
     ("oracle.symmetry=flip", "oracle.symmetry"),
+    ("oracle.early_stopping=trimmed", "oracle.early_stopping"),
     ("oracle_dataset.outlier_limits.vx=-1", "oracle_dataset.outlier_limits.vx"),
 ])
 def test_bad_config_names_the_field(tmp_path, override, field):
@@ -504,3 +505,27 @@ def test_a_mirror_oracle_predicts_the_reflected_scene_reflected(chain, tmp_path)
     with pytest.raises(OracleFormatError, match="symmetry"):
         OracleNetwork(net.weights, net.biases, net.input_mean, net.input_std, net.output_mean, net.output_std,
                       meta={"symmetry": "flip"})
+
+
+def test_median_early_stopping_is_not_stopped_by_one_far_held_out_row():
+    """One held-out row whose target lies opposite the true function (as a recovery from a rare
+    LG state can): the MSE early stopping keeps an early, barely trained network; the median one
+    trains on and fits the other held-out rows far better."""
+    from pipeline.oracle.training import split_by_group
+    rng = np.random.default_rng(3)
+    groups = np.repeat([f"t{i}" for i in range(10)], 12)
+    X = rng.normal(size=(len(groups), features.N_INPUTS))
+    Y = X[:, :features.N_OUTPUTS] @ rng.normal(size=(features.N_OUTPUTS, features.N_OUTPUTS)) * 0.1
+    val = split_by_group(groups, 0.2, 0)
+    far = np.flatnonzero(val)[0]
+    Y[far] = Y.mean(axis=0) - 50.0 * (Y[far] - Y.mean(axis=0))  # learning the function moves away from it
+    clean = val.copy()
+    clean[far] = False
+    kw = dict(SMALL, epochs=80, patience=80)
+    err = {}
+    for how in ("mean", "median"):
+        reg = OracleRegressor(**kw, early_stopping=how).fit(X, Y, groups)
+        err[how] = (float(np.sqrt(np.mean((reg.predict(X[clean]) - Y[clean]) ** 2))), reg.metrics_["best_epoch"])
+        assert reg.metrics_["early_stopping"] == how
+    assert err["mean"][1] < 10 <= err["median"][1], err  # best epochs
+    assert err["median"][0] < 0.8 * err["mean"][0], err

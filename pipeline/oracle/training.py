@@ -22,6 +22,7 @@ from pipeline.oracle import features
 from pipeline.oracle.network import SYMMETRIES, OracleNetwork, spread_quantiles
 
 DTYPES = ("float64", "float32")
+EARLY_STOPPING = ("mean", "median")
 
 
 @dataclass
@@ -53,6 +54,10 @@ class OracleConfig:
     # sides share every row; Talos's sampled polytopes are mirror images to within the hulls'
     # reduction. "none": the thesis's inputs as they are.
     symmetry: str = "none"
+    # what early stopping minimises over the held-out rows, per row the mean squared standardised
+    # error: "mean" (the MSE, as trained); ours "median": a few held-out rows far from every
+    # train row (recoveries from rare LG states) cannot stop the fit at its first epochs
+    early_stopping: str = "mean"
 
     def __post_init__(self):
         if not self.hidden:
@@ -71,13 +76,14 @@ class OracleConfig:
         check_range("oracle.target_std_floor", self.target_std_floor, lo=1e-6, hi=1.0)
         check_range("oracle.ensemble", self.ensemble, lo=1, hi=16)
         check_range("oracle.symmetry", self.symmetry, choices=SYMMETRIES)
+        check_range("oracle.early_stopping", self.early_stopping, choices=EARLY_STOPPING)
 
     def regressor_kwargs(self) -> dict:
         return {"hidden": tuple(self.hidden), "lr": self.learning_rate, "epochs": self.epochs,
                 "batch_size": self.batch_size, "patience": self.patience,
                 "validation_fraction": self.validation_fraction, "weight_decay": self.weight_decay,
                 "seed": self.seed, "dtype": self.dtype, "target_std_floor": self.target_std_floor,
-                "ensemble": self.ensemble, "symmetry": self.symmetry}
+                "ensemble": self.ensemble, "symmetry": self.symmetry, "early_stopping": self.early_stopping}
 
 
 def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
@@ -96,6 +102,13 @@ def split_by_group(groups, validation_fraction: float, seed: int) -> np.ndarray:
 INPUT_STD_FLOOR = 1e-3  # physical units of each input column (m, m/s, kg m^2/s, 1)
 
 
+def _validation_score(pred, target, how: str) -> float:
+    """Early stopping's score of standardised predictions on the held-out rows: each row's mean
+    squared error over the outputs, then their mean (the MSE) or median (`oracle.early_stopping`)."""
+    per_row = ((pred - target) ** 2).mean(dim=1)
+    return float(per_row.mean() if how == "mean" else per_row.median())
+
+
 def _standardiser(A: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
     """Column mean and std, the std floored at `floor`: a quantity that barely varies (the
     terminal L, ~1e-7 kg m^2/s since the eq. 12 cost keeps L near 0; a phase duration at its
@@ -112,15 +125,16 @@ class OracleRegressor:
                  batch_size: int = 64, patience: int = 100, validation_fraction: float = 0.2,
                  weight_decay: float = 0.0, seed: int = 0, dtype: str = "float64",
                  target_std_floor: float = 0.01, ensemble: int = 1, symmetry: str = "none",
-                 progress: bool = True, desc: str = "oracle"):
+                 early_stopping: str = "mean", progress: bool = True, desc: str = "oracle"):
         OracleConfig(hidden=list(hidden), learning_rate=lr, epochs=epochs, batch_size=batch_size,
                      patience=patience, validation_fraction=validation_fraction, weight_decay=weight_decay,
                      seed=seed, dtype=dtype, target_std_floor=target_std_floor, ensemble=ensemble,
-                     symmetry=symmetry)  # validates
+                     symmetry=symmetry, early_stopping=early_stopping)  # validates
         self.hidden, self.lr, self.epochs, self.batch_size = tuple(int(h) for h in hidden), lr, epochs, batch_size
         self.patience, self.validation_fraction, self.weight_decay = patience, validation_fraction, weight_decay
         self.seed, self.dtype, self.progress, self.desc = seed, dtype, progress, desc
         self.target_std_floor, self.ensemble, self.symmetry = target_std_floor, int(ensemble), symmetry
+        self.early_stopping = early_stopping
         self.net_: OracleNetwork | None = None
         self.history_: dict = {}
         self.metrics_: dict = {}
@@ -184,7 +198,8 @@ class OracleRegressor:
         if self.ensemble > 1:  # member 0's curves; every member's stopping epoch
             self.history_["member_best_epochs"] = [h["best_epoch"] for _, h in members]
         best_epoch, best = history["best_epoch"], history["best_validation_loss"]
-        if self.ensemble > 1:  # the averaged network's loss, on the same standardised targets
+        if self.ensemble > 1 or self.early_stopping != "mean":  # the (averaged) network's MSE, on the
+            # same standardised targets, whatever early stopping minimised
             # (physical outputs: a reflected row's error has the same entries up to sign)
             best = float(np.mean(((self.net_.predict(X[val]) - mu_y) / sd_y - (y[val] - mu_y) / sd_y) ** 2))
         train_curve = history["train_loss"]
@@ -197,6 +212,7 @@ class OracleRegressor:
             "n_terrains": int(len(np.unique(np.asarray(groups).astype(str)))),
             "n_validation_terrains": len(self.validation_terrains_),
             "best_epoch": int(best_epoch), "epochs_run": len(train_curve), "ensemble": self.ensemble,
+            "early_stopping": self.early_stopping,
             "best_validation_loss": float(best), "train_loss_at_best": float(train_curve[best_epoch]),
             "validation_rmse": {nm: float(r) for nm, r in zip(features.OUTPUT_NAMES, rmse)},
             "validation_target_std": {nm: float(s) for nm, s in zip(features.OUTPUT_NAMES, std)},
@@ -232,7 +248,7 @@ class OracleRegressor:
                 total += float(loss.detach()) * len(idx)
             model.eval()
             with torch.no_grad():
-                vl = float(loss_fn(model(Xv), yv))
+                vl = _validation_score(model(Xv), yv, self.early_stopping)
             train_curve.append(total / n)
             val_curve.append(vl)
             if vl < best:
