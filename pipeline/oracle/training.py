@@ -105,8 +105,10 @@ INPUT_STD_FLOOR = 1e-3  # physical units of each input column (m, m/s, kg m^2/s,
 def _validation_score(pred, target, how: str) -> float:
     """Early stopping's score of standardised predictions on the held-out rows: each row's mean
     squared error over the outputs, then their mean (the MSE) or median (`oracle.early_stopping`)."""
-    per_row = ((pred - target) ** 2).mean(dim=1)
-    return float(per_row.mean() if how == "mean" else per_row.median())
+    import torch
+    if how == "mean":  # the training loss itself, as before the option existed (bit for bit)
+        return float(torch.nn.functional.mse_loss(pred, target))
+    return float(((pred - target) ** 2).mean(dim=1).median())
 
 
 def _standardiser(A: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
