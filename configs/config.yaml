@@ -39,6 +39,7 @@ rhp:                         # the receding-horizon loop (thesis ch. 7.1)
   lg_slack: {moderate: 0.6, large: 0.15, flat: 0.6}   # eq. 26 epsilon per family (thesis ch. 7.3 / 7.4)
   fallback_chain: [lg-wide, baseline-1, baseline-2]   # ours, lg-fallback: links tried after a failed LG cycle
   lg_wide_slack: 0.6         # eq. 26 slack of the lg-wide link
+  fallback_budget: null      # ours: plan each lg-fallback / lg-gated / lg-lookahead cycle within f x its time budget (null: no clock)
   gate_quantile: {moderate: 0.95, large: 0.75, flat: 0.95}   # ours, lg-gated: cycles whose ensemble spread is above this validation quantile ...
   gate_chain: [baseline-2, baseline-1]   # ... are planned by these links first (then LG and the fallback chain)
   rescue: []                 # ours: re-solves of a failed cycle (cold, perturbed, iterations_x3, more_prediction); [] = thesis

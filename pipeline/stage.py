@@ -182,7 +182,7 @@ VERSION_NEUTRAL = {("formulation", "steep_single_support"): None, ("rhp", "gate_
                    ("rhp", "start_projection_margin"): 0.003, ("formulation", "front_clearance"): 0.0,
                    ("formulation", "front_rise"): 0.05, ("ground_truth", "solver"): {},
                    ("lg_rollouts", "every_iteration"): False,
-                   ("augment", "recovery_rescue"): None}
+                   ("augment", "recovery_rescue"): None, ("rhp", "fallback_budget"): None}
 
 
 def hashed_section(name: str, section) -> Any:

@@ -226,6 +226,35 @@ def test_lg_cycles_and_fallback(release):
     assert len(only) == 1 and not only[0].success and only[0].mode == "lg"
 
 
+def test_the_planner_plans_a_budgeted_cycle_within_its_budget(release, monkeypatch):
+    """rhp.fallback_budget (ours) in the planner: cycle 1's budget is cycle 0's execution duration
+    (cycle 0 has none). With a clock that moves 1e5 s whenever it is read, cycle 1 has nothing left
+    before its LG solve, so nothing is solved and it fails Budget_Spent (the real clock decides nothing)."""
+    import pipeline.rhp.budget as budget
+    from pipeline.checks import ConfigError
+
+    p = Planner.load(release["folder"])
+    t = p.check_terrain(SAMPLE)
+    oracle = _replay(p, t, 2)
+    now = [0.0]
+
+    def clock():
+        now[0] += 1e5
+        return now[0]
+
+    monkeypatch.setattr(budget, "clock", clock)
+    p.oracle = oracle
+    free = list(p.plan_episode(t, n_cycles=2, mode="lg-fallback"))
+    assert [c.success for c in free] == [True, True]
+    oracle.k = 0
+    timed = list(p.with_rhp(fallback_budget=1.0).plan_episode(t, n_cycles=2, mode="lg-fallback"))
+    assert timed[0].success and timed[0].status == free[0].status
+    assert len(timed) == 2 and not timed[1].success and timed[1].status == budget.BUDGET_SPENT
+    assert timed[1].iterations == 0
+    with pytest.raises(ConfigError, match="rhp.fallback_budget"):
+        p.with_rhp(fallback_budget=-1.0)
+
+
 def test_start_projection_moves_a_measured_com_just_outside_eq16_inside_and_plans(release):
     """rhp.start_projection (ours): a start CoM raised 4 mm past a CoM polytope (eq. 16) of the
     stance feet makes the cycle NLP infeasible; with the projection on, the planner moves it the

@@ -150,15 +150,22 @@ def test_locally_guided_rhp_follows_a_perfect_oracle(method):
         assert len(a["local_objective"]) == 15 and a["oracle_time"] > 0
 
 
-def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
-    """Ours: an oracle that asks for an unreachable footstep makes lg fail; lg-fallback re-plans
-    that cycle with the baseline RHP and goes on."""
+def _misled(cycle=1):
+    """A moderate terrain and a replay oracle of its ground truth whose targets for `cycle` ask for
+    switching times far below the 0.7 s single-support minimum (the LG solve of that cycle fails)."""
     terr = sample_terrain(TerrainConfig(counts={"moderate": 1}, n_steps=8), "moderate", "mod-lg",
                           np.random.default_rng(5))
     gt, _, _ = _run(terr, ps=1, cycles=3)
     bad = _ReplayOracle(gt)
-    bad.y[1] = bad.y[1].copy()
-    bad.y[1][11:14] = [0.05, 0.1, 0.15]  # switching times far below the 0.7 s single-support minimum
+    bad.y[cycle] = bad.y[cycle].copy()
+    bad.y[cycle][11:14] = [0.05, 0.1, 0.15]
+    return terr, bad
+
+
+def test_lg_fallback_replans_a_cycle_the_oracle_misleads():
+    """Ours: an oracle that asks for an unreachable footstep makes lg fail; lg-fallback re-plans
+    that cycle with the baseline RHP and goes on."""
+    terr, bad = _misled()
     lg, lg_ep, _ = run_episode(terr, RHPConfig(method="lg", prediction_steps=0, max_cycles=3), FCFG,
                                SolverConfig(), talos_robot_model(), default_polytopes(), oracle=bad)
     assert not lg_ep["success"] and lg_ep["failure_cycle"] == 1
@@ -326,3 +333,68 @@ def test_tilt_polytopes_plan_inside_the_tilted_polytopes():
     com = np.asarray(trajs[1]["com"], float).reshape(-1, 3)
     x = (com - np.asarray(cyc[0]["footstep"], float)) @ L_patch.rotation  # R^T (c - p) per knot
     assert tp.com_in_left.violation(x).max() < 1e-4
+
+
+def test_wall_cap_is_the_grid_value_below_what_remains():
+    from pipeline.rhp.budget import CAP_FLOOR, CAP_STEP, wall_cap
+
+    for remaining in (CAP_FLOOR, 0.0123, 0.37, 1.0, 2.5, 61.0):
+        cap = wall_cap(remaining)
+        assert remaining / CAP_STEP < cap <= remaining
+        k = np.log(cap / CAP_FLOOR) / np.log(CAP_STEP)
+        assert abs(k - round(k)) < 1e-9  # on the grid: a bounded number of solver instances
+    assert wall_cap(0.999 * CAP_FLOOR) is None and wall_cap(-1.0) is None and wall_cap(float("nan")) is None
+
+
+def _budgeted_episodes(monkeypatch, solve_takes):
+    """lg-fallback on the misled cycle 1 (its LG solve fails), with rhp.fallback_budget and a
+    clock that advances only by `solve_takes` s per IPOPT solve (the real clock decides nothing)."""
+    import pipeline.rhp.budget as budget
+    import pipeline.rhp.cycle as cycle
+
+    terr, bad = _misled()
+    now = [0.0]
+    real_solve = cycle.solve
+
+    def solve(*a, **k):
+        now[0] += solve_takes
+        return real_solve(*a, **k)
+
+    monkeypatch.setattr(budget, "clock", lambda: now[0])
+    monkeypatch.setattr(cycle, "solve", solve)
+    out = {}
+    for f in (None, 100.0):
+        bad.calls = 0
+        rc = RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=3, fallback_chain=["baseline-1"],
+                       fallback_budget=f)
+        out[f] = run_episode(terr, rc, FCFG, SolverConfig(), talos_robot_model(), default_polytopes(), oracle=bad)
+    return out
+
+
+def test_a_fallback_budget_with_time_left_changes_nothing(monkeypatch):
+    """Ours (rhp.fallback_budget): when every solve fits in what remains (100 x the budget, the
+    caps at solver.max_wall_time as without one), the budgeted chain plans as the unbudgeted one."""
+    out = _budgeted_episodes(monkeypatch, solve_takes=0.0)
+    (free, free_ep, _), (timed, timed_ep, _) = out[None], out[100.0]
+    assert free_ep["success"] and timed_ep["success"]
+    assert [r["fallback_link"] for r in timed] == [r["fallback_link"] for r in free] == ["", "baseline-1", ""]
+    assert [r["iterations"] for r in timed] == [r["iterations"] for r in free]
+    assert [r["footstep"] for r in timed] == [r["footstep"] for r in free]
+
+
+def test_a_spent_fallback_budget_stops_the_chain(monkeypatch):
+    """Ours (rhp.fallback_budget): when the failed LG solve has used the cycle's whole budget, the
+    chain's next link is not started: the cycle fails with status Budget_Spent and no solve of it,
+    where the unbudgeted chain rescues it. Cycle 0 has no budget (nothing is executing yet)."""
+    from pipeline.rhp.budget import BUDGET_SPENT
+
+    out = _budgeted_episodes(monkeypatch, solve_takes=1e5)
+    (free, free_ep, _), (timed, timed_ep, _) = out[None], out[100.0]
+    assert free_ep["success"] and free[1]["fallback_link"] == "baseline-1"
+    assert not timed_ep["success"] and timed_ep["failure_cycle"] == 1
+    assert timed[0]["success"] and timed[0]["fallback_link"] == ""
+    c1 = timed[1]
+    assert c1["status"] == BUDGET_SPENT and c1["fallback_link"] == "baseline-1" and not c1["success"]
+    assert 0 < c1["iterations"] < free[1]["iterations"]  # the LG solve's, not baseline-1's
+    with pytest.raises(Exception, match="rhp.fallback_budget"):
+        RHPConfig(method="lg-fallback", prediction_steps=0, fallback_budget=0.0)

@@ -1,6 +1,7 @@
 """The humanoid stages end to end on the smoke config: kinematics -> rollouts -> rhp-report."""
 import numpy as np
 import pandas as pd
+import pytest
 
 from pipeline import stage as st
 from pipeline.kinematics.polytopes import POLYTOPE_NAMES, KinematicPolytopes
@@ -68,6 +69,22 @@ def test_start_kind_names_each_cycles_start():
     cy = pd.DataFrame({"cycle": [0, 1, 2, 3, 4], "warm_start": [False, True, True, True, False],
                        "retried_cold": [False, False, False, True, False]})
     assert list(start_kind(cy)) == [START_KINDS[0], START_KINDS[1], START_KINDS[2], START_KINDS[3], START_KINDS[4]]
+
+
+def test_fallback_table_counts_links_and_cycles_out_of_budget():
+    """lg-fallback's table: the link that planned each verified cycle, and the failed cycles whose
+    last solve had no time left (Budget_Spent) or was cut at its wall-time cap, apart from others."""
+    from pipeline.rhp.report import fallback_table
+    cy = pd.DataFrame({"method": ["lg-fallback"] * 5 + ["lg"], "family": "large", "split": "test",
+                       "success": [True, True, False, False, False, False],
+                       "fallback_link": ["", "baseline-1", "baseline-1", "lg-wide", "", ""],
+                       "fallback_used": [False, True, True, True, False, False],
+                       "status": ["Solve_Succeeded", "Solve_Succeeded", "Budget_Spent",
+                                  "Maximum_WallTime_Exceeded", "Infeasible_Problem_Detected", "Budget_Spent"],
+                       "solve_time": [0.1, 0.5, 0.9, 0.9, 0.2, 0.1], "time_budget": [float("nan"), 1.0, 1.0, 1.0, 1.0, 1.0]})
+    row = fallback_table(cy).iloc[0]
+    assert (row.cycles, row.lg, row["baseline-1"], row["lg-wide"], row.failed, row.out_of_budget) == (5, 1, 1, 0, 3, 2)
+    assert row.online_f100 == pytest.approx(25.0)  # 1 of the 4 budgeted cycles
 
 
 def test_trajectories_explain_themselves(make_cfg, smoke_store):

@@ -262,7 +262,8 @@ class Planner:
                 raise InputShapeError(str(e)) from None
             g = plan_guided_cycle(mode, net, t, i, x, swing, feet, foot_patch, rc, self.fcfg, self.scfg,
                                   self.robot, self.polytopes, memory.same_side, memory.previous, memory.prev_built,
-                                  ahead=memory.ahead)
+                                  ahead=memory.ahead,
+                                  time_budget=None if memory.previous is None else memory.previous.execution_duration)
             att, lo, oracle_time, spent, lg_status = g.attempt, g.local_objective, g.oracle_time, g.wall_time, g.lg_status
             att.iterations = g.iterations
             link, gated, spread = ("" if g.link == "lg" else g.link), g.gated, g.oracle_spread
@@ -298,9 +299,14 @@ class Planner:
         lo_d = None if lo is None else {"x_terminal": lo.x_terminal.tolist(), "footstep": lo.footstep.tolist(),
                                         "switching_times": np.asarray(lo.switching_times).tolist(),
                                         "duration_slack": float(lo.duration_slack)}
+        if att.built is not None:
+            meth, n_pred = att.built.shape.method, att.built.shape.prediction_steps
+        else:  # nothing was built (rhp.fallback_budget left no time): the shape of the link not started
+            last = link.split(":")[-1]
+            meth, n_pred = "baseline", (int(last.split("-")[1]) if last.startswith("baseline-") else 0)
         return cyc.CycleResult(
-            step=i, swing_side=swing, mode=mode, method=att.built.shape.method,
-            prediction_steps=att.built.shape.prediction_steps, status=res.status, success=ok,
+            step=i, swing_side=swing, mode=mode, method=meth,
+            prediction_steps=n_pred, status=res.status, success=ok,
             verified=bool(rep is not None and rep.passed), verification="no solution" if rep is None else rep.summary(),
             solve_time=float(spent + projection_time), iterations=int(att.iterations), time=tg, com=com, com_vel=vel,
             L=L, forces_patch=forces, active=active, footstep=step, phase_durations=T,

@@ -13,6 +13,7 @@ from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, H
                                               build_nlp, guide_towards, initial_guess, other, pack_parameters,
                                               unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
+from pipeline.rhp.budget import BUDGET_SPENT, solver_within
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers import rti as rti_solver
 from pipeline.solvers.nlp import solve
@@ -108,6 +109,14 @@ def no_target_attempt(terrain, i: int, reason: str) -> CycleAttempt:
     return CycleAttempt(None, None, None, [terrain.step_patch(i)], res, None, None, 0.0, 0, False, False)
 
 
+def budget_spent_attempt(terrain, i: int) -> CycleAttempt:
+    """The failed CycleAttempt of a solve the cycle's budget left no time for (rhp.fallback_budget,
+    pipeline.rhp.budget): nothing was solved (status BUDGET_SPENT)."""
+    res = SolveResult(BUDGET_SPENT, False, 0, 0.0, None, float("nan"), None, None, False,
+                      "rhp.fallback_budget: no time left in the cycle's budget")
+    return CycleAttempt(None, None, None, [terrain.step_patch(i)], res, None, None, 0.0, 0, False, False)
+
+
 @dataclass
 class PreparedCycle:
     """One cycle's NLP of a horizon shape, its parameters and the patches it lands on: what every
@@ -159,12 +168,17 @@ def unpack_and_verify(pc: PreparedCycle, res, x, foot_pos, foot_patch, rcfg, rob
 
 
 def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, robot, polytopes,
-                same_side: dict, previous, prev_built, local_objective=None, rti=None) -> CycleAttempt:
+                same_side: dict, previous, prev_built, local_objective=None, rti=None,
+                deadline: float | None = None) -> CycleAttempt:
     """Build (cached), warm-start, solve, unpack and verify one cycle's NLP of `shape`. `rti` (ours,
     an enabled pipeline.solvers.rti.RTIConfig; None = the thesis): on a warm-started cycle, its SQP
     steps run first and their plan is kept if it verifies; else the full solve below runs from the
     same warm start, and the attempt's time and iterations count both. A locally-guided cycle
-    (`local_objective`) starts from `rhp.lg_guess`'s guess and retries cold per `rhp.lg_retry_cold`."""
+    (`local_objective`) starts from `rhp.lg_guess`'s guess and retries cold per `rhp.lg_retry_cold`.
+    `deadline` (ours, pipeline.rhp.budget; None: none): each IPOPT solve is capped at the time left
+    until it, and one with none left is not started (the real-time iteration is not capped)."""
+    if solver_within(scfg, deadline) is None:
+        return budget_spent_attempt(terrain, i)
     pc = prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes, local_objective)
     built, prob, P = pc.built, pc.prob, pc.P
     swing = shape.first_swing
@@ -199,10 +213,15 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
             if rep is not None and rep.passed:
                 return CycleAttempt(built, prob, P, pc.landing, r, sol, rep, rti_time, rti_iter, warm, False,
                                     rti_used=True, rti_accepted=True)
-    res = solve(built, scfg, P, x0, *(duals or (None, None)), warm=warm)
+    capped = solver_within(scfg, deadline)
+    if capped is None:  # building the NLP and its guess took what was left
+        return budget_spent_attempt(terrain, i)
+    res = solve(built, capped, P, x0, *(duals or (None, None)), warm=warm)
     total_time, total_iter, retried = rti_time + res.wall_time, rti_iter + res.iterations, False
-    if not res.success and warm and (rcfg.lg_retry_cold if guided else rcfg.retry_cold):
-        res2 = solve(built, scfg, P, start(initial_guess(built, prob, None)), warm=False)
+    retry = not res.success and warm and (rcfg.lg_retry_cold if guided else rcfg.retry_cold)
+    capped = solver_within(scfg, deadline) if retry else None
+    if capped is not None:
+        res2 = solve(built, capped, P, start(initial_guess(built, prob, None)), warm=False)
         total_time += res2.wall_time
         total_iter += res2.iterations
         retried = True

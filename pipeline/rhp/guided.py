@@ -19,6 +19,9 @@ next cycle's LG solve, from the state the plan ends in and towards the oracle's 
 converges and verifies; else the links of `rhp.gate_chain` re-plan this cycle (recorded as
 `lookahead:<link>`). LG-RHP's failures on large slopes start from states that earlier, verified LG
 cycles reached; one LG solve ahead sees such a state before the robot is in it.
+With `rhp.fallback_budget` (ours, pipeline.rhp.budget) the three of them plan each cycle within
+that fraction of its time budget: every solve is capped at what remains, and the chain stops at
+the first link the budget leaves no time for (its attempt's status BUDGET_SPENT).
 The cycle's time is the wall time of all of it: oracle features and forward pass, NLP builds,
 every solve and every verification.
 """
@@ -30,6 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pipeline.formulations.centroidal import HorizonShape, other
+from pipeline.rhp.budget import BUDGET_SPENT, cycle_deadline, solver_within
 from pipeline.rhp.cycle import (N_PREVIEW, NoLocalObjective, no_target_attempt, guided_solver, plan_cycle,
                                 predict_local_objective)
 
@@ -78,7 +82,7 @@ def _start_key(i, x, foot_pos, foot_patch) -> tuple:
 
 
 def look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot, polytopes,
-               same_side):
+               same_side, deadline=None):
     """lg-lookahead: (cycle i+1's LG attempt, its local objective, its start's key) from the end of
     `att`'s plan of cycle i (the swing foot landed, the state advanced, as the loop executes it),
     warm-started as the loop would; None when the terrain has no cycle i+1 for the oracle or the
@@ -95,18 +99,22 @@ def look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg,
         return None
     shape = HorizonShape("baseline", 0, fcfg.knots_per_phase, nxt_swing, terminal="local_objective")
     nxt = plan_cycle(shape, terrain, i + 1, x, feet, patches, rcfg, fcfg, lg_scfg, robot, polytopes, same_side,
-                     sol, att.built, local_objective=lo)
+                     sol, att.built, local_objective=lo, deadline=deadline)
     return nxt, lo, _start_key(i + 1, x, feet, patches)
 
 
 def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg, robot,
-                      polytopes, same_side, previous, prev_built, rti=None, ahead: dict | None = None) -> GuidedCycle:
+                      polytopes, same_side, previous, prev_built, rti=None, ahead: dict | None = None,
+                      time_budget: float | None = None) -> GuidedCycle:
     """Cycle i of `lg`, `lg-fallback`, `lg-gated` or `lg-lookahead` (module docstring). `rti` (ours,
     pipeline.solvers.rti.RTIConfig; None = the thesis): the LG solve alone tries the warm-started
     real-time iteration first. `ahead` (lg-lookahead): the episode's dict in which the solve ahead
     is kept; the next cycle reuses it when it starts where that solve started, from the same warm
-    start (the same inputs give the same plan: its solve and iterations were counted in this cycle)."""
+    start (the same inputs give the same plan: its solve and iterations were counted in this cycle).
+    `time_budget` (s; None: none): the cycle's budget, the previous execution duration; used with
+    `rhp.fallback_budget` only (pipeline.rhp.budget)."""
     t0 = time.perf_counter()
+    deadline = cycle_deadline(rcfg, method, time_budget)
     Nk = fcfg.knots_per_phase
     lg_scfg = guided_solver(scfg, rcfg)
     shape = HorizonShape("baseline", 0, Nk, swing, terminal="local_objective")
@@ -130,17 +138,18 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
     def run(name):
         if name == "lg":
             return plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
-                              local_objective=lo, rti=rti)
+                              local_objective=lo, rti=rti, deadline=deadline)
         if name == "lg-wide":
             if lo is None or lo.duration_slack >= rcfg.lg_wide_slack:
                 return None
             return plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
-                              local_objective=replace(lo, duration_slack=float(rcfg.lg_wide_slack)))
+                              local_objective=replace(lo, duration_slack=float(rcfg.lg_wide_slack)),
+                              deadline=deadline)
         ps = int(name.split("-")[1])
         if i + 1 + ps > terrain.n_steps:  # no patch for the longer horizon
             return None
         return plan_cycle(HorizonShape("baseline", ps, Nk, swing), *common, scfg, robot, polytopes,
-                          same_side, previous, prev_built)
+                          same_side, previous, prev_built, deadline=deadline)
 
     if lo is None:
         att = no_target_attempt(terrain, i, no_target)
@@ -154,7 +163,7 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
     # a reused solve ahead was counted in the cycle that ran it
     link, tried, lg_status = "lg", ([] if att is None else ["lg"]), ""
     iterations = 0 if att is None or reuse else att.iterations
-    if order and (att is None or not att.ok):
+    if order and (att is None or not (att.ok or att.res.status == BUDGET_SPENT)):
         lg_status = "" if att is None else att.failure()
         for name in order:
             nxt = run(name)
@@ -165,25 +174,28 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
             iterations += nxt.iterations
             if name == "lg":
                 rti_used, rti_accepted = att.rti_used, att.rti_accepted
-            if att.ok:
+            if att.ok or att.res.status == BUDGET_SPENT:
                 break
             if name == "lg" and not lg_status:
                 lg_status = att.failure()
     if method == "lg-lookahead" and att is not None and att.ok and link in ("lg", "lg-wide"):
         got = look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot,
-                         polytopes, same_side)
+                         polytopes, same_side, deadline)
         if got is not None:
             nxt_att, nxt_lo, key = got
             iterations += nxt_att.iterations
             tried.append("lookahead")
             if nxt_att.ok and ahead is not None:  # the next cycle starts there if this plan is executed
                 ahead["next"] = (key, att, nxt_lo, nxt_att)
-            if not nxt_att.ok:  # the plan leads where the next LG cycle fails: re-plan this one
+            # the plan leads where the next LG cycle fails: re-plan this one (if the budget has time)
+            if not nxt_att.ok and solver_within(scfg, deadline) is not None:
                 lg_status = lg_status or f"lookahead: {nxt_att.failure()}"
                 for name in rcfg.gate_chain:
                     nxt = run(name)
                     if nxt is None:
                         continue
+                    if nxt.res.status == BUDGET_SPENT:
+                        break
                     tried.append(LOOKAHEAD + name)
                     iterations += nxt.iterations
                     if nxt.ok:

@@ -37,7 +37,7 @@ LG_GUESSES = ("shifted", "oracle")
 # the rhp settings a release carries into the planner (publish writes them, Planner reads them)
 RELEASED_KEYS = ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
                  "fallback_chain", "lg_wide_slack", "gate_quantile", "gate_chain", "lg_guess", "lg_retry_cold",
-                 "lg_max_iter", "start_projection", "start_projection_margin")
+                 "lg_max_iter", "start_projection", "start_projection_margin", "fallback_budget")
 
 
 @dataclass
@@ -61,6 +61,10 @@ class RHPConfig:
     # lg-fallback (ours): the links tried in order after a failed LG cycle (pipeline.rhp.guided)
     fallback_chain: list = field(default_factory=lambda: list(FALLBACK_LINKS))
     lg_wide_slack: float = 0.6  # eq. 26 slack of the "lg-wide" link
+    # ours (None: no clock, every link runs to its own caps): lg-fallback / lg-gated / lg-lookahead
+    # plan each cycle within this fraction f of its time budget (the previous execution duration):
+    # every solve is capped at what remains and the chain stops when nothing does (pipeline.rhp.budget)
+    fallback_budget: float | None = None
     # lg-gated (ours): a cycle whose ensemble spread is above this quantile (per family) of the
     # spread on the oracle's validation rows is planned by gate_chain's links first (pipeline.rhp.guided);
     # chosen on fresh terrains of a validation seed (docs/history.md, 2026-12-24 afternoon)
@@ -97,6 +101,8 @@ class RHPConfig:
         for name in self.fallback_chain:
             check_range("rhp.fallback_chain", name, choices=FALLBACK_LINKS)
         check_range("rhp.lg_wide_slack", self.lg_wide_slack, lo=0.0, hi=0.99)
+        if self.fallback_budget is not None:
+            check_range("rhp.fallback_budget", self.fallback_budget, lo=0.01, hi=100.0)
         from pipeline.oracle.network import SPREAD_QUANTILES
 
         for fam, q in dict(self.gate_quantile).items():
@@ -187,7 +193,8 @@ def run_episode(terrain: Terrain, rcfg: RHPConfig, fcfg: FormulationConfig, scfg
         oracle_time, fallback_link, lo, rescued_by, gated = 0.0, "", None, "", False
         if guided:
             g = plan_guided_cycle(rcfg.method, oracle, terrain, i, x, swing, foot_pos, foot_patch, rcfg, fcfg, scfg,
-                                  robot, polytopes, same_side, previous, prev_built, rti=rti, ahead=ahead)
+                                  robot, polytopes, same_side, previous, prev_built, rti=rti, ahead=ahead,
+                                  time_budget=budget)
             att, lo, oracle_time, spent = g.attempt, g.local_objective, g.oracle_time, g.wall_time
             att.iterations = g.iterations
             fallback_link, gated = ("" if g.link == "lg" else g.link), g.gated

@@ -18,6 +18,7 @@ import re
 import numpy as np
 import pandas as pd
 
+from pipeline.rhp.budget import BUDGET_SPENT
 from pipeline.rhp.guided import GUIDED_METHODS as GUIDED
 
 KEYS = ["family", "method", "prediction_steps", "evaluated_on"]
@@ -259,6 +260,8 @@ def fallback_table(cycles: pd.DataFrame) -> pd.DataFrame:
         for name in ("lg-wide", "baseline-1", "baseline-2"):
             row[name] = int((g.success & (link == name)).sum())
         row["failed"] = int((~g.success).sum())
+        # rhp.fallback_budget (ours): failed cycles whose last solve had no time left or was cut by it
+        row["out_of_budget"] = int((~g.success & g.status.isin([BUDGET_SPENT, "Maximum_WallTime_Exceeded"])).sum())
         for f in (1.0, 0.25):
             row[f"online_f{int(100 * f):03d}"] = _pct(timed.success & (timed.solve_time < f * timed.time_budget))
         rows.append(row)
@@ -333,12 +336,15 @@ def to_markdown(success: pd.DataFrame, timing: pd.DataFrame, lg_timing: pd.DataF
     if fallback is not None and len(fallback):
         out += ["", "## lg-fallback's chain (ours): which link planned each cycle", "",
                 "After a failed LG cycle the chain tries lg-wide (eq. 26 slack widened), baseline-1, baseline-2, "
-                "each from the same start state. Online at f: the whole chain the cycle ran fit in f x its budget.", "",
-                "| terrain | split | cycles | LG | lg-wide | baseline-1 | baseline-2 | failed | online f=1 | online f=0.25 |",
-                "|---|---|---|---|---|---|---|---|---|---|"]
+                "each from the same start state. Online at f: the whole chain the cycle ran fit in f x its budget. "
+                "Out of budget: failed cycles whose last solve was cut at, or not started for, the time left "
+                "(with rhp.fallback_budget, or a solve at solver.max_wall_time).", "",
+                "| terrain | split | cycles | LG | lg-wide | baseline-1 | baseline-2 | failed | out of budget | "
+                "online f=1 | online f=0.25 |",
+                "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in fallback.itertuples():
             out.append(f"| {r.family} | {r.split} | {r.cycles} | {r.lg} | {getattr(r, '_5')} | {getattr(r, '_6')} | "
-                       f"{getattr(r, '_7')} | {r.failed} | {r.online_f100:.1f}% | {r.online_f025:.1f}% |")
+                       f"{getattr(r, '_7')} | {r.failed} | {r.out_of_budget} | {r.online_f100:.1f}% | {r.online_f025:.1f}% |")
     if iterations is not None and len(iterations):
         out += ["", "## Where the iterations go: IPOPT iterations per cycle by its start", "",
                 "Every cycle of the rollouts (failed ones, and large-slope cycles outside the window, included). "
