@@ -61,6 +61,10 @@ class Stage:
     # config validation before any input is built: `check(typed_sections_by_key)`
     check: Callable[[dict[str, Any]], None] | None = None
     in_all: bool = True  # run by `python -m pipeline all` (false: a diagnostic run on its own target)
+    # (section, key) pairs of its config sections its output never depends on, left out of its
+    # version id at any value (e.g. a setting only the guided methods with a fallback chain read,
+    # in a stage that runs none of them), so setting one does not recompute it
+    unused_keys: tuple[tuple[str, str], ...] = ()
 
     @property
     def module_name(self) -> str:
@@ -185,11 +189,13 @@ VERSION_NEUTRAL = {("formulation", "steep_single_support"): None, ("rhp", "gate_
                    ("augment", "recovery_rescue"): None, ("rhp", "fallback_budget"): None}
 
 
-def hashed_section(name: str, section) -> Any:
-    """A config section as version_of hashes it: VERSION_NEUTRAL keys at their value left out."""
+def hashed_section(name: str, section, unused_keys=()) -> Any:
+    """A config section as version_of hashes it: VERSION_NEUTRAL keys at their value and the
+    stage's `unused_keys` left out."""
     if not isinstance(section, dict):
         return section
-    return {k: v for k, v in section.items() if (name, k) not in VERSION_NEUTRAL or v != VERSION_NEUTRAL[name, k]}
+    return {k: v for k, v in section.items() if (name, k) not in unused_keys
+            and ((name, k) not in VERSION_NEUTRAL or v != VERSION_NEUTRAL[name, k])}
 
 
 def version_of(stage: Stage | str, cfg: DictConfig, mods: dict[str, Any]) -> str:
@@ -198,7 +204,7 @@ def version_of(stage: Stage | str, cfg: DictConfig, mods: dict[str, Any]) -> str
     key = {
         "stage": st.name,
         "seed": int(cfg.seed),
-        "config": {k: hashed_section(k, to_container(cfg[k])) for k in sorted(st.config)},
+        "config": {k: hashed_section(k, to_container(cfg[k]), st.unused_keys) for k in sorted(st.config)},
         "inputs": {dep: version_of(dep, cfg, mods) for dep in st.inputs},
     }
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]

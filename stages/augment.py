@@ -26,7 +26,7 @@ from pipeline.oracle.dagger import AugmentConfig, run_augmentation, window_end  
 from pipeline.oracle.dataset import OracleDatasetConfig
 from pipeline.oracle.table6 import plot_success_per_iteration, table6_markdown
 from pipeline.oracle.training import OracleConfig
-from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.loop import CHAIN_ONLY_KEYS, RHPConfig
 from pipeline.solvers.nlp import SolverConfig
 from pipeline.stage import Stage, StageContext, execute
 
@@ -38,6 +38,7 @@ STAGE = Stage(
     outputs=("iterations.parquet", "table6.md", "lg_cycles.parquet", "lg_episodes.parquet", "lg_trajectories.parquet",
              "recoveries.parquet", "dataset.parquet"),
     description="DAgger-style targeted augmentation: O_i on D_i, LG rollouts, recoveries, Table 6",
+    unused_keys=CHAIN_ONLY_KEYS,  # runs no method with a fallback chain
 )
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pipeline.config import ConfigError, check_range, check_unique
 from pipeline.formulations.centroidal import METHODS, FormulationConfig
 from pipeline.parallel import Task
-from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.loop import CHAIN_ONLY_KEYS, RHPConfig
 from pipeline.rhp.rescue import RESOLVES
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import SolverConfig, check_setting_names, with_settings
@@ -61,6 +61,7 @@ STAGE = Stage(
             "solver": SolverConfig},
     outputs=("cycles.parquet", "episodes.parquet", "trajectories.parquet", "failures.parquet"),
     description="oracle ground truth: traditional RHP, 3-step prediction horizon, on the train terrains",
+    unused_keys=CHAIN_ONLY_KEYS,  # runs no method with a fallback chain
 )
 
 

@@ -21,7 +21,7 @@ from pipeline.oracle.network import OracleNetwork
 from pipeline.oracle.training import OracleConfig, fit_families
 from pipeline.parallel import Task
 from pipeline.rhp.diagnosis import episode_rates
-from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.loop import CHAIN_ONLY_KEYS, RHPConfig
 from pipeline.rhp.report import large_slope_section
 from pipeline.rhp.rollout import SCHEMAS, rollout_with_variant, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
@@ -35,6 +35,7 @@ STAGE = Stage(
     outputs=("curve.csv", "report.md", "learning_curve.png", "episodes.parquet", "cycles.parquet"),
     description="LG-RHP success on fixed test terrains vs oracle train terrains, with the perfect-oracle line",
     in_all=False,
+    unused_keys=CHAIN_ONLY_KEYS,  # runs no method with a fallback chain
 )
 
 

@@ -7,7 +7,7 @@ from pipeline.config import ConfigError, check_range, check_unique
 from pipeline.formulations.centroidal import FormulationConfig
 from pipeline.parallel import Task
 from pipeline.formulations.centroidal import METHODS
-from pipeline.rhp.loop import RHPConfig
+from pipeline.rhp.loop import CHAIN_ONLY_KEYS, RHPConfig
 from pipeline.rhp.records import large_slope_window
 from pipeline.rhp.rollout import SCHEMAS, rollout_episode_task, shared_task_params
 from pipeline.solvers.nlp import SolverConfig
@@ -107,6 +107,7 @@ STAGE = Stage(
     outputs=("cycles.parquet", "episodes.parquet", "trajectories.parquet", "failures.parquet"),
     description="RHP episodes (baseline / mf1-3 x prediction steps): per-cycle, per-episode, trajectories",
     check=check_terrains_match,
+    unused_keys=CHAIN_ONLY_KEYS,  # runs no method with a fallback chain
 )
 
 

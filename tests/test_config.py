@@ -87,3 +87,20 @@ def test_an_option_at_its_neutral_value_changes_no_version_id():
     assert version_of("ground-truth", OmegaConf.create(without), mods) == base
     cfg.formulation.steep_single_support = 0.3
     assert version_of("ground-truth", cfg, mods) != base
+
+
+
+def test_a_chain_only_setting_recomputes_only_the_stages_that_read_it():
+    """rhp.fallback_budget is read by the guided methods with a fallback chain alone: setting it
+    gives lg-rollouts (which runs them) a new version and leaves ground-truth, augment and rollouts
+    (which run none) as they were."""
+    from pipeline.config import compose
+    from pipeline.stage import registry, version_of
+
+    mods = registry()
+    cfg = compose(["experiment=smoke"])
+    stages = ("ground-truth", "augment", "rollouts", "learning-curve", "lg-rollouts", "publish")
+    before = {s: version_of(s, cfg, mods) for s in stages}
+    cfg.rhp.fallback_budget = 1.0
+    after = {s: version_of(s, cfg, mods) for s in stages}
+    assert [s for s in stages if after[s] != before[s]] == ["lg-rollouts", "publish"]

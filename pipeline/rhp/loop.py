@@ -34,6 +34,9 @@ from pipeline.terrain.geometry import Terrain
 # (ours) also plans the cycles the oracle's ensemble disagrees on by rhp.gate_chain (pipeline.rhp.guided)
 RHP_METHODS = METHODS + GUIDED_METHODS
 LG_GUESSES = ("shifted", "oracle")
+# rhp settings only lg-fallback / lg-gated / lg-lookahead read: a stage that runs none of them
+# leaves them out of its version id (Stage.unused_keys)
+CHAIN_ONLY_KEYS = (("rhp", "fallback_budget"),)
 # the rhp settings a release carries into the planner (publish writes them, Planner reads them)
 RELEASED_KEYS = ("initial_com", "initial_foot_y", "retry_cold", "warm_start_source", "verify_steps", "lg_slack",
                  "fallback_chain", "lg_wide_slack", "gate_quantile", "gate_chain", "lg_guess", "lg_retry_cold",
