@@ -284,3 +284,22 @@ def test_solver_bench_headlines_name_every_loop_with_its_counts_and_median():
     line = bench_summary("solvers_ipopt_variants", res)
     assert line == "baseline_ps1: ipopt 46/48 cycles, median 0.282 s, tol1e-4 46/48 cycles, median 0.247 s"
     assert bench_summary("solvers", {"cases": {}}).startswith("keys: ")  # nothing known: its keys, no numbers
+
+
+def test_medium_rows_are_the_snapshots_test_terrains_only(tmp_path):
+    """The headline's medium rows come from a committed snapshot's rhp-report success.csv: LG on the
+    test terrains (never the train ones), the baselines rolled out on them; none without a snapshot."""
+    from pipeline.results.headline import medium_rows
+
+    assert medium_rows(tmp_path / "none") == [] and medium_rows(None) == []
+    d = tmp_path / "rhp-report"
+    d.mkdir()
+    head = "family,method,prediction_steps,evaluated_on,episodes,ep_success_offline,thesis_ep_success_offline\n"
+    (d / "success.csv").write_text(head + "large,lg,0,train,287,81.53,79.9\nlarge,lg,0,test,93,83.87,79.9\n"
+                                   "large,baseline,1,all,100,70.0,78.47\nmoderate,lg,0,train,300,98.7,75.7\n")
+    rows = {r[0]: r for r in medium_rows(tmp_path)}
+    lg = rows["medium (300 + 300 train terrains, N_k 8), LG-RHP, large-slope windows, 100 test terrains: episodes %"]
+    assert lg[1:] == ["83.9 (93 episodes)", "79.9", "docs/results/medium"]
+    assert rows["medium (300 + 300 train terrains, N_k 8), baseline, 1 prediction step, large-slope windows, "
+                "100 test terrains: episodes %"][1] == "70.0 (100 episodes)"
+    assert not any("LG-RHP, moderate" in k for k in rows)  # its only row is on the train terrains

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
+from pathlib import Path
 
 from pipeline.results.store import THESIS_TABLE4, THESIS_TABLE7_WARM, Store, fmt, num
 
@@ -21,8 +23,38 @@ def pick(rows, family, method, ps, evaluated_on=None) -> dict | None:
     return None
 
 
-def headline(store: Store, bench: dict) -> list[list[str]]:
-    """[result, ours, thesis, source] rows of the numbers a reader asks for first."""
+# the medium experiment's rows: (label, family, method, prediction steps), on its held-out test terrains
+MEDIUM_ROWS = (
+    ("baseline, 1 prediction step, large-slope windows", "large", "baseline", 1),
+    ("baseline, 2 prediction steps, large-slope windows", "large", "baseline", 2),
+    ("LG-RHP, large-slope windows", "large", "lg", 0),
+    ("ours LG-lookahead, large-slope windows", "large", "lg-lookahead", 0),
+    ("LG-RHP, moderate", "moderate", "lg", 0),
+)
+
+
+def medium_rows(snapshot: Path | None) -> list[list[str]]:
+    """Headline rows of a committed medium snapshot (`make results-medium`: its rhp-report's
+    success.csv), on the test terrains no stage trained or chose on; [] without one."""
+    f = None if snapshot is None else Path(snapshot) / "rhp-report" / "success.csv"
+    if f is None or not f.is_file():
+        return []
+    with open(f, newline="") as fh:
+        succ = list(csv.DictReader(fh))
+    rows = []
+    for label, fam, method, ps in MEDIUM_ROWS:
+        # rollouts runs the baselines on the test terrains alone (evaluated_on "all" of them)
+        r = pick(succ, fam, method, ps, "test") or (pick(succ, fam, method, ps, "all") if method == "baseline" else None)
+        if r is not None:
+            rows.append([f"medium (300 + 300 train terrains, N_k 8), {label}, 100 test terrains: episodes %",
+                         f"{fmt(r['ep_success_offline'])} ({r['episodes']} episodes)",
+                         fmt(r["thesis_ep_success_offline"]), "docs/results/medium"])
+    return rows
+
+
+def headline(store: Store, bench: dict, medium: Path | None = None) -> list[list[str]]:
+    """[result, ours, thesis, source] rows of the numbers a reader asks for first; `medium`: a
+    committed medium snapshot folder whose test-terrain rows follow the demo's."""
     rows = []
     succ = success_rows(store)
 
@@ -167,7 +199,7 @@ def headline(store: Store, bench: dict) -> list[list[str]]:
                 "bench-planner",
             ]
         )
-    return rows
+    return rows + medium_rows(medium)
 
 
 def planner_times(res: dict) -> list[tuple[str, float]]:

@@ -43,8 +43,10 @@ def render(
     out: Path,
     link_prefix: str | None = None,
     now: datetime | None = None,
+    medium: Path | None = None,
 ) -> tuple[str, list[list[str]]]:
-    """The text of docs/results.md and its headline rows."""
+    """The text of docs/results.md and its headline rows (`medium`: the committed medium snapshot
+    whose held-out rows join the headline)."""
     store = Store(store_root, link_prefix)
     bench = load_bench(bench_dir)
     out_dir = Path(out).resolve().parent
@@ -53,7 +55,7 @@ def render(
         load = " / ".join(f"{float(x):.2f}" for x in Path("/proc/loadavg").read_text().split()[:3])
     except (OSError, ValueError):
         load = "unknown"
-    head = headline(store, bench)
+    head = headline(store, bench, medium)
     lines = [
         "# Results",
         "",
@@ -151,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
             store_root = store_root if store_root.is_absolute() else REPO / store_root
     out = Path(a.out)
     text, head = render(
-        store_root, Path(a.bench) if a.bench else store_root / "bench", out, a.link_prefix
+        store_root, Path(a.bench) if a.bench else store_root / "bench", out, a.link_prefix,
+        medium=REPO / "docs" / "results" / "medium",
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
