@@ -93,10 +93,10 @@ def update_readme(
     text = readme.read_text()
     if BEGIN not in text or END not in text:
         return False
-    # the first rows, our strongest learned planner, and how the published releases plan terrains
-    # nobody trained on (bench-release)
+    # the first rows, our strongest learned planner, how the published releases plan terrains
+    # nobody trained on (bench-release), and the medium run's held-out terrains
     rows = [r[:3] for r in head[:8]] + [r[:3] for r in head[8:] if r[0].startswith("ours LG-lookahead")
-                                        or r[3] == "bench-release"]
+                                        or r[3] in ("bench-release", "docs/results/medium")]
     block = table(["result", "ours", "thesis"], rows) if rows else ["No results rendered yet."]
     block += [
         "",
