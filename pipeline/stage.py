@@ -353,6 +353,7 @@ LIKELY_SETTING = {
     "Maximum_Iterations_Exceeded": "solver.max_iter",
     "Maximum_WallTime_Exceeded": "solver.max_wall_time",
     "Maximum_CpuTime_Exceeded": "solver.max_wall_time",
+    "Budget_Spent": "rhp.fallback_budget (the cycle's time budget left no time for the solve)",
     "Infeasible_Problem_Detected": "rhp.initial_com / rhp.initial_foot_y / the terrain (an infeasible NLP)",
     "Restoration_Failed": "rhp.initial_com / rhp.initial_foot_y / the terrain (an infeasible NLP)",
     "Solve_Succeeded": "solver.tol / solver.constr_viol_tol (solved but not verified: the verifier's "

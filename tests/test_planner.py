@@ -251,6 +251,9 @@ def test_the_planner_plans_a_budgeted_cycle_within_its_budget(release, monkeypat
     assert timed[0].success and timed[0].status == free[0].status
     assert len(timed) == 2 and not timed[1].success and timed[1].status == budget.BUDGET_SPENT
     assert timed[1].iterations == 0
+    # the LG attempt itself had no time: the chain is not entered, the record is the LG cycle's
+    assert timed[1].fallback_link == "" and not timed[1].fallback_used
+    assert (timed[1].method, timed[1].prediction_steps) == ("baseline", 0)
     with pytest.raises(ConfigError, match="rhp.fallback_budget"):
         p.with_rhp(fallback_budget=-1.0)
 

@@ -346,7 +346,7 @@ def test_wall_cap_is_the_grid_value_below_what_remains():
     assert wall_cap(0.999 * CAP_FLOOR) is None and wall_cap(-1.0) is None and wall_cap(float("nan")) is None
 
 
-def _budgeted_episodes(monkeypatch, solve_takes):
+def _budgeted_episodes(monkeypatch, solve_takes, budgets=(None, 100.0), caps=None):
     """lg-fallback on the misled cycle 1 (its LG solve fails), with rhp.fallback_budget and a
     clock that advances only by `solve_takes` s per IPOPT solve (the real clock decides nothing)."""
     import pipeline.rhp.budget as budget
@@ -356,14 +356,16 @@ def _budgeted_episodes(monkeypatch, solve_takes):
     now = [0.0]
     real_solve = cycle.solve
 
-    def solve(*a, **k):
+    def solve(built, cfg, *a, **k):
+        if caps is not None:
+            caps.append(cfg.max_wall_time)
         now[0] += solve_takes
-        return real_solve(*a, **k)
+        return real_solve(built, cfg, *a, **k)
 
     monkeypatch.setattr(budget, "clock", lambda: now[0])
     monkeypatch.setattr(cycle, "solve", solve)
     out = {}
-    for f in (None, 100.0):
+    for f in budgets:
         bad.calls = 0
         rc = RHPConfig(method="lg-fallback", prediction_steps=0, max_cycles=3, fallback_chain=["baseline-1"],
                        fallback_budget=f)
@@ -398,3 +400,17 @@ def test_a_spent_fallback_budget_stops_the_chain(monkeypatch):
     assert 0 < c1["iterations"] < free[1]["iterations"]  # the LG solve's, not baseline-1's
     with pytest.raises(Exception, match="rhp.fallback_budget"):
         RHPConfig(method="lg-fallback", prediction_steps=0, fallback_budget=0.0)
+
+
+def test_a_fallback_budget_caps_each_solve_at_what_remains(monkeypatch):
+    """Ours (rhp.fallback_budget f = 0.25, a clock that only the solves would move and here do not):
+    cycle 0 has no budget (solver.max_wall_time), every later solve is capped at the grid value
+    just below 0.25 x the previous execution duration. Asserts the caps handed to IPOPT only."""
+    from pipeline.rhp.budget import CAP_STEP
+
+    caps = []
+    (cyc, _, _), = _budgeted_episodes(monkeypatch, solve_takes=0.0, budgets=(0.25,), caps=caps).values()
+    assert caps[0] == SolverConfig().max_wall_time  # cycle 0's solves (its budget is NaN)
+    budget = 0.25 * cyc[1]["time_budget"]
+    later = [c for c in caps if c != SolverConfig().max_wall_time]
+    assert later and all(budget / CAP_STEP < c <= budget for c in later)

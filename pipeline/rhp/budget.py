@@ -10,13 +10,15 @@ the chain runs every link to its own caps, as offline.
 
 The cap is rounded down to a grid (powers of 2^(1/2) from 1 ms): IPOPT reads its options when the
 solver is built, so each cap is a solver instance (pipeline.solvers.nlp.get_solver caches them per
-options), and a grid bounds how many are built (about 60 ms each at N_k 8).
+options), and a grid bounds how many are built. Building one (about 60 ms at N_k 8, once per cap and
+NLP in a process) happens before IPOPT's own clock starts, so a cycle's first solves with a new cap
+can overrun the budget by that much.
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
-from dataclasses import replace
 
 BUDGET_SPENT = "Budget_Spent"  # the status of a solve the cycle's budget left no time for
 CAP_FLOOR = 1e-3  # s: the smallest cap; less than this left counts as nothing left
@@ -34,6 +36,11 @@ def wall_cap(remaining: float) -> float | None:
     return cap if cap <= remaining else CAP_FLOOR * CAP_STEP ** (k - 1)
 
 
+def time_left(deadline: float | None) -> bool:
+    """Whether a solve may still start before `deadline` (None: no budget, always)."""
+    return deadline is None or wall_cap(deadline - clock()) is not None
+
+
 def solver_within(scfg, deadline: float | None):
     """`scfg` with `max_wall_time` capped at what remains until `deadline` (a clock() value; None:
     no budget, `scfg` unchanged); None when nothing remains."""
@@ -42,9 +49,13 @@ def solver_within(scfg, deadline: float | None):
     cap = wall_cap(deadline - clock())
     if cap is None:
         return None
-    if scfg.max_wall_time > 0:
-        cap = min(cap, scfg.max_wall_time)
-    return replace(scfg, max_wall_time=cap)
+    if 0 < scfg.max_wall_time <= cap:
+        return scfg
+    # a copy, not dataclasses.replace: SolverConfig's checks build a test NLP (~14 ms), and a
+    # positive cap below a checked one needs none
+    capped = copy.copy(scfg)
+    capped.max_wall_time = cap
+    return capped
 
 
 def cycle_deadline(rcfg, method: str, time_budget: float | None) -> float | None:

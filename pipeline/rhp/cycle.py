@@ -13,7 +13,7 @@ from pipeline.formulations.centroidal import (CycleProblem, FormulationConfig, H
                                               build_nlp, guide_towards, initial_guess, other, pack_parameters,
                                               unpack)
 from pipeline.kinematics.polytopes import KinematicPolytopes, tilted_polytopes
-from pipeline.rhp.budget import BUDGET_SPENT, solver_within
+from pipeline.rhp.budget import BUDGET_SPENT, solver_within, time_left
 from pipeline.robots.talos import RobotModel
 from pipeline.solvers import rti as rti_solver
 from pipeline.solvers.nlp import solve
@@ -177,7 +177,7 @@ def plan_cycle(shape, terrain, i, x, foot_pos, foot_patch, rcfg, fcfg, scfg, rob
     (`local_objective`) starts from `rhp.lg_guess`'s guess and retries cold per `rhp.lg_retry_cold`.
     `deadline` (ours, pipeline.rhp.budget; None: none): each IPOPT solve is capped at the time left
     until it, and one with none left is not started (the real-time iteration is not capped)."""
-    if solver_within(scfg, deadline) is None:
+    if not time_left(deadline):
         return budget_spent_attempt(terrain, i)
     pc = prepare_cycle(shape, terrain, i, x, foot_pos, foot_patch, fcfg, robot, polytopes, local_objective)
     built, prob, P = pc.built, pc.prob, pc.P

@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pipeline.formulations.centroidal import HorizonShape, other
-from pipeline.rhp.budget import BUDGET_SPENT, cycle_deadline, solver_within
+from pipeline.rhp.budget import BUDGET_SPENT, cycle_deadline, time_left
 from pipeline.rhp.cycle import (N_PREVIEW, NoLocalObjective, no_target_attempt, guided_solver, plan_cycle,
                                 predict_local_objective)
 
@@ -178,7 +178,7 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
                 break
             if name == "lg" and not lg_status:
                 lg_status = att.failure()
-    if method == "lg-lookahead" and att is not None and att.ok and link in ("lg", "lg-wide"):
+    if method == "lg-lookahead" and att is not None and att.ok and link in ("lg", "lg-wide") and time_left(deadline):
         got = look_ahead(oracle, terrain, i, swing, foot_pos, foot_patch, att, rcfg, fcfg, lg_scfg, robot,
                          polytopes, same_side, deadline)
         if got is not None:
@@ -187,8 +187,10 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
             tried.append("lookahead")
             if nxt_att.ok and ahead is not None:  # the next cycle starts there if this plan is executed
                 ahead["next"] = (key, att, nxt_lo, nxt_att)
-            # the plan leads where the next LG cycle fails: re-plan this one (if the budget has time)
-            if not nxt_att.ok and solver_within(scfg, deadline) is not None:
+            # the plan leads where the next LG cycle fails: re-plan this one (if the budget has time,
+            # and the solve ahead failed on its own, not at the budget's cap)
+            cut = deadline is not None and nxt_att.res.status in (BUDGET_SPENT, "Maximum_WallTime_Exceeded")
+            if not nxt_att.ok and not cut and time_left(deadline):
                 lg_status = lg_status or f"lookahead: {nxt_att.failure()}"
                 for name in rcfg.gate_chain:
                     nxt = run(name)

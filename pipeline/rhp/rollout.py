@@ -49,7 +49,8 @@ CYCLE_SCHEMA = pa.schema(PROVENANCE + [
     ("iterations", pa.int32()), ("solve_time", F64),  # s: oracle + solves (+ fallback) of the cycle
     ("oracle_time", F64), ("fallback_used", pa.bool_()),  # lg methods: forward pass [s]; lg-fallback re-planned
     ("fallback_link", pa.string()),  # lg-fallback: the link of rhp.fallback_chain that planned the cycle ("": lg;
-    #   lg-lookahead's "lookahead:<link>": rhp.gate_chain's link, the next cycle's LG solve having failed)
+    #   lg-lookahead's "lookahead:<link>": rhp.gate_chain's link, the next cycle's LG solve having failed;
+    #   status Budget_Spent: the link rhp.fallback_budget left no time for, not solved)
     ("rescued_by", pa.string()),  # rhp.rescue: the re-solve that verified a failed cycle ("": none needed)
     ("gated", pa.bool_()),  # lg-gated: the oracle's ensemble disagreed, so rhp.gate_chain planned first
     ("warm_start", pa.bool_()), ("retried_cold", pa.bool_()), ("time_budget", F64),
