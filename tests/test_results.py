@@ -288,18 +288,26 @@ def test_solver_bench_headlines_name_every_loop_with_its_counts_and_median():
 
 def test_medium_rows_are_the_snapshots_test_terrains_only(tmp_path):
     """The headline's medium rows come from a committed snapshot's rhp-report success.csv: LG on the
-    test terrains (never the train ones), the baselines rolled out on them; none without a snapshot."""
+    test terrains (never the train ones), the baselines only if rollouts ran on the test split; the
+    terrain count includes episodes that failed before the large-slope window; none without a snapshot."""
+    import json
+
     from pipeline.results.headline import medium_rows
 
     assert medium_rows(tmp_path / "none") == [] and medium_rows(None) == []
     d = tmp_path / "rhp-report"
     d.mkdir()
-    head = "family,method,prediction_steps,evaluated_on,episodes,ep_success_offline,thesis_ep_success_offline\n"
-    (d / "success.csv").write_text(head + "large,lg,0,train,287,81.53,79.9\nlarge,lg,0,test,93,83.87,79.9\n"
-                                   "large,baseline,1,all,100,70.0,78.47\nmoderate,lg,0,train,300,98.7,75.7\n")
+    head = ("family,method,prediction_steps,evaluated_on,episodes,failed_before_window,ep_success_offline,"
+            "thesis_ep_success_offline\n")
+    (d / "success.csv").write_text(head + "large,lg,0,train,287,13,81.53,79.9\nlarge,lg,0,test,93,7,83.87,79.9\n"
+                                   "large,baseline,1,all,100,0,70.0,78.47\nmoderate,lg,0,train,300,0,98.7,75.7\n")
     rows = {r[0]: r for r in medium_rows(tmp_path)}
-    lg = rows["medium (300 + 300 train terrains, N_k 8), LG-RHP, large-slope windows, 100 test terrains: episodes %"]
-    assert lg[1:] == ["83.9 (93 episodes)", "79.9", "docs/results/medium"]
-    assert rows["medium (300 + 300 train terrains, N_k 8), baseline, 1 prediction step, large-slope windows, "
-                "100 test terrains: episodes %"][1] == "70.0 (100 episodes)"
+    assert rows["medium experiment, 100 held-out test terrains: LG-RHP, large-slope windows: episodes %"][1:] == \
+        ["83.9 (93 episodes)", "79.9", "docs/results/medium"]
     assert not any("LG-RHP, moderate" in k for k in rows)  # its only row is on the train terrains
+    assert not any("baseline" in k for k in rows)  # where the rollouts ran is not known
+    (tmp_path / "rollouts").mkdir()
+    (tmp_path / "rollouts" / "manifest_excerpt.json").write_text(json.dumps({"config": {"rollouts": {"split": "test"}}}))
+    rows = {r[0]: r for r in medium_rows(tmp_path)}
+    key = "medium experiment, 100 held-out test terrains: baseline, 1 prediction step, large-slope windows: episodes %"
+    assert rows[key][1] == "70.0 (100 episodes)"

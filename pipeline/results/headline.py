@@ -35,18 +35,26 @@ MEDIUM_ROWS = (
 
 def medium_rows(snapshot: Path | None) -> list[list[str]]:
     """Headline rows of a committed medium snapshot (`make results-medium`: its rhp-report's
-    success.csv), on the test terrains no stage trained or chose on; [] without one."""
+    success.csv), on the test terrains no stage trained or chose on; [] without one. The baselines
+    count only if its rollouts ran on the test split alone (their rows are then `all` of it)."""
     f = None if snapshot is None else Path(snapshot) / "rhp-report" / "success.csv"
     if f is None or not f.is_file():
         return []
     with open(f, newline="") as fh:
         succ = list(csv.DictReader(fh))
+    try:
+        excerpt = json.loads((Path(snapshot) / "rollouts" / "manifest_excerpt.json").read_text())
+        baselines_on_test = excerpt["config"]["rollouts"]["split"] == "test"
+    except (OSError, ValueError, KeyError, TypeError):
+        baselines_on_test = False
     rows = []
     for label, fam, method, ps in MEDIUM_ROWS:
-        # rollouts runs the baselines on the test terrains alone (evaluated_on "all" of them)
-        r = pick(succ, fam, method, ps, "test") or (pick(succ, fam, method, ps, "all") if method == "baseline" else None)
+        r = pick(succ, fam, method, ps, "test")
+        if r is None and method == "baseline" and baselines_on_test:
+            r = pick(succ, fam, method, ps, "all")
         if r is not None:
-            rows.append([f"medium (300 + 300 train terrains, N_k 8), {label}, 100 test terrains: episodes %",
+            n = int(num(r["episodes"])) + int(num(r.get("failed_before_window") or 0))
+            rows.append([f"medium experiment, {n} held-out test terrains: {label}: episodes %",
                          f"{fmt(r['ep_success_offline'])} ({r['episodes']} episodes)",
                          fmt(r["thesis_ep_success_offline"]), "docs/results/medium"])
     return rows

@@ -126,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--snapshot", default=None, metavar="DIR",
                     help="instead: copy the reports of the stages this config resolves to (e.g. experiment=medium) "
                          "into DIR with an index (pipeline.results.snapshot)")
+    ap.add_argument("--medium", default=str(REPO / "docs" / "results" / "medium"), metavar="DIR",
+                    help="a committed medium snapshot whose held-out rows join the headline ('' for none)")
     ap.add_argument("--stages", default=None, type=lambda s: s.split(","),
                     help="with --snapshot: only these stages (comma-separated)")
     ap.add_argument("--label", default=None,
@@ -154,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     text, head = render(
         store_root, Path(a.bench) if a.bench else store_root / "bench", out, a.link_prefix,
-        medium=REPO / "docs" / "results" / "medium",
+        medium=Path(a.medium) if a.medium else None,
     )
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
