@@ -237,7 +237,7 @@ class Planner:
     def _cycle(self, st: PlannerState, t, mode, method, ps, memory: cyc.Memory) -> cyc.CycleResult:
         """run_episode's loop body for one cycle (same calls, same order)."""
         from pipeline.rhp.cycle import N_PREVIEW, plan_cycle, stance_polytopes
-        from pipeline.rhp.guided import GUIDED_METHODS, plan_guided_cycle
+        from pipeline.rhp.guided import GUIDED_METHODS, link_shape, plan_guided_cycle
 
         i, swing = st.step, st.swing
         feet = {s: st.feet[s].copy() for s in ("L", "R")}
@@ -302,8 +302,7 @@ class Planner:
         if att.built is not None:
             meth, n_pred = att.built.shape.method, att.built.shape.prediction_steps
         else:  # nothing was built (rhp.fallback_budget left no time): the shape of the link not started
-            last = link.split(":")[-1]
-            meth, n_pred = "baseline", (int(last.split("-")[1]) if last.startswith("baseline-") else 0)
+            meth, n_pred = link_shape(link)
         return cyc.CycleResult(
             step=i, swing_side=swing, mode=mode, method=meth,
             prediction_steps=n_pred, status=res.status, success=ok,

@@ -21,6 +21,8 @@ import math
 import time
 
 BUDGET_SPENT = "Budget_Spent"  # the status of a solve the cycle's budget left no time for
+# the statuses of a solve the budget stopped: not started, or cut at its cap (max_wall_time)
+OUT_OF_TIME = (BUDGET_SPENT, "Maximum_WallTime_Exceeded")
 CAP_FLOOR = 1e-3  # s: the smallest cap; less than this left counts as nothing left
 CAP_STEP = 2 ** 0.5
 clock = time.perf_counter  # the budget's clock (s); one name, so a test can drive it

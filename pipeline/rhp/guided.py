@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pipeline.formulations.centroidal import HorizonShape, other
-from pipeline.rhp.budget import BUDGET_SPENT, cycle_deadline, time_left
+from pipeline.rhp.budget import BUDGET_SPENT, OUT_OF_TIME, cycle_deadline, time_left
 from pipeline.rhp.cycle import (N_PREVIEW, NoLocalObjective, no_target_attempt, guided_solver, plan_cycle,
                                 predict_local_objective)
 
@@ -61,6 +61,13 @@ class GuidedCycle:
     @property
     def fallback_used(self) -> bool:
         return self.link != "lg"
+
+
+def link_shape(link: str) -> tuple[str, int]:
+    """(method, prediction steps) of the NLP a link plans: "baseline-k" (also "lookahead:baseline-k")
+    the k-step baseline; "lg", "lg-wide" and "" (the LG cycle) the guided execution horizon."""
+    last = link.split(":")[-1]
+    return ("baseline", int(last.split("-")[1])) if last.startswith("baseline-") else ("baseline", 0)
 
 
 def gate_threshold(oracle, rcfg, family: str) -> float:
@@ -145,7 +152,7 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
             return plan_cycle(shape, *common, lg_scfg, robot, polytopes, same_side, previous, prev_built,
                               local_objective=replace(lo, duration_slack=float(rcfg.lg_wide_slack)),
                               deadline=deadline)
-        ps = int(name.split("-")[1])
+        ps = link_shape(name)[1]
         if i + 1 + ps > terrain.n_steps:  # no patch for the longer horizon
             return None
         return plan_cycle(HorizonShape("baseline", ps, Nk, swing), *common, scfg, robot, polytopes,
@@ -189,7 +196,7 @@ def plan_guided_cycle(method, oracle, terrain, i, x, swing, foot_pos, foot_patch
                 ahead["next"] = (key, att, nxt_lo, nxt_att)
             # the plan leads where the next LG cycle fails: re-plan this one (if the budget has time,
             # and the solve ahead failed on its own, not at the budget's cap)
-            cut = deadline is not None and nxt_att.res.status in (BUDGET_SPENT, "Maximum_WallTime_Exceeded")
+            cut = deadline is not None and nxt_att.res.status in OUT_OF_TIME
             if not nxt_att.ok and not cut and time_left(deadline):
                 lg_status = lg_status or f"lookahead: {nxt_att.failure()}"
                 for name in rcfg.gate_chain:

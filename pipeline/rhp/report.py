@@ -18,7 +18,7 @@ import re
 import numpy as np
 import pandas as pd
 
-from pipeline.rhp.budget import BUDGET_SPENT
+from pipeline.rhp.budget import OUT_OF_TIME
 from pipeline.rhp.guided import GUIDED_METHODS as GUIDED
 
 KEYS = ["family", "method", "prediction_steps", "evaluated_on"]
@@ -261,7 +261,7 @@ def fallback_table(cycles: pd.DataFrame) -> pd.DataFrame:
             row[name] = int((g.success & (link == name)).sum())
         row["failed"] = int((~g.success).sum())
         # rhp.fallback_budget (ours): failed cycles whose last solve had no time left or was cut by it
-        row["out_of_budget"] = int((~g.success & g.status.isin([BUDGET_SPENT, "Maximum_WallTime_Exceeded"])).sum())
+        row["out_of_budget"] = int((~g.success & g.status.isin(OUT_OF_TIME)).sum())
         for f in (1.0, 0.25):
             row[f"online_f{int(100 * f):03d}"] = _pct(timed.success & (timed.solve_time < f * timed.time_budget))
         rows.append(row)
